@@ -1,0 +1,1 @@
+//! Model-discrepancy workflow (not written yet).

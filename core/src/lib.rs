@@ -1,0 +1,42 @@
+//! The pure, clock-free control core of cloudpilot.
+//!
+//! Nothing in this crate owns a clock, a socket, a thread, a database or a logger:
+//! time comes in as an argument (`now_nanos`, `dt_secs`) and randomness as a seeded
+//! RNG. The same code therefore runs inside the virtual-time simulator and inside the
+//! live service (the `cloudpilot` crate), and the compiler enforces the boundary: this
+//! crate does not depend on tokio, axum, sqlx or rerun.
+//!
+//! # Layout
+//!
+//! - [`model`]: the dynamics trait, the nominal first-order velocity model with exact
+//!   zero-order-hold discretisation, and (as they land) the sparse GP residual model
+//!   and the learned model `f = f_n + effects + g`.
+//! - [`trajectory`]: desired trajectories (hover, circle, lemniscate, waypoints),
+//!   their validation (finite, geofence, speed limit) and sampling as `x_d(t)`.
+//! - [`sim`]: the truth plant with named hidden effects, the emulated network link,
+//!   the discrete-event virtual-time harness, and the flight CSV format.
+//! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
+
+pub mod discrepancy;
+pub mod model;
+pub mod mpc;
+pub mod ncs;
+pub mod sim;
+pub mod trajectory;
+
+/// Nanoseconds on some party's clock. Which clock is always said by the name of the
+/// variable (`server_nanos`, `uav_nanos`, `true_nanos`).
+pub type Nanos = i64;
+
+/// Nanoseconds per second, for conversions at the edges.
+pub const NANOS_PER_SEC: f64 = 1e9;
+
+/// Converts seconds to nanoseconds, rounding to the nearest nanosecond.
+pub fn secs_to_nanos(secs: f64) -> Nanos {
+    (secs * NANOS_PER_SEC).round() as Nanos
+}
+
+/// Converts nanoseconds to seconds.
+pub fn nanos_to_secs(nanos: Nanos) -> f64 {
+    nanos as f64 / NANOS_PER_SEC
+}

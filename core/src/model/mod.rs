@@ -1,0 +1,89 @@
+//! Dynamics models of the UAV's horizontal motion.
+//!
+//! State `x = [x, y, vx, vy]` (m, m/s, inertial frame), input `u = [ux, uy]`, the
+//! desired velocity handed to the UAV's velocity controller (m/s). Every model is a
+//! discrete map at a fixed step `dt_secs` and implements [`Dynamics`], so the MPC, the
+//! delay compensators and the experiments work with any of them.
+
+pub mod nominal;
+
+use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
+
+/// `[x, y, vx, vy]` in m and m/s.
+pub type State = Vector4<f64>;
+/// `[ux, uy]`, desired velocity in m/s.
+pub type Input = Vector2<f64>;
+/// `∂f/∂x`.
+pub type StateJacobian = Matrix4<f64>;
+/// `∂f/∂u`.
+pub type InputJacobian = Matrix4x2<f64>;
+
+/// One discrete step of a model together with its Jacobians at the linearisation point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Linearization {
+    /// `f(x, u)`.
+    pub next: State,
+    /// `∂f/∂x` at `(x, u)`.
+    pub a: StateJacobian,
+    /// `∂f/∂u` at `(x, u)`.
+    pub b: InputJacobian,
+}
+
+/// A discrete-time model `x(k+1) = f(x(k), u(k))` with step [`Dynamics::dt_secs`].
+///
+/// Implemented by the nominal model, and by the learned model (nominal + named effects
+/// + GP residual). Object safe, so sessions can hold an `Arc<dyn Dynamics>` and swap it.
+pub trait Dynamics: Send + Sync {
+    /// The step the map advances, in seconds.
+    fn dt_secs(&self) -> f64;
+
+    /// `f(x, u)`.
+    fn step(&self, x: &State, u: &Input) -> State;
+
+    /// `f(x, u)` with its Jacobians. Implementations must return the same `next` as
+    /// [`Dynamics::step`].
+    fn linearize(&self, x: &State, u: &Input) -> Linearization;
+
+    /// Short human-readable name ("nominal", "nominal+gp", ...), for logs and the API.
+    fn name(&self) -> String;
+}
+
+/// Rolls a model forward from `x0` through `inputs`, returning `x(1)..=x(n)`.
+pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State> {
+    let mut x = *x0;
+    inputs
+        .iter()
+        .map(|u| {
+            x = model.step(&x, u);
+            x
+        })
+        .collect()
+}
+
+/// Errors in model parameters, reported once when a model is built.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ModelError {
+    /// A parameter was NaN, infinite or outside its valid range.
+    #[error("invalid model parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// The parameter's name as in the settings struct.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// Why it is invalid.
+        reason: &'static str,
+    },
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub(crate) fn require_positive(name: &'static str, value: f64) -> Result<f64, ModelError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(ModelError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}

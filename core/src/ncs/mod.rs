@@ -1,0 +1,1 @@
+//! Networked control: clock sync, delay compensators, Session and UavClient (not written yet).

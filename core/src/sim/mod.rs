@@ -1,0 +1,11 @@
+//! Simulation of everything that is not the cloud server: the truth UAV and the network.
+//!
+//! - [`plant`]: the truth UAV with the named hidden effects and motion-capture noise.
+//! - [`network`]: an emulated one-way link (delay, jitter, reordering, loss, outages).
+//! - [`harness`]: the discrete-event virtual-time loop with a drifting clock per party.
+//! - [`flight_csv`]: the flight CSV format `t,x,y,vx,vy,ux,uy`.
+
+pub mod flight_csv;
+pub mod harness;
+pub mod network;
+pub mod plant;

@@ -1,0 +1,1 @@
+//! Implementations of the `cloudpilot` subcommands. `main.rs` only parses arguments.

@@ -1,0 +1,17 @@
+//! cloudpilot: a cloud service that flies fleets of UAVs over the open internet with a
+//! GP-MPC session per UAV and packet-based delay compensation.
+//!
+//! # Layout
+//!
+//! The control logic lives in the pure, clock-free crate [`cloudpilot_core`], re-exported
+//! here as [`core`] (and its modules at the top level: [`model`], [`mpc`], [`ncs`],
+//! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
+//!
+//! - `cli`: the subcommands' implementations, called by `main.rs`.
+//!
+//! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
+
+pub use cloudpilot_core as core;
+pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
+
+pub mod cli;

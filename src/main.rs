@@ -1,0 +1,20 @@
+//! `cloudpilot <subcommand>`: the command-line entry point. Argument parsing only; the
+//! work is in `cloudpilot::cli`.
+
+use clap::{Parser, Subcommand};
+
+/// Cloud GP-MPC for fleets of UAVs, with packet-based network delay compensation.
+#[derive(Debug, Parser)]
+#[command(name = "cloudpilot", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {}
+}
