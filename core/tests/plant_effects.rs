@@ -269,6 +269,7 @@ fn rk4_halving_the_substep_changes_a_2s_flight_by_less_than_1e_9() {
     let coarse = fly(0.002);
     let fine = fly(0.001);
     let diff = (coarse - fine).amax();
+    println!("RK4 2 ms vs 1 ms on a 2 s flight, all effects: max |diff| = {diff:e}");
     assert!(diff < 1e-9, "diff {diff}");
     assert!(
         coarse.amax() > 0.05,

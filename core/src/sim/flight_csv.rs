@@ -132,11 +132,24 @@ impl Flight {
         }
     }
 
-    /// Writes the CSV (header + one line per sample).
+    /// Writes the CSV (header + one line per sample). Fails with
+    /// [`FlightCsvError::NonFinite`] on a NaN or infinite value (nothing after that line
+    /// is written). Does not check the time stamps; `read_csv` does.
     pub fn write_csv(&self, writer: impl Write) -> Result<(), FlightCsvError> {
         let mut w = std::io::BufWriter::new(writer);
         writeln!(w, "{HEADER}")?;
-        for s in &self.samples {
+        for (i, s) in self.samples.iter().enumerate() {
+            // Refuse to write what `read_csv` would reject, naming the line it would be.
+            let values = [
+                s.t_secs, s.state[0], s.state[1], s.state[2], s.state[3], s.input[0], s.input[1],
+            ];
+            if let Some((c, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(FlightCsvError::NonFinite {
+                    line: i + 2,
+                    column: COLUMN_NAMES[c],
+                    value: *v,
+                });
+            }
             writeln!(
                 w,
                 "{},{},{},{},{},{},{}",
@@ -147,13 +160,11 @@ impl Flight {
         Ok(())
     }
 
-    /// The CSV as a string.
-    pub fn to_csv_string(&self) -> String {
+    /// The CSV as a string (fails only on a non-finite value).
+    pub fn to_csv_string(&self) -> Result<String, FlightCsvError> {
         let mut buf = Vec::new();
-        // Writing to a Vec cannot fail, and every written byte is ASCII.
-        self.write_csv(&mut buf)
-            .expect("writing to a Vec<u8> cannot fail");
-        String::from_utf8(buf).expect("the CSV is ASCII")
+        self.write_csv(&mut buf)?;
+        Ok(String::from_utf8(buf).expect("the writer emits only ASCII"))
     }
 
     /// Reads and validates a CSV (see the module docs for the format and checks).
@@ -261,7 +272,7 @@ mod tests {
     #[test]
     fn round_trip_is_bit_exact() {
         let f = flight();
-        let text = f.to_csv_string();
+        let text = f.to_csv_string().unwrap();
         assert!(text.starts_with("t,x,y,vx,vy,ux,uy\n0,0,"));
         let back = read(&text).unwrap();
         assert_eq!(back, f);
@@ -317,6 +328,16 @@ mod tests {
         assert!(matches!(
             read("t,x,y,vx,vy,ux,uy\n0,0,0,0,0,0,0\n0.1,0,0,0,0,0,0\n\n0.25,0,0,0,0,0,0\n"),
             Err(FlightCsvError::NonUniformTime { line: 5, .. })
+        ));
+        let mut bad = flight();
+        bad.samples[3].state[2] = f64::NAN;
+        assert!(matches!(
+            bad.to_csv_string(),
+            Err(FlightCsvError::NonFinite {
+                line: 5,
+                column: "vx",
+                ..
+            })
         ));
         let msg = read("t,x,y,vx,vy,ux,uy\n0,0,0,0,0,0\n")
             .unwrap_err()

@@ -19,12 +19,12 @@
 //!
 //! Measured with `cargo test -p cloudpilot-core --test plant_effects mocap -- --nocapture`
 //! (σ_pos = 1 mm, 100 Hz, 60 s closed-loop excitation flight; the test asserts the bounds
-//! in brackets):
+//! in parentheses):
 //!
 //! | filter                         | vel. error std | vel. bias | lag (LS fit)  | pos. rms |
 //! |--------------------------------|----------------|-----------|---------------|----------|
-//! | ImuAided, q = 3e-4 (default)   | ≈ 5.6 mm/s [< 10]  | ≈ 0.4 mm/s [< 2] | ≈ −0.4 ms [< 2] | ≈ 0.4 mm [< 1] |
-//! | ConstantVelocity, q = 0.3      | ≈ 38 mm/s [< 60]   | ≈ 0.1 mm/s [< 3] | ≈ 15 ms [5, 30] | ≈ 0.75 mm |
+//! | ImuAided, q = 3e-4 (default)   | ≈ 5.6 mm/s (bound < 10)  | ≈ 0.4 mm/s (bound < 2) | ≈ −0.4 ms (bound < 2) | ≈ 0.4 mm (bound < 1) |
+//! | ConstantVelocity, q = 0.3      | ≈ 38 mm/s (bound < 60)   | ≈ 0.1 mm/s (bound < 3) | ≈ 15 ms (bound 5, 30) | ≈ 0.75 mm |
 //!
 //! The lag is the least-squares `L` in `v̂ − v ≈ −L·v'`; a velocity delayed by `L`
 //! gives exactly that. A system-identification tool fed the ConstantVelocity estimate
