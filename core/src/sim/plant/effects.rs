@@ -19,6 +19,9 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+use nalgebra::Rotation2;
+
+use crate::model::Input;
 use crate::model::nominal::NominalParams;
 
 /// The name of one hidden effect. `Display`/`FromStr`/serde all use the snake_case name.
@@ -422,6 +425,53 @@ impl Effects {
             check_finite(N::AxisCoupling, "angle_rad", c.angle_rad)?;
         }
         Ok(())
+    }
+
+    /// The true per-axis time constants `[τ_x, τ_y]`, s: `time_constant` if on, else
+    /// `nominal`'s.
+    pub fn true_tau_secs(&self, nominal: &NominalParams) -> [f64; 2] {
+        match self.time_constant {
+            Some(t) => [t.tau_x_secs, t.tau_y_secs],
+            None => [nominal.tau_x_secs, nominal.tau_y_secs],
+        }
+    }
+
+    /// The input delay, s (0 when off).
+    pub fn delay_secs(&self) -> f64 {
+        self.input_delay.map_or(0.0, |d| d.delay_secs)
+    }
+
+    /// The memoryless part of the input pipeline: the (already delayed) command rotated
+    /// by `axis_coupling`, then clipped by `input_saturation`. The plant and any model of
+    /// it should call this rather than re-implement the order.
+    pub fn shape_command(&self, u_delayed: &Input) -> Input {
+        let rotated = match self.axis_coupling {
+            Some(c) => Rotation2::new(c.angle_rad) * u_delayed,
+            None => *u_delayed,
+        };
+        match self.input_saturation {
+            Some(s) => rotated.map(|v| v.clamp(-s.limit_mps, s.limit_mps)),
+            None => rotated,
+        }
+    }
+
+    /// `v'` given the velocity `v` and the applied command `u_applied` (the output of
+    /// [`Effects::shape_command`]): `(u − v)/τ − c_lin·v − c_quad·v∘|v| + w` per axis,
+    /// with `τ` from [`Effects::true_tau_secs`].
+    pub fn velocity_derivative(&self, tau_secs: &[f64; 2], v: &Input, u_applied: &Input) -> Input {
+        Input::from_fn(|a, _| {
+            let mut acc = (u_applied[a] - v[a]) / tau_secs[a];
+            if let Some(d) = self.linear_drag {
+                acc -= d.c_per_sec * v[a];
+            }
+            if let Some(d) = self.quadratic_drag {
+                acc -= d.c_per_m * v[a] * v[a].abs();
+            }
+            if let Some(w) = self.constant_wind {
+                acc += if a == 0 { w.ax_mps2 } else { w.ay_mps2 };
+            }
+            acc
+        })
     }
 
     /// The effect's parameters as the numbers of its spec, or `None` when off.

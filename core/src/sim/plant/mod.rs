@@ -19,7 +19,7 @@ pub mod record;
 
 use std::collections::VecDeque;
 
-use nalgebra::{Rotation2, Vector4};
+use nalgebra::Vector4;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -176,14 +176,11 @@ impl Plant {
         if !initial_state.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFiniteState(initial_state.into()));
         }
-        let tau_secs = match settings.effects.time_constant {
-            Some(t) => [t.tau_x_secs, t.tau_y_secs],
-            None => [settings.nominal.tau_x_secs, settings.nominal.tau_y_secs],
-        };
+        let tau_secs = settings.effects.true_tau_secs(&settings.nominal);
         Ok(Self {
             settings,
             tau_secs,
-            delay_secs: settings.effects.input_delay.map_or(0.0, |d| d.delay_secs),
+            delay_secs: settings.effects.delay_secs(),
             state: initial_state,
             time_secs: 0.0,
             history: VecDeque::new(),
@@ -296,35 +293,16 @@ impl Plant {
         } else {
             self.last_cmd
         };
-        let rotated = match self.settings.effects.axis_coupling {
-            Some(c) => Rotation2::new(c.angle_rad) * delayed,
-            None => delayed,
-        };
-        match self.settings.effects.input_saturation {
-            Some(s) => rotated.map(|v| v.clamp(-s.limit_mps, s.limit_mps)),
-            None => rotated,
-        }
+        self.settings.effects.shape_command(&delayed)
     }
 
     /// `x'` under the applied command `u` (already delayed, rotated and saturated).
     fn derivative(&self, x: &State, u: &Input) -> State {
-        let e = &self.settings.effects;
-        let mut dx = Vector4::new(x[2], x[3], 0.0, 0.0);
-        for a in 0..2 {
-            let v = x[a + 2];
-            let mut acc = (u[a] - v) / self.tau_secs[a];
-            if let Some(d) = e.linear_drag {
-                acc -= d.c_per_sec * v;
-            }
-            if let Some(d) = e.quadratic_drag {
-                acc -= d.c_per_m * v * v.abs();
-            }
-            if let Some(w) = e.constant_wind {
-                acc += if a == 0 { w.ax_mps2 } else { w.ay_mps2 };
-            }
-            dx[a + 2] = acc;
-        }
-        dx
+        let acc =
+            self.settings
+                .effects
+                .velocity_derivative(&self.tau_secs, &Input::new(x[2], x[3]), u);
+        Vector4::new(x[2], x[3], acc[0], acc[1])
     }
 
     /// RK4 over `len_secs` with `u` held, in equal sub-steps ≤ `rk4_max_substep_secs`.
