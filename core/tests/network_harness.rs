@@ -96,6 +96,7 @@ fn thesis_delay_has_the_thesis_mean_and_std() {
     assert_eq!(run.deliveries.len() as u64, n);
     let (mean, std) = mean_std(&delays_secs(&run.deliveries));
     // 4 standard errors: sigma/sqrt(n) for the mean, sigma/sqrt(2n) for the std.
+    println!("thesis link, {n} packets: delay mean {mean:.5} s, std {std:.5} s");
     let se_mean = 0.1 / (n as f64).sqrt();
     let se_std = 0.1 / (2.0 * n as f64).sqrt();
     assert!((mean - 0.5).abs() < 4.0 * se_mean, "mean {mean}");
@@ -123,6 +124,9 @@ fn small_mean_delay_is_a_truncated_normal_never_negative() {
     let mean_ref = mu + sigma * lambda;
     let std_ref = sigma * (1.0 + alpha * lambda - lambda * lambda).sqrt();
     let (mean, std) = mean_std(&delays);
+    println!(
+        "N(0.05, 0.1) truncated: mean {mean:.5} (closed form {mean_ref:.5}), std {std:.5} ({std_ref:.5})"
+    );
     let se_mean = std_ref / (n as f64).sqrt();
     assert!(mean_ref > mu + 0.03, "truncation shifts the mean up");
     assert!(
@@ -182,6 +186,7 @@ fn reordering_happens_when_std_is_large_relative_to_the_send_interval() {
     let run = run_link(LinkSettings::thesis(), 21, 5_000, 10 * MS);
     let order: Vec<u64> = run.deliveries.iter().map(|d| d.send_index).collect();
     let reordered = run.link.stats().reordered;
+    println!("thesis link, 10 ms spacing: {reordered} of 5000 reordered");
     assert_eq!(reordered, count_reordered(&order));
     // sigma = 100 ms against a 10 ms interval: most packets are overtaken.
     assert!(reordered > 2_500, "only {reordered} reordered");
@@ -221,6 +226,7 @@ fn loss_rate_is_within_binomial_tolerance() {
     };
     let run = run_link(settings, 8, n, 10 * MS);
     let stats = run.link.stats();
+    println!("loss 0.2: {} of {n} lost", stats.lost_random);
     let expected = n as f64 * p;
     let sd = (n as f64 * p * (1.0 - p)).sqrt();
     assert!(
@@ -743,6 +749,12 @@ fn simultaneous_messages_arrive_in_send_order_and_messages_move_wakeups() {
     let expected_true = (600_500_000.0f64 / 1.001).ceil() as Nanos;
     assert_eq!(echo.woke, vec![expected_true]);
     assert_eq!(harness.stats().uav_wakeups, 1);
+
+    // A wakeup set from outside takes effect once the harness is told to re-read it.
+    harness.uav_mut().wake_local = Some(3_003_000_000); // local 3.003 s = true 3 s
+    harness.refresh_wakeups();
+    harness.run_until(4 * SEC).expect("no stall");
+    assert_eq!(harness.uav().woke, vec![expected_true, 3 * SEC]);
 }
 
 /// Asks for the same wakeup forever: a bug the harness must report, not spin on.

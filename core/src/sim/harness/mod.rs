@@ -304,11 +304,7 @@ where
             now_true_nanos: 0,
             stats: HarnessStats::default(),
         };
-        let now = harness.now_true_nanos;
-        let (server_side, _, queue) = harness.sides();
-        reschedule(server_side, queue, now);
-        let (_, uav_side, queue) = harness.sides();
-        reschedule(uav_side, queue, now);
+        harness.refresh_wakeups();
         Ok(harness)
     }
 
@@ -418,7 +414,7 @@ where
     }
 
     /// The server party, mutably (e.g. to change a setpoint between runs). The harness
-    /// re-reads its wakeup only after its next callback.
+    /// re-reads its wakeup only after its next callback or [`Self::refresh_wakeups`].
     pub fn server_mut(&mut self) -> &mut S {
         &mut self.server
     }
@@ -429,9 +425,19 @@ where
     }
 
     /// The UAV party, mutably. The harness re-reads its wakeup only after its next
-    /// callback.
+    /// callback or [`Self::refresh_wakeups`].
     pub fn uav_mut(&mut self) -> &mut U {
         &mut self.uav
+    }
+
+    /// Re-reads both parties' [`Party::next_wakeup_local`] and reschedules what changed.
+    /// Call it after changing a party through [`Self::server_mut`] or [`Self::uav_mut`]
+    /// in a way that moves its wakeup.
+    pub fn refresh_wakeups(&mut self) {
+        let now = self.now_true_nanos;
+        let (server, uav, queue) = self.sides();
+        reschedule(server, queue, now);
+        reschedule(uav, queue, now);
     }
 
     /// The server's clock.
