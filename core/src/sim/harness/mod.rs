@@ -331,7 +331,8 @@ where
 
     /// Processes, in order, every event at a true time `<= end_true_nanos`, then sets the
     /// current time to `end_true_nanos` (if it is later than now). Events an earlier
-    /// event schedules at or before `end_true_nanos` are processed too.
+    /// event schedules at or before `end_true_nanos` are processed too. An error means a
+    /// party adapter is buggy; the run cannot meaningfully go on after it.
     pub fn run_until(&mut self, end_true_nanos: Nanos) -> Result<(), HarnessError> {
         while let Some(time) = self.queue.peek_time() {
             if time > end_true_nanos {
