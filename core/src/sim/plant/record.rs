@@ -110,8 +110,15 @@ pub struct Excitation {
 }
 
 impl Excitation {
-    /// Draws the segments covering `[0, duration_secs]` from `seed`.
+    /// Draws the segments covering `[0, duration_secs]` from `seed`. After the last
+    /// segment the reference keeps the last segment's shape. A non-finite or negative
+    /// duration is treated as 0 (one segment).
     pub fn new(settings: ExcitationSettings, seed: u64, duration_secs: f64) -> Self {
+        let duration_secs = if duration_secs.is_finite() {
+            duration_secs
+        } else {
+            0.0
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let u_max = settings.u_max_mps.abs();
         let hold_min = settings.hold_min_secs.max(1e-3);
