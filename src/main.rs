@@ -12,9 +12,14 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Fly the simulated truth UAV (with hidden effects) and record a flight CSV.
+    Record(cloudpilot::cli::record::RecordArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Record(args) => cloudpilot::cli::record::run(&args),
+    }
 }

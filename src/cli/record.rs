@@ -1,0 +1,73 @@
+//! `cloudpilot record`: fly the truth plant with hidden effects through an excitation
+//! sequence (or a trajectory-free hover) and write the measured flight as flight CSV.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::model::State;
+use crate::model::nominal::NominalParams;
+use crate::sim::plant::{Effects, PlantSettings, excitation_commands, record_flight};
+
+/// Arguments of `cloudpilot record`.
+#[derive(Debug, clap::Args)]
+pub struct RecordArgs {
+    /// Where to write the flight CSV (`t,x,y,vx,vy,ux,uy`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Hidden effects of the truth plant, e.g. `quadratic_drag=0.8,constant_wind=0.05:-0.03`;
+    /// a bare name takes its realistic magnitude; `none` for a clean plant.
+    #[arg(long, default_value = "none")]
+    pub effects: Effects,
+    /// Flight duration, seconds.
+    #[arg(long, default_value_t = 120.0)]
+    pub duration: f64,
+    /// Sample rate of the recording, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    pub rate: f64,
+    /// Seed of the excitation sequence and the measurement noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Time constant of the x velocity loop when `time_constant` is not hidden, s.
+    #[arg(long, default_value_t = NominalParams::default().tau_x_secs)]
+    pub tau_x: f64,
+    /// Time constant of the y velocity loop when `time_constant` is not hidden, s.
+    #[arg(long, default_value_t = NominalParams::default().tau_y_secs)]
+    pub tau_y: f64,
+}
+
+/// Records the flight and writes it; prints one summary line.
+pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
+    let settings = PlantSettings {
+        nominal: NominalParams {
+            tau_x_secs: args.tau_x,
+            tau_y_secs: args.tau_y,
+        },
+        ..PlantSettings::with_effects(args.effects)
+    };
+    let excitation = excitation_commands(args.seed, args.duration, 0.6);
+    let mut policy = |t: f64, measured: &State| excitation.command(t, measured);
+    let flight = record_flight(
+        &settings,
+        &State::zeros(),
+        &mut policy,
+        args.duration,
+        args.rate,
+        args.seed,
+    )
+    .context("recording the flight")?;
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    flight
+        .write_csv(std::io::BufWriter::new(file))
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "recorded {} samples ({:.1} s at {} Hz, effects: {}) to {}",
+        flight.samples.len(),
+        args.duration,
+        args.rate,
+        args.effects,
+        args.out.display()
+    );
+    Ok(())
+}
