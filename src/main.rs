@@ -15,11 +15,14 @@ struct Cli {
 enum Command {
     /// Fly the simulated truth UAV (with hidden effects) and record a flight CSV.
     Record(cloudpilot::cli::record::RecordArgs),
+    /// Time the MPC solver on the standard circle scenario, next to a reference QP solver.
+    Bench(cloudpilot::cli::bench::BenchArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Record(args) => cloudpilot::cli::record::run(&args),
+        Command::Bench(args) => cloudpilot::cli::bench::run(&args),
     }
 }

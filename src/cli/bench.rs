@@ -1,0 +1,337 @@
+//! `cloudpilot bench`: how fast the MPC solves the standard scenario, next to an
+//! established QP solver on the same nominal QP, and the fleet capacity that implies.
+//!
+//! The scenario is the thesis's circle (radius 0.5 m, period 10 s) flown for one period
+//! from rest at (1.5, −1.0) m, off the circle, so the input bound is active for the first
+//! second or so. The loop is closed on the nominal model (the first input of each
+//! horizon is applied), and every solve is warm-started from the previous horizon, as in
+//! flight. The flight is repeated to collect enough samples; the first flight is a
+//! warm-up and not timed. Times are wall-clock per solve (`Instant`, this layer only).
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
+use cloudpilot_core::model::{Dynamics, Input, State};
+use cloudpilot_core::mpc::{
+    CondensedQp, MpcProblem, MpcSettings, MpcSolver, MpcStatus, fill_reference,
+};
+use cloudpilot_core::trajectory::Trajectory;
+use nalgebra::DVector;
+use serde::Serialize;
+
+/// Options of `cloudpilot bench`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Print one JSON object instead of the human-readable table.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed repetitions of the 10 s flight (100 solves each) per model.
+    #[arg(long, default_value_t = 20)]
+    pub flights: usize,
+}
+
+/// Median and 99th percentile of a set of solve times.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Timing {
+    /// Median solve time, µs.
+    pub median_us: f64,
+    /// 99th percentile solve time, µs.
+    pub p99_us: f64,
+}
+
+/// The GP entry: times, or why there are none.
+#[derive(Debug, Clone, Serialize)]
+pub struct GpTiming {
+    /// Median solve time with the GP model, µs (`null` when missing).
+    pub median_us: Option<f64>,
+    /// 99th percentile, µs (`null` when missing).
+    pub p99_us: Option<f64>,
+    /// Why the entry is missing, if it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub missing: Option<String>,
+}
+
+/// The reference QP solver's entry.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReferenceTiming {
+    /// Name and version of the reference solver.
+    pub solver: String,
+    /// Median time of its setup + solve on the condensed nominal QP, µs (condensing
+    /// excluded).
+    pub median_us: f64,
+    /// Largest `|J_mpc − J_ref| / |J_ref|` over all solves of the flight, where both
+    /// objectives are evaluated on the same condensed QP.
+    pub objective_rel_diff: f64,
+}
+
+/// The JSON printed by `cloudpilot bench --json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// The box-DDP solver on the nominal model.
+    pub nominal: Timing,
+    /// The box-DDP solver on the learned (nominal + GP, M = 50) model.
+    pub gp: GpTiming,
+    /// The reference QP solver on the same nominal QP.
+    pub reference: ReferenceTiming,
+    /// `0.1 s / median GP solve time` (`null` while the GP entry is missing): how many
+    /// 10 Hz sessions one core could serve if the solve were all the work.
+    pub sessions_per_core_10hz: Option<f64>,
+}
+
+/// Extra, human-readable figures printed without `--json`.
+struct Extras {
+    nominal_iterations_mean: f64,
+    nominal_not_converged: usize,
+    solves_per_model: usize,
+    reference_median_over_nominal: f64,
+    nominal_sessions_per_core_10hz: f64,
+}
+
+/// Runs the benchmark and prints the report.
+pub fn run(options: &BenchArgs) -> anyhow::Result<()> {
+    let (report, extras) = measure(options)?;
+    if options.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_table(&report, &extras);
+    }
+    Ok(())
+}
+
+const START: [f64; 4] = [1.5, -1.0, 0.0, 0.0];
+const FLIGHT_STEPS: usize = 100;
+
+/// One closed-loop flight of the scenario: the solve times, the iteration counts, and
+/// (if recorded) each step's problem and solution, to re-solve with the reference solver.
+struct Flight {
+    times: Vec<Duration>,
+    iterations: Vec<usize>,
+    not_converged: usize,
+    problems: Vec<RecordedStep>,
+}
+
+/// One solve of a recorded flight: the problem's data and the MPC's inputs.
+struct RecordedStep {
+    x0: State,
+    reference: Vec<State>,
+    previous: Option<Vec<Input>>,
+    inputs: Vec<Input>,
+}
+
+impl RecordedStep {
+    fn problem(&self) -> MpcProblem<'_> {
+        let problem = MpcProblem::new(self.x0, &self.reference);
+        match self.previous.as_deref() {
+            Some(p) => problem.with_previous(p),
+            None => problem,
+        }
+    }
+}
+
+fn fly(model: &dyn Dynamics, settings: &MpcSettings, record: bool) -> anyhow::Result<Flight> {
+    let mut solver = MpcSolver::new(settings.clone())?;
+    let plant = NominalModel::new(NominalParams::default(), settings.dt_secs)?;
+    let traj = Trajectory::thesis_circle();
+    let mut reference = vec![State::zeros(); settings.horizon_steps];
+    let mut prev: Vec<Input> = vec![Input::zeros(); settings.horizon_steps];
+    let mut have_prev = false;
+    let mut x = State::from(START);
+    let mut flight = Flight {
+        times: Vec::with_capacity(FLIGHT_STEPS),
+        iterations: Vec::with_capacity(FLIGHT_STEPS),
+        not_converged: 0,
+        problems: Vec::new(),
+    };
+    for step in 0..FLIGHT_STEPS {
+        let t_secs = step as f64 * settings.dt_secs;
+        fill_reference(&traj, t_secs, settings.dt_secs, &mut reference);
+        let mut problem = MpcProblem::new(x, &reference);
+        if have_prev {
+            problem = problem.with_previous(&prev);
+        }
+        let started = Instant::now();
+        let summary = solver.solve_in_place(model, &problem)?;
+        flight.times.push(started.elapsed());
+        flight.iterations.push(summary.iterations);
+        if summary.status != MpcStatus::Converged {
+            flight.not_converged += 1;
+        }
+        if record {
+            flight.problems.push(RecordedStep {
+                x0: x,
+                reference: reference.clone(),
+                previous: have_prev.then(|| prev.clone()),
+                inputs: solver.inputs().to_vec(),
+            });
+        }
+        // The nominal model is the plant: apply the first input.
+        x = plant.step(&x, &solver.inputs()[0]);
+        prev.copy_from_slice(solver.inputs());
+        have_prev = true;
+    }
+    Ok(flight)
+}
+
+fn percentile_us(times: &mut [Duration], q: f64) -> f64 {
+    times.sort_unstable();
+    if times.is_empty() {
+        return f64::NAN;
+    }
+    let idx = ((q * times.len() as f64).ceil() as usize).clamp(1, times.len()) - 1;
+    times[idx].as_secs_f64() * 1e6
+}
+
+fn timing(times: &mut [Duration]) -> Timing {
+    Timing {
+        median_us: percentile_us(times, 0.5),
+        p99_us: percentile_us(times, 0.99),
+    }
+}
+
+/// Solves the condensed QP with Clarabel (default settings, quiet). Returns `U`.
+fn clarabel_solve(qp: &CondensedQp) -> anyhow::Result<DVector<f64>> {
+    let n = qp.gradient.len();
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], vec![], vec![]);
+    for c in 0..n {
+        for r in 0..=c {
+            let v = qp.hessian[(r, c)];
+            if v != 0.0 {
+                rowval.push(r);
+                nzval.push(v);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let p = CscMatrix::new(n, n, colptr, rowval, nzval);
+    let a = CscMatrix::new(
+        2 * n,
+        n,
+        (0..=n).map(|j| 2 * j).collect(),
+        (0..n).flat_map(|j| [j, n + j]).collect(),
+        (0..n).flat_map(|_| [1.0, -1.0]).collect(),
+    );
+    let b: Vec<f64> = qp.upper.iter().chain(qp.upper.iter()).copied().collect();
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .build()
+        .context("clarabel settings")?;
+    let cones = [SupportedConeT::NonnegativeConeT(2 * n)];
+    let mut solver = DefaultSolver::new(&p, qp.gradient.as_slice(), &a, &b, &cones, settings)
+        .context("clarabel setup")?;
+    solver.solve();
+    if solver.solution.status != SolverStatus::Solved {
+        bail!("clarabel ended with {:?}", solver.solution.status);
+    }
+    Ok(DVector::from_vec(solver.solution.x.clone()))
+}
+
+fn measure(options: &BenchArgs) -> anyhow::Result<(BenchReport, Extras)> {
+    let settings = MpcSettings::default();
+    let nominal = NominalModel::new(NominalParams::default(), settings.dt_secs)?;
+
+    // Nominal: one untimed warm-up flight, then the timed ones.
+    let reference_flight = fly(&nominal, &settings, true)?;
+    let mut times = Vec::new();
+    let mut iterations = Vec::new();
+    let mut not_converged = 0;
+    for _ in 0..options.flights.max(1) {
+        let f = fly(&nominal, &settings, false)?;
+        times.extend(f.times);
+        iterations.extend(f.iterations);
+        not_converged += f.not_converged;
+    }
+    let solves_per_model = times.len();
+    let nominal_timing = timing(&mut times);
+
+    // Reference QP solver on the same problems (the states of the recorded flight).
+    let mut ref_times = Vec::new();
+    let mut worst_rel = 0.0f64;
+    for _ in 0..options.flights.max(1).div_ceil(4) {
+        for step in &reference_flight.problems {
+            let qp = CondensedQp::build(&nominal, &settings, &step.problem())?;
+            let started = Instant::now();
+            clarabel_solve(&qp)?;
+            ref_times.push(started.elapsed());
+        }
+    }
+    for step in &reference_flight.problems {
+        let qp = CondensedQp::build(&nominal, &settings, &step.problem())?;
+        let j_ref = qp.objective(&clarabel_solve(&qp)?);
+        let j_mpc = qp.objective(&CondensedQp::stack(&step.inputs));
+        worst_rel = worst_rel.max((j_mpc - j_ref).abs() / j_ref.abs().max(f64::MIN_POSITIVE));
+    }
+    let reference_timing = timing(&mut ref_times);
+
+    let gp = GpTiming {
+        median_us: None,
+        p99_us: None,
+        missing: Some("the learned model (model::learned) is not merged yet".to_string()),
+    };
+    let sessions = gp.median_us.map(|m| 0.1 / (m * 1e-6));
+    let report = BenchReport {
+        nominal: nominal_timing,
+        gp,
+        reference: ReferenceTiming {
+            solver: "clarabel 0.11 (interior point, condensed QP)".to_string(),
+            median_us: reference_timing.median_us,
+            objective_rel_diff: worst_rel,
+        },
+        sessions_per_core_10hz: sessions,
+    };
+    let extras = Extras {
+        nominal_iterations_mean: iterations.iter().sum::<usize>() as f64
+            / iterations.len().max(1) as f64,
+        nominal_not_converged: not_converged,
+        solves_per_model,
+        reference_median_over_nominal: reference_timing.median_us / nominal_timing.median_us,
+        nominal_sessions_per_core_10hz: 0.1 / (nominal_timing.median_us * 1e-6),
+    };
+    Ok((report, extras))
+}
+
+fn print_table(report: &BenchReport, extras: &Extras) {
+    println!(
+        "scenario: circle r = 0.5 m, T = 10 s, from rest at ({}, {}) m; H = 20, dt = 0.1 s, |u| <= 0.6 m/s",
+        START[0], START[1]
+    );
+    println!(
+        "closed loop on the nominal model, warm-started; {} timed solves per model",
+        extras.solves_per_model
+    );
+    println!();
+    println!(
+        "nominal   median {:8.2} us   p99 {:8.2} us   (mean {:.2} iterations, {} not converged)",
+        report.nominal.median_us,
+        report.nominal.p99_us,
+        extras.nominal_iterations_mean,
+        extras.nominal_not_converged
+    );
+    match (report.gp.median_us, report.gp.p99_us) {
+        (Some(m), Some(p)) => println!("gp (M=50) median {m:8.2} us   p99 {p:8.2} us"),
+        _ => println!(
+            "gp (M=50) missing: {}",
+            report.gp.missing.as_deref().unwrap_or("unknown")
+        ),
+    }
+    println!(
+        "reference {}: median {:.2} us ({:.1}x the nominal MPC median), max relative objective difference {:.2e}",
+        report.reference.solver,
+        report.reference.median_us,
+        extras.reference_median_over_nominal,
+        report.reference.objective_rel_diff
+    );
+    match report.sessions_per_core_10hz {
+        Some(s) => println!(
+            "capacity: {s:.0} UAV sessions per core at 10 Hz (0.1 s / median GP solve; assumes the solve is all the per-session work)"
+        ),
+        None => println!(
+            "capacity: GP missing; on the nominal model {:.0} sessions per core at 10 Hz (0.1 s / median solve; assumes the solve is all the work)",
+            extras.nominal_sessions_per_core_10hz
+        ),
+    }
+}
