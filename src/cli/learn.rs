@@ -1,0 +1,172 @@
+//! `cloudpilot learn`: fit the residual GP on the first 70 % of a logged flight and
+//! report, on the last 30 %, how much better nominal + GP predicts than nominal alone.
+//!
+//! The fit time is measured here (the core owns no clock).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Context;
+use cloudpilot_core::model::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
+use cloudpilot_core::model::gp::kernel::Hyperparameters;
+use cloudpilot_core::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp, resample};
+use cloudpilot_core::model::gp::SparseMethod;
+use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
+use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
+use cloudpilot_core::sim::flight_csv::Flight;
+use serde::Serialize;
+
+/// Fraction of the flight used for training; the rest is held out.
+pub const TRAIN_FRACTION: f64 = 0.7;
+
+/// Model step, seconds (the MPC's dt).
+pub const MODEL_DT_SECS: f64 = 0.1;
+
+/// Arguments of `cloudpilot learn`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LearnArgs {
+    /// Flight CSV (`t,x,y,vx,vy,ux,uy`), any uniform sample rate.
+    #[arg(long)]
+    pub csv: PathBuf,
+    /// Nominal time constant of the x velocity loop, seconds.
+    #[arg(long, default_value_t = 0.3)]
+    pub tau_x: f64,
+    /// Nominal time constant of the y velocity loop, seconds.
+    #[arg(long, default_value_t = 0.3)]
+    pub tau_y: f64,
+    /// Sparse approximation: `vfe` (default) or `fitc` (the thesis's).
+    #[arg(long, default_value = "vfe")]
+    pub method: SparseMethod,
+    /// Number of inducing inputs M.
+    #[arg(long, default_value_t = 40)]
+    pub inducing: usize,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the learned model (nominal parameters + GP) as JSON to this path.
+    #[arg(long)]
+    pub save: Option<PathBuf>,
+}
+
+/// Hyperparameters of the four output GPs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct OutputHyperparameters {
+    /// Position-x residual GP.
+    pub dx: Hyperparameters,
+    /// Position-y residual GP.
+    pub dy: Hyperparameters,
+    /// Velocity-x residual GP.
+    pub dvx: Hyperparameters,
+    /// Velocity-y residual GP.
+    pub dvy: Hyperparameters,
+}
+
+/// The report; serialises to the JSON shape of issue 3.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LearnReport {
+    /// Held-out metrics of the nominal model.
+    pub nominal: PredictionMetrics,
+    /// Held-out metrics of nominal + GP.
+    pub gp: PredictionMetrics,
+    /// Wall-clock time of the GP fit, seconds.
+    pub fit_secs: f64,
+    /// The learned hyperparameters.
+    pub hyperparameters: OutputHyperparameters,
+}
+
+/// Fits and evaluates on `flight`; returns the report and the learned model.
+pub fn learn(
+    flight: &Flight,
+    nominal_params: NominalParams,
+    settings: &ResidualGpSettings,
+) -> anyhow::Result<(LearnReport, LearnedModelSpec)> {
+    let nominal = NominalModel::new(nominal_params, MODEL_DT_SECS).context("nominal parameters")?;
+    let series = resample(
+        flight.samples.iter().map(|s| (s.t_secs, s.state, s.input)),
+        MODEL_DT_SECS,
+    )
+    .context("resampling the flight to the model step")?;
+    let (train, test) = series.split_at_fraction(TRAIN_FRACTION);
+    let data = TrainingData::from_series(&train, &nominal).context("building training data")?;
+    let started = Instant::now();
+    let fit = fit_residual_gp(&data, settings).context("fitting the residual GP")?;
+    let fit_secs = started.elapsed().as_secs_f64();
+    let [dx, dy, dvx, dvy] = fit.gp.hyperparameters();
+    let learned = LearnedModel::new(Arc::new(nominal), Some(fit.gp.clone()));
+    let ol = OpenLoopSettings::default();
+    let too_short = || {
+        anyhow::anyhow!(
+            "the held-out 30 % ({} samples at {MODEL_DT_SECS} s) is shorter than one {} s open-loop window",
+            test.len(),
+            ol.horizon_secs
+        )
+    };
+    let report = LearnReport {
+        nominal: prediction_metrics(&nominal, &test, &ol).ok_or_else(too_short)?,
+        gp: prediction_metrics(&learned, &test, &ol).ok_or_else(too_short)?,
+        fit_secs,
+        hyperparameters: OutputHyperparameters { dx, dy, dvx, dvy },
+    };
+    let spec = LearnedModelSpec {
+        nominal: nominal_params,
+        dt_secs: MODEL_DT_SECS,
+        gp: Some(fit.gp),
+    };
+    Ok((report, spec))
+}
+
+/// Runs `cloudpilot learn`.
+pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
+    let file = std::fs::File::open(&args.csv).with_context(|| format!("opening {}", args.csv.display()))?;
+    let flight = Flight::read_csv(std::io::BufReader::new(file))
+        .with_context(|| format!("reading {}", args.csv.display()))?;
+    let settings = ResidualGpSettings {
+        method: args.method,
+        inducing: args.inducing,
+        ..ResidualGpSettings::default()
+    };
+    let params = NominalParams {
+        tau_x_secs: args.tau_x,
+        tau_y_secs: args.tau_y,
+    };
+    let (report, spec) = learn(&flight, params, &settings)?;
+    if let Some(path) = &args.save {
+        let json = serde_json::to_string(&spec).context("serialising the model")?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_human(&report, args);
+    }
+    Ok(())
+}
+
+fn print_human(r: &LearnReport, args: &LearnArgs) {
+    let pct = |a: f64, b: f64| 100.0 * (1.0 - b / a);
+    println!("learned {} GP, M = {} (fit {:.3} s)", args.method, args.inducing, r.fit_secs);
+    println!("held-out last {:.0} %:", 100.0 * (1.0 - TRAIN_FRACTION));
+    println!(
+        "  one-step velocity RMSE   nominal {:.4} m/s   nominal+gp {:.4} m/s   ({:+.0} %)",
+        r.nominal.vel_rmse,
+        r.gp.vel_rmse,
+        -pct(r.nominal.vel_rmse, r.gp.vel_rmse)
+    );
+    println!(
+        "  2 s open-loop pos RMSE   nominal {:.4} m     nominal+gp {:.4} m     ({:+.0} %)",
+        r.nominal.pos_rmse_2s,
+        r.gp.pos_rmse_2s,
+        -pct(r.nominal.pos_rmse_2s, r.gp.pos_rmse_2s)
+    );
+    let h = &r.hyperparameters;
+    for (name, p) in [("dx", h.dx), ("dy", h.dy), ("dvx", h.dvx), ("dvy", h.dvy)] {
+        println!(
+            "  {name:>3}: σ_s² {:.3e}  ℓ [{:.3}, {:.3}, {:.3}, {:.3}]  σ_n² {:.3e}",
+            p.signal_variance, p.length_scales[0], p.length_scales[1], p.length_scales[2], p.length_scales[3], p.noise_variance
+        );
+    }
+    if let Some(path) = &args.save {
+        println!("model written to {}", path.display());
+    }
+}
