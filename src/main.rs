@@ -15,11 +15,14 @@ struct Cli {
 enum Command {
     /// Fly the simulated truth UAV (with hidden effects) and record a flight CSV.
     Record(cloudpilot::cli::record::RecordArgs),
+    /// Fit the sparse GP residual on a flight CSV and report held-out prediction errors.
+    Learn(cloudpilot::cli::learn::LearnArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Record(args) => cloudpilot::cli::record::run(&args),
+        Command::Learn(args) => cloudpilot::cli::learn::run(&args),
     }
 }

@@ -9,9 +9,11 @@ use std::time::Instant;
 
 use anyhow::Context;
 use cloudpilot_core::model::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
-use cloudpilot_core::model::gp::kernel::Hyperparameters;
-use cloudpilot_core::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp, resample};
 use cloudpilot_core::model::gp::SparseMethod;
+use cloudpilot_core::model::gp::kernel::Hyperparameters;
+use cloudpilot_core::model::gp::training::{
+    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
+};
 use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::sim::flight_csv::Flight;
@@ -118,7 +120,8 @@ pub fn learn(
 
 /// Runs `cloudpilot learn`.
 pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
-    let file = std::fs::File::open(&args.csv).with_context(|| format!("opening {}", args.csv.display()))?;
+    let file = std::fs::File::open(&args.csv)
+        .with_context(|| format!("opening {}", args.csv.display()))?;
     let flight = Flight::read_csv(std::io::BufReader::new(file))
         .with_context(|| format!("reading {}", args.csv.display()))?;
     let settings = ResidualGpSettings {
@@ -145,7 +148,10 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
 
 fn print_human(r: &LearnReport, args: &LearnArgs) {
     let pct = |a: f64, b: f64| 100.0 * (1.0 - b / a);
-    println!("learned {} GP, M = {} (fit {:.3} s)", args.method, args.inducing, r.fit_secs);
+    println!(
+        "learned {} GP, M = {} (fit {:.3} s)",
+        args.method, args.inducing, r.fit_secs
+    );
     println!("held-out last {:.0} %:", 100.0 * (1.0 - TRAIN_FRACTION));
     println!(
         "  one-step velocity RMSE   nominal {:.4} m/s   nominal+gp {:.4} m/s   ({:+.0} %)",
@@ -163,7 +169,12 @@ fn print_human(r: &LearnReport, args: &LearnArgs) {
     for (name, p) in [("dx", h.dx), ("dy", h.dy), ("dvx", h.dvx), ("dvy", h.dvy)] {
         println!(
             "  {name:>3}: σ_s² {:.3e}  ℓ [{:.3}, {:.3}, {:.3}, {:.3}]  σ_n² {:.3e}",
-            p.signal_variance, p.length_scales[0], p.length_scales[1], p.length_scales[2], p.length_scales[3], p.noise_variance
+            p.signal_variance,
+            p.length_scales[0],
+            p.length_scales[1],
+            p.length_scales[2],
+            p.length_scales[3],
+            p.noise_variance
         );
     }
     if let Some(path) = &args.save {

@@ -1,2 +1,3 @@
 //! Implementations of the `cloudpilot` subcommands. `main.rs` only parses arguments.
+pub mod learn;
 pub mod record;

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
-use super::sparse::log_marginal_likelihood_with_gradient;
+use super::sparse::{log_marginal_likelihood, log_marginal_likelihood_with_gradient};
 use super::{GpError, GpInput, SparseMethod};
 
 /// L-BFGS settings.
@@ -181,8 +181,12 @@ where
 pub struct HyperoptSettings {
     /// L-BFGS settings per start.
     pub lbfgs: LbfgsSettings,
-    /// Extra random starts besides the data-driven initial guess (0 = one start).
+    /// Extra random starting points besides the data-driven initial guess. All starts
+    /// are screened by their likelihood (one cheap evaluation each) and the best
+    /// `optimised_starts` are optimised with L-BFGS.
     pub restarts: usize,
+    /// How many of the screened starts are fully optimised (≥ 1).
+    pub optimised_starts: usize,
     /// Half-width of the uniform perturbation of `θ` for restarts, log units.
     pub restart_spread: f64,
     /// Largest number of training points the likelihood is optimised on; a larger set is
@@ -201,9 +205,10 @@ impl Default for HyperoptSettings {
                 max_iters: 30,
                 ..LbfgsSettings::default()
             },
-            restarts: 2,
+            restarts: 4,
+            optimised_starts: 1,
             restart_spread: 1.0,
-            max_points: 400,
+            max_points: 300,
             log_bound: 25.0,
         }
     }
@@ -261,7 +266,8 @@ pub(crate) fn subsample<'a>(
 }
 
 /// Maximises the approximate log marginal likelihood over the hyperparameters of one
-/// output (inducing inputs fixed), from `init` and `settings.restarts` perturbed starts.
+/// output (inducing inputs fixed): `init` and `settings.restarts` perturbed starts are
+/// screened, the best `settings.optimised_starts` optimised.
 pub fn optimise_hyperparameters(
     inputs: &[GpInput],
     targets: &[f64],
@@ -288,16 +294,29 @@ pub fn optimise_hyperparameters(
             DVector::from_iterator(N_HYPER, grad.iter().map(|g| -g)),
         ))
     };
-    let theta0 = init.to_log();
-    let mut best: Option<LbfgsResult> = None;
+    let theta0 = DVector::from_iterator(N_HYPER, init.to_log().iter().copied());
+    let mut starts: Vec<(f64, DVector<f64>)> = Vec::with_capacity(settings.restarts + 1);
     let mut evaluations = 0;
     for start in 0..=settings.restarts {
-        let mut x0 = DVector::from_iterator(N_HYPER, theta0.iter().copied());
+        let mut x0 = theta0.clone();
         if start > 0 {
             for v in x0.iter_mut() {
                 *v += rng.random_range(-settings.restart_spread..=settings.restart_spread);
             }
         }
+        evaluations += 1;
+        let t = LogHyper::from_iterator(x0.iter().copied());
+        let score =
+            log_marginal_likelihood(&xs, &zs, inducing, &Hyperparameters::from_log(&t), method)
+                .ok()
+                .filter(|v| v.is_finite() && x0.iter().all(|t| t.abs() <= bound))
+                .map_or(f64::INFINITY, |lml| -lml);
+        starts.push((score, x0));
+    }
+    // Best (lowest negative likelihood) first; the initial guess wins ties.
+    starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut best: Option<LbfgsResult> = None;
+    for (_, x0) in starts.into_iter().take(settings.optimised_starts.max(1)) {
         let result = minimise(objective, x0, &settings.lbfgs);
         evaluations += result.evaluations;
         if best.as_ref().is_none_or(|b| result.f < b.f) {

@@ -112,3 +112,58 @@ pub fn scaled_sq_dist(inv_length_sq: &[f64; INPUT_DIM], a: &GpInput, b: &GpInput
     }
     s
 }
+
+/// `eˣ` for `x ≤ 0` (clamped below at −708, where eˣ underflows anyway), to within a few
+/// ulp of `f64::exp`, branch-free so the mean/Jacobian loop over inducing inputs can be
+/// vectorised: `x = k ln 2 + r` with `k = round(x / ln 2)` (magic-number rounding),
+/// `e^r` by its degree-12 Taylor polynomial (`|r| ≤ ln2/2`, truncation < 2e-16
+/// relative), `2^k` assembled in the exponent bits.
+#[inline(always)]
+pub fn exp_nonpositive(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²: adding it rounds to an integer
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let x = x.clamp(-708.0, 0.0);
+    let t = x * std::f64::consts::LOG2_E + MAGIC;
+    let k = t - MAGIC;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 479_001_600.0; // 1/12!
+    for c in [
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    // k is the integer in t's low mantissa bits; −1022 ≤ k ≤ 0 here, so 2^k is normal.
+    let k_int = (t.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64);
+    p * f64::from_bits(((k_int + 1023) as u64) << 52)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_nonpositive;
+
+    #[test]
+    fn fast_exp_matches_std_exp_to_a_few_ulp() {
+        let mut worst: f64 = 0.0;
+        for i in 0..=200_000 {
+            let x = -700.0 * (i as f64 / 200_000.0).powi(3);
+            let rel = (exp_nonpositive(x) - x.exp()).abs() / x.exp();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 1e-15, "worst relative error {worst}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        let floor = (-708.0f64).exp();
+        assert!((exp_nonpositive(-1e6) - floor).abs() < 1e-15 * floor);
+    }
+}

@@ -24,7 +24,7 @@
 use nalgebra::{Cholesky, DMatrix, DVector, RowVector4};
 use serde::{Deserialize, Serialize};
 
-use super::kernel::{Hyperparameters, LogHyper, N_HYPER, scaled_sq_dist};
+use super::kernel::{Hyperparameters, LogHyper, N_HYPER, exp_nonpositive};
 use super::{GpError, GpInput, INPUT_DIM, SparseMethod};
 
 /// Checks lengths and finiteness of training data, and that there are at least `need`
@@ -295,6 +295,7 @@ pub fn log_marginal_likelihood_with_gradient(
 
 /// A fitted sparse GP for one output: everything prediction needs, precomputed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "SparseGpStored")]
 pub struct SparseGp {
     method: SparseMethod,
     hyper: Hyperparameters,
@@ -307,6 +308,59 @@ pub struct SparseGp {
     lb: DMatrix<f64>,
     /// The approximate log marginal likelihood at fit time.
     log_marginal_likelihood: f64,
+    /// Derived from the fields above; rebuilt on deserialisation.
+    #[serde(skip)]
+    cache: MeanCache,
+}
+
+/// The serialised fields of [`SparseGp`] (everything but the derived cache).
+#[derive(Deserialize)]
+struct SparseGpStored {
+    method: SparseMethod,
+    hyper: Hyperparameters,
+    inducing: Vec<GpInput>,
+    alpha_scaled: Vec<f64>,
+    luu: DMatrix<f64>,
+    lb: DMatrix<f64>,
+    log_marginal_likelihood: f64,
+}
+
+impl From<SparseGpStored> for SparseGp {
+    fn from(s: SparseGpStored) -> Self {
+        let cache = MeanCache::new(&s.hyper, &s.inducing);
+        Self {
+            method: s.method,
+            hyper: s.hyper,
+            inducing: s.inducing,
+            alpha_scaled: s.alpha_scaled,
+            luu: s.luu,
+            lb: s.lb,
+            log_marginal_likelihood: s.log_marginal_likelihood,
+            cache,
+        }
+    }
+}
+
+/// Structure-of-arrays copy of the inducing inputs scaled by `1/ℓ`, so the O(M) mean and
+/// Jacobian loop is a straight, vectorisable pass.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct MeanCache {
+    /// `u_{m,d} / ℓ_d`, one vector per input dimension.
+    scaled: [Vec<f64>; INPUT_DIM],
+    /// `1 / ℓ_d`.
+    inv_length: [f64; INPUT_DIM],
+}
+
+/// Inducing inputs are processed in blocks of this many (a stack buffer per block).
+const BLOCK: usize = 32;
+
+impl MeanCache {
+    fn new(hyper: &Hyperparameters, inducing: &[GpInput]) -> Self {
+        let inv_length = hyper.length_scales.map(|l| 1.0 / l);
+        let scaled =
+            std::array::from_fn(|d| inducing.iter().map(|u| u[d] * inv_length[d]).collect());
+        Self { scaled, inv_length }
+    }
 }
 
 impl SparseGp {
@@ -340,7 +394,9 @@ impl SparseGp {
             luu: f.luu,
             lb,
             log_marginal_likelihood: lml,
-        })
+            cache: MeanCache::default(),
+        }
+        .with_cache())
     }
 
     /// The approximation used.
@@ -363,35 +419,59 @@ impl SparseGp {
         self.log_marginal_likelihood
     }
 
+    fn with_cache(mut self) -> Self {
+        self.cache = MeanCache::new(&self.hyper, &self.inducing);
+        self
+    }
+
     /// Posterior mean at `x`: `O(M)`, no solves.
     pub fn mean(&self, x: &GpInput) -> f64 {
-        let inv = self.hyper.inv_length_sq();
-        self.inducing
-            .iter()
-            .zip(&self.alpha_scaled)
-            .map(|(u, a)| a * (-0.5 * scaled_sq_dist(&inv, x, u)).exp())
-            .sum()
+        self.mean_and_gradient(x).0
     }
 
     /// Posterior mean and its gradient `∂μ/∂x̃` at `x`: `O(M)`, no solves.
+    ///
+    /// `μ = Σ_m w_m`, `w_m = σ_s² α_m exp(−½‖(u_m − x)/ℓ‖²)`, and
+    /// `∂μ/∂x_d = Σ_m w_m (u_{m,d} − x_d) / ℓ_d²`.
     pub fn mean_and_gradient(&self, x: &GpInput) -> (f64, RowVector4<f64>) {
-        let inv = self.hyper.inv_length_sq();
+        let c = &self.cache;
+        let xs: [f64; INPUT_DIM] = std::array::from_fn(|d| x[d] * c.inv_length[d]);
+        let m = self.alpha_scaled.len();
         let mut mean = 0.0;
-        // Σ_m α_m k_m (u_m − x): the gradient is this times 1/ℓ² per dimension.
         let mut acc = [0.0; INPUT_DIM];
-        for (u, a) in self.inducing.iter().zip(&self.alpha_scaled) {
-            let mut r2 = 0.0;
-            let mut diff = [0.0; INPUT_DIM];
-            for d in 0..INPUT_DIM {
-                diff[d] = u[d] - x[d];
-                r2 += diff[d] * diff[d] * inv[d];
+        let mut w = [0.0; BLOCK];
+        let mut start = 0;
+        while start < m {
+            let end = (start + BLOCK).min(m);
+            let (z0, z1, z2, z3) = (
+                &c.scaled[0][start..end],
+                &c.scaled[1][start..end],
+                &c.scaled[2][start..end],
+                &c.scaled[3][start..end],
+            );
+            let alpha = &self.alpha_scaled[start..end];
+            let w = &mut w[..end - start];
+            // Pass 1 (no reductions, so it vectorises): the weighted kernel values.
+            for i in 0..w.len() {
+                let d0 = z0[i] - xs[0];
+                let d1 = z1[i] - xs[1];
+                let d2 = z2[i] - xs[2];
+                let d3 = z3[i] - xs[3];
+                let r2 = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3;
+                w[i] = alpha[i] * exp_nonpositive(-0.5 * r2);
             }
-            let ak = a * (-0.5 * r2).exp();
-            mean += ak;
-            for d in 0..INPUT_DIM {
-                acc[d] += ak * diff[d];
+            // Pass 2: the five reductions.
+            for i in 0..w.len() {
+                let wi = w[i];
+                mean += wi;
+                acc[0] += wi * (z0[i] - xs[0]);
+                acc[1] += wi * (z1[i] - xs[1]);
+                acc[2] += wi * (z2[i] - xs[2]);
+                acc[3] += wi * (z3[i] - xs[3]);
             }
+            start = end;
         }
+        let inv = c.inv_length;
         let grad = RowVector4::new(
             acc[0] * inv[0],
             acc[1] * inv[1],
