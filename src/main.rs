@@ -17,6 +17,8 @@ enum Command {
     Record(cloudpilot::cli::record::RecordArgs),
     /// Time the MPC solver on the standard circle scenario, next to a reference QP solver.
     Bench(cloudpilot::cli::bench::BenchArgs),
+    /// Fit the sparse GP residual on a flight CSV and report held-out prediction errors.
+    Learn(cloudpilot::cli::learn::LearnArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -24,5 +26,6 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Record(args) => cloudpilot::cli::record::run(&args),
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
+        Command::Learn(args) => cloudpilot::cli::learn::run(&args),
     }
 }

@@ -1,3 +1,4 @@
 //! Implementations of the `cloudpilot` subcommands. `main.rs` only parses arguments.
 pub mod bench;
+pub mod learn;
 pub mod record;
