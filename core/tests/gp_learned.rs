@@ -244,7 +244,15 @@ fn drag_flight(seed: u64) -> Vec<(f64, State, Input)> {
     let settings = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
     let duration = 300.0;
     let excitation = excitation_commands(seed, duration, 0.6);
-    let mut policy = |t: f64, measured: &State| excitation.command(t, measured);
+    // Commands change at the 10 Hz control rate and are held in between, as a flight
+    // under the MPC (and the model's zero-order hold) has them.
+    let mut held = Input::zeros();
+    let mut policy = |t: f64, measured: &State| {
+        if ((t * 100.0).round() as u64).is_multiple_of(10) {
+            held = excitation.command(t, measured);
+        }
+        held
+    };
     let flight = record_flight(
         &settings,
         &State::zeros(),
@@ -262,7 +270,6 @@ fn drag_flight(seed: u64) -> Vec<(f64, State, Input)> {
 }
 
 #[test]
-#[ignore = "not yet met: 42-46 % (VFE) on the plant's mocap-noise flight, needs >= 50 %; run with --ignored"]
 fn learning_hidden_quadratic_drag_halves_the_held_out_open_loop_error() {
     let nominal = NominalModel::new(NominalParams::default(), 0.1).unwrap();
     let series = resample(drag_flight(7), 0.1).unwrap();

@@ -25,6 +25,11 @@ pub struct RecordArgs {
     /// Sample rate of the recording, Hz.
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
+    /// Rate at which the excitation command changes, Hz; it is held in between, as the
+    /// UAV holds each input of an MPC horizon (10 Hz, the MPC rate). Models with a
+    /// 0.1 s zero-order hold cannot explain commands that change faster than that.
+    #[arg(long, default_value_t = 10.0)]
+    pub control_rate: f64,
     /// Seed of the excitation sequence and the measurement noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -46,7 +51,20 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         ..PlantSettings::with_effects(args.effects)
     };
     let excitation = excitation_commands(args.seed, args.duration, 0.6);
-    let mut policy = |t: f64, measured: &State| excitation.command(t, measured);
+    anyhow::ensure!(
+        args.control_rate.is_finite() && args.control_rate > 0.0 && args.control_rate <= args.rate,
+        "--control-rate must be > 0 and at most --rate"
+    );
+    let samples_per_command = (args.rate / args.control_rate).round().max(1.0) as u64;
+    let mut sample = 0_u64;
+    let mut held = crate::model::Input::zeros();
+    let mut policy = |t: f64, measured: &State| {
+        if sample.is_multiple_of(samples_per_command) {
+            held = excitation.command(t, measured);
+        }
+        sample += 1;
+        held
+    };
     let flight = record_flight(
         &settings,
         &State::zeros(),
