@@ -1,0 +1,456 @@
+//! Clock synchronisation between the UAV and the server, (2.6)–(2.7), done the way
+//! NTP does it.
+//!
+//! Each exchange yields four timestamps: `t0` (UAV sends, UAV clock), `t1` (server
+//! receives, server clock), `t2` (server replies, server clock), `t3` (UAV receives,
+//! UAV clock). With `θ = server − uav`:
+//!
+//! ```text
+//! offset θ̂ = ((t1 − t0) + (t2 − t3)) / 2        delay δ = (t3 − t0) − (t2 − t1)
+//! ```
+//!
+//! `θ̂ − θ = (d_up − d_down)/2`, so a single sample is off by half the asymmetry of its
+//! own two one-way delays. Queueing makes delays positive-skewed, and the samples with
+//! the smallest round trip are the ones whose one-way delays are both closest to the
+//! propagation floor, hence the least asymmetric: like NTP's clock filter we take, in
+//! every block of [`ClockSyncSettings::filter_window`] consecutive samples, the one with
+//! the minimum delay. The clock runs at a slightly different rate (drift), so the
+//! offset is modelled as a line `θ(t) = θ_ref + drift·(t − t_ref)` fitted by least
+//! squares to the block minima once they span [`ClockSyncSettings::min_drift_span_secs`];
+//! before that the estimate is the minimum-delay sample of the last window, with no
+//! drift. Before [`ClockSyncSettings::min_samples`] samples the state is
+//! [`ClockSyncState::NeedsMoreSamples`].
+//!
+//! The client sends requests in a burst (every `burst_interval_secs`) until it has an
+//! estimate, then re-syncs every `resync_interval_secs`.
+//!
+//! Limits: a constant asymmetry of the propagation delays (the floor) is invisible to
+//! any two-way method; the error is then bounded by `asymmetry / 2`.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{NANOS_PER_SEC, Nanos, secs_to_nanos};
+
+use super::messages::{ServerToUav, UavToServer};
+
+/// Clock-sync settings (UAV side).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClockSyncSettings {
+    /// Interval between requests until the first estimate, s. Default 0.05.
+    pub burst_interval_secs: f64,
+    /// Interval between requests once synced, s. Default 1.0.
+    pub resync_interval_secs: f64,
+    /// Samples needed for a first estimate. Default 4.
+    pub min_samples: usize,
+    /// Samples per clock-filter block; the minimum-delay sample of each block is kept.
+    /// Default 8 (NTP's clock filter length).
+    pub filter_window: usize,
+    /// Blocks kept for the drift regression. Default 16 (≈ 2 min at 1 s re-sync).
+    pub max_blocks: usize,
+    /// Time the block minima must span before a drift is fitted, s. Default 10.
+    pub min_drift_span_secs: f64,
+    /// Requests without a reply after this long are forgotten, s. Default 10.
+    pub request_timeout_secs: f64,
+}
+
+impl Default for ClockSyncSettings {
+    fn default() -> Self {
+        Self {
+            burst_interval_secs: 0.05,
+            resync_interval_secs: 1.0,
+            min_samples: 4,
+            filter_window: 8,
+            max_blocks: 16,
+            min_drift_span_secs: 10.0,
+            request_timeout_secs: 10.0,
+        }
+    }
+}
+
+/// Invalid clock-sync settings.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid clock-sync setting `{field}`: {reason}")]
+pub struct ClockSyncSettingsError {
+    /// The field.
+    pub field: &'static str,
+    /// The rule it breaks.
+    pub reason: &'static str,
+}
+
+impl ClockSyncSettings {
+    /// Checks the settings once.
+    pub fn validate(&self) -> Result<(), ClockSyncSettingsError> {
+        let positive = |field, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ClockSyncSettingsError {
+                    field,
+                    reason: "must be finite and > 0",
+                })
+            }
+        };
+        positive("burst_interval_secs", self.burst_interval_secs)?;
+        positive("resync_interval_secs", self.resync_interval_secs)?;
+        positive("min_drift_span_secs", self.min_drift_span_secs)?;
+        positive("request_timeout_secs", self.request_timeout_secs)?;
+        if self.min_samples == 0 || self.filter_window == 0 || self.max_blocks < 2 {
+            return Err(ClockSyncSettingsError {
+                field: "min_samples/filter_window/max_blocks",
+                reason: "need min_samples ≥ 1, filter_window ≥ 1, max_blocks ≥ 2",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// One completed exchange.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClockSample {
+    /// UAV send time, UAV clock.
+    pub t0_uav_nanos: Nanos,
+    /// Server receive time, server clock.
+    pub t1_server_nanos: Nanos,
+    /// Server send time, server clock.
+    pub t2_server_nanos: Nanos,
+    /// UAV receive time, UAV clock.
+    pub t3_uav_nanos: Nanos,
+}
+
+impl ClockSample {
+    /// `θ̂ = ((t1 − t0) + (t2 − t3)) / 2`, server − uav, ns.
+    pub fn offset_nanos(&self) -> f64 {
+        ((self.t1_server_nanos - self.t0_uav_nanos) as f64
+            + (self.t2_server_nanos - self.t3_uav_nanos) as f64)
+            / 2.0
+    }
+
+    /// `δ = (t3 − t0) − (t2 − t1)`, the round trip minus the server's hold time, ns.
+    pub fn delay_nanos(&self) -> Nanos {
+        (self.t3_uav_nanos - self.t0_uav_nanos) - (self.t2_server_nanos - self.t1_server_nanos)
+    }
+
+    /// Midpoint of the exchange on the UAV clock, where the offset sample belongs.
+    pub fn mid_uav_nanos(&self) -> Nanos {
+        self.t0_uav_nanos + (self.t3_uav_nanos - self.t0_uav_nanos) / 2
+    }
+}
+
+/// The current clock model: `server = uav + offset_nanos + drift·(uav − ref_uav_nanos)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClockEstimate {
+    /// Offset `server − uav` at `ref_uav_nanos`, ns.
+    pub offset_nanos: f64,
+    /// Rate difference `d(server − uav)/d(uav)`, dimensionless (1e-6 = 1 ppm).
+    pub drift: f64,
+    /// Reference time of the model, UAV clock.
+    pub ref_uav_nanos: Nanos,
+    /// Smallest delay in the last filter window, ns (what the estimate rests on).
+    pub best_delay_nanos: Nanos,
+    /// Samples held.
+    pub samples: usize,
+    /// Whether `drift` was fitted (false: drift assumed 0 so far).
+    pub drift_fitted: bool,
+}
+
+impl ClockEstimate {
+    /// `server − uav` at UAV time `uav_nanos`, ns.
+    pub fn offset_at(&self, uav_nanos: Nanos) -> f64 {
+        self.offset_nanos + self.drift * (uav_nanos - self.ref_uav_nanos) as f64
+    }
+
+    /// A UAV-clock time on the server clock.
+    pub fn to_server_nanos(&self, uav_nanos: Nanos) -> Nanos {
+        uav_nanos + self.offset_at(uav_nanos).round() as Nanos
+    }
+
+    /// A server-clock time on the UAV clock (the exact inverse of the linear model).
+    pub fn to_uav_nanos(&self, server_nanos: Nanos) -> Nanos {
+        // s = u + θ + d(u − r)  ⇒  u − r = (s − r − θ)/(1 + d)
+        let rel = (server_nanos - self.ref_uav_nanos) as f64 - self.offset_nanos;
+        self.ref_uav_nanos + (rel / (1.0 + self.drift)).round() as Nanos
+    }
+
+    /// Drift in parts per million.
+    pub fn drift_ppm(&self) -> f64 {
+        self.drift * 1e6
+    }
+}
+
+/// Whether an estimate exists yet.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum ClockSyncState {
+    /// Fewer than `min_samples` exchanges so far.
+    NeedsMoreSamples {
+        /// Samples held.
+        have: usize,
+        /// Samples needed.
+        need: usize,
+    },
+    /// Synchronised.
+    Synced(ClockEstimate),
+}
+
+/// What happened to a reply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplyOutcome {
+    /// Used as a sample.
+    Accepted,
+    /// Not a reply to an outstanding request (duplicate, timed out, forged).
+    Unsolicited,
+    /// Timestamps inconsistent (t3 < t0, t2 < t1, or negative delay).
+    Inconsistent,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct StoredSample {
+    sample: ClockSample,
+    block: u64,
+}
+
+/// The UAV side of clock sync: decides when to ask, filters the answers, converts times.
+#[derive(Debug, Clone)]
+pub struct ClockSyncClient {
+    settings: ClockSyncSettings,
+    samples: VecDeque<StoredSample>,
+    accepted: u64,
+    next_seq: u64,
+    outstanding: VecDeque<(u64, Nanos)>,
+    last_request_uav_nanos: Option<Nanos>,
+    estimate: Option<ClockEstimate>,
+}
+
+impl ClockSyncClient {
+    /// A client with no samples.
+    pub fn new(settings: ClockSyncSettings) -> Result<Self, ClockSyncSettingsError> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            samples: VecDeque::new(),
+            accepted: 0,
+            next_seq: 0,
+            outstanding: VecDeque::new(),
+            last_request_uav_nanos: None,
+            estimate: None,
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &ClockSyncSettings {
+        &self.settings
+    }
+
+    /// A request if one is due at `now_uav_nanos` (burst before the first estimate,
+    /// then every `resync_interval_secs`).
+    pub fn poll(&mut self, now_uav_nanos: Nanos) -> Option<UavToServer> {
+        let interval = if self.estimate.is_some() {
+            self.settings.resync_interval_secs
+        } else {
+            self.settings.burst_interval_secs
+        };
+        let due = self
+            .last_request_uav_nanos
+            .is_none_or(|last| now_uav_nanos - last >= secs_to_nanos(interval));
+        if !due {
+            return None;
+        }
+        Some(self.request(now_uav_nanos))
+    }
+
+    /// A request now, regardless of the schedule.
+    pub fn request(&mut self, now_uav_nanos: Nanos) -> UavToServer {
+        let timeout = secs_to_nanos(self.settings.request_timeout_secs);
+        self.outstanding
+            .retain(|(_, t0)| now_uav_nanos - t0 < timeout);
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        self.outstanding.push_back((seq, now_uav_nanos));
+        // Bound memory if replies never come.
+        while self.outstanding.len() > 64 {
+            self.outstanding.pop_front();
+        }
+        self.last_request_uav_nanos = Some(now_uav_nanos);
+        UavToServer::ClockSyncRequest {
+            seq,
+            t0_uav_nanos: now_uav_nanos,
+        }
+    }
+
+    /// Handles a `clock_sync_reply` received at `t3_uav_nanos`. Other messages are
+    /// ignored ([`ReplyOutcome::Unsolicited`]).
+    pub fn on_reply(&mut self, reply: &ServerToUav, t3_uav_nanos: Nanos) -> ReplyOutcome {
+        let ServerToUav::ClockSyncReply {
+            seq,
+            t0_uav_nanos,
+            t1_server_nanos,
+            t2_server_nanos,
+        } = *reply
+        else {
+            return ReplyOutcome::Unsolicited;
+        };
+        let Some(pos) = self
+            .outstanding
+            .iter()
+            .position(|&(s, t0)| s == seq && t0 == t0_uav_nanos)
+        else {
+            return ReplyOutcome::Unsolicited;
+        };
+        self.outstanding.remove(pos);
+        let sample = ClockSample {
+            t0_uav_nanos,
+            t1_server_nanos,
+            t2_server_nanos,
+            t3_uav_nanos,
+        };
+        if t3_uav_nanos < t0_uav_nanos
+            || t2_server_nanos < t1_server_nanos
+            || sample.delay_nanos() < 0
+        {
+            return ReplyOutcome::Inconsistent;
+        }
+        self.add_sample(sample);
+        ReplyOutcome::Accepted
+    }
+
+    /// Adds a completed exchange directly (for callers that run their own transport).
+    pub fn add_sample(&mut self, sample: ClockSample) {
+        let block = self.accepted / self.settings.filter_window as u64;
+        self.accepted += 1;
+        self.samples.push_back(StoredSample { sample, block });
+        let oldest_kept = block.saturating_sub(self.settings.max_blocks as u64 - 1);
+        while self.samples.front().is_some_and(|s| s.block < oldest_kept) {
+            self.samples.pop_front();
+        }
+        self.estimate = self.compute_estimate();
+    }
+
+    fn compute_estimate(&self) -> Option<ClockEstimate> {
+        if self.samples.len() < self.settings.min_samples {
+            return None;
+        }
+        // Clock filter over the last window (sliding): the minimum-delay sample.
+        let window_start = self
+            .samples
+            .len()
+            .saturating_sub(self.settings.filter_window);
+        let best = self
+            .samples
+            .iter()
+            .skip(window_start)
+            .min_by_key(|s| s.sample.delay_nanos())?
+            .sample;
+        // Block minima for the drift fit.
+        let mut picks: Vec<ClockSample> = Vec::new();
+        let mut current: Option<(u64, ClockSample)> = None;
+        for s in &self.samples {
+            match current {
+                Some((b, ref mut m)) if b == s.block => {
+                    if s.sample.delay_nanos() < m.delay_nanos() {
+                        *m = s.sample;
+                    }
+                }
+                _ => {
+                    if let Some((_, m)) = current {
+                        picks.push(m);
+                    }
+                    current = Some((s.block, s.sample));
+                }
+            }
+        }
+        if let Some((_, m)) = current {
+            picks.push(m);
+        }
+        let ref_uav_nanos = best.mid_uav_nanos();
+        let span = picks
+            .last()
+            .zip(picks.first())
+            .map(|(l, f)| (l.mid_uav_nanos() - f.mid_uav_nanos()) as f64 / NANOS_PER_SEC)
+            .unwrap_or(0.0);
+        if picks.len() >= 3 && span >= self.settings.min_drift_span_secs {
+            // Least squares θ = a + b·(t − t_ref) over the block minima.
+            let n = picks.len() as f64;
+            let ts: Vec<f64> = picks
+                .iter()
+                .map(|p| (p.mid_uav_nanos() - ref_uav_nanos) as f64)
+                .collect();
+            let ys: Vec<f64> = picks.iter().map(|p| p.offset_nanos()).collect();
+            let tm = ts.iter().sum::<f64>() / n;
+            let ym = ys.iter().sum::<f64>() / n;
+            let sxx: f64 = ts.iter().map(|t| (t - tm).powi(2)).sum();
+            let sxy: f64 = ts.iter().zip(&ys).map(|(t, y)| (t - tm) * (y - ym)).sum();
+            if sxx > 0.0 {
+                let drift = sxy / sxx;
+                return Some(ClockEstimate {
+                    offset_nanos: ym - drift * tm,
+                    drift,
+                    ref_uav_nanos,
+                    best_delay_nanos: best.delay_nanos(),
+                    samples: self.samples.len(),
+                    drift_fitted: true,
+                });
+            }
+        }
+        Some(ClockEstimate {
+            offset_nanos: best.offset_nanos(),
+            drift: 0.0,
+            ref_uav_nanos,
+            best_delay_nanos: best.delay_nanos(),
+            samples: self.samples.len(),
+            drift_fitted: false,
+        })
+    }
+
+    /// The state of the estimate.
+    pub fn state(&self) -> ClockSyncState {
+        match self.estimate {
+            Some(e) => ClockSyncState::Synced(e),
+            None => ClockSyncState::NeedsMoreSamples {
+                have: self.samples.len(),
+                need: self.settings.min_samples,
+            },
+        }
+    }
+
+    /// The estimate, if synced.
+    pub fn estimate(&self) -> Option<&ClockEstimate> {
+        self.estimate.as_ref()
+    }
+
+    /// A UAV time on the server clock; `None` before the first estimate.
+    pub fn to_server_nanos(&self, uav_nanos: Nanos) -> Option<Nanos> {
+        self.estimate.map(|e| e.to_server_nanos(uav_nanos))
+    }
+
+    /// A server time on the UAV clock; `None` before the first estimate.
+    pub fn to_uav_nanos(&self, server_nanos: Nanos) -> Option<Nanos> {
+        self.estimate.map(|e| e.to_uav_nanos(server_nanos))
+    }
+
+    /// The offset `server − uav` at `uav_nanos`, rounded, ns.
+    pub fn offset_nanos_at(&self, uav_nanos: Nanos) -> Option<Nanos> {
+        self.estimate
+            .map(|e| e.offset_at(uav_nanos).round() as Nanos)
+    }
+}
+
+/// The server side of an exchange: stamp `t1` (receive) and `t2` (send). A live service
+/// should pass the receive time as `t1` and stamp `t2` as late as it can before sending.
+pub fn clock_sync_reply(
+    request: &UavToServer,
+    t1_server_nanos: Nanos,
+    t2_server_nanos: Nanos,
+) -> Option<ServerToUav> {
+    match *request {
+        UavToServer::ClockSyncRequest { seq, t0_uav_nanos } => Some(ServerToUav::ClockSyncReply {
+            seq,
+            t0_uav_nanos,
+            t1_server_nanos,
+            t2_server_nanos,
+        }),
+        _ => None,
+    }
+}

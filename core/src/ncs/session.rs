@@ -1,0 +1,464 @@
+//! The server side of one UAV's connection, as a pure state machine.
+//!
+//! Messages in ([`Session::on_text`] / [`Session::on_message`]), messages out, time as
+//! an argument (`now_server_nanos`, the server's clock). The caller (the virtual-time
+//! harness or the service's session task) calls [`Session::on_tick`] at the MPC rate
+//! (10 Hz in the thesis); each tick estimates the current state with the downlink
+//! compensator, plans over `H` steps and returns the [`Horizon`] to send.
+//!
+//! Clock sync on this side is only stamping: the reply carries the receive time `t1`
+//! and the send time `t2` (both `now` here; a live service that can stamp later should
+//! build the reply with [`super::clock_sync::clock_sync_reply`]).
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::nominal::NominalParams;
+use crate::model::{Dynamics, State};
+use crate::trajectory::Trajectory;
+use crate::{Nanos, nanos_to_secs, secs_to_nanos};
+
+use super::downlink::{
+    CompensationMode, DownlinkCompensator, DownlinkEstimate, DownlinkSample, DownlinkSettings,
+    SentHorizon,
+};
+use super::messages::{
+    FailsafeReason, FailsafeStatus, Horizon, MessageLimits, PROTOCOL_VERSION, ProtocolError,
+    ServerToUav, Telemetry, UavCommand, UavToServer, input_from_wire, input_to_wire,
+    parse_uav_message, state_from_wire, state_to_wire,
+};
+use super::planner::{PlanRequest, PlanStatus, Planner};
+
+/// Session settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SessionSettings {
+    /// Delay compensation (also tells the UAV whether to compensate the uplink).
+    /// Default [`CompensationMode::Exact`].
+    pub compensation: CompensationMode,
+    /// MPC horizon `H`, steps. Default 20 (the thesis). The step is the model's
+    /// `dt_secs` (0.1 s in the thesis).
+    pub horizon_len: usize,
+    /// Send the predicted states `X(k)` with each horizon (for dashboards). Default true.
+    pub send_predicted: bool,
+    /// Downlink compensator settings.
+    pub downlink: DownlinkSettings,
+    /// Limits on incoming messages.
+    pub limits: MessageLimits,
+    /// Tracking RMSE is computed over the telemetry of the last this many seconds.
+    /// Default 60.
+    pub rmse_window_secs: f64,
+}
+
+impl Default for SessionSettings {
+    fn default() -> Self {
+        Self {
+            compensation: CompensationMode::Exact,
+            horizon_len: 20,
+            send_predicted: true,
+            downlink: DownlinkSettings::default(),
+            limits: MessageLimits::default(),
+            rmse_window_secs: 60.0,
+        }
+    }
+}
+
+/// Why a session could not be built or changed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SessionError {
+    /// A setting is out of range.
+    #[error("invalid session setting `{field}`: {reason}")]
+    InvalidSetting {
+        /// The field.
+        field: &'static str,
+        /// The rule it breaks.
+        reason: &'static str,
+    },
+}
+
+/// What the API shows about a session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionStats {
+    /// The UAV's id.
+    pub uav_id: String,
+    /// `hello` received on the current connection.
+    pub connected: bool,
+    /// Server time of the last message from the UAV.
+    pub last_seen_server_nanos: Option<Nanos>,
+    /// Mean measured uplink delay, s.
+    pub tau_u_secs: Option<f64>,
+    /// Mean measured downlink delay, s.
+    pub tau_d_secs: Option<f64>,
+    /// The UAV's clock offset `server − uav`, ns, as last reported.
+    pub clock_offset_nanos: Option<Nanos>,
+    /// Round trip of the UAV's best recent clock-sync exchange, ns.
+    pub clock_rtt_nanos: Option<Nanos>,
+    /// The UAV's failsafe state, as last reported.
+    pub failsafe: FailsafeStatus,
+    /// Why, if on.
+    pub failsafe_reason: Option<FailsafeReason>,
+    /// X-RMSE of the reported positions against the trajectory over the window, m.
+    pub tracking_rmse_x_m: Option<f64>,
+    /// Y-RMSE, m.
+    pub tracking_rmse_y_m: Option<f64>,
+    /// XY-RMSE `sqrt(x² + y²)` (as the thesis's Table 5.1), m.
+    pub tracking_rmse_xy_m: Option<f64>,
+    /// The model in use.
+    pub model: String,
+    /// The planner in use.
+    pub planner: String,
+    /// Compensation mode.
+    pub compensation: CompensationMode,
+    /// Last reported state `[x, y, vx, vy]`.
+    pub last_state: Option<[f64; 4]>,
+    /// Last compensated estimate `x̂(k)`.
+    pub last_estimate: Option<[f64; 4]>,
+    /// Outcome of the last plan.
+    pub last_plan_status: Option<PlanStatus>,
+    /// Horizons sent.
+    pub horizons_sent: u64,
+    /// Telemetry messages accepted.
+    pub telemetry_received: u64,
+    /// Incoming messages refused with an error.
+    pub messages_refused: u64,
+}
+
+/// The server-side state machine for one UAV.
+pub struct Session {
+    uav_id: String,
+    settings: SessionSettings,
+    model: Arc<dyn Dynamics>,
+    planner: Box<dyn Planner>,
+    trajectory: Trajectory,
+    trajectory_start_server_nanos: Nanos,
+    downlink: DownlinkCompensator,
+    connected: bool,
+    next_horizon_seq: u64,
+    last_seen_server_nanos: Option<Nanos>,
+    last_telemetry: Option<Telemetry>,
+    last_estimate: Option<DownlinkEstimate>,
+    last_horizon: Option<Horizon>,
+    last_plan_status: Option<PlanStatus>,
+    tracking: VecDeque<(Nanos, f64, f64)>,
+    horizons_sent: u64,
+    telemetry_received: u64,
+    messages_refused: u64,
+}
+
+impl Session {
+    /// A session for `uav_id` flying `trajectory` from `now_server_nanos` on. The
+    /// trajectory must already be validated against the service's limits.
+    /// `nominal_params` are used for the fractional steps of the downlink compensator.
+    pub fn new(
+        uav_id: impl Into<String>,
+        settings: SessionSettings,
+        nominal_params: NominalParams,
+        model: Arc<dyn Dynamics>,
+        planner: Box<dyn Planner>,
+        trajectory: Trajectory,
+        now_server_nanos: Nanos,
+    ) -> Result<Self, SessionError> {
+        if settings.horizon_len == 0 || settings.horizon_len > settings.limits.max_horizon_len {
+            return Err(SessionError::InvalidSetting {
+                field: "horizon_len",
+                reason: "must be in 1..=limits.max_horizon_len",
+            });
+        }
+        if !(settings.rmse_window_secs.is_finite() && settings.rmse_window_secs > 0.0) {
+            return Err(SessionError::InvalidSetting {
+                field: "rmse_window_secs",
+                reason: "must be finite and > 0",
+            });
+        }
+        let dt = model.dt_secs();
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(SessionError::InvalidSetting {
+                field: "model.dt_secs",
+                reason: "must be finite and > 0",
+            });
+        }
+        Ok(Self {
+            uav_id: uav_id.into(),
+            downlink: DownlinkCompensator::new(settings.downlink, nominal_params),
+            settings,
+            model,
+            planner,
+            trajectory,
+            trajectory_start_server_nanos: now_server_nanos,
+            connected: false,
+            next_horizon_seq: 0,
+            last_seen_server_nanos: None,
+            last_telemetry: None,
+            last_estimate: None,
+            last_horizon: None,
+            last_plan_status: None,
+            tracking: VecDeque::new(),
+            horizons_sent: 0,
+            telemetry_received: 0,
+            messages_refused: 0,
+        })
+    }
+
+    /// The UAV's id.
+    pub fn uav_id(&self) -> &str {
+        &self.uav_id
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &SessionSettings {
+        &self.settings
+    }
+
+    /// A text frame from the UAV: parsed, validated, handled. A bad message is answered
+    /// with [`ServerToUav::Error`] and changes nothing else.
+    pub fn on_text(&mut self, text: &str, now_server_nanos: Nanos) -> Vec<ServerToUav> {
+        match parse_uav_message(text, &self.settings.limits) {
+            Ok(msg) => self.on_message(msg, now_server_nanos),
+            Err(e) => {
+                self.messages_refused += 1;
+                vec![e.to_message()]
+            }
+        }
+    }
+
+    /// A parsed message from the UAV (validated here again, cheaply, so callers that
+    /// skip [`Session::on_text`] get the same guarantees).
+    pub fn on_message(&mut self, msg: UavToServer, now_server_nanos: Nanos) -> Vec<ServerToUav> {
+        if let Err(e) = msg.validate(&self.settings.limits) {
+            self.messages_refused += 1;
+            return vec![e.to_message()];
+        }
+        self.last_seen_server_nanos = Some(now_server_nanos);
+        match msg {
+            UavToServer::Hello { uav_id, .. } => {
+                if uav_id != self.uav_id {
+                    self.messages_refused += 1;
+                    return vec![ServerToUav::Error {
+                        code: super::messages::ErrorCode::Forbidden,
+                        message: format!(
+                            "this session is for UAV `{}`, not `{uav_id}`",
+                            self.uav_id
+                        ),
+                    }];
+                }
+                // A repeated hello is a reconnect: the session carries on.
+                self.connected = true;
+                vec![ServerToUav::Welcome {
+                    uav_id,
+                    protocol_version: PROTOCOL_VERSION,
+                    mpc_dt_secs: self.model.dt_secs(),
+                    server_nanos: now_server_nanos,
+                }]
+            }
+            UavToServer::ClockSyncRequest { seq, t0_uav_nanos } => {
+                // Answered even before `hello`: stamping is harmless and a reordering
+                // link may deliver the first request ahead of the hello.
+                vec![ServerToUav::ClockSyncReply {
+                    seq,
+                    t0_uav_nanos,
+                    t1_server_nanos: now_server_nanos,
+                    t2_server_nanos: now_server_nanos,
+                }]
+            }
+            UavToServer::Telemetry(t) => {
+                if !self.connected {
+                    self.messages_refused += 1;
+                    return vec![ProtocolError::Unexpected("telemetry before hello").to_message()];
+                }
+                self.on_telemetry(t, now_server_nanos);
+                Vec::new()
+            }
+        }
+    }
+
+    fn on_telemetry(&mut self, t: Telemetry, now_server_nanos: Nanos) {
+        self.telemetry_received += 1;
+        // Without a clock estimate the stamp cannot be placed; treat the sample as
+        // fresh (no compensation is possible until the UAV has synced).
+        let offset = t.clock_offset_nanos;
+        let stamp = offset.map_or(now_server_nanos, |o| t.stamp_uav_nanos + o);
+        let active_since = offset
+            .zip(t.applied)
+            .map(|(o, a)| a.active_since_uav_nanos + o);
+        let state = state_from_wire(&t.state);
+        let desired = self
+            .trajectory
+            .sample(nanos_to_secs(stamp - self.trajectory_start_server_nanos));
+        self.tracking
+            .push_back((stamp, state[0] - desired[0], state[1] - desired[1]));
+        let window_from = stamp - secs_to_nanos(self.settings.rmse_window_secs);
+        while self
+            .tracking
+            .front()
+            .is_some_and(|(s, _, _)| *s < window_from)
+        {
+            self.tracking.pop_front();
+        }
+        let sample = DownlinkSample {
+            stamp_server_nanos: stamp,
+            state,
+            command: input_from_wire(&t.command),
+            applied: t.applied,
+            active_since_server_nanos: active_since,
+        };
+        if self.downlink.on_sample(sample, now_server_nanos)
+            == super::downlink::SampleOutcome::Newest
+        {
+            self.last_telemetry = Some(t);
+        }
+    }
+
+    /// The MPC step at `now_server_nanos`: estimate `x̂(k)`, plan, return the horizon to
+    /// send. `None` before the first telemetry, when the newest telemetry is too old to
+    /// roll forward (the UAV's failsafe then takes over), or when planning failed.
+    pub fn on_tick(&mut self, now_server_nanos: Nanos) -> Option<ServerToUav> {
+        let mode = self.settings.compensation;
+        let estimate = self
+            .downlink
+            .estimate(mode, self.model.as_ref(), now_server_nanos)?;
+        self.last_estimate = Some(estimate);
+        let dt = self.model.dt_secs();
+        let t0_secs = nanos_to_secs(now_server_nanos - self.trajectory_start_server_nanos);
+        let reference: Vec<State> = (0..=self.settings.horizon_len)
+            .map(|i| self.trajectory.sample(t0_secs + i as f64 * dt))
+            .collect();
+        let plan = self.planner.plan(&PlanRequest {
+            x0: estimate.state,
+            reference: &reference,
+            model: self.model.as_ref(),
+        });
+        self.last_plan_status = Some(plan.status);
+        let finite = plan.inputs.iter().all(|u| u.iter().all(|v| v.is_finite()));
+        if plan.status == PlanStatus::Failed || plan.inputs.is_empty() || !finite {
+            return None;
+        }
+        let seq = self.next_horizon_seq;
+        self.next_horizon_seq += 1;
+        self.downlink.record_sent(SentHorizon {
+            seq,
+            stamp_server_nanos: now_server_nanos,
+            dt_secs: dt,
+            inputs: plan.inputs.clone(),
+        });
+        let horizon = Horizon {
+            seq,
+            stamp_server_nanos: now_server_nanos,
+            dt_secs: dt,
+            inputs: plan.inputs.iter().map(input_to_wire).collect(),
+            predicted: if self.settings.send_predicted {
+                plan.predicted.iter().map(state_to_wire).collect()
+            } else {
+                Vec::new()
+            },
+            compensate_uplink: mode != CompensationMode::None,
+        };
+        self.horizons_sent += 1;
+        self.last_horizon = Some(horizon.clone());
+        Some(ServerToUav::Horizon(horizon))
+    }
+
+    /// Assigns a new (validated) trajectory, starting at `now_server_nanos`.
+    pub fn set_trajectory(&mut self, trajectory: Trajectory, now_server_nanos: Nanos) {
+        self.trajectory = trajectory;
+        self.trajectory_start_server_nanos = now_server_nanos;
+        self.tracking.clear();
+        self.planner.reset();
+    }
+
+    /// The trajectory and the server time its `t = 0` corresponds to.
+    pub fn trajectory(&self) -> (&Trajectory, Nanos) {
+        (&self.trajectory, self.trajectory_start_server_nanos)
+    }
+
+    /// Swaps the model (e.g. a refitted GP). Its step must stay the MPC step.
+    pub fn set_model(&mut self, model: Arc<dyn Dynamics>) -> Result<(), SessionError> {
+        if (model.dt_secs() - self.model.dt_secs()).abs() > 1e-12 {
+            return Err(SessionError::InvalidSetting {
+                field: "model.dt_secs",
+                reason: "a swapped-in model must keep the MPC step",
+            });
+        }
+        self.model = model;
+        Ok(())
+    }
+
+    /// The model in use.
+    pub fn model(&self) -> &Arc<dyn Dynamics> {
+        &self.model
+    }
+
+    /// Swaps the planner.
+    pub fn set_planner(&mut self, planner: Box<dyn Planner>) {
+        self.planner = planner;
+    }
+
+    /// Changes the compensation mode (takes effect at the next tick).
+    pub fn set_compensation(&mut self, mode: CompensationMode) {
+        self.settings.compensation = mode;
+    }
+
+    /// An operator command to forward to the UAV.
+    pub fn command(&self, command: UavCommand) -> ServerToUav {
+        ServerToUav::Command { command }
+    }
+
+    /// The connection closed; the session (history, trajectory) stays for a reconnect.
+    pub fn on_disconnect(&mut self) {
+        self.connected = false;
+    }
+
+    /// The downlink compensator (delay estimates, sent horizons).
+    pub fn downlink(&self) -> &DownlinkCompensator {
+        &self.downlink
+    }
+
+    /// The last horizon sent.
+    pub fn last_horizon(&self) -> Option<&Horizon> {
+        self.last_horizon.as_ref()
+    }
+
+    /// The last compensated estimate.
+    pub fn last_estimate(&self) -> Option<&DownlinkEstimate> {
+        self.last_estimate.as_ref()
+    }
+
+    /// The newest telemetry (by stamp).
+    pub fn last_telemetry(&self) -> Option<&Telemetry> {
+        self.last_telemetry.as_ref()
+    }
+
+    /// Everything the API shows.
+    pub fn stats(&self) -> SessionStats {
+        let n = self.tracking.len() as f64;
+        let (sx, sy) = self
+            .tracking
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (_, ex, ey)| (a + ex * ex, b + ey * ey));
+        let rmse = (n > 0.0).then(|| ((sx / n).sqrt(), (sy / n).sqrt()));
+        let t = self.last_telemetry.as_ref();
+        SessionStats {
+            uav_id: self.uav_id.clone(),
+            connected: self.connected,
+            last_seen_server_nanos: self.last_seen_server_nanos,
+            tau_u_secs: self.downlink.tau_u_secs(),
+            tau_d_secs: self.downlink.tau_d_secs(),
+            clock_offset_nanos: t.and_then(|t| t.clock_offset_nanos),
+            clock_rtt_nanos: t.and_then(|t| t.clock_rtt_nanos),
+            failsafe: t.map(|t| t.failsafe).unwrap_or_default(),
+            failsafe_reason: t.and_then(|t| t.failsafe_reason),
+            tracking_rmse_x_m: rmse.map(|r| r.0),
+            tracking_rmse_y_m: rmse.map(|r| r.1),
+            tracking_rmse_xy_m: rmse.map(|r| (r.0 * r.0 + r.1 * r.1).sqrt()),
+            model: self.model.name(),
+            planner: self.planner.name(),
+            compensation: self.settings.compensation,
+            last_state: t.map(|t| t.state),
+            last_estimate: self.last_estimate.map(|e| state_to_wire(&e.state)),
+            last_plan_status: self.last_plan_status,
+            horizons_sent: self.horizons_sent,
+            telemetry_received: self.telemetry_received,
+            messages_refused: self.messages_refused,
+        }
+    }
+}
