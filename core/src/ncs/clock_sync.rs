@@ -12,13 +12,16 @@
 //! `θ̂ − θ = (d_up − d_down)/2`, so a single sample is off by half the asymmetry of its
 //! own two one-way delays. Queueing makes delays positive-skewed, and the samples with
 //! the smallest round trip are the ones whose one-way delays are both closest to the
-//! propagation floor, hence the least asymmetric: like NTP's clock filter we take, in
-//! every block of [`ClockSyncSettings::filter_window`] consecutive samples, the one with
-//! the minimum delay. The clock runs at a slightly different rate (drift), so the
-//! offset is modelled as a line `θ(t) = θ_ref + drift·(t − t_ref)` fitted by least
-//! squares to the block minima once they span [`ClockSyncSettings::min_drift_span_secs`];
-//! before that the estimate is the minimum-delay sample of the last window, with no
-//! drift. Before [`ClockSyncSettings::min_samples`] samples the state is
+//! propagation floor, hence the least asymmetric (the error is at most half the delay's
+//! excess over the floor). So, like NTP's clock filter, the first estimate is the
+//! minimum-delay sample of the last [`ClockSyncSettings::filter_window`] samples. The
+//! clocks also run at slightly different rates (drift), so once the history spans
+//! [`ClockSyncSettings::min_drift_span_secs`] the offset is modelled as a line
+//! `θ(t) = θ_ref + drift·(t − t_ref)`, fitted by least squares over the last
+//! [`ClockSyncSettings::history_len`] samples with each sample weighted by the inverse
+//! square of its error bound — the minimum-delay preference made soft, so that several
+//! near-floor samples average out their residual asymmetries. Before
+//! [`ClockSyncSettings::min_samples`] samples the state is
 //! [`ClockSyncState::NeedsMoreSamples`].
 //!
 //! The client sends requests in a burst (every `burst_interval_secs`) until it has an
@@ -40,31 +43,35 @@ use super::messages::{ServerToUav, UavToServer};
 pub struct ClockSyncSettings {
     /// Interval between requests until the first estimate, s. Default 0.05.
     pub burst_interval_secs: f64,
-    /// Interval between requests once synced, s. Default 1.0.
+    /// Interval between requests once synced, s. Default 0.5.
     pub resync_interval_secs: f64,
     /// Samples needed for a first estimate. Default 4.
     pub min_samples: usize,
-    /// Samples per clock-filter block; the minimum-delay sample of each block is kept.
-    /// Default 8 (NTP's clock filter length).
+    /// Length of the clock filter (the minimum-delay sample of the last this many is the
+    /// estimate before a drift is fitted). Default 8 (NTP's clock filter length).
     pub filter_window: usize,
-    /// Blocks kept for the drift regression. Default 16 (≈ 2 min at 1 s re-sync).
-    pub max_blocks: usize,
-    /// Time the block minima must span before a drift is fitted, s. Default 10.
+    /// Samples kept for the drift fit. Default 128 (≈ 1 min at 0.5 s re-sync).
+    pub history_len: usize,
+    /// Time the history must span before a drift is fitted, s. Default 10.
     pub min_drift_span_secs: f64,
     /// Requests without a reply after this long are forgotten, s. Default 10.
     pub request_timeout_secs: f64,
+    /// Error floor in the drift fit's weights `1/((δᵢ − δ_min)/2 + floor)²`, s.
+    /// Default 0.5e-3: samples within a millisecond of the best count about equally.
+    pub weight_floor_secs: f64,
 }
 
 impl Default for ClockSyncSettings {
     fn default() -> Self {
         Self {
             burst_interval_secs: 0.05,
-            resync_interval_secs: 1.0,
+            resync_interval_secs: 0.5,
             min_samples: 4,
             filter_window: 8,
-            max_blocks: 16,
+            history_len: 128,
             min_drift_span_secs: 10.0,
             request_timeout_secs: 10.0,
+            weight_floor_secs: 0.5e-3,
         }
     }
 }
@@ -96,10 +103,12 @@ impl ClockSyncSettings {
         positive("resync_interval_secs", self.resync_interval_secs)?;
         positive("min_drift_span_secs", self.min_drift_span_secs)?;
         positive("request_timeout_secs", self.request_timeout_secs)?;
-        if self.min_samples == 0 || self.filter_window == 0 || self.max_blocks < 2 {
+        positive("weight_floor_secs", self.weight_floor_secs)?;
+        if self.min_samples == 0 || self.filter_window == 0 || self.history_len < self.filter_window
+        {
             return Err(ClockSyncSettingsError {
-                field: "min_samples/filter_window/max_blocks",
-                reason: "need min_samples ≥ 1, filter_window ≥ 1, max_blocks ≥ 2",
+                field: "min_samples/filter_window/history_len",
+                reason: "need min_samples ≥ 1, filter_window ≥ 1, history_len ≥ filter_window",
             });
         }
         Ok(())
@@ -206,18 +215,11 @@ pub enum ReplyOutcome {
     Inconsistent,
 }
 
-#[derive(Debug, Clone, Copy)]
-struct StoredSample {
-    sample: ClockSample,
-    block: u64,
-}
-
 /// The UAV side of clock sync: decides when to ask, filters the answers, converts times.
 #[derive(Debug, Clone)]
 pub struct ClockSyncClient {
     settings: ClockSyncSettings,
-    samples: VecDeque<StoredSample>,
-    accepted: u64,
+    samples: VecDeque<ClockSample>,
     next_seq: u64,
     outstanding: VecDeque<(u64, Nanos)>,
     last_request_uav_nanos: Option<Nanos>,
@@ -231,7 +233,6 @@ impl ClockSyncClient {
         Ok(Self {
             settings,
             samples: VecDeque::new(),
-            accepted: 0,
             next_seq: 0,
             outstanding: VecDeque::new(),
             last_request_uav_nanos: None,
@@ -318,11 +319,8 @@ impl ClockSyncClient {
 
     /// Adds a completed exchange directly (for callers that run their own transport).
     pub fn add_sample(&mut self, sample: ClockSample) {
-        let block = self.accepted / self.settings.filter_window as u64;
-        self.accepted += 1;
-        self.samples.push_back(StoredSample { sample, block });
-        let oldest_kept = block.saturating_sub(self.settings.max_blocks as u64 - 1);
-        while self.samples.front().is_some_and(|s| s.block < oldest_kept) {
+        self.samples.push_back(sample);
+        while self.samples.len() > self.settings.history_len {
             self.samples.pop_front();
         }
         self.estimate = self.compute_estimate();
@@ -341,47 +339,43 @@ impl ClockSyncClient {
             .samples
             .iter()
             .skip(window_start)
-            .min_by_key(|s| s.sample.delay_nanos())?
-            .sample;
-        // Block minima for the drift fit.
-        let mut picks: Vec<ClockSample> = Vec::new();
-        let mut current: Option<(u64, ClockSample)> = None;
-        for s in &self.samples {
-            match current {
-                Some((b, ref mut m)) if b == s.block => {
-                    if s.sample.delay_nanos() < m.delay_nanos() {
-                        *m = s.sample;
-                    }
-                }
-                _ => {
-                    if let Some((_, m)) = current {
-                        picks.push(m);
-                    }
-                    current = Some((s.block, s.sample));
-                }
-            }
-        }
-        if let Some((_, m)) = current {
-            picks.push(m);
-        }
+            .min_by_key(|s| s.delay_nanos())
+            .copied()?;
         let ref_uav_nanos = best.mid_uav_nanos();
-        let span = picks
-            .last()
-            .zip(picks.first())
+        let samples = &self.samples;
+        let span = samples
+            .back()
+            .zip(samples.front())
             .map(|(l, f)| (l.mid_uav_nanos() - f.mid_uav_nanos()) as f64 / NANOS_PER_SEC)
             .unwrap_or(0.0);
-        if picks.len() >= 3 && span >= self.settings.min_drift_span_secs {
-            // Least squares θ = a + b·(t − t_ref) over the block minima.
-            let n = picks.len() as f64;
-            let ts: Vec<f64> = picks
+        if samples.len() > self.settings.filter_window && span >= self.settings.min_drift_span_secs
+        {
+            // Weighted least squares θ = a + b·(t − t_ref) over the history. A sample's
+            // offset error is at most half its delay excess over the floor,
+            // |θ̂ᵢ − θ| ≤ (δᵢ − δ_floor)/2, so each sample is weighted by the inverse
+            // square of that bound (the best delay held stands in for the floor): the
+            // clock filter's preference for minimum-delay samples, made soft so that
+            // several near-floor samples average their residual asymmetries.
+            let floor = samples.iter().map(|p| p.delay_nanos()).min().unwrap_or(0) as f64;
+            let sigma0 = self.settings.weight_floor_secs * NANOS_PER_SEC;
+            let ws: Vec<f64> = samples
+                .iter()
+                .map(|p| 1.0 / ((p.delay_nanos() as f64 - floor) / 2.0 + sigma0).powi(2))
+                .collect();
+            let ts: Vec<f64> = samples
                 .iter()
                 .map(|p| (p.mid_uav_nanos() - ref_uav_nanos) as f64)
                 .collect();
-            let ys: Vec<f64> = picks.iter().map(|p| p.offset_nanos()).collect();
-            let tm = ts.iter().sum::<f64>() / n;
-            let ym = ys.iter().sum::<f64>() / n;
-            let sxx: f64 = ts.iter().map(|t| (t - tm).powi(2)).sum();
-            let sxy: f64 = ts.iter().zip(&ys).map(|(t, y)| (t - tm) * (y - ym)).sum();
+            let ys: Vec<f64> = samples.iter().map(|p| p.offset_nanos()).collect();
+            let wsum: f64 = ws.iter().sum();
+            let tm = ws.iter().zip(&ts).map(|(w, t)| w * t).sum::<f64>() / wsum;
+            let ym = ws.iter().zip(&ys).map(|(w, y)| w * y).sum::<f64>() / wsum;
+            let sxx: f64 = ws.iter().zip(&ts).map(|(w, t)| w * (t - tm).powi(2)).sum();
+            let sxy: f64 = ws
+                .iter()
+                .zip(ts.iter().zip(&ys))
+                .map(|(w, (t, y))| w * (t - tm) * (y - ym))
+                .sum();
             if sxx > 0.0 {
                 let drift = sxy / sxx;
                 return Some(ClockEstimate {
