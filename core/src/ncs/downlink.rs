@@ -10,12 +10,16 @@
 //!   time `t` the UAV applied `u(k|k)`, the step for `t` of the newest horizon the server
 //!   had *sent* by `t` (as if `τu = 0`).
 //! - [`CompensationMode::Exact`] — the telemetry says which horizon step `(seq, index)`
-//!   the UAV was applying at `t_s`; the server continues along that horizon and switches
-//!   to each later horizon `j` at its predicted arrival `stamp_j + τ̂u`, where `τ̂u` is
-//!   the mean measured uplink delay (from `active_since − stamp` in the telemetry).
-//!   Up to `t_s` nothing needs replaying (the state is measured); after `t_s` the only
-//!   unknown is when in-flight horizons arrive, so with a constant uplink delay this
-//!   replays exactly what the UAV flies.
+//!   the UAV was applying at `t_s`. Up to `t_s` nothing needs replaying (the state is
+//!   measured); after `t_s` the UAV continues along that horizon until a newer one
+//!   arrives, and the only unknown is when the in-flight horizons arrive. The server
+//!   measures `τu` for every horizon the telemetry reports (`active_since − stamp`) and
+//!   replays the *expected* input: each later horizon weighted by the probability,
+//!   under the empirical distribution of `τu` and conditioned on it not having arrived
+//!   by `t_s`, that it is the newest arrived at `t`. With a constant `τu` this is
+//!   exactly the signal the UAV flew; with a varying one it is the minimum-mean-square
+//!   choice for a linear model. (Before the first `τu` measurement each horizon is
+//!   assumed to switch in at `stamp + initial_tau_u_secs`.)
 //! - [`CompensationMode::None`] — the thesis's case (a): the delayed sample is used as
 //!   if it were current.
 //!
@@ -58,10 +62,14 @@ pub struct DownlinkSettings {
     /// A sample older than this is not rolled forward (no estimate: the session stops
     /// sending horizons and the UAV's failsafe takes over), s. Default 2.
     pub max_extrapolation_secs: f64,
-    /// Number of recent `τu` and `τd` measurements averaged. Default 32.
+    /// Number of recent `τu` and `τd` measurements kept (exact mode uses the `τu`
+    /// ones as an empirical distribution). Default 64.
     pub delay_window: usize,
     /// `τ̂u` assumed by exact mode before the first measurement, s. Default 0.
     pub initial_tau_u_secs: f64,
+    /// Time resolution of exact mode's expected-input signal, s. Default 0.01 (the
+    /// UAV's inner-loop step: arrivals are only acted on at inner-loop ticks).
+    pub exact_resolution_secs: f64,
 }
 
 impl Default for DownlinkSettings {
@@ -69,8 +77,9 @@ impl Default for DownlinkSettings {
         Self {
             history_secs: 10.0,
             max_extrapolation_secs: 2.0,
-            delay_window: 32,
+            delay_window: 64,
             initial_tau_u_secs: 0.0,
+            exact_resolution_secs: 0.01,
         }
     }
 }
@@ -268,8 +277,12 @@ impl DownlinkCompensator {
         if to_server_nanos <= from || mode == CompensationMode::None {
             return out;
         }
-        // Exact mode: the base is the horizon in use at the sample (or the failsafe
-        // command), and later horizons switch in at their predicted arrival.
+        if mode == CompensationMode::Exact && !self.tau_u_secs.is_empty() {
+            return self.expected_schedule(sample, to_server_nanos);
+        }
+        // Exact mode before any `τu` measurement: the base is the horizon in use at the
+        // sample (or the failsafe command), and later horizons switch in at
+        // `stamp + initial_tau_u_secs`.
         let tau_u = secs_to_nanos(
             self.tau_u_secs()
                 .unwrap_or(self.settings.initial_tau_u_secs),
@@ -321,6 +334,90 @@ impl DownlinkCompensator {
                 }),
             }
             t = end;
+        }
+        out
+    }
+
+    /// Exact mode's input signal: the horizon in use at the sample, mixed with each
+    /// later horizon `j` by the probability that it is the one in use at `t`,
+    /// `P(j arrived by t | not by t_s) · Π_{j' newer} P(j' not arrived by t | not by t_s)`,
+    /// from the empirical distribution of the measured `τu` (a horizon later than every
+    /// measurement is assumed not to arrive within the window). The result is the expected applied input; for a linear model it gives
+    /// the minimum-mean-square state estimate, and with a constant `τu` it is exactly
+    /// the signal the UAV flew.
+    fn expected_schedule(&self, sample: &DownlinkSample, to: Nanos) -> Vec<InputSegment> {
+        let from = sample.stamp_server_nanos;
+        let mut taus: Vec<Nanos> = self
+            .tau_u_secs
+            .iter()
+            .map(|(_, t)| secs_to_nanos(*t))
+            .collect();
+        taus.sort_unstable();
+        let n = taus.len() as f64;
+        // F(d) = #{τ ≤ d} / n.
+        let cdf = |d: Nanos| taus.partition_point(|t| *t <= d) as f64 / n;
+        let base = sample.applied.and_then(|a| self.find_sent(a.horizon_seq));
+        let max_tau = taus.last().copied().unwrap_or(0);
+        let candidates: Vec<&SentHorizon> = self
+            .sent
+            .iter()
+            .filter(|h| match base {
+                Some(b) => h.stamp_server_nanos > b.stamp_server_nanos,
+                // In failsafe: any horizon that may still be in flight.
+                None => h.stamp_server_nanos + max_tau >= from,
+            })
+            .filter(|h| h.stamp_server_nanos < to)
+            .collect();
+        // Breakpoints: a fixed grid (arrival probabilities change continuously) and
+        // every step boundary of every horizon involved.
+        let res = secs_to_nanos(self.settings.exact_resolution_secs).max(1);
+        let mut cuts: Vec<Nanos> = (0..)
+            .map(|m| from + m * res)
+            .take_while(|t| *t < to)
+            .collect();
+        for h in candidates.iter().copied().chain(base) {
+            let dt = h.dt_nanos();
+            let first = (from - h.stamp_server_nanos).max(0) / dt + 1;
+            let mut b = h.stamp_server_nanos + first * dt;
+            while b < to && b <= h.stamp_server_nanos + dt * h.inputs.len() as Nanos {
+                cuts.push(b);
+                b += dt;
+            }
+        }
+        cuts.push(to);
+        cuts.sort_unstable();
+        cuts.dedup();
+        let mut out: Vec<InputSegment> = Vec::with_capacity(cuts.len());
+        for w in cuts.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let mid = a + (b - a) / 2;
+            let mut input = Input::zeros();
+            // Newest first: each candidate takes the probability mass left over by the
+            // newer ones.
+            let mut remaining = 1.0;
+            for h in candidates.iter().rev() {
+                let lo = cdf(from - h.stamp_server_nanos);
+                let hi = cdf(mid - h.stamp_server_nanos);
+                let p = if lo < 1.0 {
+                    ((hi - lo) / (1.0 - lo)).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                if p > 0.0 {
+                    input += h.input_at(mid).0 * (remaining * p);
+                    remaining *= 1.0 - p;
+                }
+            }
+            let base_input = match base {
+                Some(h) => h.input_at(mid).0,
+                None => sample.command,
+            };
+            input += base_input * remaining;
+            out.push(InputSegment {
+                start_server_nanos: a,
+                end_server_nanos: b,
+                input,
+            });
         }
         out
     }
