@@ -15,6 +15,20 @@ struct Link {
     up_floor_secs: f64,
     down_floor_secs: f64,
     jitter_mean_secs: f64,
+    /// If > 0: Gaussian instead of exponential jitter (the thesis's N(0.5, 0.1) links:
+    /// floor = mean), truncated at 1 ms.
+    gaussian_std_secs: f64,
+}
+
+impl Link {
+    fn one_way(&self, rng: &mut ChaCha8Rng, floor: f64) -> f64 {
+        if self.gaussian_std_secs > 0.0 {
+            let n: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+            (floor + self.gaussian_std_secs * n).max(1e-3)
+        } else {
+            floor + exp(rng, self.jitter_mean_secs)
+        }
+    }
 }
 
 struct Clocks {
@@ -52,11 +66,11 @@ fn run(link: &Link, clocks: &Clocks, duration_secs: f64, seed: u64) -> ClockSync
             );
         }
         if let Some(req) = client.poll(now_uav) {
-            let arrive = t + link.up_floor_secs + exp(&mut rng, link.jitter_mean_secs);
+            let arrive = t + link.one_way(&mut rng, link.up_floor_secs);
             let send = arrive + 50e-6;
             let reply =
                 clock_sync_reply(&req, (arrive * 1e9) as Nanos, (send * 1e9) as Nanos).unwrap();
-            let back = send + link.down_floor_secs + exp(&mut rng, link.jitter_mean_secs);
+            let back = send + link.one_way(&mut rng, link.down_floor_secs);
             in_flight.push((back, reply));
         }
         t += 1e-3;
@@ -124,6 +138,7 @@ fn offset_within_1ms_under_symmetric_jittery_delays() {
         up_floor_secs: 0.040,
         down_floor_secs: 0.040,
         jitter_mean_secs: 0.010,
+        gaussian_std_secs: 0.0,
     };
     let clocks = Clocks {
         offset_secs: -3.7,
@@ -145,6 +160,7 @@ fn constant_asymmetry_bounds_the_error_by_half_of_it() {
         up_floor_secs: 0.050,
         down_floor_secs: 0.020,
         jitter_mean_secs: 0.005,
+        gaussian_std_secs: 0.0,
     };
     let clocks = Clocks {
         offset_secs: 12.0,
@@ -167,6 +183,7 @@ fn drift_is_tracked() {
         up_floor_secs: 0.030,
         down_floor_secs: 0.030,
         jitter_mean_secs: 0.008,
+        gaussian_std_secs: 0.0,
     };
     let clocks = Clocks {
         offset_secs: 0.8,
@@ -193,4 +210,26 @@ fn drift_is_tracked() {
         .unwrap();
     assert!((back - uav).abs() <= 1);
     let _ = clocks.true_secs_of_uav(uav);
+}
+
+#[test]
+fn gaussian_delays_of_the_thesis_are_averaged_not_min_picked() {
+    // N(0.5, 0.1) s each way: a single exchange is off by N(0, 71 ms), and the
+    // minimum-delay sample is no better (for iid Gaussians the sum and the difference
+    // of the two delays are independent). The estimator must fall back to averaging.
+    let link = Link {
+        up_floor_secs: 0.5,
+        down_floor_secs: 0.5,
+        jitter_mean_secs: 0.0,
+        gaussian_std_secs: 0.1,
+    };
+    let clocks = Clocks {
+        offset_secs: 5.0,
+        drift: 20e-6,
+    };
+    for seed in 1..=5 {
+        let client = run(&link, &clocks, 90.0, seed);
+        let err = error_secs(&client, &clocks, 90.0);
+        assert!(err.abs() < 0.015, "seed {seed}: error {:.1} ms", err * 1e3);
+    }
 }

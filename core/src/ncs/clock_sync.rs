@@ -13,16 +13,15 @@
 //! own two one-way delays. Queueing makes delays positive-skewed, and the samples with
 //! the smallest round trip are the ones whose one-way delays are both closest to the
 //! propagation floor, hence the least asymmetric (the error is at most half the delay's
-//! excess over the floor). So, like NTP's clock filter, the first estimate is the
-//! minimum-delay sample of the last [`ClockSyncSettings::filter_window`] samples. The
-//! clocks also run at slightly different rates (drift), so once the history spans
-//! [`ClockSyncSettings::min_drift_span_secs`] the offset is modelled as a line
-//! `θ(t) = θ_ref + drift·(t − t_ref)`, fitted by least squares over the last
-//! [`ClockSyncSettings::history_len`] samples with each sample weighted by the inverse
-//! square of its error bound — the minimum-delay preference made soft, so that several
-//! near-floor samples average out their residual asymmetries. Before
-//! [`ClockSyncSettings::min_samples`] samples the state is
-//! [`ClockSyncState::NeedsMoreSamples`].
+//! excess over the floor). So, like NTP's clock filter, samples are preferred by low
+//! delay — softly: every sample of the last [`ClockSyncSettings::history_len`] is
+//! weighted by the inverse square of its error bound (plus a scale that widens when the
+//! delay noise looks symmetric rather than queueing-like, see the code), so several
+//! near-floor samples average out their residual asymmetries. The offset is the
+//! weighted mean; once the history spans [`ClockSyncSettings::min_drift_span_secs`] the
+//! clocks' rate difference (drift) is fitted too, `θ(t) = θ_ref + drift·(t − t_ref)`, by
+//! weighted least squares. Before [`ClockSyncSettings::min_samples`] samples the state
+//! is [`ClockSyncState::NeedsMoreSamples`].
 //!
 //! The client sends requests in a burst (every `burst_interval_secs`) until it has an
 //! estimate, then re-syncs every `resync_interval_secs`.
@@ -47,8 +46,8 @@ pub struct ClockSyncSettings {
     pub resync_interval_secs: f64,
     /// Samples needed for a first estimate. Default 4.
     pub min_samples: usize,
-    /// Length of the clock filter (the minimum-delay sample of the last this many is the
-    /// estimate before a drift is fitted). Default 8 (NTP's clock filter length).
+    /// Length of the clock filter window: its minimum-delay sample is the estimate's
+    /// reference time and reported delay. Default 8 (NTP's clock filter length).
     pub filter_window: usize,
     /// Samples kept for the drift fit. Default 128 (≈ 1 min at 0.5 s re-sync).
     pub history_len: usize,
@@ -59,6 +58,9 @@ pub struct ClockSyncSettings {
     /// Error floor in the drift fit's weights `1/((δᵢ − δ_min)/2 + floor)²`, s.
     /// Default 0.5e-3: samples within a millisecond of the best count about equally.
     pub weight_floor_secs: f64,
+    /// A fitted drift beyond ±this is refused (the estimate falls back to no drift),
+    /// ppm. Default 500 (crystal oscillators are within ±100).
+    pub max_drift_ppm: f64,
 }
 
 impl Default for ClockSyncSettings {
@@ -72,6 +74,7 @@ impl Default for ClockSyncSettings {
             min_drift_span_secs: 10.0,
             request_timeout_secs: 10.0,
             weight_floor_secs: 0.5e-3,
+            max_drift_ppm: 500.0,
         }
     }
 }
@@ -104,6 +107,7 @@ impl ClockSyncSettings {
         positive("min_drift_span_secs", self.min_drift_span_secs)?;
         positive("request_timeout_secs", self.request_timeout_secs)?;
         positive("weight_floor_secs", self.weight_floor_secs)?;
+        positive("max_drift_ppm", self.max_drift_ppm)?;
         if self.min_samples == 0 || self.filter_window == 0 || self.history_len < self.filter_window
         {
             return Err(ClockSyncSettingsError {
@@ -156,7 +160,7 @@ pub struct ClockEstimate {
     pub drift: f64,
     /// Reference time of the model, UAV clock.
     pub ref_uav_nanos: Nanos,
-    /// Smallest delay in the last filter window, ns (what the estimate rests on).
+    /// Smallest delay in the last filter window, ns.
     pub best_delay_nanos: Nanos,
     /// Samples held.
     pub samples: usize,
@@ -330,71 +334,95 @@ impl ClockSyncClient {
         if self.samples.len() < self.settings.min_samples {
             return None;
         }
-        // Clock filter over the last window (sliding): the minimum-delay sample.
-        let window_start = self
-            .samples
-            .len()
-            .saturating_sub(self.settings.filter_window);
-        let best = self
-            .samples
+        let samples = &self.samples;
+        // The clock filter's pick: the minimum-delay sample of the last window; the
+        // model is referenced to its time and reports its delay.
+        let window_start = samples.len().saturating_sub(self.settings.filter_window);
+        let best = samples
             .iter()
             .skip(window_start)
             .min_by_key(|s| s.delay_nanos())
             .copied()?;
         let ref_uav_nanos = best.mid_uav_nanos();
-        let samples = &self.samples;
+        // Weights: a sample's offset error is at most half its delay excess over the
+        // floor, |θ̂ᵢ − θ| ≤ (δᵢ − δ_floor)/2 (the least delay held stands in for the
+        // floor), so sample i gets weight 1/((δᵢ − δ_floor)/2 + σ0)². How hard to lean
+        // on the near-floor samples depends on the delay noise: with queueing (positive
+        // skew) the near-floor samples are nearly symmetric and a small σ0 is right; with
+        // symmetric noise (e.g. Gaussian) a low round trip says nothing about the
+        // asymmetry and a plain average of many samples is better. So σ0 is chosen from
+        // a ladder (the floor setting, the lower-quartile and median delay excess, ∞ =
+        // equal weights) by the smallest leave-one-out (HC3) standard error of the
+        // estimate at the newest sample.
+        let mut delays: Vec<Nanos> = samples.iter().map(|p| p.delay_nanos()).collect();
+        delays.sort_unstable();
+        let floor = delays[0] as f64;
+        let ts: Vec<f64> = samples
+            .iter()
+            .map(|p| (p.mid_uav_nanos() - ref_uav_nanos) as f64)
+            .collect();
+        let ys: Vec<f64> = samples.iter().map(|p| p.offset_nanos()).collect();
+        let excess: Vec<f64> = samples
+            .iter()
+            .map(|p| (p.delay_nanos() as f64 - floor) / 2.0)
+            .collect();
+        let t_eval = ts.last().copied().unwrap_or(0.0);
         let span = samples
             .back()
             .zip(samples.front())
             .map(|(l, f)| (l.mid_uav_nanos() - f.mid_uav_nanos()) as f64 / NANOS_PER_SEC)
             .unwrap_or(0.0);
-        if samples.len() > self.settings.filter_window && span >= self.settings.min_drift_span_secs
-        {
-            // Weighted least squares θ = a + b·(t − t_ref) over the history. A sample's
-            // offset error is at most half its delay excess over the floor,
-            // |θ̂ᵢ − θ| ≤ (δᵢ − δ_floor)/2, so each sample is weighted by the inverse
-            // square of that bound (the best delay held stands in for the floor): the
-            // clock filter's preference for minimum-delay samples, made soft so that
-            // several near-floor samples average their residual asymmetries.
-            let floor = samples.iter().map(|p| p.delay_nanos()).min().unwrap_or(0) as f64;
-            let sigma0 = self.settings.weight_floor_secs * NANOS_PER_SEC;
-            let ws: Vec<f64> = samples
+        let fit_drift = samples.len() > self.settings.filter_window
+            && span >= self.settings.min_drift_span_secs;
+        let half = |q: usize| (delays[q] as f64 - floor) / 2.0;
+        let ladder = [
+            self.settings.weight_floor_secs * NANOS_PER_SEC,
+            half(delays.len() / 4),
+            half(delays.len() / 2),
+            f64::INFINITY,
+        ];
+        let mut best_fit: Option<(f64, f64, f64, bool)> = None; // (se, offset, drift, fitted)
+        for sigma0 in ladder {
+            let ws: Vec<f64> = excess
                 .iter()
-                .map(|p| 1.0 / ((p.delay_nanos() as f64 - floor) / 2.0 + sigma0).powi(2))
+                .map(|e| {
+                    if sigma0.is_finite() {
+                        1.0 / (e + sigma0.max(1.0)).powi(2)
+                    } else {
+                        1.0
+                    }
+                })
                 .collect();
-            let ts: Vec<f64> = samples
-                .iter()
-                .map(|p| (p.mid_uav_nanos() - ref_uav_nanos) as f64)
-                .collect();
-            let ys: Vec<f64> = samples.iter().map(|p| p.offset_nanos()).collect();
-            let wsum: f64 = ws.iter().sum();
-            let tm = ws.iter().zip(&ts).map(|(w, t)| w * t).sum::<f64>() / wsum;
-            let ym = ws.iter().zip(&ys).map(|(w, y)| w * y).sum::<f64>() / wsum;
-            let sxx: f64 = ws.iter().zip(&ts).map(|(w, t)| w * (t - tm).powi(2)).sum();
-            let sxy: f64 = ws
-                .iter()
-                .zip(ts.iter().zip(&ys))
-                .map(|(w, (t, y))| w * (t - tm) * (y - ym))
-                .sum();
-            if sxx > 0.0 {
-                let drift = sxy / sxx;
-                return Some(ClockEstimate {
-                    offset_nanos: ym - drift * tm,
-                    drift,
-                    ref_uav_nanos,
-                    best_delay_nanos: best.delay_nanos(),
-                    samples: self.samples.len(),
-                    drift_fitted: true,
-                });
+            let Some(fit) = weighted_fit(&ts, &ys, &ws, t_eval, fit_drift) else {
+                continue;
+            };
+            let (se, a, b) = fit;
+            let (drift, fitted) = if fit_drift && b.abs() <= self.settings.max_drift_ppm * 1e-6 {
+                (b, true)
+            } else {
+                (0.0, false)
+            };
+            let (se, a) = if fit_drift && !fitted {
+                // Refused drift: fall back to the weighted mean for this σ0.
+                match weighted_fit(&ts, &ys, &ws, t_eval, false) {
+                    Some((se, a, _)) => (se, a),
+                    None => continue,
+                }
+            } else {
+                (se, a)
+            };
+            if best_fit.is_none_or(|(best_se, ..)| se < best_se) {
+                best_fit = Some((se, a, drift, fitted));
             }
         }
+        let (_, offset_nanos, drift, drift_fitted) = best_fit?;
         Some(ClockEstimate {
-            offset_nanos: best.offset_nanos(),
-            drift: 0.0,
+            offset_nanos,
+            drift,
             ref_uav_nanos,
             best_delay_nanos: best.delay_nanos(),
-            samples: self.samples.len(),
-            drift_fitted: false,
+            samples: samples.len(),
+            drift_fitted,
         })
     }
 
@@ -447,4 +475,47 @@ pub fn clock_sync_reply(
         }),
         _ => None,
     }
+}
+
+/// Weighted fit of `y = a + b·t` (or `y = a` when `with_slope` is false) with the
+/// leave-one-out (HC3) standard error of the fitted value at `t_eval`. Returns
+/// `(se, a, b)`; `None` if degenerate.
+fn weighted_fit(
+    ts: &[f64],
+    ys: &[f64],
+    ws: &[f64],
+    t_eval: f64,
+    with_slope: bool,
+) -> Option<(f64, f64, f64)> {
+    let wsum: f64 = ws.iter().sum();
+    if wsum.is_nan() || wsum <= 0.0 || ts.len() < 2 {
+        return None;
+    }
+    let tm = ws.iter().zip(ts).map(|(w, t)| w * t).sum::<f64>() / wsum;
+    let ym = ws.iter().zip(ys).map(|(w, y)| w * y).sum::<f64>() / wsum;
+    let (b, sxx) = if with_slope {
+        let sxx: f64 = ws.iter().zip(ts).map(|(w, t)| w * (t - tm).powi(2)).sum();
+        if sxx.is_nan() || sxx <= 0.0 {
+            return None;
+        }
+        let sxy: f64 = ws
+            .iter()
+            .zip(ts.iter().zip(ys))
+            .map(|(w, (t, y))| w * (t - tm) * (y - ym))
+            .sum();
+        (sxy / sxx, sxx)
+    } else {
+        (0.0, f64::INFINITY)
+    };
+    let a = ym - b * tm;
+    // The fitted value at t_eval is Σ cᵢ yᵢ; its variance ≈ Σ cᵢ² (rᵢ/(1 − hᵢ))².
+    let mut var = 0.0;
+    for ((t, y), w) in ts.iter().zip(ys).zip(ws) {
+        let c = w / wsum + (t_eval - tm) * w * (t - tm) / sxx;
+        let h = w / wsum + w * (t - tm).powi(2) / sxx;
+        let r = y - (a + b * t);
+        let loo = r / (1.0 - h).max(1e-3);
+        var += c * c * loo * loo;
+    }
+    Some((var.sqrt(), a, b))
 }
