@@ -4,7 +4,10 @@
 //! - [`network`]: an emulated one-way link (delay, jitter, reordering, loss, outages).
 //! - [`harness`]: the discrete-event virtual-time loop with a drifting clock per party.
 //! - [`flight_csv`]: the flight CSV format `t,x,y,vx,vy,ux,uy`.
+//! - [`experiment`]: networked flights (Session + UavClient + plant through the links)
+//!   and the thesis's Experiments 1 and 2.
 
+pub mod experiment;
 pub mod flight_csv;
 pub mod harness;
 pub mod network;

@@ -1,0 +1,439 @@
+//! Networked flights in virtual time: the server's [`Session`] and the UAV's
+//! [`UavClient`] flying the truth [`Plant`] through two emulated [`Link`]s, each party on
+//! its own clock, driven by the discrete-event [`Harness`]. The wire is the real one:
+//! every message crosses the links as its JSON text.
+//!
+//! [`fly`] runs one flight and scores it; the thesis's Experiments 1 and 2 are built
+//! from it ([`exp1_case`], [`exp2`]). The planner and the model are arguments, so the
+//! same flights run with the MPC and the learned (GP) model once they are plugged in.
+//!
+//! RMSE window: the error of the **true** position against the trajectory, sampled at
+//! every UAV inner-loop tick (100 Hz) from `rmse_from_secs` (default 10 s: the first lap
+//! includes the start-up — clock sync, first horizons — and the transient) to the end.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::nominal::NominalParams;
+use crate::model::{Dynamics, Input, State};
+use crate::ncs::CompensationMode;
+use crate::ncs::messages::{FailsafeStatus, to_json};
+use crate::ncs::planner::Planner;
+use crate::ncs::session::{Session, SessionError, SessionSettings, SessionStats};
+use crate::ncs::uav_client::{UavClient, UavClientError, UavClientSettings};
+use crate::sim::harness::{ClockError, Ctx, Endpoint, Harness, HarnessError, Party, PartyClock};
+use crate::sim::network::{Link, LinkSettings, LinkSettingsError};
+use crate::sim::plant::{Plant, PlantError, PlantSettings};
+use crate::trajectory::Trajectory;
+use crate::{Nanos, nanos_to_secs, secs_to_nanos};
+
+/// One networked flight.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlightSpec {
+    /// What to fly; its `t = 0` is true time 0 (the server's clock is ideal).
+    pub trajectory: Trajectory,
+    /// Flight length, s.
+    pub duration_secs: f64,
+    /// Start of the RMSE window, s.
+    pub rmse_from_secs: f64,
+    /// Server → UAV link.
+    pub uplink: LinkSettings,
+    /// UAV → server link.
+    pub downlink: LinkSettings,
+    /// UAV clock offset from true time, s.
+    pub uav_clock_offset_secs: f64,
+    /// UAV clock drift, ppm.
+    pub uav_clock_drift_ppm: f64,
+    /// The truth plant (hidden effects, measurement).
+    pub plant: PlantSettings,
+    /// Where the UAV starts, relative to the trajectory's start point, m.
+    pub start_offset_m: [f64; 2],
+    /// Server session settings (compensation mode etc.).
+    pub session: SessionSettings,
+    /// UAV client settings.
+    pub client: UavClientSettings,
+    /// Seeds the links and the measurement noise.
+    pub seed: u64,
+}
+
+impl FlightSpec {
+    /// The thesis's Experiment 1 setting: the 0.5 m / 10 s circle, 60 s, both links
+    /// N(0.5, 0.1) s, UAV clock 3.2 s off and drifting 30 ppm, the plant's default
+    /// measurement, with `effects` hidden in the plant and `mode` compensation.
+    pub fn thesis(mode: CompensationMode, plant: PlantSettings, seed: u64) -> Self {
+        Self {
+            trajectory: Trajectory::thesis_circle(),
+            duration_secs: 60.0,
+            rmse_from_secs: 10.0,
+            uplink: LinkSettings::thesis(),
+            downlink: LinkSettings::thesis(),
+            uav_clock_offset_secs: 3.2,
+            uav_clock_drift_ppm: 30.0,
+            plant,
+            start_offset_m: [0.0, 0.0],
+            session: SessionSettings {
+                compensation: mode,
+                ..SessionSettings::default()
+            },
+            client: UavClientSettings::default(),
+            seed,
+        }
+    }
+}
+
+/// Position RMSE of a flight, m (the thesis's Table 5.1 columns).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rmse {
+    /// X-RMSE, m.
+    pub x_rmse: f64,
+    /// Y-RMSE, m.
+    pub y_rmse: f64,
+    /// `sqrt(x_rmse² + y_rmse²)`, m.
+    pub xy_rmse: f64,
+}
+
+/// One inner-loop tick of a flight, true time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FlightSample {
+    /// True time, s.
+    pub t_secs: f64,
+    /// True state.
+    pub state: [f64; 4],
+    /// Desired state.
+    pub desired: [f64; 4],
+    /// Command applied from this tick on, m/s.
+    pub command: [f64; 2],
+    /// UAV failsafe state.
+    pub failsafe: FailsafeStatus,
+}
+
+/// The outcome of [`fly`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlightResult {
+    /// RMSE over the window.
+    pub rmse: Rmse,
+    /// Every inner-loop tick.
+    pub samples: Vec<FlightSample>,
+    /// The session's view at the end.
+    pub session: SessionStats,
+    /// Messages the UAV could not parse.
+    pub uav_parse_errors: u64,
+}
+
+/// Why a flight could not run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExperimentError {
+    /// Bad link settings.
+    #[error("link: {0}")]
+    Link(#[from] LinkSettingsError),
+    /// Bad clock.
+    #[error("clock: {0}")]
+    Clock(#[from] ClockError),
+    /// Harness failure.
+    #[error("harness: {0}")]
+    Harness(#[from] HarnessError),
+    /// Bad plant settings.
+    #[error("plant: {0}")]
+    Plant(#[from] PlantError),
+    /// Bad session settings.
+    #[error("session: {0}")]
+    Session(#[from] SessionError),
+    /// Bad client settings.
+    #[error("client: {0}")]
+    Client(#[from] UavClientError),
+    /// Bad spec.
+    #[error("invalid flight spec: {0}")]
+    Spec(&'static str),
+}
+
+/// The server as a harness party: the session, ticked at the MPC rate.
+pub struct ServerParty {
+    session: Session,
+    tick_nanos: Nanos,
+    next_tick_local: Nanos,
+}
+
+impl Party for ServerParty {
+    type In = String;
+    type Out = String;
+
+    fn next_wakeup_local(&self) -> Option<Nanos> {
+        Some(self.next_tick_local)
+    }
+
+    fn on_wakeup(&mut self, ctx: &mut Ctx<'_, String>) {
+        if let Some(h) = self.session.on_tick(ctx.local_nanos()) {
+            ctx.send(to_json(&h));
+        }
+        self.next_tick_local += self.tick_nanos;
+    }
+
+    fn on_message(&mut self, msg: String, ctx: &mut Ctx<'_, String>) {
+        for reply in self.session.on_text(&msg, ctx.local_nanos()) {
+            ctx.send(to_json(&reply));
+        }
+    }
+}
+
+/// The UAV as a harness party: the client's inner loop flying the truth plant. It reads
+/// true time (through `Ctx::true_nanos`) only to advance the plant, which is physics.
+pub struct UavParty {
+    client: UavClient,
+    plant: Plant,
+    trajectory: Trajectory,
+    tick_nanos: Nanos,
+    next_tick_local: Nanos,
+    connected: bool,
+    last_true_nanos: Nanos,
+    command: Input,
+    samples: Vec<FlightSample>,
+    parse_errors: u64,
+    plant_error: Option<PlantError>,
+}
+
+impl Party for UavParty {
+    type In = String;
+    type Out = String;
+
+    fn next_wakeup_local(&self) -> Option<Nanos> {
+        // A plant failure ends the UAV's loop (reported by `fly`).
+        self.plant_error.is_none().then_some(self.next_tick_local)
+    }
+
+    fn on_wakeup(&mut self, ctx: &mut Ctx<'_, String>) {
+        let now_local = ctx.local_nanos();
+        let now_true = ctx.true_nanos();
+        if !self.connected {
+            self.connected = true;
+            for m in self.client.connect(now_local) {
+                ctx.send(to_json(&m));
+            }
+        }
+        let dt = nanos_to_secs(now_true - self.last_true_nanos).max(0.0);
+        if let Err(e) = self.plant.advance(dt, &self.command) {
+            self.plant_error = Some(e);
+            return;
+        }
+        self.last_true_nanos = now_true;
+        let measured = self.plant.measure();
+        let tick = self.client.on_tick(now_local, &measured);
+        self.command = tick.uplink.command;
+        for m in tick.outgoing {
+            ctx.send(to_json(&m));
+        }
+        let t_secs = nanos_to_secs(now_true);
+        let x = self.plant.true_state();
+        let d = self.trajectory.sample(t_secs);
+        self.samples.push(FlightSample {
+            t_secs,
+            state: [x[0], x[1], x[2], x[3]],
+            desired: [d[0], d[1], d[2], d[3]],
+            command: [self.command[0], self.command[1]],
+            failsafe: tick.uplink.failsafe,
+        });
+        self.next_tick_local += self.tick_nanos;
+    }
+
+    fn on_message(&mut self, msg: String, ctx: &mut Ctx<'_, String>) {
+        if self.client.on_text(&msg, ctx.local_nanos()).is_err() {
+            self.parse_errors += 1;
+        }
+    }
+}
+
+/// RMSE of `samples` with `t_secs ≥ from_secs`.
+pub fn rmse(samples: &[FlightSample], from_secs: f64) -> Rmse {
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+    for s in samples.iter().filter(|s| s.t_secs >= from_secs) {
+        sx += (s.state[0] - s.desired[0]).powi(2);
+        sy += (s.state[1] - s.desired[1]).powi(2);
+        n += 1;
+    }
+    let n = n.max(1) as f64;
+    let (x, y) = ((sx / n).sqrt(), (sy / n).sqrt());
+    Rmse {
+        x_rmse: x,
+        y_rmse: y,
+        xy_rmse: (x * x + y * y).sqrt(),
+    }
+}
+
+/// Flies `spec` with the server planning with `planner` on `model` (`nominal_params`
+/// are the session's nominal time constants, used for fractional downlink steps).
+pub fn fly(
+    spec: &FlightSpec,
+    nominal_params: NominalParams,
+    model: Arc<dyn Dynamics>,
+    planner: Box<dyn Planner>,
+) -> Result<FlightResult, ExperimentError> {
+    if !(spec.duration_secs.is_finite() && spec.duration_secs > 0.0) {
+        return Err(ExperimentError::Spec(
+            "duration_secs must be finite and > 0",
+        ));
+    }
+    let tick_nanos = secs_to_nanos(model.dt_secs());
+    let session = Session::new(
+        spec.client.uav_id.clone(),
+        spec.session,
+        nominal_params,
+        model,
+        planner,
+        spec.trajectory.clone(),
+        0,
+    )?;
+    let client = UavClient::new(spec.client.clone())?;
+    let start = spec.trajectory.sample(0.0);
+    let x0 = State::new(
+        start[0] + spec.start_offset_m[0],
+        start[1] + spec.start_offset_m[1],
+        0.0,
+        0.0,
+    );
+    let plant = Plant::new(spec.plant, x0, spec.seed.wrapping_mul(3).wrapping_add(1))?;
+    let uav_clock = PartyClock::new(
+        secs_to_nanos(spec.uav_clock_offset_secs),
+        spec.uav_clock_drift_ppm,
+    )?;
+    let first_uav_tick = uav_clock.local_from_true(0);
+    let server = Endpoint {
+        party: ServerParty {
+            session,
+            tick_nanos,
+            next_tick_local: 0,
+        },
+        clock: PartyClock::ideal(),
+        outgoing: Link::new(
+            spec.uplink.clone(),
+            spec.seed.wrapping_mul(7).wrapping_add(2),
+        )?,
+    };
+    let uav = Endpoint {
+        party: UavParty {
+            client,
+            plant,
+            trajectory: spec.trajectory.clone(),
+            tick_nanos: secs_to_nanos(1.0 / spec.client.inner_loop_hz),
+            next_tick_local: first_uav_tick,
+            connected: false,
+            last_true_nanos: 0,
+            command: Input::zeros(),
+            samples: Vec::new(),
+            parse_errors: 0,
+            plant_error: None,
+        },
+        clock: uav_clock,
+        outgoing: Link::new(
+            spec.downlink.clone(),
+            spec.seed.wrapping_mul(11).wrapping_add(3),
+        )?,
+    };
+    let mut harness = Harness::new(server, uav)?;
+    harness.run_until(secs_to_nanos(spec.duration_secs))?;
+    let (server, uav) = harness.into_parties();
+    if let Some(e) = uav.plant_error {
+        return Err(ExperimentError::Plant(e));
+    }
+    Ok(FlightResult {
+        rmse: rmse(&uav.samples, spec.rmse_from_secs),
+        samples: uav.samples,
+        session: server.session.stats(),
+        uav_parse_errors: uav.parse_errors,
+    })
+}
+
+/// The thesis's Experiment 1 cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Exp1Case {
+    /// No delay compensation; nominal model.
+    A,
+    /// Compensation with the nominal model.
+    B,
+    /// Compensation with the learned (GP) model.
+    C,
+}
+
+/// Runs one Experiment 1 case: the thesis's circle with N(0.5, 0.1) s links, `plant`'s
+/// hidden effects, case (a) uncompensated, (b)/(c) with `compensation` (the thesis's
+/// rule or exact mode), planning with `model` (nominal for a/b, learned for c).
+pub fn exp1_case(
+    case: Exp1Case,
+    compensation: CompensationMode,
+    plant: PlantSettings,
+    seed: u64,
+    nominal_params: NominalParams,
+    model: Arc<dyn Dynamics>,
+    planner: Box<dyn Planner>,
+) -> Result<FlightResult, ExperimentError> {
+    let mode = match case {
+        Exp1Case::A => CompensationMode::None,
+        Exp1Case::B | Exp1Case::C => compensation,
+    };
+    fly(
+        &FlightSpec::thesis(mode, plant, seed),
+        nominal_params,
+        model,
+        planner,
+    )
+}
+
+/// Experiment 2: two UAVs on the same circle 0.5 m apart in x, delays N(0.5, 0.1) and
+/// N(0.3, 0.05) s. Each pair runs in its own harness (nothing couples them in flight).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Exp2Result {
+    /// Per UAV.
+    pub uavs: Vec<Rmse>,
+    /// RMSE of `| |p1 − p2| − 0.5 |` over the window, m.
+    pub separation_rmse: f64,
+}
+
+/// Runs Experiment 2 with `mode` (None for "without"), planner and model from the
+/// factories (called once per UAV).
+pub fn exp2(
+    mode: CompensationMode,
+    plant: PlantSettings,
+    seed: u64,
+    nominal_params: NominalParams,
+    model: &dyn Fn() -> Arc<dyn Dynamics>,
+    planner: &dyn Fn() -> Box<dyn Planner>,
+) -> Result<Exp2Result, ExperimentError> {
+    let delays = [(0.5, 0.1), (0.3, 0.05)];
+    let mut flights = Vec::new();
+    for (i, (mean, std)) in delays.into_iter().enumerate() {
+        let mut spec =
+            FlightSpec::thesis(mode, plant, seed.wrapping_mul(31).wrapping_add(i as u64));
+        spec.uplink = LinkSettings::normal(mean, std);
+        spec.downlink = LinkSettings::normal(mean, std);
+        spec.trajectory = Trajectory::Circle {
+            center_x_m: 0.5 * i as f64,
+            center_y_m: 0.0,
+            radius_m: 0.5,
+            period_secs: 10.0,
+            phase_rad: 0.0,
+        };
+        spec.client.uav_id = format!("uav-{}", i + 1);
+        flights.push(fly(&spec, nominal_params, model(), planner())?);
+    }
+    let (a, b) = (&flights[0].samples, &flights[1].samples);
+    let from = FlightSpec::thesis(mode, plant, seed).rmse_from_secs;
+    // Both UAVs tick at 100 Hz on their own clocks: pair each sample of UAV 1 with the
+    // nearest-in-time sample of UAV 2.
+    let (mut se, mut n) = (0.0, 0usize);
+    let mut j = 0;
+    for s in a.iter().filter(|s| s.t_secs >= from) {
+        while j + 1 < b.len()
+            && (b[j + 1].t_secs - s.t_secs).abs() <= (b[j].t_secs - s.t_secs).abs()
+        {
+            j += 1;
+        }
+        let Some(o) = b.get(j) else { break };
+        let d = ((s.state[0] - o.state[0]).powi(2) + (s.state[1] - o.state[1]).powi(2)).sqrt();
+        se += (d - 0.5).powi(2);
+        n += 1;
+    }
+    Ok(Exp2Result {
+        uavs: flights.iter().map(|f| f.rmse).collect(),
+        separation_rmse: (se / n.max(1) as f64).sqrt(),
+    })
+}

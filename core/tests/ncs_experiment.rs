@@ -1,0 +1,94 @@
+//! Experiment-1-style flights in the virtual-time harness: Session + UavClient + truth
+//! plant through N(0.5, 0.1) s links, a drifting UAV clock, JSON on the wire.
+//! (Planner: the closed-form feedback planner until the MPC is plugged in.)
+
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
+
+use std::sync::Arc;
+
+use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
+use cloudpilot_core::ncs::CompensationMode;
+use cloudpilot_core::ncs::messages::FailsafeStatus;
+use cloudpilot_core::ncs::planner::FeedbackPlanner;
+use cloudpilot_core::sim::experiment::*;
+use cloudpilot_core::sim::plant::PlantSettings;
+
+fn case(c: Exp1Case, mode: CompensationMode, seed: u64) -> FlightResult {
+    let p = NominalParams::default();
+    exp1_case(
+        c,
+        mode,
+        PlantSettings::default(),
+        seed,
+        p,
+        Arc::new(NominalModel::new(p, 0.1).unwrap()),
+        Box::new(FeedbackPlanner::default()),
+    )
+    .unwrap()
+}
+
+#[test]
+fn compensation_cuts_tracking_error_in_the_harness() {
+    let a = case(Exp1Case::A, CompensationMode::None, 1);
+    let thesis = case(Exp1Case::B, CompensationMode::Thesis, 1);
+    let exact = case(Exp1Case::B, CompensationMode::Exact, 1);
+    eprintln!(
+        "a {:?}\nb thesis {:?}\nb exact {:?}",
+        a.rmse, thesis.rmse, exact.rmse
+    );
+    eprintln!(
+        "stats exact: τu {:?} τd {:?} offset {:?} ns",
+        exact.session.tau_u_secs, exact.session.tau_d_secs, exact.session.clock_offset_nanos
+    );
+    assert!(exact.rmse.xy_rmse < 0.5 * a.rmse.xy_rmse);
+    assert!(thesis.rmse.xy_rmse < 0.5 * a.rmse.xy_rmse);
+    // The session's own RMSE (from telemetry, over its 60 s window = the whole flight)
+    // agrees with the truth's over the same span.
+    let s = exact.session.tracking_rmse_xy_m.unwrap();
+    let truth = rmse(&exact.samples, 0.0).xy_rmse;
+    assert!(
+        (s - truth).abs() < 0.1 * truth,
+        "session {s} vs true {truth}"
+    );
+    assert_eq!(exact.uav_parse_errors, 0);
+    assert_eq!(exact.session.messages_refused, 0);
+    // After start-up the UAV flies horizons, never the failsafe.
+    assert!(
+        exact
+            .samples
+            .iter()
+            .filter(|s| s.t_secs > 5.0)
+            .all(|s| s.failsafe == FailsafeStatus::Off)
+    );
+}
+
+#[test]
+fn exp2_separation_error_is_smaller_with_compensation() {
+    let p = NominalParams::default();
+    let model = || -> Arc<dyn cloudpilot_core::model::Dynamics> {
+        Arc::new(NominalModel::new(p, 0.1).unwrap())
+    };
+    let planner = || -> Box<dyn cloudpilot_core::ncs::planner::Planner> {
+        Box::new(FeedbackPlanner::default())
+    };
+    let without = exp2(
+        CompensationMode::None,
+        PlantSettings::default(),
+        1,
+        p,
+        &model,
+        &planner,
+    )
+    .unwrap();
+    let with = exp2(
+        CompensationMode::Exact,
+        PlantSettings::default(),
+        1,
+        p,
+        &model,
+        &planner,
+    )
+    .unwrap();
+    eprintln!("exp2 without {without:?}\nexp2 with {with:?}");
+    assert!(with.separation_rmse <= 0.5 * without.separation_rmse);
+}
