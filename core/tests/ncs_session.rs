@@ -1,0 +1,182 @@
+//! The server-side Session state machine on hand-made message sequences.
+
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
+
+use std::sync::Arc;
+
+use cloudpilot_core::Nanos;
+use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
+use cloudpilot_core::ncs::CompensationMode;
+use cloudpilot_core::ncs::messages::*;
+use cloudpilot_core::ncs::planner::FeedbackPlanner;
+use cloudpilot_core::ncs::session::{Session, SessionSettings};
+use cloudpilot_core::trajectory::Trajectory;
+
+const MS: Nanos = 1_000_000;
+const OFFSET: Nanos = -777 * MS; // server − uav
+
+fn session(mode: CompensationMode) -> Session {
+    let p = NominalParams::default();
+    let mut s = Session::new(
+        "u",
+        SessionSettings {
+            compensation: mode,
+            ..SessionSettings::default()
+        },
+        p,
+        Arc::new(NominalModel::new(p, 0.1).unwrap()),
+        Box::new(FeedbackPlanner::default()),
+        Trajectory::thesis_circle(),
+        0,
+    )
+    .unwrap();
+    let hello = UavToServer::Hello {
+        uav_id: "u".into(),
+        protocol_version: PROTOCOL_VERSION,
+        inner_loop_hz: 100.0,
+        telemetry_hz: 20.0,
+    };
+    assert!(matches!(
+        s.on_message(hello, 0).as_slice(),
+        [ServerToUav::Welcome { .. }]
+    ));
+    s
+}
+
+/// Telemetry sampled at server time `t_server` exactly on the trajectory.
+fn on_track(seq: u64, t_server: Nanos) -> UavToServer {
+    let x = Trajectory::thesis_circle().sample(t_server as f64 / 1e9);
+    UavToServer::Telemetry(Telemetry {
+        seq,
+        stamp_uav_nanos: t_server - OFFSET,
+        state: state_to_wire(&x),
+        command: [x[2], x[3]],
+        applied: None,
+        failsafe: FailsafeStatus::Off,
+        failsafe_reason: None,
+        clock_offset_nanos: Some(OFFSET),
+        clock_rtt_nanos: Some(900 * MS),
+    })
+}
+
+#[test]
+fn clock_sync_requests_are_stamped_even_before_hello() {
+    let p = NominalParams::default();
+    let mut s = Session::new(
+        "u",
+        SessionSettings::default(),
+        p,
+        Arc::new(NominalModel::new(p, 0.1).unwrap()),
+        Box::new(FeedbackPlanner::default()),
+        Trajectory::thesis_circle(),
+        0,
+    )
+    .unwrap();
+    let out = s.on_message(
+        UavToServer::ClockSyncRequest {
+            seq: 4,
+            t0_uav_nanos: 17,
+        },
+        99,
+    );
+    assert_eq!(
+        out,
+        vec![ServerToUav::ClockSyncReply {
+            seq: 4,
+            t0_uav_nanos: 17,
+            t1_server_nanos: 99,
+            t2_server_nanos: 99
+        }]
+    );
+}
+
+#[test]
+fn horizons_carry_stamp_step_length_and_mode() {
+    let mut s = session(CompensationMode::Exact);
+    assert!(s.on_tick(100 * MS).is_none(), "no horizon before telemetry");
+    assert!(s.on_message(on_track(0, 500 * MS), 1_000 * MS).is_empty());
+    let Some(ServerToUav::Horizon(h)) = s.on_tick(1_000 * MS) else {
+        panic!("no horizon")
+    };
+    assert_eq!(
+        (h.seq, h.stamp_server_nanos, h.dt_secs),
+        (0, 1_000 * MS, 0.1)
+    );
+    assert_eq!((h.inputs.len(), h.predicted.len()), (20, 20));
+    assert!(h.compensate_uplink);
+    let Some(ServerToUav::Horizon(h2)) = s.on_tick(1_100 * MS) else {
+        panic!("no horizon")
+    };
+    assert_eq!(h2.seq, 1);
+    // Case (a): the UAV is told not to compensate.
+    s.set_compensation(CompensationMode::None);
+    let Some(ServerToUav::Horizon(h3)) = s.on_tick(1_200 * MS) else {
+        panic!("no horizon")
+    };
+    assert!(!h3.compensate_uplink);
+    // Telemetry older than max_extrapolation_secs (2 s): no more horizons.
+    assert!(s.on_tick(2_600 * MS).is_none());
+}
+
+#[test]
+fn the_estimate_is_rolled_forward_by_tau_d_only_when_compensating() {
+    // On the circle, a sample 0.5 s old: uncompensated the estimate is the old state;
+    // compensated (the UAV following the trajectory's own velocity, which is the command
+    // reported) it moves on by ~0.5 s of arc.
+    let sample_t = 500 * MS;
+    let now = 1_000 * MS;
+    let truth_now = Trajectory::thesis_circle().sample(1.0);
+    let mut none = session(CompensationMode::None);
+    none.on_message(on_track(0, sample_t), now);
+    none.on_tick(now).unwrap();
+    let e_none = none.last_estimate().unwrap();
+    assert!((e_none.age_secs - 0.5).abs() < 1e-9);
+    let old = Trajectory::thesis_circle().sample(0.5);
+    assert!((e_none.state - old).norm() < 1e-12);
+    let mut thesis = session(CompensationMode::Thesis);
+    thesis.on_message(on_track(0, sample_t), now);
+    thesis.on_tick(now).unwrap();
+    let e = thesis.last_estimate().unwrap().state;
+    // No horizon sent yet: the reported command (= the current velocity) is held for
+    // 0.5 s, so the closed form is a straight line at that velocity.
+    let expected = old + cloudpilot_core::model::State::new(0.5 * old[2], 0.5 * old[3], 0.0, 0.0);
+    assert!((e - expected).norm() < 1e-9, "{e} vs {expected}");
+    let dist_now = ((e[0] - truth_now[0]).powi(2) + (e[1] - truth_now[1]).powi(2)).sqrt();
+    let dist_old = ((old[0] - truth_now[0]).powi(2) + (old[1] - truth_now[1]).powi(2)).sqrt();
+    assert!(dist_now < 0.2 * dist_old, "{dist_now} vs {dist_old}");
+    let stats = thesis.stats();
+    assert!((stats.tau_d_secs.unwrap() - 0.5).abs() < 1e-9);
+    assert_eq!(stats.clock_offset_nanos, Some(OFFSET));
+}
+
+#[test]
+fn tracking_rmse_places_uav_stamps_on_the_server_clock() {
+    let mut s = session(CompensationMode::Exact);
+    for k in 0..50 {
+        s.on_message(
+            on_track(k, k as Nanos * 50 * MS),
+            k as Nanos * 50 * MS + 400 * MS,
+        );
+    }
+    let st = s.stats();
+    assert!(st.tracking_rmse_xy_m.unwrap() < 1e-12, "{st:?}");
+    assert_eq!(st.telemetry_received, 50);
+}
+
+#[test]
+fn a_swapped_model_must_keep_the_step() {
+    let mut s = session(CompensationMode::Exact);
+    let other = Arc::new(NominalModel::new(NominalParams::default(), 0.05).unwrap());
+    assert!(s.set_model(other).is_err());
+    let same = Arc::new(
+        NominalModel::new(
+            NominalParams {
+                tau_x_secs: 0.4,
+                tau_y_secs: 0.4,
+            },
+            0.1,
+        )
+        .unwrap(),
+    );
+    assert!(s.set_model(same).is_ok());
+}
