@@ -18,6 +18,40 @@
 //! reports it in its telemetry, so the server can place UAV stamps on its own clock.
 //! Positions are metres, velocities and inputs m/s, in the inertial frame.
 //!
+//! # Timing rules (as implemented by [`super::session::Session`] and
+//! [`super::uav_client::UavClient`])
+//! - The UAV sends `hello` first and repeats it every `hello_retry_secs` (1 s) until
+//!   `welcome`. The server answers `clock_sync_request` at any time (even before
+//!   `hello`), refuses `telemetry` before `hello` (`unexpected_message`); a second
+//!   `hello` is a reconnect and is welcomed again.
+//! - Clock sync: after `welcome` the UAV sends a request every 50 ms until it has 4
+//!   samples, then every 0.5 s. The reply's `t1` is the server's receive time and `t2` its
+//!   send time; the UAV takes `t3` on arrival.
+//! - Telemetry at the UAV's `telemetry_hz` (default 20 Hz), each with the UAV's current
+//!   `clock_offset_nanos` (absent until synced: the server then cannot compensate).
+//! - Horizons at the MPC rate (10 Hz), `stamp_server_nanos` = the tick time; the UAV
+//!   flies `inputs[floor((now_server − stamp)/dt)]` of the newest horizon by stamp
+//!   (holding each step), and holds position (failsafe) when the newest horizon is older
+//!   than `max_horizon_age_secs` (1.5 s) or exhausted.
+//! - The server stops sending horizons when its newest telemetry is older than
+//!   `max_extrapolation_secs` (2 s), so a lost downlink also ends in the UAV's failsafe.
+//!
+//! # Example exchange
+//! ```text
+//! UAV → {"type":"hello","uav_id":"uav-1","protocol_version":1,"inner_loop_hz":100.0,"telemetry_hz":20.0}
+//! S   → {"type":"welcome","uav_id":"uav-1","protocol_version":1,"mpc_dt_secs":0.1,"server_nanos":1000000000}
+//! UAV → {"type":"clock_sync_request","seq":0,"t0_uav_nanos":5000000000}
+//! S   → {"type":"clock_sync_reply","seq":0,"t0_uav_nanos":5000000000,"t1_server_nanos":1520000000,"t2_server_nanos":1520010000}
+//! UAV → {"type":"telemetry","seq":0,"stamp_uav_nanos":5400000000,"state":[0.5,0.0,0.0,0.0],
+//!        "command":[0.0,0.0],"applied":null,"failsafe":"hold","failsafe_reason":"no_horizon",
+//!        "clock_offset_nanos":-3480000000,"clock_rtt_nanos":40000000}
+//! S   → {"type":"horizon","seq":0,"stamp_server_nanos":2000000000,"dt_secs":0.1,
+//!        "inputs":[[0.0,0.31],...],"predicted":[[0.5,0.02,0.0,0.1],...],"compensate_uplink":true}
+//! UAV → {"type":"telemetry",...,"applied":{"horizon_seq":0,"index":3,"fraction":0.4,
+//!        "active_since_uav_nanos":5700000000},"failsafe":"off","failsafe_reason":null,...}
+//! S   → {"type":"error","code":"invalid_number","message":"`state` must be a finite number within ±10000"}
+//! ```
+//!
 //! # Validation
 //! Deserialising is not enough: JSON cannot carry NaN, but it can carry `1e308`, empty
 //! or huge horizons, or an unknown protocol version. [`parse_uav_message`] and
@@ -252,7 +286,7 @@ pub enum ErrorCode {
     InvalidField,
     /// `hello` with a protocol version this server does not speak.
     UnsupportedVersion,
-    /// A message other than `hello` before `hello`, or a second `hello`.
+    /// `telemetry` before `hello`.
     UnexpectedMessage,
     /// Authentication failed (used by the service).
     Unauthorized,
