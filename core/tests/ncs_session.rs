@@ -180,3 +180,34 @@ fn a_swapped_model_must_keep_the_step() {
     );
     assert!(s.set_model(same).is_ok());
 }
+
+#[test]
+fn split_ticks_match_on_tick_and_late_jobs_are_dropped() {
+    use cloudpilot_core::ncs::planner::Planner;
+    let mut a = session(CompensationMode::Exact);
+    let mut b = session(CompensationMode::Exact);
+    for s in [&mut a, &mut b] {
+        s.on_message(on_track(0, 500 * MS), 1_000 * MS);
+    }
+    let ha = a.on_tick(1_000 * MS).unwrap();
+    let job = b.prepare_plan(1_000 * MS).unwrap();
+    let mut own = FeedbackPlanner::default();
+    let plan = job.solve(&mut own);
+    assert_eq!(b.finish_plan(&job, plan), Some(ha));
+    // A job prepared earlier but finished after a newer horizon went out is dropped.
+    let old = b.prepare_plan(1_050 * MS).unwrap();
+    let newer = b.prepare_plan(1_100 * MS).unwrap();
+    let p_newer = newer.solve(&mut own);
+    assert!(b.finish_plan(&newer, p_newer).is_some());
+    let p_old = old.solve(&mut own);
+    assert!(b.finish_plan(&old, p_old).is_none());
+    let _ = own.name();
+}
+
+#[test]
+fn state_machines_can_move_between_threads() {
+    fn assert_send<T: Send>() {}
+    assert_send::<Session>();
+    assert_send::<cloudpilot_core::ncs::uav_client::UavClient>();
+    assert_send::<cloudpilot_core::ncs::session::PlanJob>();
+}

@@ -29,7 +29,7 @@ use super::messages::{
     ServerToUav, Telemetry, UavCommand, UavToServer, input_from_wire, input_to_wire,
     parse_uav_message, state_from_wire, state_to_wire,
 };
-use super::planner::{PlanRequest, PlanStatus, Planner};
+use super::planner::{Plan, PlanRequest, PlanStatus, Planner};
 
 /// Session settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -122,6 +122,32 @@ pub struct SessionStats {
     pub telemetry_received: u64,
     /// Incoming messages refused with an error.
     pub messages_refused: u64,
+}
+
+/// One planning problem taken out of a session by [`Session::prepare_plan`].
+#[derive(Clone)]
+pub struct PlanJob {
+    /// The tick time: `u(k|k)` of the resulting horizon starts here (server clock).
+    pub stamp_server_nanos: Nanos,
+    /// `x̂(k)`.
+    pub x0: State,
+    /// `x_d(k+i)`, i = 0..=H.
+    pub reference: Vec<State>,
+    /// The model in use at the tick.
+    pub model: Arc<dyn Dynamics>,
+    /// The compensation mode at the tick.
+    pub compensation: CompensationMode,
+}
+
+impl PlanJob {
+    /// Solves the job with `planner`.
+    pub fn solve(&self, planner: &mut dyn Planner) -> Plan {
+        planner.plan(&PlanRequest {
+            x0: self.x0,
+            reference: &self.reference,
+            model: self.model.as_ref(),
+        })
+    }
 }
 
 /// The server-side state machine for one UAV.
@@ -309,10 +335,21 @@ impl Session {
         }
     }
 
-    /// The MPC step at `now_server_nanos`: estimate `x̂(k)`, plan, return the horizon to
-    /// send. `None` before the first telemetry, when the newest telemetry is too old to
-    /// roll forward (the UAV's failsafe then takes over), or when planning failed.
+    /// The MPC step at `now_server_nanos`: estimate `x̂(k)`, plan with the session's
+    /// planner, return the horizon to send. `None` before the first telemetry, when the
+    /// newest telemetry is too old to roll forward (the UAV's failsafe then takes over),
+    /// or when planning failed. Equivalent to [`Session::prepare_plan`], solving the job
+    /// with the session's planner, and [`Session::finish_plan`].
     pub fn on_tick(&mut self, now_server_nanos: Nanos) -> Option<ServerToUav> {
+        let job = self.prepare_plan(now_server_nanos)?;
+        let plan = job.solve(self.planner.as_mut());
+        self.finish_plan(&job, plan)
+    }
+
+    /// The first half of a tick: the compensated state and the reference, packaged so
+    /// the solve can run elsewhere (e.g. on a blocking thread pool with its own
+    /// planner) without borrowing the session.
+    pub fn prepare_plan(&mut self, now_server_nanos: Nanos) -> Option<PlanJob> {
         let mode = self.settings.compensation;
         let estimate = self
             .downlink
@@ -323,27 +360,40 @@ impl Session {
         let reference: Vec<State> = (0..=self.settings.horizon_len)
             .map(|i| self.trajectory.sample(t0_secs + i as f64 * dt))
             .collect();
-        let plan = self.planner.plan(&PlanRequest {
+        Some(PlanJob {
+            stamp_server_nanos: now_server_nanos,
             x0: estimate.state,
-            reference: &reference,
-            model: self.model.as_ref(),
-        });
+            reference,
+            model: Arc::clone(&self.model),
+            compensation: mode,
+        })
+    }
+
+    /// The second half of a tick: records the plan as sent and returns the horizon.
+    /// `None` if the plan failed, is not finite, or is not newer than the last horizon
+    /// sent (a late job must not go out after a newer one).
+    pub fn finish_plan(&mut self, job: &PlanJob, plan: Plan) -> Option<ServerToUav> {
         self.last_plan_status = Some(plan.status);
         let finite = plan.inputs.iter().all(|u| u.iter().all(|v| v.is_finite()));
-        if plan.status == PlanStatus::Failed || plan.inputs.is_empty() || !finite {
+        let stale = self
+            .last_horizon
+            .as_ref()
+            .is_some_and(|h| h.stamp_server_nanos >= job.stamp_server_nanos);
+        if plan.status == PlanStatus::Failed || plan.inputs.is_empty() || !finite || stale {
             return None;
         }
+        let dt = job.model.dt_secs();
         let seq = self.next_horizon_seq;
         self.next_horizon_seq += 1;
         self.downlink.record_sent(SentHorizon {
             seq,
-            stamp_server_nanos: now_server_nanos,
+            stamp_server_nanos: job.stamp_server_nanos,
             dt_secs: dt,
             inputs: plan.inputs.clone(),
         });
         let horizon = Horizon {
             seq,
-            stamp_server_nanos: now_server_nanos,
+            stamp_server_nanos: job.stamp_server_nanos,
             dt_secs: dt,
             inputs: plan.inputs.iter().map(input_to_wire).collect(),
             predicted: if self.settings.send_predicted {
@@ -351,7 +401,7 @@ impl Session {
             } else {
                 Vec::new()
             },
-            compensate_uplink: mode != CompensationMode::None,
+            compensate_uplink: job.compensation != CompensationMode::None,
         };
         self.horizons_sent += 1;
         self.last_horizon = Some(horizon.clone());
