@@ -22,6 +22,7 @@ use crate::ncs::messages::{FailsafeStatus, to_json};
 use crate::ncs::planner::Planner;
 use crate::ncs::session::{Session, SessionError, SessionSettings, SessionStats};
 use crate::ncs::uav_client::{UavClient, UavClientError, UavClientSettings};
+use crate::sim::flight_csv::Flight;
 use crate::sim::harness::{ClockError, Ctx, Endpoint, Harness, HarnessError, Party, PartyClock};
 use crate::sim::network::{Link, LinkSettings, LinkSettingsError};
 use crate::sim::plant::{Plant, PlantError, PlantSettings};
@@ -98,8 +99,12 @@ pub struct Rmse {
 pub struct FlightSample {
     /// True time, s.
     pub t_secs: f64,
+    /// UAV clock time since its first tick, s (uniform 100 Hz: what the UAV would log).
+    pub t_uav_secs: f64,
     /// True state.
     pub state: [f64; 4],
+    /// Measured state (what the UAV sent), m, m/s.
+    pub measured: [f64; 4],
     /// Desired state.
     pub desired: [f64; 4],
     /// Command applied from this tick on, m/s.
@@ -119,6 +124,25 @@ pub struct FlightResult {
     pub session: SessionStats,
     /// Messages the UAV could not parse.
     pub uav_parse_errors: u64,
+}
+
+impl FlightResult {
+    /// The flight as the UAV would log it, in the flight CSV format: UAV-clock time,
+    /// measured state, applied command (training data for the GP, as in the thesis's
+    /// "trained on a previous flight").
+    pub fn to_flight(&self) -> Flight {
+        Flight {
+            samples: self
+                .samples
+                .iter()
+                .map(|s| crate::sim::flight_csv::FlightSample {
+                    t_secs: s.t_uav_secs,
+                    state: State::from(s.measured),
+                    input: Input::from(s.command),
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Why a flight could not run.
@@ -184,6 +208,7 @@ pub struct UavParty {
     trajectory: Trajectory,
     tick_nanos: Nanos,
     next_tick_local: Nanos,
+    first_tick_local: Nanos,
     connected: bool,
     last_true_nanos: Nanos,
     command: Input,
@@ -227,7 +252,9 @@ impl Party for UavParty {
         let d = self.trajectory.sample(t_secs);
         self.samples.push(FlightSample {
             t_secs,
+            t_uav_secs: nanos_to_secs(now_local - self.first_tick_local),
             state: [x[0], x[1], x[2], x[3]],
+            measured: [measured[0], measured[1], measured[2], measured[3]],
             desired: [d[0], d[1], d[2], d[3]],
             command: [self.command[0], self.command[1]],
             failsafe: tick.uplink.failsafe,
@@ -315,6 +342,7 @@ pub fn fly(
             trajectory: spec.trajectory.clone(),
             tick_nanos: secs_to_nanos(1.0 / spec.client.inner_loop_hz),
             next_tick_local: first_uav_tick,
+            first_tick_local: first_uav_tick,
             connected: false,
             last_true_nanos: 0,
             command: Input::zeros(),
