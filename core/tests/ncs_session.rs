@@ -211,3 +211,23 @@ fn state_machines_can_move_between_threads() {
     assert_send::<cloudpilot_core::ncs::uav_client::UavClient>();
     assert_send::<cloudpilot_core::ncs::session::PlanJob>();
 }
+
+#[test]
+fn the_mpc_plugs_in_as_a_planner() {
+    use cloudpilot_core::mpc::MpcSettings;
+    use cloudpilot_core::ncs::planner::{MpcPlanner, PlanStatus};
+    let mut s = session(CompensationMode::Exact);
+    s.set_planner(Box::new(MpcPlanner::new(MpcSettings::default()).unwrap()));
+    s.on_message(on_track(0, 500 * MS), 1_000 * MS);
+    let Some(ServerToUav::Horizon(h)) = s.on_tick(1_000 * MS) else {
+        panic!("no horizon")
+    };
+    assert_eq!(h.inputs.len(), 20);
+    assert!(
+        h.inputs
+            .iter()
+            .all(|u| u[0].abs() <= 0.6 + 1e-9 && u[1].abs() <= 0.6 + 1e-9)
+    );
+    assert_ne!(s.stats().last_plan_status, Some(PlanStatus::Failed));
+    assert_eq!(s.stats().planner, "mpc");
+}

@@ -1,6 +1,6 @@
 //! What the session plans with: a small trait the MPC implements, so the networked
 //! control does not depend on one solver, plus [`FeedbackPlanner`], a closed-form
-//! tracker used by tests and as a fallback.
+//! tracker used by tests and as a fallback, and [`MpcPlanner`], the box-DDP MPC.
 
 use serde::{Deserialize, Serialize};
 
@@ -103,5 +103,69 @@ impl Planner for FeedbackPlanner {
 
     fn name(&self) -> String {
         "feedback".to_string()
+    }
+}
+
+/// The box-DDP MPC ([`crate::mpc::MpcSolver`]) as a [`Planner`]: keeps `U(k−1)` for the
+/// consistency term `S` and the warm start. The session's `horizon_len` must equal the
+/// solver's `horizon_steps` (a mismatch makes every plan [`PlanStatus::Failed`]).
+#[derive(Debug, Clone)]
+pub struct MpcPlanner {
+    solver: crate::mpc::MpcSolver,
+    previous: Option<Vec<Input>>,
+}
+
+impl MpcPlanner {
+    /// A planner over a new solver with `settings`.
+    pub fn new(settings: crate::mpc::MpcSettings) -> Result<Self, crate::mpc::MpcError> {
+        Ok(Self {
+            solver: crate::mpc::MpcSolver::new(settings)?,
+            previous: None,
+        })
+    }
+}
+
+impl Planner for MpcPlanner {
+    fn plan(&mut self, request: &PlanRequest<'_>) -> Plan {
+        use crate::mpc::{MpcProblem, MpcStatus};
+        // The solver wants x_d(k+1..=k+H); the request carries x_d(k..=k+H).
+        let reference = request.reference.get(1..).unwrap_or(&[]);
+        let mut problem = MpcProblem::new(request.x0, reference);
+        if let Some(prev) = &self.previous {
+            problem = problem.with_previous(prev);
+        }
+        match self.solver.solve(request.model, &problem) {
+            Ok(sol) => {
+                let status = match sol.status {
+                    MpcStatus::Converged => PlanStatus::Solved,
+                    MpcStatus::MaxIterations | MpcStatus::LineSearchFailed => {
+                        PlanStatus::Approximate
+                    }
+                    MpcStatus::NumericalError => PlanStatus::Failed,
+                };
+                self.previous = (status != PlanStatus::Failed).then(|| sol.inputs.clone());
+                Plan {
+                    inputs: sol.inputs,
+                    predicted: sol.states,
+                    status,
+                }
+            }
+            Err(_) => {
+                self.previous = None;
+                Plan {
+                    inputs: Vec::new(),
+                    predicted: Vec::new(),
+                    status: PlanStatus::Failed,
+                }
+            }
+        }
+    }
+
+    fn name(&self) -> String {
+        "mpc".to_string()
+    }
+
+    fn reset(&mut self) {
+        self.previous = None;
     }
 }
