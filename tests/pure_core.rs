@@ -5,8 +5,16 @@
 
 use std::path::{Path, PathBuf};
 
-const FORBIDDEN_CRATES: &[&str] =
-    &["tokio", "axum", "sqlx", "rerun", "tungstenite", "tokio-tungstenite", "hyper", "tower"];
+const FORBIDDEN_CRATES: &[&str] = &[
+    "tokio",
+    "axum",
+    "sqlx",
+    "rerun",
+    "tungstenite",
+    "tokio-tungstenite",
+    "hyper",
+    "tower",
+];
 
 /// Things the core must not call: clocks, threads, sockets, files.
 const FORBIDDEN_SOURCE: &[&str] = &[
@@ -48,7 +56,10 @@ fn core_manifest_has_no_io_dependencies() {
         .map(str::trim)
         .filter(|name| !name.is_empty() && !name.starts_with('#'))
         .collect();
-    assert!(deps.contains(&"nalgebra"), "parsed the dependency table: {deps:?}");
+    assert!(
+        deps.contains(&"nalgebra"),
+        "parsed the dependency table: {deps:?}"
+    );
     for name in FORBIDDEN_CRATES {
         assert!(!deps.contains(name), "cloudpilot-core depends on `{name}`");
     }
@@ -71,5 +82,9 @@ fn core_sources_own_no_clock_thread_or_io() {
             }
         }
     }
-    assert!(offences.is_empty(), "the pure core reaches for I/O or a clock:\n{}", offences.join("\n"));
+    assert!(
+        offences.is_empty(),
+        "the pure core reaches for I/O or a clock:\n{}",
+        offences.join("\n")
+    );
 }

@@ -5,6 +5,7 @@
 //! discrete map at a fixed step `dt_secs` and implements [`Dynamics`], so the MPC, the
 //! delay compensators and the experiments work with any of them.
 
+pub mod effects;
 pub mod nominal;
 
 use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
