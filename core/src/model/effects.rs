@@ -667,11 +667,11 @@ mod tests {
         // The delayed response at t equals the undelayed one at t − 0.125 s; 0.125 s is
         // 12.5 steps, so compare with the closed form at the half-step instead.
         let nominal = NominalModel::new(p, dt).unwrap();
-        for k in 40..200 {
+        for (k, bk) in b.iter().enumerate().skip(40) {
             // b[k] is the state at (k+1)·dt; the step began at 20·dt + 0.125 s.
             let t_since = (k + 1) as f64 * dt - 0.2 - 0.125;
             let expect = nominal.step_secs(&State::zeros(), &inputs[30], t_since);
-            assert!((b[k] - expect).amax() < 1e-7, "k={k}");
+            assert!((bk - expect).amax() < 1e-7, "k={k}");
         }
         assert!((a[40] - b[40]).amax() > 1e-3);
     }

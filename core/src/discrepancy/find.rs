@@ -1,0 +1,448 @@
+//! Finding where a model and the measurement disagree, and whether the disagreement is
+//! more than noise.
+//!
+//! - **Where, by component**: one-step and multi-step open-loop RMSE per state component.
+//! - **Where, by regime**: short-horizon velocity residuals binned by speed, acceleration,
+//!   command magnitude, command direction and time in flight.
+//! - **More than noise?**: Ljung–Box whiteness of the residual series, the correlation of
+//!   the residual with each candidate effect's regressor, the mean residual against its
+//!   standard error (a constant bias), and a lag scan (residual against
+//!   `u(t − L) − u(t)`, whose peak points at an input delay of `L`).
+//!
+//! The residual series is the velocity error of short open-loop windows
+//! (`residual_horizon` steps, non-overlapping) rather than a single step: at 100 Hz one
+//! step's model error is far below the noise, and non-overlapping windows keep the
+//! series close to independent under the true model.
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::effects::EffectsModel;
+
+use super::data::MeasuredFlight;
+use super::predict::{Gap, open_loop_gap, window_starts};
+
+/// Settings of the diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FindSettings {
+    /// Length of the windows whose end velocity error is the residual series, s (0.1).
+    pub residual_horizon_secs: f64,
+    /// Number of autocorrelation lags in the Ljung–Box statistic (10).
+    pub ljung_box_lags: usize,
+    /// Longest lag of the lag scan, s (0.3).
+    pub max_lag_secs: f64,
+}
+
+impl Default for FindSettings {
+    fn default() -> Self {
+        Self {
+            residual_horizon_secs: 0.1,
+            ljung_box_lags: 10,
+            max_lag_secs: 0.3,
+        }
+    }
+}
+
+/// One sample of the residual series with the regressors measured over its window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ResidualSample {
+    /// Window start time, s.
+    pub t_secs: f64,
+    /// End-of-window velocity error `measured − predicted`, m/s, per axis.
+    pub residual: [f64; 2],
+    /// Mean measured velocity over the window, m/s.
+    pub velocity: [f64; 2],
+    /// Mean command over the window, m/s.
+    pub command: [f64; 2],
+    /// Measured mean acceleration over the window, m/s².
+    pub accel: [f64; 2],
+}
+
+/// Whiteness test of one residual component.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LjungBox {
+    /// `Q = n(n+2) Σ ρ_k²/(n−k)`.
+    pub q: f64,
+    /// Number of lags (degrees of freedom).
+    pub lags: usize,
+    /// Approximate p-value (Wilson–Hilferty χ² approximation); small = not white.
+    pub p_value: f64,
+}
+
+/// Correlation of the residual with one candidate regressor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegressorCorrelation {
+    /// Regressor name (`"v"`, `"v|v|"`, `"u-v"`, `"u_other_axis"`, `"saturation_excess"`,
+    /// `"constant"`).
+    pub regressor: String,
+    /// The effect this regressor points at.
+    pub effect: String,
+    /// Pearson correlation per axis (for `"constant"`: mean / standard error, a t-statistic).
+    pub value: [f64; 2],
+}
+
+/// Residual statistics of one regime bin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegimeBin {
+    /// Which regime (`"speed"`, `"accel"`, `"command"`, `"direction"`, `"time"`).
+    pub regime: String,
+    /// The bin, e.g. `"0.30–0.45 m/s"`.
+    pub bin: String,
+    /// Samples in the bin.
+    pub count: usize,
+    /// Residual RMS per axis in the bin, m/s.
+    pub rms: [f64; 2],
+}
+
+/// The lag scan's peak.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LagPeak {
+    /// The lag with the largest |correlation|, s.
+    pub lag_secs: f64,
+    /// That correlation (mean over the axes).
+    pub correlation: f64,
+}
+
+/// Everything the diagnostics found about one model on one flight.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Findings {
+    /// One-step RMSE per state component `[x, y, vx, vy]`, m and m/s.
+    pub one_step_rmse: [f64; 4],
+    /// Open-loop gap over the diagnostic horizon.
+    pub open_loop: Gap,
+    /// Residual RMS per axis, m/s.
+    pub residual_rms: [f64; 2],
+    /// Whiteness per axis.
+    pub ljung_box: [LjungBox; 2],
+    /// Correlations with the candidate regressors.
+    pub correlations: Vec<RegressorCorrelation>,
+    /// Residual RMS by regime.
+    pub regimes: Vec<RegimeBin>,
+    /// Lag scan peak.
+    pub lag: LagPeak,
+    /// The residual series itself (for plots).
+    #[serde(skip)]
+    pub series: Vec<ResidualSample>,
+}
+
+fn mean(xs: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { 0.0 } else { s / n as f64 }
+}
+
+/// Pearson correlation of two equally long series (0 if either is constant).
+pub fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    if n < 3 {
+        return 0.0;
+    }
+    let ma = mean(a[..n].iter().copied());
+    let mb = mean(b[..n].iter().copied());
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (da, db) = (a[i] - ma, b[i] - mb);
+        sab += da * db;
+        saa += da * da;
+        sbb += db * db;
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        0.0
+    } else {
+        sab / (saa * sbb).sqrt()
+    }
+}
+
+/// Standard normal upper tail `P(Z > z)` (Abramowitz–Stegun 7.1.26 erfc, |error| < 1.5e-7).
+fn normal_upper_tail(z: f64) -> f64 {
+    let x = z.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erfc = poly * (-x * x).exp();
+    if z >= 0.0 {
+        0.5 * erfc
+    } else {
+        1.0 - 0.5 * erfc
+    }
+}
+
+/// Ljung–Box test of `series` with `lags` lags.
+pub fn ljung_box(series: &[f64], lags: usize) -> LjungBox {
+    let n = series.len();
+    let lags = lags.min(n.saturating_sub(2)).max(1);
+    let m = mean(series.iter().copied());
+    let c0: f64 = series.iter().map(|x| (x - m) * (x - m)).sum();
+    let mut q = 0.0;
+    if c0 > 0.0 && n > lags + 1 {
+        for k in 1..=lags {
+            let ck: f64 = (k..n).map(|i| (series[i] - m) * (series[i - k] - m)).sum();
+            let rho = ck / c0;
+            q += rho * rho / (n - k) as f64;
+        }
+        q *= (n * (n + 2)) as f64;
+    }
+    // Wilson–Hilferty: (Q/k)^(1/3) is close to normal with mean 1 − 2/(9k).
+    let k = lags as f64;
+    let s = (2.0 / (9.0 * k)).sqrt();
+    let z = ((q / k).cbrt() - (1.0 - 2.0 / (9.0 * k))) / s;
+    LjungBox {
+        q,
+        lags,
+        p_value: normal_upper_tail(z),
+    }
+}
+
+/// The residual series of `model`: windows of `h` steps, non-overlapping, inside `range`.
+pub fn residual_series(
+    model: &EffectsModel,
+    flight: &MeasuredFlight,
+    range: std::ops::Range<usize>,
+    h: usize,
+) -> Vec<ResidualSample> {
+    let dt = flight.dt_secs();
+    let states = flight.states();
+    let inputs = flight.inputs();
+    window_starts(range, h, h)
+        .into_iter()
+        .filter_map(|k0| {
+            let sim = model.simulate_logged(&states[k0], inputs, k0, h);
+            let end = sim.last()?;
+            let meas = states[k0 + h];
+            let avg = |f: &dyn Fn(usize) -> f64| mean((k0..k0 + h).map(f));
+            Some(ResidualSample {
+                t_secs: k0 as f64 * dt,
+                residual: [meas[2] - end[2], meas[3] - end[3]],
+                velocity: [avg(&|k| states[k][2]), avg(&|k| states[k][3])],
+                command: [avg(&|k| inputs[k][0]), avg(&|k| inputs[k][1])],
+                accel: [
+                    (meas[2] - states[k0][2]) / (h as f64 * dt),
+                    (meas[3] - states[k0][3]) / (h as f64 * dt),
+                ],
+            })
+        })
+        .collect()
+}
+
+fn bin_label(edges: &[f64], i: usize, unit: &str) -> String {
+    if i + 1 < edges.len() {
+        format!("{:.2}-{:.2} {unit}", edges[i], edges[i + 1])
+    } else {
+        format!(">{:.2} {unit}", edges[i])
+    }
+}
+
+fn binned(
+    regime: &str,
+    series: &[ResidualSample],
+    key: impl Fn(&ResidualSample) -> f64,
+    edges: &[f64],
+    unit: &str,
+) -> Vec<RegimeBin> {
+    (0..edges.len())
+        .map(|i| {
+            let inside: Vec<&ResidualSample> = series
+                .iter()
+                .filter(|s| {
+                    let v = key(s);
+                    v >= edges[i] && (i + 1 == edges.len() || v < edges[i + 1])
+                })
+                .collect();
+            let rms = |axis: usize| mean(inside.iter().map(|s| s.residual[axis].powi(2))).sqrt();
+            RegimeBin {
+                regime: regime.to_string(),
+                bin: bin_label(edges, i, unit),
+                count: inside.len(),
+                rms: [rms(0), rms(1)],
+            }
+        })
+        .collect()
+}
+
+/// Runs all diagnostics of `model` on samples `range` of `flight`; the open-loop gap uses
+/// windows of `gap_horizon` steps every `gap_stride` steps.
+pub fn find(
+    model: &EffectsModel,
+    flight: &MeasuredFlight,
+    range: std::ops::Range<usize>,
+    gap_horizon: usize,
+    gap_stride: usize,
+    settings: &FindSettings,
+) -> Findings {
+    let dt = flight.dt_secs();
+    let states = flight.states();
+    let inputs = flight.inputs();
+    let one_step = open_loop_gap(model, flight, &window_starts(range.clone(), 1, 1), 1);
+    let open_loop = open_loop_gap(
+        model,
+        flight,
+        &window_starts(range.clone(), gap_horizon, gap_stride),
+        gap_horizon,
+    );
+    let h = ((settings.residual_horizon_secs / dt).round() as usize).max(1);
+    let series = residual_series(model, flight, range.clone(), h);
+    let res = |axis: usize| -> Vec<f64> { series.iter().map(|s| s.residual[axis]).collect() };
+    let r = [res(0), res(1)];
+    let residual_rms = [
+        mean(r[0].iter().map(|x| x * x)).sqrt(),
+        mean(r[1].iter().map(|x| x * x)).sqrt(),
+    ];
+    let ljung = [
+        ljung_box(&r[0], settings.ljung_box_lags),
+        ljung_box(&r[1], settings.ljung_box_lags),
+    ];
+
+    // Candidate regressors per axis.
+    let mut mags: Vec<f64> = series
+        .iter()
+        .flat_map(|s| [s.command[0].abs(), s.command[1].abs()])
+        .collect();
+    mags.sort_by(f64::total_cmp);
+    let q75 = mags.get(mags.len() * 3 / 4).copied().unwrap_or(0.0);
+    type Reg = fn(&ResidualSample, usize, f64) -> f64;
+    let regs: [(&str, &str, Reg); 5] = [
+        ("u-v", "time_constant", |s, a, _| {
+            s.command[a] - s.velocity[a]
+        }),
+        ("v", "linear_drag", |s, a, _| s.velocity[a]),
+        ("v|v|", "quadratic_drag", |s, a, _| {
+            s.velocity[a] * s.velocity[a].abs()
+        }),
+        ("u_other_axis", "axis_coupling", |s, a, _| {
+            if a == 0 { -s.command[1] } else { s.command[0] }
+        }),
+        ("saturation_excess", "input_saturation", |s, a, q| {
+            (s.command[a].abs() - q).max(0.0) * s.command[a].signum()
+        }),
+    ];
+    let mut correlations: Vec<RegressorCorrelation> = regs
+        .iter()
+        .map(|(name, effect, f)| {
+            let value = [0, 1].map(|a| {
+                let x: Vec<f64> = series.iter().map(|s| f(s, a, q75)).collect();
+                correlation(&r[a], &x)
+            });
+            RegressorCorrelation {
+                regressor: name.to_string(),
+                effect: effect.to_string(),
+                value,
+            }
+        })
+        .collect();
+    let t_stat = [0, 1].map(|a| {
+        let n = r[a].len().max(2) as f64;
+        let m = mean(r[a].iter().copied());
+        let sd = (r[a].iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        if sd > 0.0 { m / (sd / n.sqrt()) } else { 0.0 }
+    });
+    correlations.push(RegressorCorrelation {
+        regressor: "constant".to_string(),
+        effect: "constant_wind".to_string(),
+        value: t_stat,
+    });
+
+    // Lag scan: residual against the command change over the last L steps, window-averaged.
+    let max_lag = ((settings.max_lag_secs / dt).round() as usize).max(1);
+    let mut lag = LagPeak {
+        lag_secs: 0.0,
+        correlation: 0.0,
+    };
+    for l in 1..=max_lag {
+        let c = mean([0, 1].into_iter().map(|a| {
+            let x: Vec<f64> = series
+                .iter()
+                .map(|s| {
+                    let k0 = (s.t_secs / dt).round() as usize;
+                    mean((k0..k0 + h).map(|k| inputs[k.saturating_sub(l)][a] - inputs[k][a]))
+                })
+                .collect();
+            correlation(&r[a], &x)
+        }));
+        if c.abs() > lag.correlation.abs() {
+            lag = LagPeak {
+                lag_secs: l as f64 * dt,
+                correlation: c,
+            };
+        }
+    }
+
+    let mut regimes = Vec::new();
+    let speed = |s: &ResidualSample| s.velocity[0].hypot(s.velocity[1]);
+    regimes.extend(binned(
+        "speed",
+        &series,
+        speed,
+        &[0.0, 0.15, 0.3, 0.45, 0.6],
+        "m/s",
+    ));
+    let accel = |s: &ResidualSample| s.accel[0].hypot(s.accel[1]);
+    regimes.extend(binned(
+        "accel",
+        &series,
+        accel,
+        &[0.0, 0.25, 0.5, 1.0, 2.0],
+        "m/s2",
+    ));
+    let cmd = |s: &ResidualSample| s.command[0].hypot(s.command[1]);
+    regimes.extend(binned(
+        "command",
+        &series,
+        cmd,
+        &[0.0, 0.15, 0.3, 0.45, 0.6],
+        "m/s",
+    ));
+    let dir = |s: &ResidualSample| s.command[1].atan2(s.command[0]).to_degrees();
+    let dir_edges: Vec<f64> = (0..8).map(|i| -180.0 + 45.0 * i as f64).collect();
+    regimes.extend(binned("direction", &series, dir, &dir_edges, "deg"));
+    let t_end = states.len() as f64 * dt;
+    let t_edges: Vec<f64> = (0..4).map(|i| t_end * i as f64 / 4.0).collect();
+    regimes.extend(binned("time", &series, |s| s.t_secs, &t_edges, "s"));
+
+    Findings {
+        one_step_rmse: [one_step.x_m, one_step.y_m, one_step.vx_mps, one_step.vy_mps],
+        open_loop,
+        residual_rms,
+        ljung_box: ljung,
+        correlations,
+        regimes,
+        lag,
+        series,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn ljung_box_accepts_white_noise_and_rejects_an_ar1() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let normal = Normal::new(0.0, 1.0).unwrap();
+        let white: Vec<f64> = (0..2000).map(|_| normal.sample(&mut rng)).collect();
+        let lb = ljung_box(&white, 10);
+        assert!(lb.p_value > 0.01, "{lb:?}");
+        let mut ar = vec![0.0; 2000];
+        for i in 1..ar.len() {
+            ar[i] = 0.5 * ar[i - 1] + white[i];
+        }
+        let lb = ljung_box(&ar, 10);
+        assert!(lb.p_value < 1e-6 && lb.q > 300.0, "{lb:?}");
+    }
+
+    #[test]
+    fn normal_tail_matches_tabulated_values() {
+        assert!((normal_upper_tail(0.0) - 0.5).abs() < 1e-7);
+        assert!((normal_upper_tail(1.959_964) - 0.025).abs() < 1e-6);
+        assert!((normal_upper_tail(-1.644_854) - 0.95).abs() < 1e-6);
+    }
+
+    #[test]
+    fn correlation_of_a_line_is_one() {
+        let a: Vec<f64> = (0..10).map(f64::from).collect();
+        let b: Vec<f64> = a.iter().map(|x| 3.0 - 2.0 * x).collect();
+        assert!((correlation(&a, &b) + 1.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,322 @@
+//! Fitting effect parameters to a measured flight.
+//!
+//! The objective is the **output error** of open-loop windows: from each window's measured
+//! start state the model is driven by the logged commands, and the squared velocity
+//! errors against the measurement are summed. Output error rather than one-step
+//! equation error because the measured velocity is noisy: regressing `Δv` on a noisy `v`
+//! biases every coefficient that multiplies `v` (errors in variables), while in output
+//! error the noise enters only the start state and the compared samples.
+//!
+//! The minimiser is Levenberg–Marquardt with forward-difference Jacobians in parameter
+//! space (at most a handful of parameters, so `p + 1` simulations per iteration), with
+//! box bounds by clamping. Parameters in which the residual is not smooth or has local
+//! minima (the delay, the saturation limit, the time constants) are first placed by a
+//! 1-D grid search ([`initial_guess`]); the effects that enter linearly (drag, wind,
+//! small angles) start at their neutral value, where LM's first step is the linear
+//! least-squares solution.
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::model::effects::{Effect, EffectsModel};
+use crate::model::nominal::NominalParams;
+
+use super::data::MeasuredFlight;
+use super::predict::velocity_residuals;
+
+/// How a fit ended (a numerical outcome, not an error).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitStatus {
+    /// The relative cost decrease fell below the tolerance.
+    Converged,
+    /// The iteration limit was reached first.
+    MaxIterations,
+    /// No step along the damped direction lowered the cost.
+    Stalled,
+}
+
+/// The result of fitting a set of effects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitOutcome {
+    /// The effects with fitted parameters, in the order given.
+    pub effects: Vec<Effect>,
+    /// Residual sum of squares of the velocity errors, (m/s)².
+    pub rss: f64,
+    /// Number of residuals (2 per simulated step).
+    pub n_residuals: usize,
+    /// Number of fitted parameters.
+    pub n_params: usize,
+    /// How the minimiser ended.
+    pub status: FitStatus,
+}
+
+impl FitOutcome {
+    /// Bayesian information criterion under i.i.d. Gaussian residuals:
+    /// `n ln(RSS/n) + p ln n`.
+    pub fn bic(&self) -> f64 {
+        let n = self.n_residuals.max(1) as f64;
+        n * (self.rss.max(f64::MIN_POSITIVE) / n).ln() + self.n_params as f64 * n.ln()
+    }
+}
+
+/// The data and window layout a fit runs on.
+#[derive(Debug, Clone)]
+pub struct FitProblem<'a> {
+    /// The measured flight.
+    pub flight: &'a MeasuredFlight,
+    /// Nominal time constants the effects are added to.
+    pub nominal: NominalParams,
+    /// Effects of the starting model, held fixed (fitted effects are added to them).
+    pub base: Vec<Effect>,
+    /// Window start samples (inside the fitting part of the flight).
+    pub starts: Vec<usize>,
+    /// Window length, steps.
+    pub horizon: usize,
+    /// Upper bound on a fitted input delay, s.
+    pub max_delay_secs: f64,
+}
+
+impl FitProblem<'_> {
+    /// The model for the base effects plus `effects`, or `None` if a parameter is invalid.
+    pub fn model(&self, effects: &[Effect]) -> Option<EffectsModel> {
+        let mut all = self.base.clone();
+        all.extend_from_slice(effects);
+        EffectsModel::new(self.nominal, all, self.flight.dt_secs()).ok()
+    }
+
+    /// Residuals of `effects` into `out`; false if the parameters are invalid.
+    pub fn residuals(&self, effects: &[Effect], out: &mut Vec<f64>) -> bool {
+        match self.model(effects) {
+            Some(m) => {
+                velocity_residuals(&m, self.flight, &self.starts, self.horizon, out);
+                out.iter().all(|r| r.is_finite())
+            }
+            None => false,
+        }
+    }
+
+    /// RSS of `effects` (infinite if the parameters are invalid).
+    pub fn rss(&self, effects: &[Effect]) -> f64 {
+        let mut buf = Vec::new();
+        if self.residuals(effects, &mut buf) {
+            buf.iter().map(|r| r * r).sum()
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// Scale (typical magnitude) and bounds of the parameters of `effect` (the same for
+/// each of its parameters).
+fn param_info(effect: &Effect, max_delay_secs: f64) -> (f64, f64, f64) {
+    match effect {
+        Effect::TimeConstant { .. } => (0.3, 0.02, 5.0),
+        Effect::LinearDrag { .. } => (0.3, -5.0, 5.0),
+        Effect::QuadraticDrag { .. } => (0.5, -10.0, 10.0),
+        Effect::ConstantWind { .. } => (0.1, -5.0, 5.0),
+        Effect::InputDelay { .. } => (0.05, 0.0, max_delay_secs),
+        Effect::InputSaturation { .. } => (0.1, 0.01, 10.0),
+        Effect::AxisCoupling { .. } => (
+            0.1,
+            -std::f64::consts::FRAC_PI_2,
+            std::f64::consts::FRAC_PI_2,
+        ),
+    }
+}
+
+fn unflatten(template: &[Effect], theta: &[f64]) -> Vec<Effect> {
+    let mut at = 0;
+    template
+        .iter()
+        .map(|e| {
+            let n = e.params().len();
+            let out = e.with_params(&theta[at..at + n]);
+            at += n;
+            out
+        })
+        .collect()
+}
+
+/// Settings of the minimiser.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FitSettings {
+    /// Iteration limit (typical 20).
+    pub max_iterations: usize,
+    /// Stop when an accepted step lowers the cost by less than this fraction (1e-6).
+    pub rel_tolerance: f64,
+}
+
+impl Default for FitSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 20,
+            rel_tolerance: 1e-6,
+        }
+    }
+}
+
+/// Fits every parameter of `init` jointly, starting from the given values.
+pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) -> FitOutcome {
+    let mut theta: Vec<f64> = init.iter().flat_map(|e| e.params()).collect();
+    let info: Vec<(f64, f64, f64)> = init
+        .iter()
+        .flat_map(|e| vec![param_info(e, problem.max_delay_secs); e.params().len()])
+        .collect();
+    for (t, (_, lo, hi)) in theta.iter_mut().zip(&info) {
+        *t = t.clamp(*lo, *hi);
+    }
+    let p = theta.len();
+    let mut r = Vec::new();
+    let ok = problem.residuals(&unflatten(init, &theta), &mut r);
+    let n = r.len();
+    let mut cost: f64 = if ok {
+        r.iter().map(|v| v * v).sum()
+    } else {
+        f64::INFINITY
+    };
+    let mut status = FitStatus::MaxIterations;
+    if p == 0 || !cost.is_finite() {
+        return FitOutcome {
+            effects: unflatten(init, &theta),
+            rss: cost,
+            n_residuals: n,
+            n_params: p,
+            status: if p == 0 {
+                FitStatus::Converged
+            } else {
+                FitStatus::Stalled
+            },
+        };
+    }
+    let mut lambda = 1e-3;
+    let mut rp = Vec::new();
+    for _ in 0..settings.max_iterations {
+        // Forward-difference Jacobian; step away from an upper bound.
+        let mut jac = DMatrix::<f64>::zeros(n, p);
+        for i in 0..p {
+            let (scale, _, hi) = info[i];
+            let mut h = 1e-5 * scale.max(theta[i].abs());
+            if theta[i] + h > hi {
+                h = -h;
+            }
+            let mut tp = theta.clone();
+            tp[i] += h;
+            if !problem.residuals(&unflatten(init, &tp), &mut rp) || rp.len() != n {
+                continue;
+            }
+            for row in 0..n {
+                jac[(row, i)] = (rp[row] - r[row]) / h;
+            }
+        }
+        let rv = DVector::from_column_slice(&r);
+        let jtj = jac.transpose() * &jac;
+        let jtr = jac.transpose() * rv;
+        let mut accepted = false;
+        for _ in 0..12 {
+            let mut a = jtj.clone();
+            for i in 0..p {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-12);
+            }
+            let Some(delta) = a.cholesky().map(|c| c.solve(&(-&jtr))) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let trial: Vec<f64> = theta
+                .iter()
+                .zip(delta.iter())
+                .zip(&info)
+                .map(|((t, d), (_, lo, hi))| (t + d).clamp(*lo, *hi))
+                .collect();
+            let mut rt = Vec::new();
+            if problem.residuals(&unflatten(init, &trial), &mut rt) && rt.len() == n {
+                let c: f64 = rt.iter().map(|v| v * v).sum();
+                if c < cost {
+                    let decrease = (cost - c) / cost;
+                    theta = trial;
+                    r = rt;
+                    cost = c;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    accepted = true;
+                    if decrease < settings.rel_tolerance {
+                        status = FitStatus::Converged;
+                    }
+                    break;
+                }
+            }
+            lambda *= 4.0;
+        }
+        if !accepted {
+            status = FitStatus::Stalled;
+            break;
+        }
+        if status == FitStatus::Converged {
+            break;
+        }
+    }
+    FitOutcome {
+        effects: unflatten(init, &theta),
+        rss: cost,
+        n_residuals: n,
+        n_params: p,
+        status,
+    }
+}
+
+/// A starting value for a new candidate `name` added to `current`: a 1-D grid search
+/// for the delay, the saturation limit and the time constants; neutral otherwise.
+pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: &str) -> Option<Effect> {
+    let neutral = Effect::neutral(name, &problem.nominal)?;
+    let grid: Vec<Effect> = match neutral {
+        Effect::InputDelay { .. } => {
+            let dt = problem.flight.dt_secs();
+            let steps = (problem.max_delay_secs / dt).floor() as usize;
+            // Every other sample up to 0.1 s, then coarser: delays are found to one step
+            // by the grid and refined by LM.
+            let stride = (0.02 / dt).round().max(1.0) as usize;
+            (1..=steps)
+                .step_by(stride)
+                .map(|i| Effect::InputDelay {
+                    delay_secs: i as f64 * dt,
+                })
+                .collect()
+        }
+        Effect::InputSaturation { .. } => {
+            let mut mags: Vec<f64> = problem
+                .flight
+                .inputs()
+                .iter()
+                .flat_map(|u| [u[0].abs(), u[1].abs()])
+                .collect();
+            mags.sort_by(f64::total_cmp);
+            let q = |f: f64| mags[((mags.len() - 1) as f64 * f) as usize];
+            [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98]
+                .iter()
+                .map(|&f| Effect::InputSaturation {
+                    limit_mps: q(f).max(0.01),
+                })
+                .collect()
+        }
+        Effect::TimeConstant {
+            tau_x_secs,
+            tau_y_secs,
+        } => [0.5, 0.7, 0.85, 1.0, 1.2, 1.45, 1.8, 2.3]
+            .iter()
+            .map(|&f| Effect::TimeConstant {
+                tau_x_secs: tau_x_secs * f,
+                tau_y_secs: tau_y_secs * f,
+            })
+            .collect(),
+        other => return Some(other),
+    };
+    let mut best = (f64::INFINITY, neutral);
+    for cand in grid {
+        let mut effects = current.to_vec();
+        effects.push(cand);
+        let rss = problem.rss(&effects);
+        if rss < best.0 {
+            best = (rss, cand);
+        }
+    }
+    Some(best.1)
+}

@@ -1,0 +1,76 @@
+//! How much of a remaining gap is measurement noise.
+//!
+//! Even the true model has an open-loop gap: each window starts from a *measured* state,
+//! so the start's velocity error `δv` grows into a position error
+//! `τ(1 − e^{−t/τ})·δv`, and the start and end positions are measured with error too.
+//! With white measurement noise of standard deviations `σ_p`, `σ_v` per axis the floor of
+//! the position gap at horizon `t` is, per axis,
+//!
+//! ```text
+//! E[e_p(t)²] = 2σ_p² + τ²(1 − e^{−t/τ})²·σ_v²
+//! ```
+//!
+//! `σ_v`, `σ_p` are estimated from the one-step residuals of the fitted model, which for
+//! white noise are `n_v(k+1) − a·n_v(k)` (variance `(1 + a²)σ_v²`, `a = e^{−dt/τ}`) and
+//! `n_p(k+1) − n_p(k) − τ(1−a)·n_v(k)`. A motion-capture Kalman filter makes the noise
+//! coloured (smoother), so this estimate of the floor is approximate: it counts only the
+//! noise visible at the sample rate.
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::effects::EffectsModel;
+use crate::model::nominal::NominalParams;
+
+use super::data::MeasuredFlight;
+
+/// Estimated measurement noise and the resulting floor of the gap metric.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NoiseFloor {
+    /// Estimated position noise per axis, m.
+    pub sigma_position_m: f64,
+    /// Estimated velocity noise per axis, m/s.
+    pub sigma_velocity_mps: f64,
+    /// The gap (total position RMSE over the horizon) the true model would have, m.
+    pub floor_m: f64,
+}
+
+/// Estimates the noise from one-step residuals of `model` over samples `range`, and the
+/// floor of the gap metric with windows of `horizon` steps.
+pub fn estimate(
+    model: &EffectsModel,
+    tau: &NominalParams,
+    flight: &MeasuredFlight,
+    range: std::ops::Range<usize>,
+    horizon: usize,
+) -> NoiseFloor {
+    let dt = flight.dt_secs();
+    let states = flight.states();
+    let (mut sv, mut sp, mut n) = (0.0, 0.0, 0usize);
+    for k in range.start..range.end.saturating_sub(1) {
+        let pred = model.simulate_logged(&states[k], flight.inputs(), k, 1);
+        let Some(p) = pred.first() else { continue };
+        let e = p - states[k + 1];
+        sp += e[0] * e[0] + e[1] * e[1];
+        sv += e[2] * e[2] + e[3] * e[3];
+        n += 2;
+    }
+    let n = n.max(1) as f64;
+    let tau_mean = 0.5 * (tau.tau_x_secs + tau.tau_y_secs);
+    let a = (-dt / tau_mean).exp();
+    let var_v = sv / n / (1.0 + a * a);
+    let g = tau_mean * (1.0 - a);
+    let var_p = ((sp / n - g * g * var_v) / 2.0).max(0.0);
+    let mut floor_sq = 0.0;
+    for j in 1..=horizon.max(1) {
+        let t = j as f64 * dt;
+        let grow = tau_mean * (1.0 - (-t / tau_mean).exp());
+        floor_sq += 2.0 * var_p + grow * grow * var_v;
+    }
+    // Two axes.
+    floor_sq = 2.0 * floor_sq / horizon.max(1) as f64;
+    NoiseFloor {
+        sigma_position_m: var_p.sqrt(),
+        sigma_velocity_mps: var_v.sqrt(),
+        floor_m: floor_sq.sqrt(),
+    }
+}
