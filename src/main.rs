@@ -12,9 +12,15 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Find where the model and a measured flight disagree, name the missing effects,
+    /// and show the gap shrink.
+    Discrepancy(cloudpilot::cli::discrepancy::DiscrepancyArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Discrepancy(args) => cloudpilot::cli::discrepancy::run(&args),
+    }
 }

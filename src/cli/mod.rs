@@ -1,1 +1,2 @@
 //! Implementations of the `cloudpilot` subcommands. `main.rs` only parses arguments.
+pub mod discrepancy;

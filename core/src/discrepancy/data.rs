@@ -2,6 +2,7 @@
 //! commands logged with them. Nothing else (no truth, no noise levels) is known.
 
 use crate::model::{Input, State};
+use crate::sim::flight_csv::Flight;
 
 use super::DiscrepancyError;
 
@@ -83,6 +84,16 @@ impl MeasuredFlight {
             samples.iter().map(|s| s.1).collect(),
             samples.iter().map(|s| s.2).collect(),
         )
+    }
+
+    /// Wraps a recorded [`Flight`] (checks uniform sampling and finiteness).
+    pub fn from_flight(flight: &Flight) -> Result<Self, DiscrepancyError> {
+        let samples: Vec<(f64, State, Input)> = flight
+            .samples
+            .iter()
+            .map(|s| (s.t_secs, s.state, s.input))
+            .collect();
+        Self::from_samples(&samples)
     }
 
     /// Sample step, s.

@@ -17,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::model::effects::EffectsModel;
+use crate::sim::plant::EffectName;
 
 use super::data::MeasuredFlight;
 use super::predict::{Gap, open_loop_gap, window_starts};
@@ -75,7 +76,7 @@ pub struct RegressorCorrelation {
     /// `"constant"`).
     pub regressor: String,
     /// The effect this regressor points at.
-    pub effect: String,
+    pub effect: EffectName,
     /// Pearson correlation per axis (for `"constant"`: mean / standard error, a t-statistic).
     pub value: [f64; 2],
 }
@@ -300,20 +301,22 @@ pub fn find(
     mags.sort_by(f64::total_cmp);
     let q75 = mags.get(mags.len() * 3 / 4).copied().unwrap_or(0.0);
     type Reg = fn(&ResidualSample, usize, f64) -> f64;
-    let regs: [(&str, &str, Reg); 5] = [
-        ("u-v", "time_constant", |s, a, _| {
+    let regs: [(&str, EffectName, Reg); 5] = [
+        ("u-v", EffectName::TimeConstant, |s, a, _| {
             s.command[a] - s.velocity[a]
         }),
-        ("v", "linear_drag", |s, a, _| s.velocity[a]),
-        ("v|v|", "quadratic_drag", |s, a, _| {
+        ("v", EffectName::LinearDrag, |s, a, _| s.velocity[a]),
+        ("v|v|", EffectName::QuadraticDrag, |s, a, _| {
             s.velocity[a] * s.velocity[a].abs()
         }),
-        ("u_other_axis", "axis_coupling", |s, a, _| {
+        ("u_other_axis", EffectName::AxisCoupling, |s, a, _| {
             if a == 0 { -s.command[1] } else { s.command[0] }
         }),
-        ("saturation_excess", "input_saturation", |s, a, q| {
-            (s.command[a].abs() - q).max(0.0) * s.command[a].signum()
-        }),
+        (
+            "saturation_excess",
+            EffectName::InputSaturation,
+            |s, a, q| (s.command[a].abs() - q).max(0.0) * s.command[a].signum(),
+        ),
     ];
     let mut correlations: Vec<RegressorCorrelation> = regs
         .iter()
@@ -324,7 +327,7 @@ pub fn find(
             });
             RegressorCorrelation {
                 regressor: name.to_string(),
-                effect: effect.to_string(),
+                effect: *effect,
                 value,
             }
         })
@@ -337,7 +340,7 @@ pub fn find(
     });
     correlations.push(RegressorCorrelation {
         regressor: "constant".to_string(),
-        effect: "constant_wind".to_string(),
+        effect: EffectName::ConstantWind,
         value: t_stat,
     });
 

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::effects::{Effect, EffectsModel};
 use crate::model::nominal::NominalParams;
+use crate::sim::plant::EffectName;
 
 use super::data::MeasuredFlight;
 use super::predict::velocity_residuals;
@@ -265,8 +266,8 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
 
 /// A starting value for a new candidate `name` added to `current`: a 1-D grid search
 /// for the delay, the saturation limit and the time constants; neutral otherwise.
-pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: &str) -> Option<Effect> {
-    let neutral = Effect::neutral(name, &problem.nominal)?;
+pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectName) -> Effect {
+    let neutral = Effect::neutral(name, &problem.nominal);
     let grid: Vec<Effect> = match neutral {
         Effect::InputDelay { .. } => {
             let dt = problem.flight.dt_secs();
@@ -307,7 +308,7 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: &str) -
                 tau_y_secs: tau_y_secs * f,
             })
             .collect(),
-        other => return Some(other),
+        other => return other,
     };
     let mut best = (f64::INFINITY, neutral);
     for cand in grid {
@@ -318,5 +319,5 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: &str) -
             best = (rss, cand);
         }
     }
-    Some(best.1)
+    best.1
 }

@@ -112,14 +112,6 @@ impl DiscrepancySettings {
         if !(self.selection.min_rss_reduction >= 0.0 && self.selection.min_rss_reduction < 1.0) {
             return bad("selection.min_rss_reduction", "must be in [0, 1)");
         }
-        if let Some(c) = self
-            .selection
-            .candidates
-            .iter()
-            .find(|c| !crate::model::effects::EFFECT_NAMES.contains(&c.as_str()))
-        {
-            return bad("selection.candidates", &format!("unknown effect `{c}`"));
-        }
         Ok(())
     }
 }
@@ -137,10 +129,6 @@ pub enum Verdict {
 /// What the workflow found, named, and achieved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DiscrepancyReport {
-    /// The verdict.
-    pub verdict: Verdict,
-    /// One line for people, e.g. `"named: input_delay (delay_secs=0.081)"`.
-    pub summary: String,
     /// The named effects with fitted parameters (`[{"name", "params"}]`).
     pub effects: Vec<Effect>,
     /// Held-out multi-step open-loop position RMSE of the starting model, m.
@@ -149,6 +137,10 @@ pub struct DiscrepancyReport {
     pub gap_after: f64,
     /// `1 − gap_after / gap_before`.
     pub gap_reduction: f64,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// One line for people, e.g. `"named: input_delay (delay_secs=0.081)"`.
+    pub summary: String,
     /// Per-component detail of `gap_before`.
     pub gap_before_detail: Gap,
     /// Per-component detail of `gap_after`.
@@ -164,6 +156,8 @@ pub struct DiscrepancyReport {
     pub gap_horizon_secs: f64,
     /// Held-out part of the flight, s.
     pub holdout_secs: f64,
+    /// First sample of the held-out part.
+    pub holdout_start_sample: usize,
     /// Diagnostics of the starting model (fitting part of the flight).
     pub findings_before: Findings,
     /// Diagnostics of the new model (fitting part).
@@ -266,8 +260,6 @@ pub fn analyse(
         }
     };
     Ok(DiscrepancyReport {
-        verdict,
-        summary,
         effects: selection.effects.clone(),
         gap_before,
         gap_after,
@@ -276,6 +268,8 @@ pub fn analyse(
         } else {
             0.0
         },
+        verdict,
+        summary,
         gap_before_detail,
         gap_after_detail,
         noise_floor: noise.floor_m,
@@ -287,6 +281,7 @@ pub fn analyse(
         noise,
         gap_horizon_secs: gap_h as f64 * dt,
         holdout_secs: (n - split) as f64 * dt,
+        holdout_start_sample: split,
         findings_before,
         findings_after,
         model: after.to_version(format!("discrepancy workflow on top of `{}`", start.source)),

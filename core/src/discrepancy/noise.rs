@@ -10,11 +10,14 @@
 //! E[e_p(t)²] = 2σ_p² + τ²(1 − e^{−t/τ})²·σ_v²
 //! ```
 //!
-//! `σ_v`, `σ_p` are estimated from the one-step residuals of the fitted model, which for
-//! white noise are `n_v(k+1) − a·n_v(k)` (variance `(1 + a²)σ_v²`, `a = e^{−dt/τ}`) and
-//! `n_p(k+1) − n_p(k) − τ(1−a)·n_v(k)`. A motion-capture Kalman filter makes the noise
-//! coloured (smoother), so this estimate of the floor is approximate: it counts only the
-//! noise visible at the sample rate.
+//! `σ_v` is estimated from the velocity error at the **end** of the gap windows of the
+//! fitted model: there `e_v(T) = n_v(T) − e^{−T/τ} n_v(0)`, variance
+//! `(1 + e^{−2T/τ}) σ_v²` if the model is right. `σ_p` comes from one-step position
+//! residuals (`n_p(k+1) − n_p(k) − τ(1−a) n_v(k)`, `a = e^{−dt/τ}`). This sees the
+//! slowly varying part of a Kalman filter's velocity error, which one-step residuals miss
+//! (a filter's error is coloured). It assumes the fitted model is right: model error left
+//! in the data is counted as noise, so read the floor together with the residual
+//! whiteness and regressor correlations of the new model.
 
 use serde::{Deserialize, Serialize};
 
@@ -45,29 +48,36 @@ pub fn estimate(
 ) -> NoiseFloor {
     let dt = flight.dt_secs();
     let states = flight.states();
-    let (mut sv, mut sp, mut n) = (0.0, 0.0, 0usize);
-    for k in range.start..range.end.saturating_sub(1) {
-        let pred = model.simulate_logged(&states[k], flight.inputs(), k, 1);
-        let Some(p) = pred.first() else { continue };
-        let e = p - states[k + 1];
-        sp += e[0] * e[0] + e[1] * e[1];
-        sv += e[2] * e[2] + e[3] * e[3];
-        n += 2;
-    }
-    let n = n.max(1) as f64;
     let tau_mean = 0.5 * (tau.tau_x_secs + tau.tau_y_secs);
     let a = (-dt / tau_mean).exp();
-    let var_v = sv / n / (1.0 + a * a);
     let g = tau_mean * (1.0 - a);
-    let var_p = ((sp / n - g * g * var_v) / 2.0).max(0.0);
+    let horizon = horizon.max(1);
+    let t_end = horizon as f64 * dt;
+    let (mut sp, mut np) = (0.0, 0usize);
+    let (mut sv, mut nv) = (0.0, 0usize);
+    for k in super::predict::window_starts(range, horizon, (horizon / 10).max(1)) {
+        let pred = model.simulate_logged(&states[k], flight.inputs(), k, horizon);
+        if let Some(p) = pred.first() {
+            let e = p - states[k + 1];
+            sp += e[0] * e[0] + e[1] * e[1];
+            np += 2;
+        }
+        if let Some(p) = pred.last() {
+            let e = p - states[k + horizon];
+            sv += e[2] * e[2] + e[3] * e[3];
+            nv += 2;
+        }
+    }
+    let var_v = sv / nv.max(1) as f64 / (1.0 + (-2.0 * t_end / tau_mean).exp());
+    let var_p = ((sp / np.max(1) as f64 - g * g * var_v) / 2.0).max(0.0);
     let mut floor_sq = 0.0;
-    for j in 1..=horizon.max(1) {
+    for j in 1..=horizon {
         let t = j as f64 * dt;
         let grow = tau_mean * (1.0 - (-t / tau_mean).exp());
         floor_sq += 2.0 * var_p + grow * grow * var_v;
     }
     // Two axes.
-    floor_sq = 2.0 * floor_sq / horizon.max(1) as f64;
+    floor_sq = 2.0 * floor_sq / horizon as f64;
     NoiseFloor {
         sigma_position_m: var_p.sqrt(),
         sigma_velocity_mps: var_v.sqrt(),

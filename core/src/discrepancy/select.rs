@@ -21,7 +21,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::effects::{EFFECT_NAMES, Effect};
+use crate::model::effects::Effect;
+use crate::sim::plant::EffectName;
 
 use super::fit::{FitOutcome, FitProblem, FitSettings, fit, initial_guess};
 
@@ -32,8 +33,8 @@ pub struct SelectionSettings {
     pub min_rss_reduction: f64,
     /// Most effects named (typical 4).
     pub max_effects: usize,
-    /// Candidate effect names (default: all seven).
-    pub candidates: Vec<String>,
+    /// Candidate effects (default: all seven).
+    pub candidates: Vec<EffectName>,
     /// Minimiser settings.
     pub fit: FitSettings,
 }
@@ -43,7 +44,7 @@ impl Default for SelectionSettings {
         Self {
             min_rss_reduction: 0.05,
             max_effects: 4,
-            candidates: EFFECT_NAMES.iter().map(|s| s.to_string()).collect(),
+            candidates: EffectName::ALL.to_vec(),
             fit: FitSettings::default(),
         }
     }
@@ -53,7 +54,7 @@ impl Default for SelectionSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CandidateScore {
     /// The candidate's name.
-    pub name: String,
+    pub name: EffectName,
     /// The fitted effects (chosen so far + this candidate).
     pub effects: Vec<Effect>,
     /// Velocity residual sum of squares, (m/s)².
@@ -72,7 +73,7 @@ pub struct SelectionRound {
     /// Every candidate tried, best first.
     pub candidates: Vec<CandidateScore>,
     /// The accepted candidate, if any.
-    pub accepted: Option<String>,
+    pub accepted: Option<EffectName>,
 }
 
 /// The outcome of the selection.
@@ -83,16 +84,16 @@ pub struct Selection {
     /// The forward rounds.
     pub rounds: Vec<SelectionRound>,
     /// Effects dropped by the backward pass.
-    pub pruned: Vec<String>,
+    pub pruned: Vec<EffectName>,
     /// RSS of the starting model, (m/s)².
     pub rss_start: f64,
     /// RSS of the final model, (m/s)².
     pub rss_final: f64,
 }
 
-fn score(name: &str, outcome: FitOutcome) -> CandidateScore {
+fn score(name: EffectName, outcome: FitOutcome) -> CandidateScore {
     CandidateScore {
-        name: name.to_string(),
+        name,
         bic: outcome.bic(),
         rss: outcome.rss,
         effects: outcome.effects,
@@ -104,20 +105,19 @@ pub fn select(problem: &FitProblem<'_>, settings: &SelectionSettings) -> Selecti
     let start = fit(problem, &[], &settings.fit);
     let mut current = start.clone();
     let mut rounds = Vec::new();
-    let base_names: Vec<&str> = problem.base.iter().map(Effect::name).collect();
+    let base_names: Vec<EffectName> = problem.base.iter().map(Effect::name).collect();
     while current.effects.len() < settings.max_effects {
         let mut candidates: Vec<CandidateScore> = settings
             .candidates
             .iter()
             .filter(|name| {
-                !base_names.contains(&name.as_str())
-                    && !current.effects.iter().any(|e| e.name() == name.as_str())
+                !base_names.contains(name) && !current.effects.iter().any(|e| e.name() == **name)
             })
-            .filter_map(|name| {
-                let guess = initial_guess(problem, &current.effects, name)?;
+            .map(|&name| {
+                let guess = initial_guess(problem, &current.effects, name);
                 let mut init = current.effects.clone();
                 init.push(guess);
-                Some(score(name, fit(problem, &init, &settings.fit)))
+                score(name, fit(problem, &init, &settings.fit))
             })
             .collect();
         candidates.sort_by(|a, b| a.bic.total_cmp(&b.bic));
@@ -133,7 +133,7 @@ pub fn select(problem: &FitProblem<'_>, settings: &SelectionSettings) -> Selecti
         };
         let reduction = (current.rss - best.rss) / current.rss;
         if best.bic < current.bic() && reduction >= settings.min_rss_reduction {
-            round.accepted = Some(best.name.clone());
+            round.accepted = Some(best.name);
             rounds.push(round);
             current = FitOutcome {
                 n_params: best.effects.iter().map(|e| e.params().len()).sum(),
@@ -155,7 +155,7 @@ pub fn select(problem: &FitProblem<'_>, settings: &SelectionSettings) -> Selecti
         let removed = without.remove(i);
         let refit = fit(problem, &without, &settings.fit);
         if (refit.rss - current.rss) / current.rss < settings.min_rss_reduction {
-            pruned.push(removed.name().to_string());
+            pruned.push(removed.name());
             current = refit;
         } else {
             i += 1;

@@ -38,13 +38,14 @@ use serde::{Deserialize, Serialize};
 
 use super::nominal::NominalParams;
 use super::{Dynamics, Input, InputJacobian, Linearization, ModelError, State, StateJacobian};
+use crate::sim::plant::{EffectName, Effects};
 
 /// Longest RK4 sub-step, seconds. At 10 ms with τ ≥ 0.1 s the local RK4 error is below
 /// 1e-7 of the state change, far under any measurement noise.
 pub const MAX_SUBSTEP_SECS: f64 = 0.01;
 
 /// One named effect with its parameters. Serialises as
-/// `{"name": "linear_drag", "params": {"coeff_per_sec": 0.3}}`, the form the discrepancy
+/// `{"name": "linear_drag", "params": {"c_per_sec": 0.3}}`, the form the discrepancy
 /// report and the model-version JSON use.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "name", content = "params", rename_all = "snake_case")]
@@ -59,19 +60,19 @@ pub enum Effect {
     /// `v' += −c·v`.
     LinearDrag {
         /// `c`, 1/s (typical 0.1–0.5).
-        coeff_per_sec: f64,
+        c_per_sec: f64,
     },
     /// `v' += −c·v∘|v|` (component-wise).
     QuadraticDrag {
         /// `c`, 1/m (typical 0.3–1.0).
-        coeff_per_m: f64,
+        c_per_m: f64,
     },
     /// `v' += w`, a constant acceleration.
     ConstantWind {
         /// `w_x`, m/s².
-        accel_x_mps2: f64,
+        ax_mps2: f64,
         /// `w_y`, m/s².
-        accel_y_mps2: f64,
+        ay_mps2: f64,
     },
     /// The command reaches the velocity loop `d` seconds late.
     InputDelay {
@@ -90,29 +91,17 @@ pub enum Effect {
     },
 }
 
-/// The project's effect names in their canonical order (the same strings as the plant's
-/// `EffectName`; the candidates of the discrepancy workflow).
-pub const EFFECT_NAMES: [&str; 7] = [
-    "time_constant",
-    "linear_drag",
-    "quadratic_drag",
-    "constant_wind",
-    "input_delay",
-    "input_saturation",
-    "axis_coupling",
-];
-
 impl Effect {
-    /// The effect's project name (`"linear_drag"`, ...).
-    pub fn name(&self) -> &'static str {
+    /// The effect's project name.
+    pub fn name(&self) -> EffectName {
         match self {
-            Effect::TimeConstant { .. } => "time_constant",
-            Effect::LinearDrag { .. } => "linear_drag",
-            Effect::QuadraticDrag { .. } => "quadratic_drag",
-            Effect::ConstantWind { .. } => "constant_wind",
-            Effect::InputDelay { .. } => "input_delay",
-            Effect::InputSaturation { .. } => "input_saturation",
-            Effect::AxisCoupling { .. } => "axis_coupling",
+            Effect::TimeConstant { .. } => EffectName::TimeConstant,
+            Effect::LinearDrag { .. } => EffectName::LinearDrag,
+            Effect::QuadraticDrag { .. } => EffectName::QuadraticDrag,
+            Effect::ConstantWind { .. } => EffectName::ConstantWind,
+            Effect::InputDelay { .. } => EffectName::InputDelay,
+            Effect::InputSaturation { .. } => EffectName::InputSaturation,
+            Effect::AxisCoupling { .. } => EffectName::AxisCoupling,
         }
     }
 
@@ -123,12 +112,9 @@ impl Effect {
                 tau_x_secs,
                 tau_y_secs,
             } => vec![tau_x_secs, tau_y_secs],
-            Effect::LinearDrag { coeff_per_sec } => vec![coeff_per_sec],
-            Effect::QuadraticDrag { coeff_per_m } => vec![coeff_per_m],
-            Effect::ConstantWind {
-                accel_x_mps2,
-                accel_y_mps2,
-            } => vec![accel_x_mps2, accel_y_mps2],
+            Effect::LinearDrag { c_per_sec } => vec![c_per_sec],
+            Effect::QuadraticDrag { c_per_m } => vec![c_per_m],
+            Effect::ConstantWind { ax_mps2, ay_mps2 } => vec![ax_mps2, ay_mps2],
             Effect::InputDelay { delay_secs } => vec![delay_secs],
             Effect::InputSaturation { limit_mps } => vec![limit_mps],
             Effect::AxisCoupling { angle_rad } => vec![angle_rad],
@@ -139,9 +125,9 @@ impl Effect {
     pub fn param_names(&self) -> &'static [&'static str] {
         match self {
             Effect::TimeConstant { .. } => &["tau_x_secs", "tau_y_secs"],
-            Effect::LinearDrag { .. } => &["coeff_per_sec"],
-            Effect::QuadraticDrag { .. } => &["coeff_per_m"],
-            Effect::ConstantWind { .. } => &["accel_x_mps2", "accel_y_mps2"],
+            Effect::LinearDrag { .. } => &["c_per_sec"],
+            Effect::QuadraticDrag { .. } => &["c_per_m"],
+            Effect::ConstantWind { .. } => &["ax_mps2", "ay_mps2"],
             Effect::InputDelay { .. } => &["delay_secs"],
             Effect::InputSaturation { .. } => &["limit_mps"],
             Effect::AxisCoupling { .. } => &["angle_rad"],
@@ -157,13 +143,11 @@ impl Effect {
                 tau_x_secs: p(0),
                 tau_y_secs: p(1),
             },
-            Effect::LinearDrag { .. } => Effect::LinearDrag {
-                coeff_per_sec: p(0),
-            },
-            Effect::QuadraticDrag { .. } => Effect::QuadraticDrag { coeff_per_m: p(0) },
+            Effect::LinearDrag { .. } => Effect::LinearDrag { c_per_sec: p(0) },
+            Effect::QuadraticDrag { .. } => Effect::QuadraticDrag { c_per_m: p(0) },
             Effect::ConstantWind { .. } => Effect::ConstantWind {
-                accel_x_mps2: p(0),
-                accel_y_mps2: p(1),
+                ax_mps2: p(0),
+                ay_mps2: p(1),
             },
             Effect::InputDelay { .. } => Effect::InputDelay { delay_secs: p(0) },
             Effect::InputSaturation { .. } => Effect::InputSaturation { limit_mps: p(0) },
@@ -172,26 +156,104 @@ impl Effect {
     }
 
     /// The effect named `name` with neutral parameters (no change to the nominal
-    /// model; saturation gets an infinite limit and the time constants `nominal`'s).
-    pub fn neutral(name: &str, nominal: &NominalParams) -> Option<Effect> {
-        Some(match name {
-            "time_constant" => Effect::TimeConstant {
+    /// model: saturation gets an infinite limit, the time constants are `nominal`'s).
+    pub fn neutral(name: EffectName, nominal: &NominalParams) -> Effect {
+        match name {
+            EffectName::TimeConstant => Effect::TimeConstant {
                 tau_x_secs: nominal.tau_x_secs,
                 tau_y_secs: nominal.tau_y_secs,
             },
-            "linear_drag" => Effect::LinearDrag { coeff_per_sec: 0.0 },
-            "quadratic_drag" => Effect::QuadraticDrag { coeff_per_m: 0.0 },
-            "constant_wind" => Effect::ConstantWind {
-                accel_x_mps2: 0.0,
-                accel_y_mps2: 0.0,
+            EffectName::LinearDrag => Effect::LinearDrag { c_per_sec: 0.0 },
+            EffectName::QuadraticDrag => Effect::QuadraticDrag { c_per_m: 0.0 },
+            EffectName::ConstantWind => Effect::ConstantWind {
+                ax_mps2: 0.0,
+                ay_mps2: 0.0,
             },
-            "input_delay" => Effect::InputDelay { delay_secs: 0.0 },
-            "input_saturation" => Effect::InputSaturation {
+            EffectName::InputDelay => Effect::InputDelay { delay_secs: 0.0 },
+            EffectName::InputSaturation => Effect::InputSaturation {
                 limit_mps: f64::INFINITY,
             },
-            "axis_coupling" => Effect::AxisCoupling { angle_rad: 0.0 },
-            _ => return None,
-        })
+            EffectName::AxisCoupling => Effect::AxisCoupling { angle_rad: 0.0 },
+        }
+    }
+
+    /// The effects that are on in the plant's [`Effects`], as a list.
+    pub fn from_plant(effects: &Effects) -> Vec<Effect> {
+        let mut out = Vec::new();
+        if let Some(t) = effects.time_constant {
+            out.push(Effect::TimeConstant {
+                tau_x_secs: t.tau_x_secs,
+                tau_y_secs: t.tau_y_secs,
+            });
+        }
+        if let Some(d) = effects.linear_drag {
+            out.push(Effect::LinearDrag {
+                c_per_sec: d.c_per_sec,
+            });
+        }
+        if let Some(d) = effects.quadratic_drag {
+            out.push(Effect::QuadraticDrag { c_per_m: d.c_per_m });
+        }
+        if let Some(w) = effects.constant_wind {
+            out.push(Effect::ConstantWind {
+                ax_mps2: w.ax_mps2,
+                ay_mps2: w.ay_mps2,
+            });
+        }
+        if let Some(d) = effects.input_delay {
+            out.push(Effect::InputDelay {
+                delay_secs: d.delay_secs,
+            });
+        }
+        if let Some(s) = effects.input_saturation {
+            out.push(Effect::InputSaturation {
+                limit_mps: s.limit_mps,
+            });
+        }
+        if let Some(c) = effects.axis_coupling {
+            out.push(Effect::AxisCoupling {
+                angle_rad: c.angle_rad,
+            });
+        }
+        out
+    }
+
+    /// A list of effects as the plant's [`Effects`] (a later duplicate wins).
+    pub fn to_plant(effects: &[Effect]) -> Effects {
+        use crate::sim::plant as p;
+        let mut out = Effects::none();
+        for e in effects {
+            match *e {
+                Effect::TimeConstant {
+                    tau_x_secs,
+                    tau_y_secs,
+                } => {
+                    out.time_constant = Some(p::TimeConstant {
+                        tau_x_secs,
+                        tau_y_secs,
+                    })
+                }
+                Effect::LinearDrag { c_per_sec } => {
+                    out.linear_drag = Some(p::LinearDrag { c_per_sec })
+                }
+                Effect::QuadraticDrag { c_per_m } => {
+                    out.quadratic_drag = Some(p::QuadraticDrag { c_per_m })
+                }
+                Effect::ConstantWind { ax_mps2, ay_mps2 } => {
+                    out.constant_wind = Some(p::ConstantWind { ax_mps2, ay_mps2 })
+                }
+                Effect::InputDelay { delay_secs } => {
+                    out.input_delay = Some(p::InputDelay { delay_secs })
+                }
+                Effect::InputSaturation { limit_mps } => {
+                    out.input_saturation = Some(p::InputSaturation { limit_mps })
+                }
+                Effect::AxisCoupling { angle_rad } => {
+                    out.axis_coupling = Some(p::AxisCoupling { angle_rad })
+                }
+            }
+        }
+        out
     }
 
     fn validate(&self) -> Result<(), ModelError> {
@@ -214,14 +276,11 @@ impl Effect {
                 super::require_positive("tau_x_secs", tau_x_secs)?;
                 super::require_positive("tau_y_secs", tau_y_secs)?;
             }
-            Effect::LinearDrag { coeff_per_sec } => finite("coeff_per_sec", coeff_per_sec)?,
-            Effect::QuadraticDrag { coeff_per_m } => finite("coeff_per_m", coeff_per_m)?,
-            Effect::ConstantWind {
-                accel_x_mps2,
-                accel_y_mps2,
-            } => {
-                finite("accel_x_mps2", accel_x_mps2)?;
-                finite("accel_y_mps2", accel_y_mps2)?;
+            Effect::LinearDrag { c_per_sec } => finite("c_per_sec", c_per_sec)?,
+            Effect::QuadraticDrag { c_per_m } => finite("c_per_m", c_per_m)?,
+            Effect::ConstantWind { ax_mps2, ay_mps2 } => {
+                finite("ax_mps2", ax_mps2)?;
+                finite("ay_mps2", ay_mps2)?;
             }
             Effect::InputDelay { delay_secs } => {
                 if !(delay_secs.is_finite() && delay_secs >= 0.0) {
@@ -313,12 +372,11 @@ impl Continuous {
                     tau_x_secs,
                     tau_y_secs,
                 } => c.inv_tau = Vector2::new(1.0 / tau_x_secs, 1.0 / tau_y_secs),
-                Effect::LinearDrag { coeff_per_sec } => c.lin_drag = coeff_per_sec,
-                Effect::QuadraticDrag { coeff_per_m } => c.quad_drag = coeff_per_m,
-                Effect::ConstantWind {
-                    accel_x_mps2,
-                    accel_y_mps2,
-                } => c.wind = Vector2::new(accel_x_mps2, accel_y_mps2),
+                Effect::LinearDrag { c_per_sec } => c.lin_drag = c_per_sec,
+                Effect::QuadraticDrag { c_per_m } => c.quad_drag = c_per_m,
+                Effect::ConstantWind { ax_mps2, ay_mps2 } => {
+                    c.wind = Vector2::new(ax_mps2, ay_mps2)
+                }
                 Effect::InputDelay { delay_secs } => c.delay_secs = delay_secs,
                 Effect::InputSaturation { limit_mps } => c.limit_mps = limit_mps,
                 Effect::AxisCoupling { angle_rad } => {
@@ -370,12 +428,33 @@ impl Continuous {
         (fx, fa)
     }
 
+    /// One RK4 step on plain arrays: this is the inner loop of every fit, so it avoids
+    /// the generic matrix code (which is slow in unoptimised test builds).
     fn rk4(&self, x: &State, a: &Vector2<f64>, h: f64) -> State {
-        let k1 = self.deriv(x, a);
-        let k2 = self.deriv(&(x + k1 * (h / 2.0)), a);
-        let k3 = self.deriv(&(x + k2 * (h / 2.0)), a);
-        let k4 = self.deriv(&(x + k3 * h), a);
-        x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
+        let (ix, iy) = (self.inv_tau[0], self.inv_tau[1]);
+        let (ax, ay) = (a[0], a[1]);
+        let (cl, cq, wx, wy) = (self.lin_drag, self.quad_drag, self.wind[0], self.wind[1]);
+        let acc = |vx: f64, vy: f64| {
+            (
+                (ax - vx) * ix - cl * vx - cq * vx * vx.abs() + wx,
+                (ay - vy) * iy - cl * vy - cq * vy * vy.abs() + wy,
+            )
+        };
+        let (vx0, vy0) = (x[2], x[3]);
+        let (a1x, a1y) = acc(vx0, vy0);
+        let (vx1, vy1) = (vx0 + 0.5 * h * a1x, vy0 + 0.5 * h * a1y);
+        let (a2x, a2y) = acc(vx1, vy1);
+        let (vx2, vy2) = (vx0 + 0.5 * h * a2x, vy0 + 0.5 * h * a2y);
+        let (a3x, a3y) = acc(vx2, vy2);
+        let (vx3, vy3) = (vx0 + h * a3x, vy0 + h * a3y);
+        let (a4x, a4y) = acc(vx3, vy3);
+        let s6 = h / 6.0;
+        State::new(
+            x[0] + s6 * (vx0 + 2.0 * (vx1 + vx2) + vx3),
+            x[1] + s6 * (vy0 + 2.0 * (vy1 + vy2) + vy3),
+            vx0 + s6 * (a1x + 2.0 * (a2x + a3x) + a4x),
+            vy0 + s6 * (a1y + 2.0 * (a2y + a3y) + a4y),
+        )
     }
 
     /// RK4 step with its sensitivities `∂x⁺/∂x` and `∂x⁺/∂a` (the chain rule through
@@ -508,8 +587,8 @@ impl EffectsModel {
 
     /// Rolls the model for `steps` steps from `x0` at sample `start` of a logged input
     /// sequence (`inputs[k]` held over `[k·dt, (k+1)·dt)`), applying the input delay by
-    /// reading earlier commands from the log. Commands before the start of the log are
-    /// taken equal to `inputs[0]`. Returns `x(start+1)..=x(start+steps)`, shorter if the
+    /// reading earlier commands from the log. Before the start of the log the command is
+    /// taken as zero (hover), as the plant does before its first command. Returns `x(start+1)..=x(start+steps)`, shorter if the
     /// log ends first.
     pub fn simulate_logged(
         &self,
@@ -528,7 +607,13 @@ impl EffectsModel {
         let m = ratio.floor();
         let frac_secs = (ratio - m) * self.dt_secs;
         let m = m as usize;
-        let at = |k: usize, back: usize| inputs[k.saturating_sub(back).min(inputs.len() - 1)];
+        let at = |k: usize, back: usize| {
+            if back > k {
+                Input::zeros()
+            } else {
+                inputs[(k - back).min(inputs.len() - 1)]
+            }
+        };
         let mut x = *x0;
         for k in start..(start + steps).min(inputs.len()) {
             x = if frac_secs > 0.0 {
@@ -573,7 +658,7 @@ impl Dynamics for EffectsModel {
         if self.effects.is_empty() {
             "nominal".to_string()
         } else {
-            let names: Vec<&str> = self.effects.iter().map(Effect::name).collect();
+            let names: Vec<&str> = self.effects.iter().map(|e| e.name().as_str()).collect();
             format!("nominal+{}", names.join("+"))
         }
     }
@@ -590,11 +675,11 @@ mod tests {
                 tau_x_secs: 0.25,
                 tau_y_secs: 0.4,
             },
-            Effect::LinearDrag { coeff_per_sec: 0.3 },
-            Effect::QuadraticDrag { coeff_per_m: 0.7 },
+            Effect::LinearDrag { c_per_sec: 0.3 },
+            Effect::QuadraticDrag { c_per_m: 0.7 },
             Effect::ConstantWind {
-                accel_x_mps2: 0.2,
-                accel_y_mps2: -0.1,
+                ax_mps2: 0.2,
+                ay_mps2: -0.1,
             },
             Effect::InputDelay { delay_secs: 0.07 },
             Effect::InputSaturation { limit_mps: 0.45 },
@@ -632,17 +717,17 @@ mod tests {
             Vector2::new(x[2], x[3])
         };
         // Linear drag: v = u / (1 + c τ).
-        let v = settle(vec![Effect::LinearDrag { coeff_per_sec: 0.4 }]);
+        let v = settle(vec![Effect::LinearDrag { c_per_sec: 0.4 }]);
         assert!((v[0] - 0.5 / (1.0 + 0.4 * 0.3)).abs() < 1e-9);
         // Quadratic drag: c τ v² + v − u = 0.
-        let v = settle(vec![Effect::QuadraticDrag { coeff_per_m: 0.8 }]);
+        let v = settle(vec![Effect::QuadraticDrag { c_per_m: 0.8 }]);
         let ct = 0.8 * 0.3;
         let expect = (-1.0 + (1.0 + 4.0 * ct * 0.5_f64).sqrt()) / (2.0 * ct);
         assert!((v[0] - expect).abs() < 1e-9);
         // Wind: v = u + w τ.
         let v = settle(vec![Effect::ConstantWind {
-            accel_x_mps2: 0.2,
-            accel_y_mps2: -0.1,
+            ax_mps2: 0.2,
+            ay_mps2: -0.1,
         }]);
         assert!((v - Vector2::new(0.56, -0.03)).amax() < 1e-9);
         // Coupling rotates the steady velocity by θ.
@@ -707,8 +792,8 @@ mod tests {
     fn model_version_round_trips_through_json_with_project_names() {
         let v = ModelVersion::new(NominalParams::default(), all_effects(), "test");
         let json = serde_json::to_string(&v).unwrap();
-        assert!(json.contains(r#"{"name":"linear_drag","params":{"coeff_per_sec":0.3}}"#));
-        for name in EFFECT_NAMES {
+        assert!(json.contains(r#"{"name":"linear_drag","params":{"c_per_sec":0.3}}"#));
+        for name in EffectName::ALL {
             assert!(json.contains(&format!("\"{name}\"")), "{name}");
         }
         let back: ModelVersion = serde_json::from_str(&json).unwrap();
@@ -720,18 +805,20 @@ mod tests {
     fn rejects_invalid_and_duplicate_effects() {
         let p = NominalParams::default();
         let dup = vec![
-            Effect::LinearDrag { coeff_per_sec: 0.1 },
-            Effect::LinearDrag { coeff_per_sec: 0.2 },
+            Effect::LinearDrag { c_per_sec: 0.1 },
+            Effect::LinearDrag { c_per_sec: 0.2 },
         ];
         assert!(EffectsModel::new(p, dup, 0.1).is_err());
         assert!(EffectsModel::new(p, vec![Effect::InputDelay { delay_secs: -0.1 }], 0.1).is_err());
         assert!(
             EffectsModel::new(p, vec![Effect::InputSaturation { limit_mps: 0.0 }], 0.1).is_err()
         );
-        for name in EFFECT_NAMES {
-            let e = Effect::neutral(name, &p).unwrap();
+        for name in EffectName::ALL {
+            let e = Effect::neutral(name, &p);
             assert_eq!(e.name(), name);
             assert_eq!(e.with_params(&e.params()), e);
         }
+        let all = all_effects();
+        assert_eq!(Effect::from_plant(&Effect::to_plant(&all)), all);
     }
 }

@@ -1,0 +1,35 @@
+//! The effects model against the truth plant: with the same effects and a noise-free
+//! measurement, `EffectsModel::simulate_logged` reproduces a recorded plant flight (an
+//! independent integration: 2 ms RK4 split at the delayed command switches).
+
+mod discrepancy_support;
+
+use cloudpilot_core::model::effects::{Effect, EffectsModel};
+use cloudpilot_core::model::nominal::NominalParams;
+use cloudpilot_core::sim::plant::{Effects, MocapSettings};
+use discrepancy_support::*;
+
+#[test]
+fn effects_model_reproduces_the_plant_with_every_effect_on() {
+    let truth = Effects::all_realistic();
+    let flight = plant_flight_with(&truth, 3, 20.0, MocapSettings::exact());
+    let model = EffectsModel::new(
+        NominalParams::default(),
+        Effect::from_plant(&truth),
+        flight.dt_secs(),
+    )
+    .unwrap();
+    let states = flight.states();
+    // 2 s open-loop windows from the true state, as the workflow runs them.
+    let mut worst: f64 = 0.0;
+    for k0 in (0..states.len() - 201).step_by(50) {
+        let sim = model.simulate_logged(&states[k0], flight.inputs(), k0, 200);
+        for (j, s) in sim.iter().enumerate() {
+            worst = worst.max((s - states[k0 + 1 + j]).amax());
+        }
+    }
+    assert!(worst < 1e-6, "worst state error {worst}");
+    // And from the very start (the plant sees a zero command before the first one).
+    let sim = model.simulate_logged(&states[0], flight.inputs(), 0, 100);
+    assert!((sim[99] - states[100]).amax() < 1e-6);
+}
