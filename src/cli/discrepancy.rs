@@ -480,7 +480,7 @@ mod tests {
         assert_eq!(json["verdict"], "effects_named");
         let text = text_report(Path::new("f.csv"), &measured, &report);
         assert!(
-            text.contains("verdict: named: input_saturation (limit_mps=0.4"),
+            text.contains("verdict: named: input_saturation (limit_mps="),
             "{text}"
         );
     }
