@@ -90,11 +90,17 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
     if let Some(dir) = &args.plot {
         write_plots(dir, &measured, &start, &report)?;
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+    let out = if args.json {
+        serde_json::to_string_pretty(&report)? + "\n"
     } else {
-        print!("{}", text_report(&args.csv, &measured, &report));
-    }
+        text_report(&args.csv, &measured, &report)
+    };
+    // `write_all` rather than `print!`, so a closed pipe (`| head`) is an error, not a panic.
+    use std::io::Write as _;
+    std::io::stdout()
+        .lock()
+        .write_all(out.as_bytes())
+        .context("writing the report to stdout")?;
     Ok(())
 }
 
@@ -266,7 +272,7 @@ fn regressor_label(effect: &Effect) -> &'static str {
 }
 
 /// Writes `residual_<effect>.svg` per named effect (or `residual_time.svg` when nothing
-/// is named) and `predicted_vs_measured_{x,y}.svg`.
+/// is named), `prediction_error.svg` and `predicted_vs_measured_{x,y}.svg`.
 pub fn write_plots(
     dir: &Path,
     flight: &MeasuredFlight,
@@ -360,6 +366,59 @@ pub fn write_plots(
         }
         pts
     };
+    // The same windows as open-loop position errors, where the before/after difference
+    // is visible at any flight size.
+    let errors = |m: &EffectsModel, axis: usize| -> Vec<(f64, f64)> {
+        let mut pts = Vec::new();
+        let mut k0 = r.holdout_start_sample;
+        while k0 + h < states.len() {
+            for (j, s) in m
+                .simulate_logged(&states[k0], flight.inputs(), k0, h)
+                .iter()
+                .enumerate()
+            {
+                pts.push(((k0 + 1 + j) as f64 * dt, s[axis] - states[k0 + 1 + j][axis]));
+            }
+            pts.push((f64::NAN, f64::NAN));
+            k0 += h;
+        }
+        pts
+    };
+    let chart = Chart {
+        title: format!(
+            "held-out open-loop position error, {:.1} s windows (gap {:.4} -> {:.4} m)",
+            r.gap_horizon_secs, r.gap_before, r.gap_after
+        ),
+        x_label: "t (s)".into(),
+        y_label: "predicted - measured (m)".into(),
+        series: vec![
+            Series {
+                name: "x, starting model".into(),
+                color: "#d62728",
+                mark: Mark::Line,
+                points: errors(&before, 0),
+            },
+            Series {
+                name: "y, starting model".into(),
+                color: "#ff9896",
+                mark: Mark::Line,
+                points: errors(&before, 1),
+            },
+            Series {
+                name: "x, new model".into(),
+                color: "#2ca02c",
+                mark: Mark::Line,
+                points: errors(&after, 0),
+            },
+            Series {
+                name: "y, new model".into(),
+                color: "#98df8a",
+                mark: Mark::Line,
+                points: errors(&after, 1),
+            },
+        ],
+    };
+    write("prediction_error.svg", &chart)?;
     for (axis, name) in [(0, "x"), (1, "y")] {
         let measured: Vec<(f64, f64)> = (r.holdout_start_sample..states.len())
             .map(|k| (k as f64 * dt, states[k][axis]))
@@ -453,6 +512,7 @@ mod tests {
         assert_eq!(model.effects[0].name(), EffectName::AxisCoupling);
         for f in [
             "residual_axis_coupling.svg",
+            "prediction_error.svg",
             "predicted_vs_measured_x.svg",
             "predicted_vs_measured_y.svg",
         ] {
