@@ -13,6 +13,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Fly the simulated truth UAV (with hidden effects) and record a flight CSV.
+    Record(cloudpilot::cli::record::RecordArgs),
+    /// Time the MPC solver on the standard circle scenario, next to a reference QP solver.
+    Bench(cloudpilot::cli::bench::BenchArgs),
     /// Find where the model and a measured flight disagree, name the missing effects,
     /// and show the gap shrink.
     Discrepancy(cloudpilot::cli::discrepancy::DiscrepancyArgs),
@@ -21,6 +25,8 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Record(args) => cloudpilot::cli::record::run(&args),
+        Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Discrepancy(args) => cloudpilot::cli::discrepancy::run(&args),
     }
 }

@@ -544,18 +544,4 @@ mod tests {
             "{text}"
         );
     }
-
-    /// Not a test: writes the benchmark flight (2 min, 100 Hz, input delay + quadratic
-    /// drag) to `$CLOUDPILOT_BENCH_CSV` for timing the release binary. Run with
-    /// `CLOUDPILOT_BENCH_CSV=/tmp/bench.csv cargo test --release -p cloudpilot write_bench_flight -- --ignored`.
-    #[test]
-    #[ignore]
-    fn write_bench_flight() {
-        let path = std::env::var("CLOUDPILOT_BENCH_CSV").unwrap();
-        let effects = Effects::realistic(EffectName::InputDelay)
-            .merged(&Effects::realistic(EffectName::QuadraticDrag));
-        recorded(effects, 1, 120.0)
-            .write_csv(std::fs::File::create(path).unwrap())
-            .unwrap();
-    }
 }

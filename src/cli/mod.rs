@@ -1,2 +1,4 @@
 //! Implementations of the `cloudpilot` subcommands. `main.rs` only parses arguments.
+pub mod bench;
 pub mod discrepancy;
+pub mod record;
