@@ -19,6 +19,9 @@ enum Command {
     Bench(cloudpilot::cli::bench::BenchArgs),
     /// Fit the sparse GP residual on a flight CSV and report held-out prediction errors.
     Learn(cloudpilot::cli::learn::LearnArgs),
+    /// Find where the model and a measured flight disagree, name the missing effects,
+    /// and show the gap shrink.
+    Discrepancy(cloudpilot::cli::discrepancy::DiscrepancyArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -27,5 +30,6 @@ fn main() -> anyhow::Result<()> {
         Command::Record(args) => cloudpilot::cli::record::run(&args),
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),
+        Command::Discrepancy(args) => cloudpilot::cli::discrepancy::run(&args),
     }
 }

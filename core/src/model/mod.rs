@@ -8,6 +8,7 @@
 pub mod evaluate;
 pub mod gp;
 pub mod learned;
+pub mod effects;
 pub mod nominal;
 
 use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
