@@ -8,6 +8,7 @@
 //! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
 //!
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
+//! - [`viz`]: live visualisation behind the [`viz::VizSink`] trait (rerun, or nothing).
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
@@ -15,3 +16,4 @@ pub use cloudpilot_core as core;
 pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 
 pub mod cli;
+pub mod viz;

@@ -1,0 +1,89 @@
+//! Live visualisation: the program hands plain [`UavFrame`]s and [`DesiredPath`]s to a
+//! [`VizSink`]; [`RerunSink`] streams them to rerun (a `.rrd` file or a running viewer),
+//! [`NoViz`] discards them.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! use cloudpilot::viz::{self, RerunTarget, UavFrame};
+//! let target: RerunTarget = "save:flight.rrd".parse()?;
+//! let sink = viz::open(Some(&target))?; // NoViz for `None`
+//! sink.frame(UavFrame {
+//!     uav_id: "uav1".into(),
+//!     t_secs: 0.1,
+//!     desired_xy: [1.0, 0.0],
+//!     position_xy: [0.9, 0.1],
+//!     horizon_xy: vec![[0.9, 0.1], [1.0, 0.2]],
+//!     tau_u_secs: Some(0.05),
+//!     tau_d_secs: None,
+//!     tracking_error_m: 0.14,
+//!     failsafe: false,
+//! });
+//! sink.shutdown()?; // flushes and closes the file
+//! # Ok(()) }
+//! ```
+//!
+//! Entity paths and timelines: see [`rerun_sink`] and `docs/rerun.md`.
+
+mod frame;
+mod logger;
+mod queue;
+pub mod rerun_sink;
+mod sink;
+mod target;
+
+use std::sync::Arc;
+
+pub use frame::{DesiredPath, UavFrame};
+pub use rerun_sink::{APPLICATION_ID, RerunSettings, RerunSink, TIMELINE};
+pub use sink::{MemoryViz, NoViz, VizSink};
+pub use target::{DEFAULT_CONNECT_URL, RerunTarget, RerunTargetError};
+
+/// Why a visualisation sink could not be opened or closed cleanly.
+#[derive(Debug, thiserror::Error)]
+pub enum VizError {
+    /// Invalid [`RerunSettings`].
+    #[error("invalid rerun settings: {0}")]
+    Settings(String),
+    /// rerun refused the target (file not creatable, URL not a proxy endpoint, ...).
+    #[error("cannot open rerun stream {target}: {reason}")]
+    Open {
+        /// The target, as `save:…` or `connect:…`.
+        target: String,
+        /// rerun's reason.
+        reason: String,
+    },
+    /// The logger thread could not be started.
+    #[error("cannot start the rerun logger thread: {0}")]
+    Spawn(#[source] std::io::Error),
+    /// The logger thread panicked; what was queued after the panic is lost.
+    #[error("the rerun logger thread panicked")]
+    LoggerPanicked,
+    /// rerun did not take all pending data before the flush timeout, or failed to.
+    #[error("rerun did not flush all data: {0}")]
+    Flush(String),
+    /// Some log calls were refused by rerun (the rest of the recording is fine).
+    #[error("rerun refused {count} log calls; first: {first}")]
+    Log {
+        /// How many calls failed.
+        count: u64,
+        /// The first failure's reason.
+        first: String,
+    },
+}
+
+/// Opens the sink for `--rerun TARGET` with default [`RerunSettings`], or [`NoViz`] when
+/// there is no target.
+pub fn open(target: Option<&RerunTarget>) -> Result<Arc<dyn VizSink>, VizError> {
+    open_with(target, RerunSettings::default())
+}
+
+/// Like [`open`], with explicit settings.
+pub fn open_with(
+    target: Option<&RerunTarget>,
+    settings: RerunSettings,
+) -> Result<Arc<dyn VizSink>, VizError> {
+    match target {
+        None => Ok(Arc::new(NoViz)),
+        Some(target) => Ok(Arc::new(RerunSink::open(target, settings)?)),
+    }
+}
