@@ -1,0 +1,216 @@
+// Every contact with the cloudpilot service lives in this module: URLs, auth
+// headers, request bodies, and the translation of the server's JSON into the
+// dashboard's own shapes. If the service's wire format moves, only this file
+// changes.
+//
+// Server shapes assumed (src/service/*.rs, src/store/records.rs):
+//   GET  /api/uavs            -> [UavStatus]
+//        UavStatus = {id, connected, last_seen_secs_ago, flight_id,
+//                     session: {state:[x,y,vx,vy]|null, tau_u_secs, tau_d_secs,
+//                               clock_offset_secs, failsafe, tracking_rmse_m,
+//                               model, trajectory, gp_learning, compensation}}
+//   PUT  /api/uavs/{id}/trajectory  body = Trajectory -> 204 | 422 ErrorBody
+//   POST /api/uavs/{id}/command     body = {"command":"hover"|"land"} |
+//                                    {"command":"gp_learning","enabled":b} -> 204 | 422
+//   GET  /api/flights          -> [{id, uav_id, started_at_unix_ms, ended_at_unix_ms,
+//                                   model, settings, sample_count}]
+//   GET  /api/flights/{id}/samples?from=&to= -> [Sample]
+//        Sample = {flight_id, t_secs, x, y, vx, vy, ux, uy, tau_u_secs, tau_d_secs,
+//                  desired_x, desired_y}
+//   WS   /ws/operator?token=   and  /ws/replay/{id}?speed=&token=
+//        text frames tagged by "type": fleet {uavs}, sample {uav_id, sample},
+//        horizon {uav_id, horizon:{t_secs, seq, inputs, predicted:[[x,y,vx,vy]]}},
+//        event {uav_id, event:{t_secs, kind, detail}}, replay_end {flight_id},
+//        lagged {skipped}
+//   ErrorBody = {error: code, message}
+
+/** An error answer of the API, with the server's own message. */
+export class ApiError extends Error {
+  constructor(status, code, message) {
+    super(message);
+    this.name = 'ApiError';
+    /** HTTP status (0 when the server could not be reached). */
+    this.status = status;
+    /** Machine-readable code (`unprocessable`, `unauthorized`, ...). */
+    this.code = code;
+  }
+}
+
+const num = (v) => (typeof v === 'number' && Number.isFinite(v) ? v : null);
+
+/** The server's trajectory JSON -> the dashboard's trajectory shape (or null). */
+export function parseTrajectory(t) {
+  if (!t || typeof t !== 'object') return null;
+  switch (t.kind) {
+    case 'hover':
+      return { kind: 'hover', x: t.x_m, y: t.y_m };
+    case 'circle':
+      return {
+        kind: 'circle', cx: t.center_x_m, cy: t.center_y_m, radius: t.radius_m,
+        period: t.period_secs, phase: t.phase_rad ?? 0,
+      };
+    case 'lemniscate':
+      return {
+        kind: 'lemniscate', cx: t.center_x_m, cy: t.center_y_m,
+        halfWidth: t.half_width_m, period: t.period_secs,
+      };
+    case 'waypoints':
+      return { kind: 'waypoints', points: (t.points || []).map(([x, y]) => [x, y]), speed: t.speed_mps };
+    default:
+      return null;
+  }
+}
+
+/** The dashboard's trajectory shape -> the body of `PUT /api/uavs/{id}/trajectory`. */
+export function trajectoryBody(t) {
+  switch (t.kind) {
+    case 'hover':
+      return { kind: 'hover', x_m: t.x, y_m: t.y };
+    case 'circle':
+      return {
+        kind: 'circle', center_x_m: t.cx, center_y_m: t.cy, radius_m: t.radius,
+        period_secs: t.period, phase_rad: t.phase ?? 0,
+      };
+    case 'lemniscate':
+      return {
+        kind: 'lemniscate', center_x_m: t.cx, center_y_m: t.cy,
+        half_width_m: t.halfWidth, period_secs: t.period,
+      };
+    case 'waypoints':
+      return { kind: 'waypoints', points: t.points.map(([x, y]) => [x, y]), speed_mps: t.speed };
+    default:
+      throw new Error(`unknown trajectory kind ${t.kind}`);
+  }
+}
+
+/** A UavStatus -> the dashboard's UAV status shape. */
+export function parseStatus(u) {
+  const s = u.session || {};
+  const st = Array.isArray(s.state) ? s.state : null;
+  return {
+    id: String(u.id),
+    connected: Boolean(u.connected),
+    lastSeenSecsAgo: num(u.last_seen_secs_ago),
+    flightId: u.flight_id ?? null,
+    position: st ? [st[0], st[1]] : null,
+    velocity: st ? [st[2], st[3]] : null,
+    tauUSecs: num(s.tau_u_secs),
+    tauDSecs: num(s.tau_d_secs),
+    clockOffsetSecs: num(s.clock_offset_secs),
+    failsafe: s.failsafe ?? null,
+    trackingRmseM: num(s.tracking_rmse_m),
+    model: s.model ?? '',
+    trajectory: parseTrajectory(s.trajectory),
+    gpLearning: Boolean(s.gp_learning),
+    compensation: s.compensation ?? null,
+  };
+}
+
+function parseSample(s) {
+  return {
+    t: s.t_secs, x: s.x, y: s.y, vx: s.vx, vy: s.vy, ux: s.ux, uy: s.uy,
+    tauUSecs: num(s.tau_u_secs), tauDSecs: num(s.tau_d_secs),
+    desired: [s.desired_x, s.desired_y],
+  };
+}
+
+/** One operator-stream message -> the dashboard's message shape (or null if unknown). */
+export function parseMessage(m) {
+  switch (m && m.type) {
+    case 'fleet':
+      return { type: 'fleet', uavs: (m.uavs || []).map(parseStatus) };
+    case 'sample':
+      return { type: 'sample', uavId: String(m.uav_id), sample: parseSample(m.sample) };
+    case 'horizon':
+      return {
+        type: 'horizon', uavId: String(m.uav_id), t: m.horizon.t_secs, seq: m.horizon.seq,
+        predicted: (m.horizon.predicted || []).map((p) => [p[0], p[1]]),
+      };
+    case 'event':
+      return {
+        type: 'event', uavId: String(m.uav_id), t: m.event.t_secs, kind: m.event.kind,
+        detail: m.event.detail,
+      };
+    case 'replay_end':
+      return { type: 'replay_end', flightId: m.flight_id };
+    case 'lagged':
+      return { type: 'lagged', skipped: m.skipped };
+    default:
+      return null;
+  }
+}
+
+function parseFlight(f) {
+  return {
+    id: f.id, uavId: String(f.uav_id), startedAtMs: f.started_at_unix_ms,
+    endedAtMs: f.ended_at_unix_ms ?? null, model: f.model, sampleCount: f.sample_count ?? 0,
+  };
+}
+
+/**
+ * A client for one server, authenticated with the operator token.
+ * `base` is the server's origin (default: the page's).
+ */
+export function createApi(token, base = window.location.origin) {
+  const origin = new URL(base);
+  const wsBase = `${origin.protocol === 'https:' ? 'wss:' : 'ws:'}//${origin.host}`;
+
+  async function request(method, path, body) {
+    let res;
+    try {
+      res = await fetch(new URL(path, origin), {
+        method,
+        headers: {
+          Authorization: `Bearer ${token}`,
+          ...(body === undefined ? {} : { 'Content-Type': 'application/json' }),
+        },
+        body: body === undefined ? undefined : JSON.stringify(body),
+      });
+    } catch (e) {
+      throw new ApiError(0, 'unreachable', `cannot reach the server (${e.message})`);
+    }
+    if (res.status === 204) return null;
+    const text = await res.text();
+    let json = null;
+    try { json = text ? JSON.parse(text) : null; } catch { /* not JSON */ }
+    if (!res.ok) {
+      const message = (json && json.message) || text || res.statusText;
+      const code = (json && json.error) || String(res.status);
+      throw new ApiError(res.status, code, message);
+    }
+    return json;
+  }
+
+  /** Opens a WebSocket whose parsed messages go to `onMessage`; returns a closer. */
+  function socket(path, { onMessage, onOpen, onClose }) {
+    const sep = path.includes('?') ? '&' : '?';
+    const ws = new WebSocket(`${wsBase}${path}${sep}token=${encodeURIComponent(token)}`);
+    ws.onopen = () => onOpen && onOpen();
+    ws.onmessage = (ev) => {
+      let m;
+      try { m = parseMessage(JSON.parse(ev.data)); } catch { return; }
+      if (m) onMessage(m);
+    };
+    ws.onclose = (ev) => onClose && onClose(ev);
+    return { close: () => ws.close() };
+  }
+
+  return {
+    listUavs: async () => (await request('GET', '/api/uavs')).map(parseStatus),
+    getUav: async (id) => parseStatus(await request('GET', `/api/uavs/${encodeURIComponent(id)}`)),
+    setTrajectory: (id, trajectory) =>
+      request('PUT', `/api/uavs/${encodeURIComponent(id)}/trajectory`, trajectoryBody(trajectory)),
+    hover: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'hover' }),
+    land: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'land' }),
+    setGpLearning: (id, enabled) =>
+      request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'gp_learning', enabled }),
+    listFlights: async () => (await request('GET', '/api/flights')).map(parseFlight),
+    flightSamples: async (id) =>
+      (await request('GET', `/api/flights/${encodeURIComponent(id)}/samples`)).map(parseSample),
+    /** The live stream of every UAV. */
+    operatorStream: (handlers) => socket('/ws/operator', handlers),
+    /** A stored flight's stream at `speed`× real time. */
+    replayStream: (flightId, speed, handlers) =>
+      socket(`/ws/replay/${encodeURIComponent(flightId)}?speed=${encodeURIComponent(speed)}`, handlers),
+  };
+}

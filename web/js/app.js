@@ -1,0 +1,616 @@
+// The dashboard: sign-in, the live fleet (table, map, plots, events), commands and
+// replay. Server contact goes through api.js only.
+
+import { ApiError, createApi } from './api.js';
+import { FleetMap } from './map.js';
+import { TimePlot } from './plot.js';
+import { Replay } from './replay.js';
+import {
+  describeTrajectory, formatPoints, parsePoints, trajectoryPath, trajectorySpeed,
+} from './trajectory.js';
+
+const TOKEN_KEY = 'cloudpilot.operatorToken';
+const COLORS = ['#2563eb', '#dc2626', '#059669', '#d97706', '#7c3aed', '#0891b2', '#db2777', '#4d7c0f'];
+const TRAIL_SAMPLES = 600; // 60 s at 10 Hz
+const PLOT_WINDOW_SECS = 30;
+const FRAME_MS = 66; // ~15 frames/s: smooth enough, light on shared CPUs
+
+const $ = (id) => document.getElementById(id);
+
+const app = {
+  api: null,
+  live: null, // the operator stream
+  liveUp: false,
+  uavs: new Map(), // id -> UAV view state
+  selected: null,
+  replay: null,
+  flights: [],
+  events: [],
+  previewOn: false,
+  t0: performance.now() / 1000,
+};
+
+const nowSecs = () => performance.now() / 1000 - app.t0;
+
+// ---------------------------------------------------------------- sign-in
+
+function takeToken() {
+  const url = new URL(window.location.href);
+  const fromUrl = url.searchParams.get('token');
+  if (fromUrl) {
+    sessionStorage.setItem(TOKEN_KEY, fromUrl);
+    // Keep the token out of the address bar, history and screenshots.
+    url.searchParams.delete('token');
+    window.history.replaceState(null, '', url.pathname + url.search + url.hash);
+    return fromUrl;
+  }
+  return sessionStorage.getItem(TOKEN_KEY);
+}
+
+function showLogin(message) {
+  $('dashboard').hidden = true;
+  $('logout').hidden = true;
+  $('login').hidden = false;
+  $('login-error').hidden = !message;
+  $('login-error').textContent = message || '';
+  $('token-input').focus();
+}
+
+async function signIn(token) {
+  const api = createApi(token);
+  let uavs;
+  try {
+    uavs = await api.listUavs();
+  } catch (e) {
+    sessionStorage.removeItem(TOKEN_KEY);
+    showLogin(e instanceof ApiError && (e.status === 401 || e.status === 403)
+      ? `The server refused this token: ${e.message}`
+      : `Could not sign in: ${e.message}`);
+    return;
+  }
+  sessionStorage.setItem(TOKEN_KEY, token);
+  app.api = api;
+  $('login').hidden = true;
+  $('dashboard').hidden = false;
+  $('logout').hidden = false;
+  onFleet(uavs);
+  connectLive();
+  refreshFlights();
+}
+
+function signOut() {
+  sessionStorage.removeItem(TOKEN_KEY);
+  if (app.live) app.live.close();
+  app.live = null;
+  app.api = null;
+  stopReplay();
+  setLink('offline');
+  showLogin('');
+}
+
+// ---------------------------------------------------------------- live stream
+
+function setLink(kind) {
+  const el = $('link-status');
+  const map = {
+    live: ['pill pill-ok', 'live'],
+    connecting: ['pill pill-warn', 'connecting…'],
+    offline: ['pill pill-bad', 'offline'],
+  };
+  [el.className, el.textContent] = map[kind];
+}
+
+function connectLive() {
+  if (!app.api) return;
+  setLink('connecting');
+  const api = app.api;
+  app.live = api.operatorStream({
+    onOpen: () => { app.liveUp = true; setLink('live'); },
+    onMessage: onLiveMessage,
+    onClose: () => {
+      app.liveUp = false;
+      if (app.api !== api) return; // signed out
+      setLink('offline');
+      setTimeout(() => { if (app.api === api) connectLive(); }, 1500);
+    },
+  });
+}
+
+function uavView(id) {
+  let u = app.uavs.get(id);
+  if (!u) {
+    u = {
+      id,
+      color: COLORS[app.uavs.size % COLORS.length],
+      status: null,
+      position: null,
+      velocity: null,
+      desired: null,
+      trail: [],
+      horizon: null,
+      errNow: null,
+      series: { tauU: [], tauD: [], err: [] },
+    };
+    app.uavs.set(id, u);
+    if (!app.selected) app.selected = id;
+    rebuildFleetRows();
+  }
+  return u;
+}
+
+function onFleet(statuses) {
+  for (const s of statuses) {
+    const u = uavView(s.id);
+    u.status = s;
+    if (!u.position && s.position) { u.position = s.position; u.velocity = s.velocity; }
+  }
+}
+
+function pushCapped(list, item, cap) {
+  list.push(item);
+  if (list.length > cap) list.splice(0, list.length - cap);
+}
+
+function onLiveMessage(m) {
+  switch (m.type) {
+    case 'fleet':
+      onFleet(m.uavs);
+      break;
+    case 'sample': {
+      const u = uavView(m.uavId);
+      const s = m.sample;
+      const t = nowSecs();
+      u.position = [s.x, s.y];
+      u.velocity = [s.vx, s.vy];
+      u.desired = s.desired;
+      u.errNow = Math.hypot(s.x - s.desired[0], s.y - s.desired[1]);
+      pushCapped(u.trail, [s.x, s.y], TRAIL_SAMPLES);
+      pushCapped(u.series.tauU, [t, s.tauUSecs], TRAIL_SAMPLES);
+      pushCapped(u.series.tauD, [t, s.tauDSecs], TRAIL_SAMPLES);
+      pushCapped(u.series.err, [t, u.errNow], TRAIL_SAMPLES);
+      break;
+    }
+    case 'horizon':
+      uavView(m.uavId).horizon = m.predicted;
+      break;
+    case 'event':
+      addEvent(m);
+      break;
+    case 'lagged':
+      addEvent({ uavId: '—', t: null, kind: 'lagged', detail: `skipped ${m.skipped} messages` });
+      break;
+    default:
+      break;
+  }
+}
+
+function addEvent(e) {
+  app.events.unshift(e);
+  app.events.length = Math.min(app.events.length, 100);
+  const li = document.createElement('li');
+  const detail = typeof e.detail === 'string' ? e.detail : JSON.stringify(e.detail);
+  li.innerHTML = '<span class="t"></span><span class="k"></span><span class="d"></span>';
+  li.children[0].textContent = e.t === null || e.t === undefined ? '' : `${e.t.toFixed(1)} s`;
+  li.children[1].textContent = e.uavId;
+  li.children[2].textContent = `${e.kind}  ${detail ?? ''}`;
+  li.children[2].title = li.children[2].textContent;
+  const ol = $('events');
+  ol.prepend(li);
+  while (ol.children.length > 100) ol.lastChild.remove();
+}
+
+// ---------------------------------------------------------------- fleet table
+
+const fmtMs = (secs) => (secs === null ? '—' : (secs * 1000).toFixed(0));
+const fmtM = (m, d = 2) => (m === null || m === undefined ? '—' : m.toFixed(d));
+
+function rebuildFleetRows() {
+  const body = $('fleet-body');
+  body.textContent = '';
+  const sel = $('cmd-uav');
+  const keep = sel.value;
+  sel.textContent = '';
+  for (const u of [...app.uavs.values()].sort((a, b) => a.id.localeCompare(b.id, undefined, { numeric: true }))) {
+    const tr = document.createElement('tr');
+    tr.dataset.testid = `uav-row-${u.id}`;
+    tr.dataset.uav = u.id;
+    tr.tabIndex = 0;
+    tr.setAttribute('aria-label', `Select ${u.id}`);
+    const cells = ['id', 'link', 'pos', 'tauU', 'tauD', 'clock', 'failsafe', 'err', 'rmse', 'model', 'traj', 'gp'];
+    for (const c of cells) {
+      const td = document.createElement('td');
+      td.dataset.col = c;
+      td.dataset.testid = `uav-${c}-${u.id}`;
+      if (['pos', 'tauU', 'tauD', 'clock', 'err', 'rmse'].includes(c)) td.className = 'num';
+      tr.append(td);
+    }
+    tr.children[0].innerHTML = '<span class="uav-id"><i class="swatch"></i><span></span></span>';
+    tr.children[0].querySelector('.swatch').style.background = u.color;
+    tr.children[0].querySelector('span span').textContent = u.id;
+    const select = () => selectUav(u.id);
+    tr.addEventListener('click', select);
+    tr.addEventListener('keydown', (ev) => { if (ev.key === 'Enter' || ev.key === ' ') { ev.preventDefault(); select(); } });
+    body.append(tr);
+    const opt = document.createElement('option');
+    opt.value = u.id; opt.textContent = u.id;
+    sel.append(opt);
+  }
+  sel.value = keep && app.uavs.has(keep) ? keep : app.selected;
+  updateFleetRows();
+}
+
+function updateFleetRows() {
+  let linked = 0;
+  for (const u of app.uavs.values()) {
+    const tr = document.querySelector(`tr[data-uav="${CSS.escape(u.id)}"]`);
+    if (!tr) continue;
+    const s = u.status;
+    const cell = (c) => tr.querySelector(`td[data-col="${c}"]`);
+    tr.classList.toggle('selected', u.id === app.selected);
+    if (s && s.connected) linked += 1;
+    const link = cell('link');
+    if (!s) link.innerHTML = '<span class="pill pill-muted">unknown</span>';
+    else if (s.connected) {
+      const ago = s.lastSeenSecsAgo === null ? '' : ` · ${s.lastSeenSecsAgo.toFixed(1)} s`;
+      link.innerHTML = `<span class="pill pill-ok">up${ago}</span>`;
+    } else link.innerHTML = '<span class="pill pill-bad">down</span>';
+    const pos = cell('pos');
+    if (u.position) {
+      pos.textContent = `${u.position[0].toFixed(2)}, ${u.position[1].toFixed(2)}`;
+      pos.dataset.x = String(u.position[0]);
+      pos.dataset.y = String(u.position[1]);
+    } else pos.textContent = '—';
+    cell('tauU').textContent = s ? fmtMs(s.tauUSecs) : '—';
+    cell('tauD').textContent = s ? fmtMs(s.tauDSecs) : '—';
+    cell('clock').textContent = s ? fmtMs(s.clockOffsetSecs) : '—';
+    const fs = cell('failsafe');
+    if (s && s.failsafe) fs.innerHTML = `<span class="pill pill-bad">${escapeHtml(s.failsafe)}</span>`;
+    else fs.innerHTML = '<span class="dim">none</span>';
+    cell('err').textContent = fmtM(u.errNow, 3);
+    cell('rmse').textContent = s ? fmtM(s.trackingRmseM, 3) : '—';
+    cell('model').innerHTML = s && s.model ? `<span class="tag">${escapeHtml(s.model)}</span>` : '—';
+    const traj = cell('traj');
+    traj.textContent = s ? describeTrajectory(s.trajectory) : '—';
+    traj.dataset.kind = s && s.trajectory ? s.trajectory.kind : '';
+    cell('gp').innerHTML = s && s.gpLearning ? '<span class="pill pill-ok pill-none">on</span>' : '<span class="pill pill-muted pill-none">off</span>';
+  }
+  $('fleet-count').textContent = `${app.uavs.size} UAV${app.uavs.size === 1 ? '' : 's'} · ${linked} linked`;
+  const sel = app.uavs.get(app.selected);
+  if (sel && sel.status && document.activeElement !== $('cmd-gp')) $('cmd-gp').checked = sel.status.gpLearning;
+}
+
+function escapeHtml(s) {
+  return String(s).replace(/[&<>"']/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;' }[c]));
+}
+
+function selectUav(id) {
+  app.selected = id;
+  $('cmd-uav').value = id;
+  updateFleetRows();
+}
+
+// ---------------------------------------------------------------- commands
+
+const field = (id) => $(id);
+
+function numberField(id, label) {
+  const el = field(id);
+  const v = el.valueAsNumber;
+  if (!Number.isFinite(v)) throw new Error(`${label} must be a number`);
+  return v;
+}
+
+/** The trajectory the form describes (dashboard shape). Throws with a message. */
+function formTrajectory() {
+  const kind = $('traj-kind').value;
+  switch (kind) {
+    case 'hover':
+      return { kind, x: numberField('p-x', 'x'), y: numberField('p-y', 'y') };
+    case 'circle':
+      return {
+        kind, cx: numberField('p-cx', 'centre x'), cy: numberField('p-cy', 'centre y'),
+        radius: numberField('p-radius', 'radius'), period: numberField('p-period', 'period'), phase: 0,
+      };
+    case 'lemniscate':
+      return {
+        kind, cx: numberField('p-cx', 'centre x'), cy: numberField('p-cy', 'centre y'),
+        halfWidth: numberField('p-half', 'half-width'), period: numberField('p-lperiod', 'period'),
+      };
+    case 'waypoints': {
+      const points = parsePoints($('p-points').value);
+      if (!points.length) throw new Error('add at least one waypoint (type them or click the map)');
+      return { kind, points, speed: numberField('p-speed', 'speed') };
+    }
+    default:
+      throw new Error(`unknown trajectory kind ${kind}`);
+  }
+}
+
+function showKindFields() {
+  const kind = $('traj-kind').value;
+  for (const el of document.querySelectorAll('.params')) {
+    el.hidden = !el.dataset.kind.split(' ').includes(kind);
+  }
+  $('map-hint').textContent = {
+    hover: 'Click the map to set the hover point',
+    circle: 'Click the map to set the circle’s centre',
+    lemniscate: 'Click the map to set the figure eight’s centre',
+    waypoints: 'Click the map to add waypoints',
+  }[kind];
+  updateHint();
+}
+
+function updateHint() {
+  const hint = $('traj-hint');
+  try {
+    const t = formTrajectory();
+    const v = trajectorySpeed(t);
+    hint.textContent = t.kind === 'hover' ? describeTrajectory(t) : `${describeTrajectory(t)} · asks for up to ${v.toFixed(2)} m/s`;
+  } catch (e) {
+    hint.textContent = e.message;
+  }
+}
+
+function showResult(ok, message) {
+  $('cmd-error').hidden = ok;
+  $('cmd-ok').hidden = !ok;
+  (ok ? $('cmd-ok') : $('cmd-error')).textContent = message;
+}
+
+async function runCommand(label, fn) {
+  const id = $('cmd-uav').value;
+  if (!id) { showResult(false, 'No UAV selected.'); return; }
+  try {
+    await fn(id);
+    showResult(true, `${label} → ${id}: accepted`);
+    return true;
+  } catch (e) {
+    if (e instanceof ApiError) {
+      showResult(false, `${label} refused (${e.status} ${e.code}): ${e.message}`);
+    } else {
+      showResult(false, `${label}: ${e.message}`);
+    }
+    return false;
+  }
+}
+
+function onMapClick(ev) {
+  if (app.replay) return;
+  const rect = ev.currentTarget.getBoundingClientRect();
+  const p = mapView.toWorld(ev.clientX - rect.left, ev.clientY - rect.top);
+  if (!p) return;
+  const [x, y] = p.map((v) => Math.round(v * 100) / 100);
+  const kind = $('traj-kind').value;
+  if (kind === 'hover') { field('p-x').value = x; field('p-y').value = y; }
+  else if (kind === 'circle' || kind === 'lemniscate') { field('p-cx').value = x; field('p-cy').value = y; }
+  else {
+    let pts = [];
+    try { pts = parsePoints($('p-points').value); } catch { pts = []; }
+    pts.push([x, y]);
+    $('p-points').value = formatPoints(pts);
+  }
+  app.previewOn = true;
+  updateHint();
+}
+
+function preview() {
+  if (!app.previewOn || app.replay) return { draft: null, marker: null, path: [] };
+  let t;
+  try { t = formTrajectory(); } catch { return { draft: null, marker: null, path: [] }; }
+  if (t.kind === 'hover') return { draft: null, marker: [t.x, t.y], path: [] };
+  if (t.kind === 'waypoints') return { draft: t.points, marker: null, path: [] };
+  return { draft: null, marker: [t.cx, t.cy], path: trajectoryPath(t) };
+}
+
+// ---------------------------------------------------------------- replay
+
+async function refreshFlights() {
+  if (!app.api) return;
+  const sel = $('flight-select');
+  try {
+    app.flights = await app.api.listFlights();
+  } catch (e) {
+    $('replay-info').textContent = `flights: ${e.message}`;
+    return;
+  }
+  const keep = sel.value;
+  sel.textContent = '';
+  if (!app.flights.length) {
+    const opt = document.createElement('option');
+    opt.value = ''; opt.textContent = 'no recorded flights yet';
+    sel.append(opt);
+  }
+  for (const f of app.flights) {
+    const opt = document.createElement('option');
+    opt.value = String(f.id);
+    const when = new Date(f.startedAtMs).toLocaleTimeString([], { hour: '2-digit', minute: '2-digit', second: '2-digit' });
+    opt.textContent = `#${f.id} · ${f.uavId} · ${when} · ${f.sampleCount} samples${f.endedAtMs === null ? ' · live' : ''}`;
+    sel.append(opt);
+  }
+  if (keep && app.flights.some((f) => String(f.id) === keep)) sel.value = keep;
+}
+
+async function startReplay() {
+  const id = Number($('flight-select').value);
+  const flight = app.flights.find((f) => f.id === id);
+  if (!flight) { $('replay-info').textContent = 'choose a flight'; return; }
+  stopReplay();
+  $('replay-info').textContent = 'loading…';
+  try {
+    app.replay = await Replay.load(app.api, flight);
+  } catch (e) {
+    $('replay-info').textContent = `replay: ${e.message}`;
+    return;
+  }
+  const r = app.replay;
+  r.speed = Number($('replay-speed').value);
+  const sc = $('replay-scrubber');
+  sc.min = String(r.t0); sc.max = String(r.t1); sc.value = String(r.t0); sc.disabled = false;
+  $('replay-exit').disabled = false;
+  $('replay-info').textContent = `flight #${flight.id} · ${flight.uavId} · ${r.samples.length} samples`;
+  $('map-mode').textContent = `replay of flight #${flight.id} (${flight.uavId})`;
+  r.play();
+  updateReplayUi();
+}
+
+function stopReplay() {
+  if (app.replay) app.replay.close();
+  app.replay = null;
+  $('replay-exit').disabled = true;
+  $('replay-scrubber').disabled = true;
+  $('replay-play').textContent = 'Play';
+  $('replay-play').setAttribute('aria-pressed', 'false');
+  $('map-mode').textContent = 'live';
+  $('replay-info').textContent = '';
+}
+
+function updateReplayUi() {
+  const r = app.replay;
+  const el = $('replay-time');
+  if (!r) return;
+  el.textContent = `${(r.cursor - r.t0).toFixed(1)} s / ${(r.t1 - r.t0).toFixed(1)} s`;
+  el.dataset.t = String(r.cursor - r.t0);
+  if (document.activeElement !== $('replay-scrubber')) $('replay-scrubber').value = String(r.cursor);
+  $('replay-play').textContent = r.playing ? 'Pause' : 'Play';
+  $('replay-play').setAttribute('aria-pressed', String(r.playing));
+}
+
+// ---------------------------------------------------------------- drawing
+
+const mapView = new FleetMap($('map'));
+const delayPlot = new TimePlot($('plot-delay'), { scale: 1000, minSpan: 50 });
+const errorPlot = new TimePlot($('plot-error'), { minSpan: 0.1 });
+
+function drawLive() {
+  const pv = preview();
+  const uavs = [...app.uavs.values()].map((u) => ({
+    id: u.id,
+    color: u.color,
+    selected: u.id === app.selected,
+    desiredPath: u.status ? trajectoryPath(u.status.trajectory) : [],
+    trail: u.trail,
+    horizon: u.horizon,
+    position: u.position,
+    velocity: u.velocity,
+    desired: u.desired,
+  }));
+  if (pv.path.length) uavs.push({ id: 'preview', color: '#111827', selected: false, desiredPath: pv.path, trail: [], horizon: null, position: null });
+  mapView.draw({ uavs, draft: pv.draft, marker: pv.marker });
+  const t1 = Math.max(nowSecs(), PLOT_WINDOW_SECS);
+  const t0 = t1 - PLOT_WINDOW_SECS;
+  const delays = [];
+  const errs = [];
+  for (const u of app.uavs.values()) {
+    delays.push({ color: u.color, points: u.series.tauU });
+    delays.push({ color: u.color, points: u.series.tauD, dash: [5, 4] });
+    errs.push({ color: u.color, points: u.series.err });
+  }
+  delayPlot.draw(delays, t0, t1);
+  errorPlot.draw(errs, t0, t1);
+}
+
+function drawReplay() {
+  const r = app.replay;
+  const f = r.frame();
+  const u = app.uavs.get(r.flight.uavId);
+  const color = u ? u.color : COLORS[0];
+  const s = f.sample;
+  mapView.draw({
+    uavs: [{
+      id: r.flight.uavId,
+      color,
+      selected: true,
+      desiredPath: f.desiredPath,
+      trail: f.trail,
+      horizon: f.horizon,
+      position: s ? [s.x, s.y] : null,
+      velocity: s ? [s.vx, s.vy] : null,
+      desired: s ? s.desired : null,
+    }],
+    draft: null,
+    marker: null,
+  });
+  const t1 = Math.max(r.cursor, r.t0 + PLOT_WINDOW_SECS);
+  const t0 = t1 - PLOT_WINDOW_SECS;
+  delayPlot.draw([
+    { color, points: f.shown.map((x) => [x.t, x.tauUSecs]) },
+    { color, points: f.shown.map((x) => [x.t, x.tauDSecs]), dash: [5, 4] },
+  ], t0, t1);
+  errorPlot.draw([
+    { color, points: f.shown.map((x) => [x.t, Math.hypot(x.x - x.desired[0], x.y - x.desired[1])]) },
+  ], t0, t1);
+}
+
+let lastFrame = 0;
+let lastTable = 0;
+function frame(ts) {
+  requestAnimationFrame(frame);
+  if (!app.api || ts - lastFrame < FRAME_MS) return;
+  const dt = lastFrame ? (ts - lastFrame) / 1000 : 0;
+  lastFrame = ts;
+  if (app.replay) {
+    app.replay.advance(dt);
+    drawReplay();
+    updateReplayUi();
+  } else drawLive();
+  if (ts - lastTable > 250) { lastTable = ts; updateFleetRows(); }
+}
+
+// ---------------------------------------------------------------- wiring
+
+function wire() {
+  $('login-form').addEventListener('submit', (ev) => {
+    ev.preventDefault();
+    const token = $('token-input').value.trim();
+    if (token) signIn(token);
+  });
+  $('logout').addEventListener('click', signOut);
+  $('cmd-uav').addEventListener('change', () => selectUav($('cmd-uav').value));
+  $('traj-kind').addEventListener('change', () => { showKindFields(); app.previewOn = true; });
+  $('cmd-form').addEventListener('input', () => { app.previewOn = true; updateHint(); });
+  $('cmd-form').addEventListener('submit', async (ev) => {
+    ev.preventDefault();
+    let t;
+    try { t = formTrajectory(); } catch (e) { showResult(false, e.message); return; }
+    const ok = await runCommand(`Assign ${describeTrajectory(t)}`, (id) => app.api.setTrajectory(id, t));
+    if (ok) app.previewOn = false;
+  });
+  $('wp-clear').addEventListener('click', () => { $('p-points').value = ''; updateHint(); });
+  $('cmd-hover').addEventListener('click', () => runCommand('Hover', (id) => app.api.hover(id)));
+  $('cmd-land').addEventListener('click', () => runCommand('Land', (id) => app.api.land(id)));
+  $('cmd-gp').addEventListener('change', (ev) => {
+    const on = ev.target.checked;
+    runCommand(`GP learning ${on ? 'on' : 'off'}`, (id) => app.api.setGpLearning(id, on));
+  });
+  const canvas = $('map');
+  canvas.addEventListener('click', onMapClick);
+  canvas.addEventListener('mousemove', (ev) => {
+    const rect = canvas.getBoundingClientRect();
+    const p = mapView.toWorld(ev.clientX - rect.left, ev.clientY - rect.top);
+    $('map-coords').textContent = p ? `x ${p[0].toFixed(2)} m · y ${p[1].toFixed(2)} m` : '';
+  });
+  canvas.addEventListener('mouseleave', () => { $('map-coords').textContent = ''; });
+
+  $('flights-refresh').addEventListener('click', refreshFlights);
+  $('replay-play').addEventListener('click', () => {
+    const r = app.replay;
+    if (!r || String(r.flight.id) !== $('flight-select').value) { startReplay(); return; }
+    if (r.playing) r.pause(); else r.play();
+    updateReplayUi();
+  });
+  $('replay-speed').addEventListener('change', () => {
+    if (app.replay) app.replay.speed = Number($('replay-speed').value);
+  });
+  $('replay-scrubber').addEventListener('input', (ev) => {
+    if (app.replay) { app.replay.seek(Number(ev.target.value)); updateReplayUi(); }
+  });
+  $('replay-exit').addEventListener('click', stopReplay);
+
+  showKindFields();
+  app.previewOn = false;
+  requestAnimationFrame(frame);
+}
+
+wire();
+const token = takeToken();
+if (token) signIn(token); else showLogin('');
