@@ -357,6 +357,11 @@ function showResult(ok, message) {
   (ok ? $('cmd-ok') : $('cmd-error')).textContent = message;
 }
 
+function clearResult() {
+  $('cmd-error').hidden = true;
+  $('cmd-ok').hidden = true;
+}
+
 async function runCommand(label, fn) {
   const id = $('cmd-uav').value;
   if (!id) { showResult(false, 'No UAV selected.'); return; }
@@ -423,8 +428,9 @@ async function refreshFlights() {
   for (const f of app.flights) {
     const opt = document.createElement('option');
     opt.value = String(f.id);
-    const when = new Date(f.startedAtMs).toLocaleTimeString([], { hour: '2-digit', minute: '2-digit', second: '2-digit' });
-    opt.textContent = `#${f.id} · ${f.uavId} · ${when} · ${f.sampleCount} samples${f.endedAtMs === null ? ' · live' : ''}`;
+    const when = new Date(f.startedAtMs).toLocaleTimeString([], { hour: '2-digit', minute: '2-digit', second: '2-digit', hourCycle: 'h23' });
+    const span = f.endedAtMs === null ? 'still flying' : `${((f.endedAtMs - f.startedAtMs) / 1000).toFixed(0)} s`;
+    opt.textContent = `#${f.id} · ${f.uavId} · ${when} · ${span}`;
     sel.append(opt);
   }
   if (keep && app.flights.some((f) => String(f.id) === keep)) sel.value = keep;
@@ -449,6 +455,7 @@ async function startReplay() {
   $('replay-exit').disabled = false;
   $('replay-info').textContent = `flight #${flight.id} · ${flight.uavId} · ${r.samples.length} samples`;
   $('map-mode').textContent = `replay of flight #${flight.id} (${flight.uavId})`;
+  $('map-hint').textContent = 'Replay · commands still act on the live fleet';
   r.play();
   updateReplayUi();
 }
@@ -462,6 +469,7 @@ function stopReplay() {
   $('replay-play').setAttribute('aria-pressed', 'false');
   $('map-mode').textContent = 'live';
   $('replay-info').textContent = '';
+  showKindFields();
 }
 
 function updateReplayUi() {
@@ -566,8 +574,8 @@ function wire() {
   });
   $('logout').addEventListener('click', signOut);
   $('cmd-uav').addEventListener('change', () => selectUav($('cmd-uav').value));
-  $('traj-kind').addEventListener('change', () => { showKindFields(); app.previewOn = true; });
-  $('cmd-form').addEventListener('input', () => { app.previewOn = true; updateHint(); });
+  $('traj-kind').addEventListener('change', () => { showKindFields(); app.previewOn = true; clearResult(); });
+  $('cmd-form').addEventListener('input', () => { app.previewOn = true; clearResult(); updateHint(); });
   $('cmd-form').addEventListener('submit', async (ev) => {
     ev.preventDefault();
     let t;

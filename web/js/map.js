@@ -38,8 +38,8 @@ export class FleetMap {
       u.desiredPath.forEach(grow); u.trail.forEach(grow); (u.horizon || []).forEach(grow);
       grow(u.position);
     }
-    (scene.draft || []).forEach(grow);
-    grow(scene.marker);
+    // The operator's draft is drawn but does not move the view (a mistyped centre
+    // 100 m away must not shrink the fleet to a dot).
     if (!Number.isFinite(x0)) { x0 = -1; x1 = 1; y0 = -1; y1 = 1; }
     const target = {
       cx: (x0 + x1) / 2,
