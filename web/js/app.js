@@ -129,6 +129,7 @@ function uavView(id) {
       trail: [],
       horizon: null,
       errNow: null,
+      lastSampleAt: null,
       series: { tauU: [], tauD: [], err: [] },
     };
     app.uavs.set(id, u);
@@ -142,7 +143,10 @@ function onFleet(statuses) {
   for (const s of statuses) {
     const u = uavView(s.id);
     u.status = s;
-    if (!u.position && s.position) { u.position = s.position; u.velocity = s.velocity; }
+    // Positions come from the 10 Hz samples; the 1 Hz status is the fallback when
+    // no sample arrived lately (stream just opened, or samples being dropped).
+    const stale = !u.lastSampleAt || performance.now() - u.lastSampleAt > 1500;
+    if (stale && s.position) { u.position = s.position; u.velocity = s.velocity; }
   }
 }
 
@@ -160,6 +164,7 @@ function onLiveMessage(m) {
       const u = uavView(m.uavId);
       const s = m.sample;
       const t = nowSecs();
+      u.lastSampleAt = performance.now();
       u.position = [s.x, s.y];
       u.velocity = [s.vx, s.vy];
       u.desired = s.desired;
@@ -215,7 +220,6 @@ function rebuildFleetRows() {
     tr.dataset.testid = `uav-row-${u.id}`;
     tr.dataset.uav = u.id;
     tr.tabIndex = 0;
-    tr.setAttribute('aria-label', `Select ${u.id}`);
     const cells = ['id', 'link', 'pos', 'tauU', 'tauD', 'clock', 'failsafe', 'err', 'rmse', 'model', 'traj', 'gp'];
     for (const c of cells) {
       const td = document.createElement('td');
@@ -247,6 +251,7 @@ function updateFleetRows() {
     const s = u.status;
     const cell = (c) => tr.querySelector(`td[data-col="${c}"]`);
     tr.classList.toggle('selected', u.id === app.selected);
+    tr.setAttribute('aria-selected', String(u.id === app.selected));
     if (s && s.connected) linked += 1;
     const link = cell('link');
     if (!s) link.innerHTML = '<span class="pill pill-muted">unknown</span>';

@@ -9,6 +9,11 @@ export class FleetMap {
     this.canvas = canvas;
     this.view = null; // smoothed {cx, cy, span}
     this.transform = null; // {ox, oy, s, h} of the last frame
+    // While the pointer is over the map the view holds still, so that a click lands
+    // where the operator aimed (auto-fit would otherwise drift under the cursor).
+    this.hold = false;
+    canvas.addEventListener('pointerenter', () => { this.hold = true; });
+    canvas.addEventListener('pointerleave', () => { this.hold = false; });
   }
 
   /** Screen px (CSS, relative to the canvas) -> world metres. */
@@ -47,7 +52,7 @@ export class FleetMap {
       span: Math.max(2, (x1 - x0) * 1.15 + 0.4, ((y1 - y0) * 1.15 + 0.4) * (w / h)),
     };
     if (!this.view) this.view = target;
-    else {
+    else if (!this.hold) {
       const a = 0.15;
       this.view = {
         cx: this.view.cx + a * (target.cx - this.view.cx),

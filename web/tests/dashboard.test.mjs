@@ -249,10 +249,14 @@ describe('operator dashboard', { timeout: 240000 }, () => {
       await fresh.fill('[data-testid="token-input"]', 'not-the-token');
       await fresh.click('[data-testid="login-submit"]');
       await fresh.waitForSelector('[data-testid="login-error"]', { state: 'visible', timeout: 15000 });
-      const refused = await api('GET', '/api/uavs').then(() => fetch(server.origin + '/api/uavs', {
+      // The same request without the browser: the UI must show the server's reason.
+      const refused = await fetch(server.origin + '/api/uavs', {
         headers: { Authorization: 'Bearer not-the-token' }, signal: AbortSignal.timeout(10000),
-      })).then((r) => r.json());
-      assert.ok((await fresh.textContent('[data-testid="login-error"]')).includes(refused.message));
+      });
+      assert.equal(refused.status, 401);
+      const reason = (await refused.json()).message;
+      const shown = await fresh.textContent('[data-testid="login-error"]');
+      assert.ok(shown.includes(reason), `UI shows "${shown}", the API said "${reason}"`);
       await fresh.fill('[data-testid="token-input"]', server.token);
       await fresh.click('[data-testid="login-submit"]');
       await fresh.waitForSelector('[data-testid="fleet-table"]', { state: 'visible', timeout: 15000 });

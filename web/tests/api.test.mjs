@@ -1,0 +1,78 @@
+// The dashboard's translation of the service's JSON (web/js/api.js), checked on
+// the shapes the service documents (src/service/*.rs, src/store/records.rs). No
+// browser or server needed.
+
+import assert from 'node:assert/strict';
+import { test } from 'node:test';
+
+import { parseMessage, parseStatus, parseTrajectory, trajectoryBody } from '../js/api.js';
+
+// The four trajectory forms of `PUT /api/uavs/{id}/trajectory` (the core's serde form).
+const TRAJECTORIES = [
+  { kind: 'hover', x_m: 1.5, y_m: -2 },
+  { kind: 'circle', center_x_m: 0.5, center_y_m: -1, radius_m: 0.5, period_secs: 10, phase_rad: 0.25 },
+  { kind: 'lemniscate', center_x_m: 0, center_y_m: 1, half_width_m: 1.2, period_secs: 20 },
+  { kind: 'waypoints', points: [[0, 0], [1, 0.5], [-1, 2]], speed_mps: 0.4 },
+];
+
+test('a trajectory read from the server and sent back is the same JSON', () => {
+  for (const t of TRAJECTORIES) assert.deepEqual(trajectoryBody(parseTrajectory(t)), t);
+});
+
+test('a circle without phase_rad (the server defaults it) is sent with phase 0', () => {
+  const t = { kind: 'circle', center_x_m: 0, center_y_m: 0, radius_m: 1, period_secs: 20 };
+  assert.deepEqual(trajectoryBody(parseTrajectory(t)), { ...t, phase_rad: 0 });
+});
+
+test('an unknown trajectory kind is not drawn', () => {
+  assert.equal(parseTrajectory({ kind: 'spiral' }), null);
+  assert.equal(parseTrajectory(null), null);
+});
+
+test('a UavStatus maps onto the fleet-table fields, nulls staying null', () => {
+  const s = parseStatus({
+    id: 'uav-2', connected: true, last_seen_secs_ago: 0.05, flight_id: 7,
+    session: {
+      state: [1, 2, 0.1, -0.2], tau_u_secs: 0.12, tau_d_secs: null, clock_offset_secs: -0.004,
+      failsafe: 'link_lost', tracking_rmse_m: 0.031, model: 'nominal+gp',
+      trajectory: TRAJECTORIES[1], gp_learning: true, compensation: 'exact',
+    },
+  });
+  assert.deepEqual(s.position, [1, 2]);
+  assert.deepEqual(s.velocity, [0.1, -0.2]);
+  assert.equal(s.tauUSecs, 0.12);
+  assert.equal(s.tauDSecs, null);
+  assert.equal(s.clockOffsetSecs, -0.004);
+  assert.equal(s.failsafe, 'link_lost');
+  assert.equal(s.trackingRmseM, 0.031);
+  assert.equal(s.model, 'nominal+gp');
+  assert.equal(s.trajectory.kind, 'circle');
+  assert.equal(s.gpLearning, true);
+  assert.equal(s.flightId, 7);
+});
+
+test('a UAV that never sent a state has no position', () => {
+  const s = parseStatus({ id: 'u', connected: false, last_seen_secs_ago: null, flight_id: null, session: { state: null, model: 'nominal', gp_learning: false } });
+  assert.equal(s.position, null);
+  assert.equal(s.lastSeenSecsAgo, null);
+});
+
+test('operator-stream messages are read by their type tag', () => {
+  const sample = parseMessage({
+    type: 'sample', uav_id: 'a',
+    sample: { flight_id: 1, t_secs: 2.5, x: 1, y: 2, vx: 3, vy: 4, ux: 5, uy: 6, tau_u_secs: 0.1, tau_d_secs: 0.2, desired_x: 7, desired_y: 8 },
+  });
+  assert.deepEqual(sample, {
+    type: 'sample', uavId: 'a',
+    sample: { t: 2.5, x: 1, y: 2, vx: 3, vy: 4, ux: 5, uy: 6, tauUSecs: 0.1, tauDSecs: 0.2, desired: [7, 8] },
+  });
+  const horizon = parseMessage({
+    type: 'horizon', uav_id: 'a',
+    horizon: { flight_id: 1, t_secs: 3, seq: 9, inputs: [[0, 0], [0, 0]], predicted: [[1, 2, 0, 0], [3, 4, 0, 0]] },
+  });
+  assert.deepEqual(horizon, { type: 'horizon', uavId: 'a', t: 3, seq: 9, predicted: [[1, 2], [3, 4]] });
+  assert.deepEqual(parseMessage({ type: 'replay_end', flight_id: 4 }), { type: 'replay_end', flightId: 4 });
+  assert.deepEqual(parseMessage({ type: 'lagged', skipped: 12 }), { type: 'lagged', skipped: 12 });
+  assert.equal(parseMessage({ type: 'fleet', uavs: [] }).uavs.length, 0);
+  assert.equal(parseMessage({ type: 'something_new' }), null);
+});
