@@ -11,7 +11,8 @@
 //                               model, trajectory, gp_learning, compensation}}
 //   PUT  /api/uavs/{id}/trajectory  body = Trajectory -> 204 | 422 ErrorBody
 //   POST /api/uavs/{id}/command     body = {"command":"hover"|"land"} |
-//                                    {"command":"gp_learning","enabled":b} -> 204 | 422
+//                                    {"command":"gp_learning","enabled":b} |
+//                                    {"command":"compensation","mode":"none"|"thesis"|"exact"} -> 204 | 422
 //   GET  /api/flights          -> [{id, uav_id, started_at_unix_ms, ended_at_unix_ms,
 //                                   model, settings, sample_count}]
 //   GET  /api/flights/{id}/samples?from=&to= -> [Sample]
@@ -204,6 +205,9 @@ export function createApi(token, base = window.location.origin) {
     land: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'land' }),
     setGpLearning: (id, enabled) =>
       request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'gp_learning', enabled }),
+    /** Delay-compensation mode: `none`, `thesis` or `exact`. */
+    setCompensation: (id, mode) =>
+      request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'compensation', mode }),
     listFlights: async () => (await request('GET', '/api/flights')).map(parseFlight),
     flightSamples: async (id) =>
       (await request('GET', `/api/flights/${encodeURIComponent(id)}/samples`)).map(parseSample),

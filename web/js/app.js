@@ -282,6 +282,9 @@ function updateFleetRows() {
   $('fleet-count').textContent = `${app.uavs.size} UAV${app.uavs.size === 1 ? '' : 's'} · ${linked} linked`;
   const sel = app.uavs.get(app.selected);
   if (sel && sel.status && document.activeElement !== $('cmd-gp')) $('cmd-gp').checked = sel.status.gpLearning;
+  if (sel && sel.status && sel.status.compensation && document.activeElement !== $('cmd-comp')) {
+    $('cmd-comp').value = sel.status.compensation;
+  }
 }
 
 function escapeHtml(s) {
@@ -594,6 +597,10 @@ function wire() {
   $('cmd-gp').addEventListener('change', (ev) => {
     const on = ev.target.checked;
     runCommand(`GP learning ${on ? 'on' : 'off'}`, (id) => app.api.setGpLearning(id, on));
+  });
+  $('cmd-comp').addEventListener('change', (ev) => {
+    const mode = ev.target.value;
+    runCommand(`Delay compensation ${mode}`, (id) => app.api.setCompensation(id, mode));
   });
   const canvas = $('map');
   canvas.addEventListener('click', onMapClick);

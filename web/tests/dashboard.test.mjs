@@ -182,6 +182,26 @@ describe('operator dashboard', { timeout: 240000 }, () => {
     assert.deepEqual(afterwards, before, 'a refused trajectory must not replace the current one');
   });
 
+  test('toggles GP learning and the delay compensation through the UI', async () => {
+    const id = (await shownIds()).sort()[2];
+    const session = async () => (await api('GET', `/api/uavs/${id}`)).json.session;
+    await page.selectOption('[data-testid="cmd-uav"]', id);
+    // The checkbox shows the server's state of the selected UAV.
+    const initial = (await session()).gp_learning;
+    await poll(5000, 'the GP checkbox to show the server state', async () =>
+      (await page.isChecked('[data-testid="cmd-gp"]')) === initial);
+    for (const want of [!initial, initial]) {
+      await page.setChecked('[data-testid="cmd-gp"]', want);
+      await poll(10000, `gp_learning to become ${want} on the server`, async () => (await session()).gp_learning === want);
+      assert.equal(await visible('cmd-error'), false, await text('cmd-error'));
+    }
+    const mode0 = (await session()).compensation;
+    for (const mode of ['thesis', 'none', mode0]) {
+      await page.selectOption('[data-testid="cmd-comp"]', mode);
+      await poll(10000, `compensation to become ${mode} on the server`, async () => (await session()).compensation === mode);
+    }
+  });
+
   test('saves a screenshot of the live dashboard', async () => {
     // A sensible draft in the form, so the picture shows the preview too.
     await fillTrajectory((await shownIds()).sort()[0], 'circle', { cx: 0, cy: 0, radius: 0.5, period: 10 });

@@ -170,7 +170,7 @@ function status(u) {
     session: {
       state: u.x, tau_u_secs: u.tauU, tau_d_secs: u.tauD, clock_offset_secs: u.clockOffset,
       failsafe: u.failsafe, tracking_rmse_m: u.n ? Math.sqrt(u.errSq / u.n) : null,
-      model: u.gp ? 'nominal+gp' : 'nominal', trajectory: u.trajectory, gp_learning: u.gp, compensation: 'exact',
+      model: u.gp ? 'nominal+gp' : 'nominal', trajectory: u.trajectory, gp_learning: u.gp, compensation: u.mode_comp || 'exact',
     },
   };
 }
@@ -293,6 +293,7 @@ const server = http.createServer(async (req, res) => {
         if (body.command === 'hover') { u.trajectory = { kind: 'hover', x_m: u.x[0], y_m: u.x[1] }; u.mode = 'track'; }
         else if (body.command === 'land') u.mode = 'land';
         else if (body.command === 'gp_learning' && typeof body.enabled === 'boolean') u.gp = body.enabled;
+        else if (body.command === 'compensation' && ['none', 'thesis', 'exact'].includes(body.mode)) u.mode_comp = body.mode;
         else return err(res, 422, 'unprocessable', `unknown command ${JSON.stringify(body.command)}`);
         event(u, 'command', body);
         return send(res, 204);
