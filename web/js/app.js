@@ -1,7 +1,7 @@
 // The dashboard: sign-in, the live fleet (table, map, plots, events), commands and
 // replay. Server contact goes through api.js only.
 
-import { ApiError, createApi } from './api.js';
+import { ApiError, createApi, parseTrajectory } from './api.js';
 import { FleetMap } from './map.js';
 import { TimePlot } from './plot.js';
 import { Replay } from './replay.js';
@@ -189,11 +189,22 @@ function onLiveMessage(m) {
   }
 }
 
+/** An event's detail in a few words: a trajectory described, an object as k=v pairs. */
+function describeDetail(d) {
+  if (d === null || d === undefined) return '';
+  if (typeof d !== 'object') return String(d);
+  const t = parseTrajectory(d) || (d.trajectory && parseTrajectory(d.trajectory));
+  if (t) return describeTrajectory(t);
+  return Object.entries(d)
+    .map(([k, v]) => (k === 'command' ? String(v) : `${k}=${typeof v === 'object' ? JSON.stringify(v) : v}`))
+    .join(' ');
+}
+
 function addEvent(e) {
   app.events.unshift(e);
   app.events.length = Math.min(app.events.length, 100);
   const li = document.createElement('li');
-  const detail = typeof e.detail === 'string' ? e.detail : JSON.stringify(e.detail);
+  const detail = describeDetail(e.detail);
   li.innerHTML = '<span class="t"></span><span class="k"></span><span class="d"></span>';
   li.children[0].textContent = e.t === null || e.t === undefined ? '' : `${e.t.toFixed(1)} s`;
   li.children[1].textContent = e.uavId;
