@@ -86,7 +86,8 @@ export function trajectoryBody(t) {
 
 /** A UavStatus -> the dashboard's UAV status shape. */
 export function parseStatus(u) {
-  const s = u.session || {};
+  // Session fields are nested under `session`; accept them flat too.
+  const s = u.session || u;
   const st = Array.isArray(s.state) ? s.state : null;
   return {
     id: String(u.id),
