@@ -10,7 +10,7 @@
 //                               clock_offset_secs, failsafe, tracking_rmse_m,
 //                               model, trajectory, gp_learning, compensation}}
 //   PUT  /api/uavs/{id}/trajectory  body = Trajectory -> 204 | 422 ErrorBody
-//   POST /api/uavs/{id}/command     body = {"command":"hover"|"land"} |
+//   POST /api/uavs/{id}/command     body = {"command":"hover"|"land"|"resume"} |
 //                                    {"command":"gp_learning","enabled":b} |
 //                                    {"command":"compensation","mode":"none"|"thesis"|"exact"} -> 204 | 422
 //   GET  /api/flights          -> [{id, uav_id, started_at_unix_ms, ended_at_unix_ms,
@@ -204,6 +204,8 @@ export function createApi(token, base = window.location.origin) {
       request('PUT', `/api/uavs/${encodeURIComponent(id)}/trajectory`, trajectoryBody(trajectory)),
     hover: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'hover' }),
     land: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'land' }),
+    /** Leave a commanded land/hold and fly the server's horizons again. */
+    resume: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'resume' }),
     setGpLearning: (id, enabled) =>
       request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'gp_learning', enabled }),
     /** Delay-compensation mode: `none`, `thesis` or `exact`. */

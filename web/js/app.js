@@ -605,6 +605,7 @@ function wire() {
   $('wp-clear').addEventListener('click', () => { $('p-points').value = ''; updateHint(); });
   $('cmd-hover').addEventListener('click', () => runCommand('Hover', (id) => app.api.hover(id)));
   $('cmd-land').addEventListener('click', () => runCommand('Land', (id) => app.api.land(id)));
+  $('cmd-resume').addEventListener('click', () => runCommand('Resume', (id) => app.api.resume(id)));
   $('cmd-gp').addEventListener('change', (ev) => {
     const on = ev.target.checked;
     runCommand(`GP learning ${on ? 'on' : 'off'}`, (id) => app.api.setGpLearning(id, on));
