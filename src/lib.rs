@@ -8,6 +8,10 @@
 //! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
 //!
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
+//! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
+//!   task per UAV) and its graceful shutdown.
+//! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
+//!   batching writer task, queries, CSV export and replay source.
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
@@ -15,3 +19,5 @@ pub use cloudpilot_core as core;
 pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 
 pub mod cli;
+pub mod service;
+pub mod store;

@@ -1,0 +1,246 @@
+//! Tokens: one operator token and one token per UAV, kept only as salted SHA-256
+//! hashes and compared in constant time.
+//!
+//! Who may do what: the operator token opens every REST and operator endpoint; a UAV
+//! token opens only `/ws/uav/{that UAV}`. A token we do not know (or none) is 401;
+//! a token we know used for something it may not do is 403.
+
+use std::collections::HashMap;
+
+use axum::http::HeaderMap;
+use axum::http::header::{AUTHORIZATION, UPGRADE};
+use sha2::{Digest, Sha256};
+
+use super::error::ApiError;
+
+/// Length of generated tokens, bytes of randomness (hex-encoded: twice as many chars).
+const TOKEN_BYTES: usize = 24;
+
+/// A salted SHA-256 hash of a token.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct TokenHash([u8; 32]);
+
+impl std::fmt::Debug for TokenHash {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TokenHash(..)")
+    }
+}
+
+impl TokenHash {
+    /// Compares in time independent of where the hashes differ.
+    fn ct_eq(&self, other: &TokenHash) -> bool {
+        self.0
+            .iter()
+            .zip(other.0.iter())
+            .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+            == 0
+    }
+}
+
+/// A new random token (48 hex characters).
+pub fn generate_token() -> String {
+    let mut bytes = [0u8; TOKEN_BYTES];
+    rand::fill(&mut bytes);
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Who a request's token says it is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Caller {
+    /// The operator.
+    Operator,
+    /// A UAV, by id.
+    Uav(String),
+}
+
+/// The token table. The salt is drawn per server instance: tokens live in memory
+/// only, so there is nothing to keep comparable across restarts.
+#[derive(Debug)]
+pub struct Tokens {
+    salt: [u8; 16],
+    operator: TokenHash,
+    uavs: HashMap<String, TokenHash>,
+}
+
+impl Tokens {
+    /// A table with this operator token and no UAVs.
+    pub fn new(operator_token: &str) -> Self {
+        let mut salt = [0u8; 16];
+        rand::fill(&mut salt);
+        let mut t = Tokens {
+            salt,
+            operator: TokenHash([0; 32]),
+            uavs: HashMap::new(),
+        };
+        t.operator = t.hash(operator_token);
+        t
+    }
+
+    fn hash(&self, token: &str) -> TokenHash {
+        let mut h = Sha256::new();
+        h.update(self.salt);
+        h.update(token.as_bytes());
+        TokenHash(h.finalize().into())
+    }
+
+    /// Sets (or replaces) a UAV's token.
+    pub fn set_uav(&mut self, uav_id: &str, token: &str) {
+        let hash = self.hash(token);
+        self.uavs.insert(uav_id.to_owned(), hash);
+    }
+
+    /// Whether a UAV has a token.
+    pub fn has_uav(&self, uav_id: &str) -> bool {
+        self.uavs.contains_key(uav_id)
+    }
+
+    /// Who this token belongs to, or `None`. Checks every entry, so the time taken
+    /// does not depend on which one matches.
+    pub fn identify(&self, token: &str) -> Option<Caller> {
+        let hash = self.hash(token);
+        let mut found = self.operator.ct_eq(&hash).then_some(Caller::Operator);
+        for (id, h) in &self.uavs {
+            if h.ct_eq(&hash) && found.is_none() {
+                found = Some(Caller::Uav(id.clone()));
+            }
+        }
+        found
+    }
+
+    /// Requires the operator token.
+    pub fn require_operator(&self, token: Option<&str>) -> Result<(), ApiError> {
+        match token.and_then(|t| self.identify(t)) {
+            Some(Caller::Operator) => Ok(()),
+            Some(Caller::Uav(_)) => Err(ApiError::Forbidden(
+                "a UAV token cannot use operator endpoints".into(),
+            )),
+            None => Err(missing_or_bad(token)),
+        }
+    }
+
+    /// Requires the token of UAV `uav_id`.
+    pub fn require_uav(&self, uav_id: &str, token: Option<&str>) -> Result<(), ApiError> {
+        match token.and_then(|t| self.identify(t)) {
+            Some(Caller::Uav(id)) if id == uav_id => Ok(()),
+            Some(Caller::Uav(_)) => Err(ApiError::Forbidden(format!(
+                "this token belongs to another UAV and cannot act as `{uav_id}`"
+            ))),
+            Some(Caller::Operator) => Err(ApiError::Forbidden(
+                "the operator token cannot act as a UAV; use the UAV's own token".into(),
+            )),
+            None => Err(missing_or_bad(token)),
+        }
+    }
+}
+
+fn missing_or_bad(token: Option<&str>) -> ApiError {
+    match token {
+        None => ApiError::Unauthorized(
+            "missing token: send `Authorization: Bearer <token>` (WebSockets may use `?token=`)"
+                .into(),
+        ),
+        Some(_) => ApiError::Unauthorized("invalid token".into()),
+    }
+}
+
+/// The token a request carries: `Authorization: Bearer <token>`, or — only on a
+/// WebSocket upgrade, since browsers cannot set headers there — the `token` query
+/// parameter. Tokens in URLs end up in logs, so plain REST calls must use the header.
+pub fn request_token(headers: &HeaderMap, query: Option<&str>) -> Option<String> {
+    if let Some(value) = headers.get(AUTHORIZATION).and_then(|v| v.to_str().ok()) {
+        let value = value.trim();
+        if let Some(rest) = value
+            .strip_prefix("Bearer ")
+            .or_else(|| value.strip_prefix("bearer "))
+        {
+            return Some(rest.trim().to_owned());
+        }
+    }
+    let is_websocket = headers
+        .get(UPGRADE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
+    if is_websocket {
+        return query.and_then(query_token);
+    }
+    None
+}
+
+fn query_token(query: &str) -> Option<String> {
+    query.split('&').find_map(|pair| {
+        let (k, v) = pair.split_once('=')?;
+        (k == "token").then(|| percent_decode(v))
+    })
+}
+
+/// Minimal `%XX` / `+` decoding (our tokens are hex, but be lenient to clients).
+fn percent_decode(s: &str) -> String {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'%' if i + 2 < bytes.len() => {
+                let hex = std::str::from_utf8(&bytes[i + 1..i + 3]).ok();
+                match hex.and_then(|h| u8::from_str_radix(h, 16).ok()) {
+                    Some(b) => {
+                        out.push(b);
+                        i += 3;
+                    }
+                    None => {
+                        out.push(b'%');
+                        i += 1;
+                    }
+                }
+            }
+            b'+' => {
+                out.push(b' ');
+                i += 1;
+            }
+            b => {
+                out.push(b);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_identify_their_owner_only() {
+        let mut t = Tokens::new("op");
+        t.set_uav("a", "ta");
+        t.set_uav("b", "tb");
+        assert_eq!(t.identify("op"), Some(Caller::Operator));
+        assert_eq!(t.identify("ta"), Some(Caller::Uav("a".into())));
+        assert_eq!(t.identify("tb "), None);
+        assert!(t.require_uav("a", Some("ta")).is_ok());
+        assert!(matches!(
+            t.require_uav("a", Some("tb")),
+            Err(ApiError::Forbidden(_))
+        ));
+        assert!(matches!(
+            t.require_uav("a", None),
+            Err(ApiError::Unauthorized(_))
+        ));
+        assert!(matches!(
+            t.require_operator(Some("ta")),
+            Err(ApiError::Forbidden(_))
+        ));
+        assert!(matches!(
+            t.require_operator(Some("x")),
+            Err(ApiError::Unauthorized(_))
+        ));
+    }
+
+    #[test]
+    fn query_tokens_are_decoded() {
+        assert_eq!(query_token("speed=2&token=ab%2Fc"), Some("ab/c".into()));
+        assert_eq!(query_token("speed=2"), None);
+        assert_eq!(percent_decode("a%2"), "a%2");
+    }
+}

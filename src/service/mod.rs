@@ -1,0 +1,104 @@
+//! The fleet service: axum HTTP + WebSockets around one control session per UAV.
+//!
+//! - [`app`] builds the router for an [`AppState`]; [`serve`] runs it on a listener
+//!   until a [`CancellationToken`] fires, then stops every session and connection
+//!   and flushes the flight log.
+//! - [`state`]: configuration, server clock, fleet registry ([`AppState`]).
+//! - [`session`]: the per-UAV session task and the [`ControlSession`] seam.
+//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`].
+//! - [`operator`]: the operator stream's messages; [`openapi`]: the API document.
+
+pub mod auth;
+pub mod error;
+pub mod openapi;
+pub mod operator;
+pub mod rest;
+pub mod session;
+pub mod state;
+pub mod stub;
+pub mod ws;
+
+use axum::Json;
+use axum::Router;
+use axum::routing::{get, post, put};
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+use tower_http::services::ServeDir;
+use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+
+pub use error::{ApiError, ErrorBody};
+pub use operator::OperatorMsg;
+pub use session::{
+    CompensationMode, ControlSession, SessionFactory, SessionOutput, SessionStatus, TickHorizon,
+    TickSample, UavCommand,
+};
+pub use state::{AppState, Clock, ServiceConfig, UavStatus};
+
+/// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's static
+/// files (`ServiceConfig::web_dir`) at `/`.
+pub fn app(state: AppState) -> Router {
+    let web_dir = state.config().web_dir.clone();
+    let router = Router::new()
+        .route("/api/openapi.json", get(openapi_json))
+        .route("/api/uavs", get(rest::list_uavs).post(rest::register_uav))
+        .route("/api/uavs/{id}", get(rest::get_uav))
+        .route("/api/uavs/{id}/trajectory", put(rest::put_trajectory))
+        .route("/api/uavs/{id}/command", post(rest::post_command))
+        .route("/api/flights", get(rest::list_flights))
+        .route("/api/flights/{id}", get(rest::get_flight))
+        .route("/api/flights/{id}/samples", get(rest::get_samples))
+        .route("/api/flights/{id}/export.csv", get(rest::export_csv))
+        .route("/api/{*rest}", get(api_not_found))
+        .route("/ws/uav/{id}", get(ws::uav_ws))
+        .route("/ws/operator", get(ws::operator_ws))
+        .route("/ws/replay/{flight_id}", get(ws::replay_ws))
+        .with_state(state)
+        .layer(TraceLayer::new_for_http());
+    match web_dir {
+        Some(dir) => router.fallback_service(ServeDir::new(dir)),
+        None => router,
+    }
+}
+
+async fn openapi_json() -> Json<utoipa::openapi::OpenApi> {
+    Json(openapi::ApiDoc::openapi())
+}
+
+async fn api_not_found() -> ApiError {
+    ApiError::NotFound("no such endpoint".into())
+}
+
+/// Serves `app(state)` on `listener` until `shutdown` fires, then shuts down in
+/// order: stop accepting, cancel every session and WebSocket task (they send Close
+/// frames and record the end of their flights), wait for them, flush the log.
+pub async fn serve(
+    listener: TcpListener,
+    state: AppState,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
+    let cancel = state.shutdown_token();
+    // Our own token follows the caller's (and can also be fired from inside).
+    let forward = {
+        let cancel = cancel.clone();
+        tokio::spawn(async move {
+            tokio::select! {
+                _ = shutdown.cancelled() => cancel.cancel(),
+                _ = cancel.cancelled() => {}
+            }
+        })
+    };
+    let result = axum::serve(listener, app(state.clone()))
+        .with_graceful_shutdown(cancel.clone().cancelled_owned())
+        .await;
+    // If the server failed, still stop the sessions cleanly.
+    cancel.cancel();
+    let _ = forward.await;
+    let tracker = &state.shared.tracker;
+    tracker.close();
+    tracker.wait().await;
+    if state.log().flush().await.is_err() {
+        tracing::warn!("the flight-log writer had already stopped; nothing flushed");
+    }
+    result
+}

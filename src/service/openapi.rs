@@ -1,0 +1,49 @@
+//! The OpenAPI document served at `/api/openapi.json`.
+
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{Modify, OpenApi};
+
+use super::error::ErrorBody;
+use super::operator::OperatorMsg;
+use super::rest;
+use super::session::{CompensationMode, SessionStatus, UavCommand};
+use super::state::UavStatus;
+use crate::store::{Event, Flight, Horizon, Sample};
+
+/// The API description.
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "cloudpilot",
+        description = "Fleet GP-MPC service. REST and operator endpoints need `Authorization: Bearer <operator token>`. WebSockets: `/ws/uav/{id}` (UAV protocol, see docs/protocol.md), `/ws/operator` and `/ws/replay/{flight_id}?speed=` (OperatorMsg frames; browsers may pass `?token=`)."
+    ),
+    paths(
+        rest::list_uavs,
+        rest::get_uav,
+        rest::register_uav,
+        rest::put_trajectory,
+        rest::post_command,
+        rest::list_flights,
+        rest::get_flight,
+        rest::get_samples,
+        rest::export_csv,
+    ),
+    components(schemas(
+        UavStatus, SessionStatus, UavCommand, CompensationMode, Flight, Sample, Horizon, Event,
+        ErrorBody, OperatorMsg, rest::RegisterUav, rest::RegisteredUav
+    )),
+    modifiers(&BearerAuth)
+)]
+pub struct ApiDoc;
+
+struct BearerAuth;
+
+impl Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
+    }
+}

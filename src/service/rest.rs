@@ -1,0 +1,259 @@
+//! The REST API (JSON). Every handler here requires the operator token.
+
+use axum::Json;
+use axum::extract::{FromRequestParts, Path, Query, State};
+use axum::http::header::CONTENT_TYPE;
+use axum::http::request::Parts;
+use axum::response::IntoResponse;
+use serde::{Deserialize, Serialize};
+use tokio::sync::oneshot;
+use utoipa::{IntoParams, ToSchema};
+
+use crate::store::{Flight, Sample};
+use crate::trajectory::Trajectory;
+
+use super::auth::{generate_token, request_token};
+use super::error::{ApiError, ErrorBody};
+use super::session::{SessionCmd, UavCommand};
+use super::state::{AppState, UavStatus};
+
+/// Proof that the request carries the operator token (an extractor).
+#[derive(Debug, Clone, Copy)]
+pub struct Operator;
+
+impl FromRequestParts<AppState> for Operator {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
+        let token = request_token(&parts.headers, parts.uri.query());
+        state
+            .shared
+            .tokens
+            .read()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+            .require_operator(token.as_deref())?;
+        Ok(Operator)
+    }
+}
+
+/// JSON body extractor whose rejections are [`ApiError`]s (clear JSON errors
+/// instead of axum's plain-text ones).
+pub struct ApiJson<T>(pub T);
+
+impl<S, T> axum::extract::FromRequest<S> for ApiJson<T>
+where
+    T: serde::de::DeserializeOwned,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {
+        match Json::<T>::from_request(req, state).await {
+            Ok(Json(v)) => Ok(ApiJson(v)),
+            Err(rejection) => Err(match rejection {
+                axum::extract::rejection::JsonRejection::JsonDataError(e) => {
+                    ApiError::Unprocessable(e.body_text())
+                }
+                other => ApiError::BadRequest(other.body_text()),
+            }),
+        }
+    }
+}
+
+fn not_found_uav(id: &str) -> ApiError {
+    ApiError::NotFound(format!("no UAV `{id}` is registered"))
+}
+
+/// List every UAV's status.
+#[utoipa::path(get, path = "/api/uavs", tag = "uavs",
+    responses((status = 200, body = [UavStatus]), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn list_uavs(_: Operator, State(state): State<AppState>) -> Json<Vec<UavStatus>> {
+    Json(state.fleet_status())
+}
+
+/// One UAV's status: state, link (τu, τd, clock offset, last seen), failsafe,
+/// tracking RMSE, model.
+#[utoipa::path(get, path = "/api/uavs/{id}", tag = "uavs",
+    params(("id" = String, Path, description = "UAV id")),
+    responses((status = 200, body = UavStatus), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn get_uav(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<UavStatus>, ApiError> {
+    state
+        .uav_status(&id)
+        .map(Json)
+        .ok_or_else(|| not_found_uav(&id))
+}
+
+/// Body of `POST /api/uavs`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct RegisterUav {
+    /// The new UAV's id (1-64 of `[A-Za-z0-9._-]`).
+    pub id: String,
+    /// Its token; generated if absent.
+    pub token: Option<String>,
+}
+
+/// Answer of `POST /api/uavs`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct RegisteredUav {
+    /// The UAV id.
+    pub id: String,
+    /// The UAV's token (shown only here; the server keeps only its hash).
+    pub token: String,
+}
+
+/// Register a UAV (or replace its token) and get its token.
+#[utoipa::path(post, path = "/api/uavs", tag = "uavs", request_body = RegisterUav,
+    responses((status = 201, body = RegisteredUav), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn register_uav(
+    _: Operator,
+    State(state): State<AppState>,
+    ApiJson(body): ApiJson<RegisterUav>,
+) -> Result<impl IntoResponse, ApiError> {
+    let token = body.token.unwrap_or_else(generate_token);
+    if token.is_empty() {
+        return Err(ApiError::BadRequest("the token must not be empty".into()));
+    }
+    state.register_uav(&body.id, &token)?;
+    Ok((
+        axum::http::StatusCode::CREATED,
+        Json(RegisteredUav { id: body.id, token }),
+    ))
+}
+
+/// Assign a trajectory. Validated (finite numbers, inside the geofence, within the
+/// speed limit); 422 with the reason otherwise.
+#[utoipa::path(put, path = "/api/uavs/{id}/trajectory", tag = "uavs",
+    params(("id" = String, Path, description = "UAV id")),
+    request_body(content = Object, description = "A trajectory: `{\"kind\":\"hover\",\"x_m\",\"y_m\"}`, `{\"kind\":\"circle\",\"center_x_m\",\"center_y_m\",\"radius_m\",\"period_secs\",\"phase_rad\"}`, `{\"kind\":\"lemniscate\",\"center_x_m\",\"center_y_m\",\"half_width_m\",\"period_secs\"}` or `{\"kind\":\"waypoints\",\"points\":[[x,y],...],\"speed_mps\"}`"),
+    responses((status = 204), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn put_trajectory(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(trajectory): ApiJson<Trajectory>,
+) -> Result<axum::http::StatusCode, ApiError> {
+    let handle = state.handle(&id).ok_or_else(|| not_found_uav(&id))?;
+    trajectory
+        .validate(&state.config().limits)
+        .map_err(|e| ApiError::Unprocessable(e.to_string()))?;
+    let (done, wait) = oneshot::channel();
+    handle
+        .tx
+        .send(SessionCmd::SetTrajectory { trajectory, done })
+        .await
+        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
+    wait.await
+        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
+    Ok(axum::http::StatusCode::NO_CONTENT)
+}
+
+/// Send a command: hover, land, GP learning on/off, delay-compensation mode.
+#[utoipa::path(post, path = "/api/uavs/{id}/command", tag = "uavs",
+    params(("id" = String, Path, description = "UAV id")),
+    request_body = UavCommand,
+    responses((status = 204), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn post_command(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(command): ApiJson<UavCommand>,
+) -> Result<axum::http::StatusCode, ApiError> {
+    let handle = state.handle(&id).ok_or_else(|| not_found_uav(&id))?;
+    let (done, wait) = oneshot::channel();
+    handle
+        .tx
+        .send(SessionCmd::Command { command, done })
+        .await
+        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
+    wait.await
+        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?
+        .map_err(ApiError::Unprocessable)?;
+    Ok(axum::http::StatusCode::NO_CONTENT)
+}
+
+/// List recorded flights, newest first.
+#[utoipa::path(get, path = "/api/flights", tag = "flights",
+    responses((status = 200, body = [Flight]), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn list_flights(
+    _: Operator,
+    State(state): State<AppState>,
+) -> Result<Json<Vec<Flight>>, ApiError> {
+    Ok(Json(state.store().list_flights().await?))
+}
+
+async fn flight_or_404(state: &AppState, id: i64) -> Result<Flight, ApiError> {
+    state
+        .store()
+        .get_flight(id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no flight {id}")))
+}
+
+/// One recorded flight.
+#[utoipa::path(get, path = "/api/flights/{id}", tag = "flights",
+    params(("id" = i64, Path, description = "Flight id")),
+    responses((status = 200, body = Flight), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn get_flight(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<i64>,
+) -> Result<Json<Flight>, ApiError> {
+    Ok(Json(flight_or_404(&state, id).await?))
+}
+
+/// Time window of `GET /api/flights/{id}/samples`.
+#[derive(Debug, Clone, Copy, Deserialize, IntoParams)]
+pub struct SampleWindow {
+    /// Earliest sample time, s since the flight started (inclusive; default: start).
+    pub from: Option<f64>,
+    /// Latest sample time, s (inclusive; default: end).
+    pub to: Option<f64>,
+}
+
+/// A flight's samples with `from <= t_secs <= to`, in time order.
+#[utoipa::path(get, path = "/api/flights/{id}/samples", tag = "flights",
+    params(("id" = i64, Path, description = "Flight id"), SampleWindow),
+    responses((status = 200, body = [Sample]), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn get_samples(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<i64>,
+    Query(window): Query<SampleWindow>,
+) -> Result<Json<Vec<Sample>>, ApiError> {
+    if window.from.is_some_and(|v| !v.is_finite()) || window.to.is_some_and(|v| !v.is_finite()) {
+        return Err(ApiError::BadRequest(
+            "`from` and `to` must be finite".into(),
+        ));
+    }
+    flight_or_404(&state, id).await?;
+    Ok(Json(
+        state.store().samples(id, window.from, window.to).await?,
+    ))
+}
+
+/// A flight's samples in the flight CSV format (`t,x,y,vx,vy,ux,uy`).
+#[utoipa::path(get, path = "/api/flights/{id}/export.csv", tag = "flights",
+    params(("id" = i64, Path, description = "Flight id")),
+    responses((status = 200, content_type = "text/csv", body = String), (status = 404, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn export_csv(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<i64>,
+) -> Result<impl IntoResponse, ApiError> {
+    flight_or_404(&state, id).await?;
+    let csv = state.store().export_csv(id).await?;
+    Ok(([(CONTENT_TYPE, "text/csv; charset=utf-8")], csv))
+}

@@ -1,0 +1,262 @@
+//! The service's shared state: configuration, the server clock, the token table,
+//! the fleet registry (UAV id → session task handle), the flight log and the
+//! operator fan-out.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, RwLock};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+use utoipa::ToSchema;
+
+use crate::core::Nanos;
+use crate::store::{LogWriter, Store};
+use crate::trajectory::TrajectoryLimits;
+
+use super::auth::Tokens;
+use super::error::ApiError;
+use super::operator::Operators;
+use super::session::{SessionFactory, SessionHandle, SessionStatus, spawn_session};
+
+/// Service settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceConfig {
+    /// Limits every assigned trajectory must respect (geofence, speed).
+    pub limits: TrajectoryLimits,
+    /// Control period of every session, s. Default 0.1 (10 Hz, the thesis's rate).
+    pub tick_period_secs: f64,
+    /// Largest UAV message the protocol accepts, bytes. Larger ones (up to
+    /// `max_frame_bytes`) get an error message and the connection stays. Default 64 KiB.
+    pub max_message_bytes: usize,
+    /// Largest WebSocket frame/message the transport reads at all, bytes; past it
+    /// the connection is closed (code 1009) and the UAV must reconnect (its session
+    /// survives). Default 1 MiB.
+    pub max_frame_bytes: usize,
+    /// Commands/messages queued per session before the socket reader waits. Default 256.
+    pub session_queue: usize,
+    /// Messages queued per UAV socket before outgoing messages are dropped. Default 64.
+    pub uav_send_queue: usize,
+    /// Operator-stream messages kept for slow operator sockets. Default 4096.
+    pub operator_buffer: usize,
+    /// Directory served at `/` (the dashboard). `None`: nothing is served there.
+    pub web_dir: Option<std::path::PathBuf>,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        Self {
+            limits: TrajectoryLimits::default(),
+            tick_period_secs: 0.1,
+            max_message_bytes: 64 * 1024,
+            max_frame_bytes: 1024 * 1024,
+            session_queue: 256,
+            uav_send_queue: 64,
+            operator_buffer: 4096,
+            web_dir: Some("web".into()),
+        }
+    }
+}
+
+/// The server clock: monotonic nanoseconds since the server started. This is the
+/// clock every session and the clock-sync protocol use.
+#[derive(Debug, Clone, Copy)]
+pub struct Clock {
+    start: Instant,
+}
+
+impl Clock {
+    /// A clock starting now.
+    pub fn new() -> Self {
+        Self {
+            start: Instant::now(),
+        }
+    }
+    /// Nanoseconds since the clock started.
+    pub fn now_nanos(&self) -> Nanos {
+        self.start.elapsed().as_nanos() as Nanos
+    }
+}
+
+impl Default for Clock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A UAV's status as the REST API and the operator stream report it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct UavStatus {
+    /// UAV id.
+    pub id: String,
+    /// Whether a UAV connection is attached.
+    pub connected: bool,
+    /// Time since the last message from the UAV, s; `null` if never seen.
+    pub last_seen_secs_ago: Option<f64>,
+    /// The flight being recorded, if the UAV has connected.
+    pub flight_id: Option<i64>,
+    /// What the control session reports.
+    pub session: SessionStatus,
+}
+
+pub(crate) struct Shared {
+    pub config: ServiceConfig,
+    pub clock: Clock,
+    pub store: Store,
+    pub log: LogWriter,
+    pub tokens: RwLock<Tokens>,
+    pub fleet: RwLock<BTreeMap<String, SessionHandle>>,
+    pub factory: Arc<dyn SessionFactory>,
+    pub operators: Operators,
+    pub tracker: TaskTracker,
+    pub cancel: CancellationToken,
+    pub next_conn_id: std::sync::atomic::AtomicU64,
+}
+
+/// Everything the handlers share. Cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    pub(crate) shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for AppState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AppState").finish_non_exhaustive()
+    }
+}
+
+/// UAV ids are path segments and log keys: keep them short and plain.
+fn valid_uav_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 64
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+}
+
+impl AppState {
+    /// The state of a service with this configuration, flight log (store + the
+    /// writer feeding it), operator token and session factory.
+    pub fn new(
+        config: ServiceConfig,
+        store: Store,
+        log: LogWriter,
+        operator_token: &str,
+        factory: Arc<dyn SessionFactory>,
+    ) -> Self {
+        let operators = Operators::new(config.operator_buffer);
+        Self {
+            shared: Arc::new(Shared {
+                config,
+                clock: Clock::new(),
+                store,
+                log,
+                tokens: RwLock::new(Tokens::new(operator_token)),
+                fleet: RwLock::new(BTreeMap::new()),
+                factory,
+                operators,
+                tracker: TaskTracker::new(),
+                cancel: CancellationToken::new(),
+                next_conn_id: std::sync::atomic::AtomicU64::new(1),
+            }),
+        }
+    }
+
+    /// Registers a UAV with its token and starts its session task (so a trajectory
+    /// can be assigned before it connects). Must be called inside a tokio runtime.
+    /// Registering a known id again replaces its token and keeps its session.
+    pub fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
+        if !valid_uav_id(uav_id) {
+            return Err(ApiError::BadRequest(
+                "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
+            ));
+        }
+        if self.shared.cancel.is_cancelled() {
+            return Err(ApiError::Unavailable("the service is shutting down".into()));
+        }
+        self.shared
+            .tokens
+            .write()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+            .set_uav(uav_id, token);
+        let mut fleet = self
+            .shared
+            .fleet
+            .write()
+            .map_err(|_| ApiError::Internal("fleet registry poisoned".into()))?;
+        if !fleet.contains_key(uav_id) {
+            let session = self
+                .shared
+                .factory
+                .create(uav_id, self.shared.clock.now_nanos());
+            let handle = spawn_session(self.shared.clone(), uav_id.to_owned(), session);
+            fleet.insert(uav_id.to_owned(), handle);
+        }
+        Ok(())
+    }
+
+    /// The ids of the registered UAVs, sorted.
+    pub fn uav_ids(&self) -> Vec<String> {
+        self.shared
+            .fleet
+            .read()
+            .map(|f| f.keys().cloned().collect())
+            .unwrap_or_default()
+    }
+
+    /// One UAV's status, or `None` if it is not registered.
+    pub fn uav_status(&self, uav_id: &str) -> Option<UavStatus> {
+        let handle = self.handle(uav_id)?;
+        let p = handle.published.borrow().clone();
+        let now = self.shared.clock.now_nanos();
+        Some(UavStatus {
+            id: uav_id.to_owned(),
+            connected: p.connected,
+            last_seen_secs_ago: p
+                .last_seen_nanos
+                .map(|t| crate::core::nanos_to_secs(now - t)),
+            flight_id: p.flight_id,
+            session: p.status,
+        })
+    }
+
+    /// Every UAV's status, sorted by id.
+    pub fn fleet_status(&self) -> Vec<UavStatus> {
+        self.uav_ids()
+            .iter()
+            .filter_map(|id| self.uav_status(id))
+            .collect()
+    }
+
+    pub(crate) fn handle(&self, uav_id: &str) -> Option<SessionHandle> {
+        self.shared.fleet.read().ok()?.get(uav_id).cloned()
+    }
+
+    /// The flight-log store.
+    pub fn store(&self) -> &Store {
+        &self.shared.store
+    }
+
+    /// The flight-log writer (its `dropped()` count is the number of records lost
+    /// to a full queue).
+    pub fn log(&self) -> &LogWriter {
+        &self.shared.log
+    }
+
+    /// The server clock.
+    pub fn clock(&self) -> Clock {
+        self.shared.clock
+    }
+
+    /// The service configuration.
+    pub fn config(&self) -> &ServiceConfig {
+        &self.shared.config
+    }
+
+    /// The token that stops every session and connection task. [`super::serve`]
+    /// cancels it when its own shutdown token fires.
+    pub fn shutdown_token(&self) -> CancellationToken {
+        self.shared.cancel.clone()
+    }
+}

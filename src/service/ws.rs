@@ -1,0 +1,306 @@
+//! The WebSocket endpoints: `/ws/uav/{id}` (a UAV's link to its session),
+//! `/ws/operator` (live operator stream) and `/ws/replay/{flight_id}` (a stored
+//! flight in the operator format).
+//!
+//! Axum's graceful shutdown does not wait for upgraded connections, so each
+//! connection runs under the service's `TaskTracker` and watches its
+//! `CancellationToken`: on shutdown it sends a Close frame (1001) and ends.
+
+use std::time::Duration;
+
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, Uri};
+use axum::response::Response;
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use tokio::sync::broadcast::error::RecvError;
+use tokio::sync::mpsc;
+
+use crate::store::{Flight, LogRecord};
+
+use super::auth::request_token;
+use super::error::ApiError;
+use super::operator::OperatorMsg;
+use super::rest::Operator;
+use super::session::SessionCmd;
+use super::state::AppState;
+
+/// WebSocket close code for "going away" (server shutdown).
+const CLOSE_GOING_AWAY: u16 = 1001;
+
+fn upgrade_or_400(
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<WebSocketUpgrade, ApiError> {
+    ws.map_err(|e| ApiError::BadRequest(format!("expected a WebSocket upgrade: {e}")))
+}
+
+/// `GET /ws/uav/{id}`: the UAV endpoint. Authenticated with that UAV's own token
+/// before the upgrade (401 / 403 as JSON, no upgrade).
+pub async fn uav_ws(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    uri: Uri,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<Response, ApiError> {
+    let token = request_token(&headers, uri.query());
+    state
+        .shared
+        .tokens
+        .read()
+        .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+        .require_uav(&id, token.as_deref())?;
+    let ws = upgrade_or_400(ws)?;
+    if state.shared.cancel.is_cancelled() {
+        return Err(ApiError::Unavailable("the service is shutting down".into()));
+    }
+    let config = state.config();
+    let tracker = state.shared.tracker.clone();
+    Ok(ws
+        .max_message_size(config.max_frame_bytes)
+        .max_frame_size(config.max_frame_bytes)
+        .on_upgrade(move |socket| tracker.track_future(uav_connection(state, id, socket))))
+}
+
+async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
+    let Some(handle) = state.handle(&id) else {
+        return;
+    };
+    let shared = &state.shared;
+    let conn_id = shared
+        .next_conn_id
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let (out_tx, mut out_rx) = mpsc::channel::<String>(shared.config.uav_send_queue);
+    if handle
+        .tx
+        .send(SessionCmd::Attach {
+            conn_id,
+            out: out_tx,
+        })
+        .await
+        .is_err()
+    {
+        return;
+    }
+    let (mut sink, mut stream) = socket.split();
+    let max_bytes = shared.config.max_message_bytes;
+    loop {
+        tokio::select! {
+            _ = shared.cancel.cancelled() => {
+                let _ = sink.send(Message::Close(Some(CloseFrame {
+                    code: CLOSE_GOING_AWAY,
+                    reason: "server shutting down".into(),
+                }))).await;
+                break;
+            }
+            out = out_rx.recv() => {
+                // `None`: a newer connection of this UAV replaced this one.
+                let Some(text) = out else { break };
+                if sink.send(Message::Text(text.into())).await.is_err() {
+                    break;
+                }
+            }
+            frame = stream.next() => {
+                let received_nanos = shared.clock.now_nanos();
+                match frame {
+                    None | Some(Err(_)) => break,
+                    Some(Ok(Message::Text(text))) => {
+                        if text.len() > max_bytes {
+                            let err = shared.factory.error_text(
+                                "too_large",
+                                &format!("message of {} bytes exceeds the limit of {max_bytes} bytes", text.len()),
+                            );
+                            if sink.send(Message::Text(err.into())).await.is_err() {
+                                break;
+                            }
+                            continue;
+                        }
+                        let cmd = SessionCmd::Inbound {
+                            conn_id,
+                            received_nanos,
+                            text: text.as_str().to_owned(),
+                        };
+                        if handle.tx.send(cmd).await.is_err() {
+                            break;
+                        }
+                    }
+                    Some(Ok(Message::Binary(_))) => {
+                        let err = shared.factory.error_text(
+                            "binary_frame",
+                            "binary frames are not part of the protocol; send JSON text frames",
+                        );
+                        if sink.send(Message::Text(err.into())).await.is_err() {
+                            break;
+                        }
+                    }
+                    Some(Ok(Message::Close(_))) => break,
+                    // Pings are answered by the WebSocket layer itself.
+                    Some(Ok(_)) => {}
+                }
+            }
+        }
+    }
+    let _ = handle.tx.send(SessionCmd::Detach { conn_id }).await;
+}
+
+/// `GET /ws/operator`: every UAV's samples, horizons and events, live. Starts with
+/// a `fleet` message and repeats it every second (link stats change continuously).
+pub async fn operator_ws(
+    _: Operator,
+    State(state): State<AppState>,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<Response, ApiError> {
+    let ws = upgrade_or_400(ws)?;
+    let tracker = state.shared.tracker.clone();
+    Ok(ws.on_upgrade(move |socket| tracker.track_future(operator_connection(state, socket))))
+}
+
+async fn operator_connection(state: AppState, socket: WebSocket) {
+    let shared = &state.shared;
+    let mut rx = shared.operators.subscribe();
+    let (mut sink, mut stream) = socket.split();
+    let mut fleet_every = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        let msg = tokio::select! {
+            _ = shared.cancel.cancelled() => {
+                let _ = sink.send(Message::Close(Some(CloseFrame {
+                    code: CLOSE_GOING_AWAY,
+                    reason: "server shutting down".into(),
+                }))).await;
+                break;
+            }
+            _ = fleet_every.tick() => OperatorMsg::Fleet { uavs: state.fleet_status() }.to_json(),
+            got = rx.recv() => match got {
+                Ok(text) => text.to_string(),
+                Err(RecvError::Lagged(skipped)) => OperatorMsg::Lagged { skipped }.to_json(),
+                Err(RecvError::Closed) => break,
+            },
+            frame = stream.next() => match frame {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                // Operators only listen here; commands go through REST.
+                Some(Ok(_)) => continue,
+            },
+        };
+        if sink.send(Message::Text(msg.into())).await.is_err() {
+            break;
+        }
+    }
+}
+
+/// Query of `/ws/replay/{flight_id}`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct ReplayQuery {
+    /// Playback speed (1 = real time), in (0, 1000]. Default 1.
+    pub speed: Option<f64>,
+}
+
+/// Largest replay speed accepted.
+const MAX_REPLAY_SPEED: f64 = 1000.0;
+
+/// `GET /ws/replay/{flight_id}?speed=`: the stored flight's samples, horizons and
+/// events in time order, in the operator message format, paced at `speed`× real
+/// time, then `replay_end` and a normal close.
+pub async fn replay_ws(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(flight_id): Path<i64>,
+    Query(query): Query<ReplayQuery>,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<Response, ApiError> {
+    let speed = query.speed.unwrap_or(1.0);
+    if !(speed.is_finite() && speed > 0.0 && speed <= MAX_REPLAY_SPEED) {
+        return Err(ApiError::Unprocessable(format!(
+            "`speed` must be in (0, {MAX_REPLAY_SPEED}]"
+        )));
+    }
+    let flight = state
+        .store()
+        .get_flight(flight_id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no flight {flight_id}")))?;
+    let records = replay_records(&state, &flight).await?;
+    let ws = upgrade_or_400(ws)?;
+    let tracker = state.shared.tracker.clone();
+    Ok(ws.on_upgrade(move |socket| {
+        tracker.track_future(replay_connection(state, flight, records, speed, socket))
+    }))
+}
+
+/// A stored flight as one time-ordered list (samples before horizons before events
+/// at equal times, matching the order a live tick emits them).
+pub async fn replay_records(state: &AppState, flight: &Flight) -> Result<Vec<LogRecord>, ApiError> {
+    let store = state.store();
+    let mut records: Vec<(f64, u8, LogRecord)> = Vec::new();
+    for s in store.samples(flight.id, None, None).await? {
+        records.push((s.t_secs, 0, LogRecord::Sample(s)));
+    }
+    for h in store.horizons(flight.id).await? {
+        records.push((h.t_secs, 1, LogRecord::Horizon(h)));
+    }
+    for e in store.events(flight.id).await? {
+        records.push((e.t_secs, 2, LogRecord::Event(e)));
+    }
+    // Stable: rows of one kind keep their stored order.
+    records.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    Ok(records.into_iter().map(|(_, _, r)| r).collect())
+}
+
+async fn replay_connection(
+    state: AppState,
+    flight: Flight,
+    records: Vec<LogRecord>,
+    speed: f64,
+    socket: WebSocket,
+) {
+    let (mut sink, mut stream) = socket.split();
+    let started = tokio::time::Instant::now();
+    let t0 = records.first().map_or(0.0, record_t_secs);
+    for record in &records {
+        let due =
+            started + Duration::from_secs_f64(((record_t_secs(record) - t0) / speed).max(0.0));
+        let sleep = tokio::time::sleep_until(due);
+        tokio::pin!(sleep);
+        loop {
+            tokio::select! {
+                _ = state.shared.cancel.cancelled() => {
+                    let _ = sink.send(Message::Close(Some(CloseFrame {
+                        code: CLOSE_GOING_AWAY,
+                        reason: "server shutting down".into(),
+                    }))).await;
+                    return;
+                }
+                _ = &mut sleep => break,
+                frame = stream.next() => match frame {
+                    None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
+                    Some(Ok(_)) => {}
+                },
+            }
+        }
+        let msg = match record {
+            LogRecord::Sample(s) => OperatorMsg::sample(&flight.uav_id, s),
+            LogRecord::Horizon(h) => OperatorMsg::horizon(&flight.uav_id, h),
+            LogRecord::Event(e) => OperatorMsg::event(&flight.uav_id, e),
+        };
+        if sink
+            .send(Message::Text(msg.to_json().into()))
+            .await
+            .is_err()
+        {
+            return;
+        }
+    }
+    let end = OperatorMsg::ReplayEnd {
+        flight_id: flight.id,
+    };
+    let _ = sink.send(Message::Text(end.to_json().into())).await;
+    let _ = sink.send(Message::Close(None)).await;
+}
+
+fn record_t_secs(r: &LogRecord) -> f64 {
+    match r {
+        LogRecord::Sample(s) => s.t_secs,
+        LogRecord::Horizon(h) => h.t_secs,
+        LogRecord::Event(e) => e.t_secs,
+    }
+}

@@ -1,0 +1,191 @@
+//! Row types of the flight log, as the REST API returns them.
+
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::StoreError;
+
+/// A flight to be recorded: one UAV session from connection to shutdown.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NewFlight {
+    /// The UAV flown.
+    pub uav_id: String,
+    /// Wall-clock start, Unix ms.
+    pub started_at_unix_ms: i64,
+    /// Name of the model the MPC uses.
+    pub model: String,
+    /// The session settings, as JSON.
+    pub settings: serde_json::Value,
+}
+
+/// A recorded flight.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Flight {
+    /// Flight id.
+    pub id: i64,
+    /// The UAV flown.
+    pub uav_id: String,
+    /// Wall-clock start, Unix ms.
+    pub started_at_unix_ms: i64,
+    /// Wall-clock end, Unix ms; `null` while flying (or if the server died).
+    pub ended_at_unix_ms: Option<i64>,
+    /// Name of the model the MPC used.
+    pub model: String,
+    /// The session settings, as JSON.
+    #[schema(value_type = Object)]
+    pub settings: serde_json::Value,
+    /// Number of samples recorded.
+    pub sample_count: i64,
+}
+
+#[derive(Debug, sqlx::FromRow)]
+pub(crate) struct FlightRow {
+    id: i64,
+    uav_id: String,
+    started_at_unix_ms: i64,
+    ended_at_unix_ms: Option<i64>,
+    model: String,
+    settings: String,
+    sample_count: i64,
+}
+
+fn parse_json<T: serde::de::DeserializeOwned>(
+    column: &'static str,
+    text: &str,
+) -> Result<T, StoreError> {
+    serde_json::from_str(text).map_err(|source| StoreError::CorruptJson { column, source })
+}
+
+impl TryFrom<FlightRow> for Flight {
+    type Error = StoreError;
+    fn try_from(r: FlightRow) -> Result<Self, StoreError> {
+        Ok(Flight {
+            id: r.id,
+            uav_id: r.uav_id,
+            started_at_unix_ms: r.started_at_unix_ms,
+            ended_at_unix_ms: r.ended_at_unix_ms,
+            model: r.model,
+            settings: parse_json("settings", &r.settings)?,
+            sample_count: r.sample_count,
+        })
+    }
+}
+
+/// One 10 Hz sample of a flight: the state the server used, the input applied, the
+/// link delays and the desired position.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, sqlx::FromRow, ToSchema)]
+pub struct Sample {
+    /// Flight id.
+    pub flight_id: i64,
+    /// Time since the flight started, s.
+    pub t_secs: f64,
+    /// Position, m.
+    pub x: f64,
+    /// Position, m.
+    pub y: f64,
+    /// Velocity, m/s.
+    pub vx: f64,
+    /// Velocity, m/s.
+    pub vy: f64,
+    /// Velocity command applied, m/s.
+    pub ux: f64,
+    /// Velocity command applied, m/s.
+    pub uy: f64,
+    /// Estimated uplink delay, s (`null` until measured).
+    pub tau_u_secs: Option<f64>,
+    /// Estimated downlink delay, s (`null` until measured).
+    pub tau_d_secs: Option<f64>,
+    /// Desired position, m.
+    pub desired_x: f64,
+    /// Desired position, m.
+    pub desired_y: f64,
+}
+
+/// One control horizon the MPC sent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Horizon {
+    /// Flight id.
+    pub flight_id: i64,
+    /// Time since the flight started, s.
+    pub t_secs: f64,
+    /// Sequence number of the horizon message.
+    pub seq: i64,
+    /// The inputs `U(k)`, `[ux, uy]` m/s, H entries.
+    pub inputs: Vec<[f64; 2]>,
+    /// The predicted states `X(k)`, `[x, y, vx, vy]`, H entries.
+    pub predicted: Vec<[f64; 4]>,
+}
+
+#[derive(Debug, sqlx::FromRow)]
+pub(crate) struct HorizonRow {
+    flight_id: i64,
+    t_secs: f64,
+    seq: i64,
+    inputs: String,
+    predicted: String,
+}
+
+impl TryFrom<HorizonRow> for Horizon {
+    type Error = StoreError;
+    fn try_from(r: HorizonRow) -> Result<Self, StoreError> {
+        Ok(Horizon {
+            flight_id: r.flight_id,
+            t_secs: r.t_secs,
+            seq: r.seq,
+            inputs: parse_json("inputs", &r.inputs)?,
+            predicted: parse_json("predicted", &r.predicted)?,
+        })
+    }
+}
+
+/// Something that happened in a flight: a command, a failsafe, an error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Event {
+    /// Flight id.
+    pub flight_id: i64,
+    /// Time since the flight started, s.
+    pub t_secs: f64,
+    /// What kind of event (`command`, `trajectory`, `failsafe`, `error`, ...).
+    pub kind: String,
+    /// Details, as JSON.
+    #[schema(value_type = Object)]
+    pub detail: serde_json::Value,
+}
+
+#[derive(Debug, sqlx::FromRow)]
+pub(crate) struct EventRow {
+    flight_id: i64,
+    t_secs: f64,
+    kind: String,
+    detail: String,
+}
+
+impl TryFrom<EventRow> for Event {
+    type Error = StoreError;
+    fn try_from(r: EventRow) -> Result<Self, StoreError> {
+        Ok(Event {
+            flight_id: r.flight_id,
+            t_secs: r.t_secs,
+            kind: r.kind,
+            detail: parse_json("detail", &r.detail)?,
+        })
+    }
+}
+
+/// The flight CSV format: header `t,x,y,vx,vy,ux,uy`, then one row per sample.
+/// Numbers are written with Rust's shortest round-trip formatting, so reading the
+/// file back gives the stored values exactly.
+pub fn samples_to_csv(samples: &[Sample]) -> String {
+    let mut out = String::from("t,x,y,vx,vy,ux,uy\n");
+    for s in samples {
+        // Writing to a String cannot fail.
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{}",
+            s.t_secs, s.x, s.y, s.vx, s.vy, s.ux, s.uy
+        );
+    }
+    out
+}

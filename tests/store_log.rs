@@ -1,0 +1,198 @@
+//! The flight log against real SQLite files: round trip, time windows, CSV export,
+//! persistence across reopen, and the writer's never-blocking drop accounting.
+
+use cloudpilot::store::writer::run_writer;
+use cloudpilot::store::{
+    Event, Horizon, LogRecord, LogWriter, NewFlight, Sample, Store, WriterSettings,
+};
+
+fn sample(flight_id: i64, i: usize) -> Sample {
+    let t = i as f64 * 0.1;
+    Sample {
+        flight_id,
+        t_secs: t,
+        x: 0.5 * t.cos(),
+        y: 0.5 * t.sin(),
+        vx: -0.05 * (t + 0.05).sin(),
+        vy: 0.05 * t.cos(),
+        ux: 0.1 + t,
+        uy: -0.2,
+        tau_u_secs: (i > 0).then_some(0.05 * i as f64),
+        tau_d_secs: None,
+        desired_x: 0.5,
+        desired_y: t / 3.0,
+    }
+}
+
+fn new_flight(uav: &str) -> NewFlight {
+    NewFlight {
+        uav_id: uav.into(),
+        started_at_unix_ms: 1_700_000_000_000,
+        model: "nominal".into(),
+        settings: serde_json::json!({ "horizon": 20, "dt_secs": 0.1 }),
+    }
+}
+
+#[tokio::test]
+async fn flights_round_trip_through_a_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("log.db");
+    let store = Store::open(&path).await.unwrap();
+    assert_eq!(store.journal_mode().await.unwrap(), "wal");
+    let f1 = store.create_flight(&new_flight("a")).await.unwrap();
+    let f2 = store.create_flight(&new_flight("b")).await.unwrap();
+    let (log, task) = LogWriter::spawn(
+        store.clone(),
+        WriterSettings {
+            queue_capacity: 1000,
+            max_batch: 7,
+        },
+    );
+    let samples: Vec<Sample> = (0..50).map(|i| sample(f1, i)).collect();
+    for s in &samples {
+        assert!(log.log(LogRecord::Sample(*s)));
+        assert!(log.log(LogRecord::Sample(sample(f2, 0))));
+    }
+    let horizon = Horizon {
+        flight_id: f1,
+        t_secs: 0.3,
+        seq: 4,
+        inputs: vec![[0.1, 0.2], [0.3, -0.4]],
+        predicted: vec![[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]],
+    };
+    let event = Event {
+        flight_id: f1,
+        t_secs: 1.0,
+        kind: "command".into(),
+        detail: serde_json::json!({ "command": "land" }),
+    };
+    assert!(log.log(LogRecord::Horizon(horizon.clone())));
+    assert!(log.log(LogRecord::Event(event.clone())));
+    log.flush().await.unwrap();
+    assert_eq!(log.written(), 102);
+    assert_eq!((log.dropped(), log.failed()), (0, 0));
+
+    assert_eq!(store.samples(f1, None, None).await.unwrap(), samples);
+    let window = store.samples(f1, Some(1.0), Some(2.0)).await.unwrap();
+    let expected: Vec<Sample> = samples
+        .iter()
+        .copied()
+        .filter(|s| s.t_secs >= 1.0 && s.t_secs <= 2.0)
+        .collect();
+    assert_eq!(window, expected);
+    assert_eq!(window.len(), 11);
+    assert_eq!(store.horizons(f1).await.unwrap(), vec![horizon]);
+    assert_eq!(store.events(f1).await.unwrap(), vec![event]);
+
+    // The CSV, built independently from the samples.
+    let mut csv = String::from("t,x,y,vx,vy,ux,uy\n");
+    for s in &samples {
+        csv += &format!(
+            "{},{},{},{},{},{},{}\n",
+            s.t_secs, s.x, s.y, s.vx, s.vy, s.ux, s.uy
+        );
+    }
+    assert_eq!(store.export_csv(f1).await.unwrap(), csv);
+    // And it reads back to the stored numbers exactly.
+    let row3: Vec<f64> = csv
+        .lines()
+        .nth(4)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(
+        row3,
+        vec![
+            samples[3].t_secs,
+            samples[3].x,
+            samples[3].y,
+            samples[3].vx,
+            samples[3].vy,
+            samples[3].ux,
+            samples[3].uy
+        ]
+    );
+
+    store.end_flight(f1, 1_700_000_060_000).await.unwrap();
+    drop(log);
+    task.await.unwrap();
+    store.close().await;
+
+    // A restarted service sees the same flights.
+    let reopened = Store::open(&path).await.unwrap();
+    let flights = reopened.list_flights().await.unwrap();
+    assert_eq!(
+        flights.iter().map(|f| f.id).collect::<Vec<_>>(),
+        vec![f2, f1]
+    );
+    let f = reopened.get_flight(f1).await.unwrap().unwrap();
+    assert_eq!(
+        (f.uav_id.as_str(), f.sample_count, f.ended_at_unix_ms),
+        ("a", 50, Some(1_700_000_060_000))
+    );
+    assert_eq!(f.settings["horizon"], 20);
+    assert_eq!(
+        reopened.get_flight(f2).await.unwrap().unwrap().sample_count,
+        50
+    );
+    assert!(reopened.get_flight(999).await.unwrap().is_none());
+}
+
+#[tokio::test]
+async fn a_full_queue_drops_and_counts_instead_of_blocking() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("log.db")).await.unwrap();
+    let flight = store.create_flight(&new_flight("a")).await.unwrap();
+    // No writer drains the queue yet: it fills after 4 records. `log` is a plain
+    // (non-async) call, so it cannot wait for space; it must refuse and count.
+    let (log, queue) = LogWriter::channel(WriterSettings {
+        queue_capacity: 4,
+        max_batch: 512,
+    });
+    let accepted: Vec<bool> = (0..10)
+        .map(|i| log.log(LogRecord::Sample(sample(flight, i))))
+        .collect();
+    assert_eq!(
+        accepted,
+        [
+            true, true, true, true, false, false, false, false, false, false
+        ]
+    );
+    assert_eq!(log.dropped(), 6);
+
+    let task = tokio::spawn(run_writer(store.clone(), queue));
+    log.flush().await.unwrap();
+    let stored = store.samples(flight, None, None).await.unwrap();
+    assert_eq!(
+        stored,
+        (0..4).map(|i| sample(flight, i)).collect::<Vec<_>>()
+    );
+    assert_eq!((log.written(), log.dropped()), (4, 6));
+    drop(log);
+    task.await.unwrap();
+}
+
+#[tokio::test]
+async fn a_non_finite_sample_is_refused_without_losing_its_batch() {
+    let store = Store::open_in_memory().await.unwrap();
+    let flight = store.create_flight(&new_flight("a")).await.unwrap();
+    let (log, task) = LogWriter::spawn(store.clone(), WriterSettings::default());
+    let mut bad = sample(flight, 1);
+    bad.vx = f64::NAN;
+    assert!(log.log(LogRecord::Sample(sample(flight, 0))));
+    assert!(!log.log(LogRecord::Sample(bad)));
+    assert!(log.log(LogRecord::Sample(sample(flight, 2))));
+    log.flush().await.unwrap();
+    assert_eq!(log.failed(), 1);
+    let t: Vec<f64> = store
+        .samples(flight, None, None)
+        .await
+        .unwrap()
+        .iter()
+        .map(|s| s.t_secs)
+        .collect();
+    assert_eq!(t, vec![0.0, 0.2]);
+    drop(log);
+    task.await.unwrap();
+}
