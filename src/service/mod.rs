@@ -10,10 +10,12 @@
 
 pub mod auth;
 pub mod error;
+pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
 pub mod rest;
 pub mod session;
+pub mod sim_uav;
 pub mod state;
 pub mod stub;
 pub mod ws;

@@ -1,0 +1,120 @@
+//! Flying over real WebSockets: simulated UAVs (UavClient + truth plant + emulated
+//! delays) against a real server with real ncs sessions, on 127.0.0.1:0 with a real
+//! SQLite file. These tests run in real time (~15 s each).
+
+mod service_support;
+
+use std::sync::Arc;
+
+use cloudpilot::model::Dynamics;
+use cloudpilot::model::nominal::{NominalModel, NominalParams};
+use cloudpilot::ncs::planner::FeedbackPlanner;
+use cloudpilot::ncs::session::SessionSettings;
+use cloudpilot::service::ServiceConfig;
+use cloudpilot::service::ncs_session::NcsFactory;
+use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
+use cloudpilot::sim::network::LinkSettings;
+use cloudpilot::trajectory::Trajectory;
+use service_support::*;
+use tokio_util::sync::CancellationToken;
+
+fn factory() -> Arc<NcsFactory> {
+    let nominal = NominalParams::default();
+    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
+    Arc::new(NcsFactory {
+        settings: SessionSettings::default(),
+        nominal,
+        model,
+        planner: Arc::new(|| Box::new(FeedbackPlanner::default())),
+        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+    })
+}
+
+/// RMSE of stored positions against the stored desired positions, over samples with
+/// `t_secs >= from_secs` (an independent check of the server's own RMSE).
+fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
+    let rows: Vec<_> = samples
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["t_secs"].as_f64().unwrap() >= from_secs)
+        .collect();
+    let sum: f64 = rows
+        .iter()
+        .map(|s| {
+            let ex = s["x"].as_f64().unwrap() - s["desired_x"].as_f64().unwrap();
+            let ey = s["y"].as_f64().unwrap() - s["desired_y"].as_f64().unwrap();
+            ex * ex + ey * ey
+        })
+        .sum();
+    ((sum / rows.len() as f64).sqrt(), rows.len())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
+    let s = Server::start(ServiceConfig { web_dir: None, ..ServiceConfig::default() }, factory()).await;
+    let cancel = CancellationToken::new();
+    let cases = [
+        ("near", LinkSettings::constant(0.02), vec![]),
+        ("thesis", LinkSettings::thesis(), vec![]),
+        ("flaky", LinkSettings::constant(0.05), vec![6.0]),
+    ];
+    let mut runs = Vec::new();
+    for (i, (id, link, disconnects)) in cases.iter().enumerate() {
+        let token = format!("token-{id}");
+        s.state.register_uav(id, &token).unwrap();
+        let circle = Trajectory::Circle {
+            center_x_m: -2.0 + 2.0 * i as f64,
+            center_y_m: 0.0,
+            radius_m: 0.5,
+            period_secs: 10.0,
+            phase_rad: 0.0,
+        };
+        let body = serde_json::to_string(&circle).unwrap();
+        let put = http(s.addr, "PUT", &format!("/api/uavs/{id}/trajectory"), Some(OPERATOR), Some(&body)).await;
+        assert_eq!(put.status, 204);
+        let settings = SimUavSettings {
+            server_url: format!("ws://{}", s.addr),
+            uav_id: id.to_string(),
+            token,
+            uplink: link.clone(),
+            downlink: link.clone(),
+            initial_state: [-2.0 + 2.0 * i as f64 + 0.5, 0.0, 0.0, 0.0],
+            seed: 10 + i as u64,
+            disconnect_at_secs: disconnects.clone(),
+            ..SimUavSettings::default()
+        };
+        runs.push(tokio::spawn(run_sim_uav(settings, cancel.clone())));
+    }
+    tokio::time::sleep(std::time::Duration::from_secs(15)).await;
+    cancel.cancel();
+    let mut reports = Vec::new();
+    for r in runs {
+        reports.push(r.await.unwrap().unwrap());
+    }
+    s.state.log().flush().await.unwrap();
+
+    for (report, (id, _, disconnects)) in reports.iter().zip(cases.iter()) {
+        assert_eq!(report.connections as usize, 1 + disconnects.len(), "{id}");
+        assert!(report.horizons_received > 50, "{id}: {} horizons", report.horizons_received);
+        assert!(report.last_server_error.is_none(), "{id}: {:?}", report.last_server_error);
+    }
+    let flights = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None).await.json();
+    // One flight per UAV: the reconnect resumed its session (and its flight).
+    assert_eq!(flights.as_array().unwrap().len(), 3);
+    for f in flights.as_array().unwrap() {
+        let id = f["id"].as_i64().unwrap();
+        let uav = f["uav_id"].as_str().unwrap();
+        let samples = http(s.addr, "GET", &format!("/api/flights/{id}/samples"), Some(OPERATOR), None).await.json();
+        // Skip the convergence from the start point; a 0.5 m circle at 0.31 m/s.
+        let (rmse, n) = rmse_from(&samples, 5.0);
+        assert!(n > 50, "{uav}: {n} samples");
+        let limit = match uav { "thesis" => 0.15, _ => 0.08 };
+        assert!(rmse < limit, "{uav}: tracking RMSE {rmse:.3} m over {n} samples");
+        let status = http(s.addr, "GET", &format!("/api/uavs/{uav}"), Some(OPERATOR), None).await.json();
+        let tau_d = status["session"]["tau_d_secs"].as_f64().unwrap();
+        let want = match uav { "near" => 0.02, "thesis" => 0.5, _ => 0.05 };
+        assert!((tau_d - want).abs() < 0.05, "{uav}: τd {tau_d} vs {want}");
+    }
+    s.stop().await;
+}
