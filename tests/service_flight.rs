@@ -52,7 +52,14 @@ fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
-    let s = Server::start(ServiceConfig { web_dir: None, ..ServiceConfig::default() }, factory()).await;
+    let s = Server::start(
+        ServiceConfig {
+            web_dir: None,
+            ..ServiceConfig::default()
+        },
+        factory(),
+    )
+    .await;
     let cancel = CancellationToken::new();
     let cases = [
         ("near", LinkSettings::constant(0.02), vec![]),
@@ -71,7 +78,14 @@ async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
             phase_rad: 0.0,
         };
         let body = serde_json::to_string(&circle).unwrap();
-        let put = http(s.addr, "PUT", &format!("/api/uavs/{id}/trajectory"), Some(OPERATOR), Some(&body)).await;
+        let put = http(
+            s.addr,
+            "PUT",
+            &format!("/api/uavs/{id}/trajectory"),
+            Some(OPERATOR),
+            Some(&body),
+        )
+        .await;
         assert_eq!(put.status, 204);
         let settings = SimUavSettings {
             server_url: format!("ws://{}", s.addr),
@@ -96,24 +110,65 @@ async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
 
     for (report, (id, _, disconnects)) in reports.iter().zip(cases.iter()) {
         assert_eq!(report.connections as usize, 1 + disconnects.len(), "{id}");
-        assert!(report.horizons_received > 50, "{id}: {} horizons", report.horizons_received);
-        assert!(report.last_server_error.is_none(), "{id}: {:?}", report.last_server_error);
+        assert!(
+            report.horizons_received > 50,
+            "{id}: {} horizons",
+            report.horizons_received
+        );
+        // After a reconnect, telemetry still in the emulated downlink from before the
+        // drop may reach the new socket ahead of `hello`: refused, harmlessly.
+        let benign = report.last_server_error.as_deref()
+            == Some("unexpected message: telemetry before hello")
+            && !disconnects.is_empty();
+        assert!(
+            report.last_server_error.is_none() || benign,
+            "{id}: {:?}",
+            report.last_server_error
+        );
     }
-    let flights = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None).await.json();
+    let flights = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None)
+        .await
+        .json();
     // One flight per UAV: the reconnect resumed its session (and its flight).
     assert_eq!(flights.as_array().unwrap().len(), 3);
     for f in flights.as_array().unwrap() {
         let id = f["id"].as_i64().unwrap();
         let uav = f["uav_id"].as_str().unwrap();
-        let samples = http(s.addr, "GET", &format!("/api/flights/{id}/samples"), Some(OPERATOR), None).await.json();
+        let samples = http(
+            s.addr,
+            "GET",
+            &format!("/api/flights/{id}/samples"),
+            Some(OPERATOR),
+            None,
+        )
+        .await
+        .json();
         // Skip the convergence from the start point; a 0.5 m circle at 0.31 m/s.
         let (rmse, n) = rmse_from(&samples, 5.0);
         assert!(n > 50, "{uav}: {n} samples");
-        let limit = match uav { "thesis" => 0.15, _ => 0.08 };
-        assert!(rmse < limit, "{uav}: tracking RMSE {rmse:.3} m over {n} samples");
-        let status = http(s.addr, "GET", &format!("/api/uavs/{uav}"), Some(OPERATOR), None).await.json();
+        let limit = match uav {
+            "thesis" => 0.15,
+            _ => 0.08,
+        };
+        assert!(
+            rmse < limit,
+            "{uav}: tracking RMSE {rmse:.3} m over {n} samples"
+        );
+        let status = http(
+            s.addr,
+            "GET",
+            &format!("/api/uavs/{uav}"),
+            Some(OPERATOR),
+            None,
+        )
+        .await
+        .json();
         let tau_d = status["session"]["tau_d_secs"].as_f64().unwrap();
-        let want = match uav { "near" => 0.02, "thesis" => 0.5, _ => 0.05 };
+        let want = match uav {
+            "near" => 0.02,
+            "thesis" => 0.5,
+            _ => 0.05,
+        };
         assert!((tau_d - want).abs() < 0.05, "{uav}: τd {tau_d} vs {want}");
     }
     s.stop().await;

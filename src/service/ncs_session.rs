@@ -59,8 +59,7 @@ impl SessionFactory for NcsFactory {
     }
 
     fn error_text(&self, code: &str, message: &str) -> String {
-        let code: ErrorCode =
-            serde_json::from_value(json!(code)).unwrap_or(ErrorCode::Malformed);
+        let code: ErrorCode = serde_json::from_value(json!(code)).unwrap_or(ErrorCode::Malformed);
         messages::to_json(&ServerToUav::Error {
             code,
             message: message.to_owned(),
@@ -113,7 +112,12 @@ fn texts(msgs: Vec<ServerToUav>, now_nanos: Nanos) -> Vec<String> {
 }
 
 impl ControlSession for NcsSession {
-    fn on_uav_text(&mut self, received_nanos: Nanos, now_nanos: Nanos, text: &str) -> SessionOutput {
+    fn on_uav_text(
+        &mut self,
+        received_nanos: Nanos,
+        now_nanos: Nanos,
+        text: &str,
+    ) -> SessionOutput {
         let replies = self.session.on_text(text, received_nanos);
         SessionOutput {
             to_uav: texts(replies, now_nanos),
@@ -146,7 +150,9 @@ impl ControlSession for NcsSession {
             && self.last_logged_seq != Some(t.seq)
         {
             self.last_logged_seq = Some(t.seq);
-            let stamp = t.clock_offset_nanos.map_or(now_nanos, |o| t.stamp_uav_nanos + o);
+            let stamp = t
+                .clock_offset_nanos
+                .map_or(now_nanos, |o| t.stamp_uav_nanos + o);
             let (trajectory, start) = self.session.trajectory();
             let d = trajectory.sample(crate::core::nanos_to_secs(stamp - start));
             let downlink = self.session.downlink();
@@ -176,18 +182,27 @@ impl ControlSession for NcsSession {
                     .last_estimate
                     .or(stats.last_state)
                     .ok_or("the UAV has not reported a state yet; nothing to hover at")?;
-                self.session
-                    .set_trajectory(Trajectory::Hover { x_m: at[0], y_m: at[1] }, now_nanos);
+                self.session.set_trajectory(
+                    Trajectory::Hover {
+                        x_m: at[0],
+                        y_m: at[1],
+                    },
+                    now_nanos,
+                );
             }
             UavCommand::Land => {
-                out.to_uav.push(messages::to_json(&self.session.command(WireCommand::Land)));
+                out.to_uav
+                    .push(messages::to_json(&self.session.command(WireCommand::Land)));
             }
             UavCommand::Resume => {
-                out.to_uav
-                    .push(messages::to_json(&self.session.command(WireCommand::Resume)));
+                out.to_uav.push(messages::to_json(
+                    &self.session.command(WireCommand::Resume),
+                ));
             }
             UavCommand::GpLearning { .. } => {
-                return Err("GP learning is not available: this server has no GP learner configured".into());
+                return Err(
+                    "GP learning is not available: this server has no GP learner configured".into(),
+                );
             }
             UavCommand::Compensation { mode } => self.session.set_compensation(to_ncs(*mode)),
         }

@@ -111,10 +111,15 @@ pub struct SimUavReport {
     pub clock_offset_secs: Option<f64>,
 }
 
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 async fn connect(settings: &SimUavSettings) -> Result<Option<Ws>, SimUavError> {
-    let url = format!("{}/ws/uav/{}", settings.server_url.trim_end_matches('/'), settings.uav_id);
+    let url = format!(
+        "{}/ws/uav/{}",
+        settings.server_url.trim_end_matches('/'),
+        settings.uav_id
+    );
     let mut req = url
         .as_str()
         .into_client_request()
