@@ -9,6 +9,10 @@
 //!
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
 //! - [`viz`]: live visualisation behind the [`viz::VizSink`] trait (rerun, or nothing).
+//! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
+//!   task per UAV) and its graceful shutdown.
+//! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
+//!   batching writer task, queries, CSV export and replay source.
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
@@ -17,3 +21,5 @@ pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 
 pub mod cli;
 pub mod viz;
+pub mod service;
+pub mod store;
