@@ -1,7 +1,7 @@
 //! Shared fixtures for the service integration tests: a real server on
 //! 127.0.0.1:0 with a real SQLite file, a minimal HTTP/1.1 client and WebSocket
 //! helpers (tokio-tungstenite).
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used)] // test fixtures: a failed setup should panic
 
 use std::net::SocketAddr;
 use std::sync::Arc;
