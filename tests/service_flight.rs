@@ -2,6 +2,8 @@
 //! delays) against a real server with real ncs sessions, on 127.0.0.1:0 with a real
 //! SQLite file. These tests run in real time (~15 s each).
 
+#![allow(clippy::unwrap_used)] // test helpers below unwrap like the tests do
+
 mod service_support;
 
 use std::sync::Arc;
