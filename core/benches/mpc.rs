@@ -1,15 +1,26 @@
 //! Criterion benches of the MPC solver on the standard scenario (circle r = 0.5 m,
 //! T = 10 s, from rest at (1.5, −1.0) m so bounds are active early): the problems of a
 //! recorded closed-loop flight on the nominal model are re-solved in turn, warm-started
-//! from the horizon the flight had solved one step earlier, and cold from zeros.
+//! from the horizon the flight had solved one step earlier, and cold from zeros. The GP
+//! entry does the same on the learned model (nominal + sparse GP residual, M = 50),
+//! fitted before timing on a 120 s simulated flight with `quadratic_drag` hidden, its
+//! flight closed on the learned model.
 //!
 //! `cargo bench -p cloudpilot-core --bench mpc`
 
 use std::hint::black_box;
+use std::sync::Arc;
 
+use cloudpilot_core::model::gp::training::{
+    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
+};
+use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
 use cloudpilot_core::mpc::{MpcProblem, MpcSettings, MpcSolver, fill_reference};
+use cloudpilot_core::sim::plant::{
+    EffectName, Effects, PlantSettings, excitation_commands, record_flight as record_plant,
+};
 use cloudpilot_core::trajectory::Trajectory;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -87,5 +98,64 @@ fn bench_nominal(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_nominal);
+/// The residual GP (M = 50) fitted on a 120 s truth-plant flight with `quadratic_drag`
+/// hidden, commands held at the 10 Hz control rate (the models' zero-order hold).
+fn learned_model(nominal: NominalModel) -> LearnedModel {
+    let (seed, duration_secs) = (3, 120.0);
+    let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+    let excitation = excitation_commands(seed, duration_secs, 0.6);
+    let mut held = Input::zeros();
+    let mut policy = |t: f64, measured: &State| {
+        if ((t * 100.0).round() as u64).is_multiple_of(10) {
+            held = excitation.command(t, measured);
+        }
+        held
+    };
+    let flight = record_plant(
+        &plant,
+        &State::zeros(),
+        &mut policy,
+        duration_secs,
+        100.0,
+        seed,
+    )
+    .expect("valid plant settings and recording parameters");
+    let samples: Vec<_> = flight
+        .samples
+        .iter()
+        .map(|s| (s.t_secs, s.state, s.input))
+        .collect();
+    let series = resample(samples, 0.1).expect("a regular 100 Hz recording");
+    let data = TrainingData::from_series(&series, &nominal).expect("dt matches");
+    let settings = ResidualGpSettings {
+        inducing: 50,
+        ..ResidualGpSettings::default()
+    };
+    let fit = fit_residual_gp(&data, &settings).expect("enough finite data");
+    LearnedModel::new(Arc::new(nominal), Some(fit.gp))
+}
+
+fn bench_gp(c: &mut Criterion) {
+    let settings = MpcSettings::default();
+    let nominal = NominalModel::new(NominalParams::default(), settings.dt_secs)
+        .expect("default parameters are valid");
+    let model = learned_model(nominal);
+    let flight = record_flight(&model, &settings);
+    let mut solver = MpcSolver::new(settings.clone()).expect("default settings are valid");
+
+    let mut i = 0;
+    c.bench_function("gp (M=50) warm-started solve (circle flight)", |b| {
+        b.iter(|| {
+            let step = &flight[i % flight.len()];
+            i += 1;
+            let mut problem = MpcProblem::new(step.x0, &step.reference);
+            if let Some(p) = step.previous.as_deref() {
+                problem = problem.with_previous(p);
+            }
+            black_box(solver.solve_in_place(&model, black_box(&problem)))
+        })
+    });
+}
+
+criterion_group!(benches, bench_nominal, bench_gp);
 criterion_main!(benches);

@@ -3,9 +3,10 @@
 //!
 //! The scenario is the thesis's circle (radius 0.5 m, period 10 s) flown for one period
 //! from rest at (1.5, −1.0) m, off the circle, so the input bound is active for the first
-//! second or so. The loop is closed on the nominal model (the first input of each
+//! second or so. The loop is closed on the model being solved (the first input of each
 //! horizon is applied), and every solve is warm-started from the previous horizon, as in
-//! flight. The flight is repeated to collect enough samples; the first flight is a
+//! flight. The GP model (nominal + sparse GP residual, M = 50) is fitted at start-up, not
+//! timed, on a 120 s simulated flight of the truth plant with `quadratic_drag` hidden. The flight is repeated to collect enough samples; the first flight is a
 //! warm-up and not timed. Times are wall-clock per solve (`Instant`, this layer only).
 
 use std::time::{Duration, Instant};
@@ -15,10 +16,19 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
+use std::sync::Arc;
+
+use cloudpilot_core::model::gp::training::{
+    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
+};
+use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
 use cloudpilot_core::mpc::{
     CondensedQp, MpcProblem, MpcSettings, MpcSolver, MpcStatus, fill_reference,
+};
+use cloudpilot_core::sim::plant::{
+    EffectName, Effects, PlantSettings, excitation_commands, record_flight,
 };
 use cloudpilot_core::trajectory::Trajectory;
 use nalgebra::DVector;
@@ -87,6 +97,8 @@ pub struct BenchReport {
 struct Extras {
     nominal_iterations_mean: f64,
     nominal_not_converged: usize,
+    gp_iterations_mean: f64,
+    gp_not_converged: usize,
     solves_per_model: usize,
     reference_median_over_nominal: f64,
     nominal_sessions_per_core_10hz: f64,
@@ -135,7 +147,6 @@ impl RecordedStep {
 
 fn fly(model: &dyn Dynamics, settings: &MpcSettings, record: bool) -> anyhow::Result<Flight> {
     let mut solver = MpcSolver::new(settings.clone())?;
-    let plant = NominalModel::new(NominalParams::default(), settings.dt_secs)?;
     let traj = Trajectory::thesis_circle();
     let mut reference = vec![State::zeros(); settings.horizon_steps];
     let mut prev: Vec<Input> = vec![Input::zeros(); settings.horizon_steps];
@@ -169,8 +180,8 @@ fn fly(model: &dyn Dynamics, settings: &MpcSettings, record: bool) -> anyhow::Re
                 inputs: solver.inputs().to_vec(),
             });
         }
-        // The nominal model is the plant: apply the first input.
-        x = plant.step(&x, &solver.inputs()[0]);
+        // The solved model is the plant: apply the first input.
+        x = model.step(&x, &solver.inputs()[0]);
         prev.copy_from_slice(solver.inputs());
         have_prev = true;
     }
@@ -230,6 +241,50 @@ fn clarabel_solve(qp: &CondensedQp) -> anyhow::Result<DVector<f64>> {
     Ok(DVector::from_vec(solver.solution.x.clone()))
 }
 
+/// Number of inducing inputs of the benchmarked GP (issue 4: M = 50).
+const GP_INDUCING: usize = 50;
+/// Length of the simulated training flight, s.
+const GP_FLIGHT_SECS: f64 = 120.0;
+
+/// Fits the residual GP (M = 50) on a simulated flight of the truth plant with
+/// `quadratic_drag` hidden, recorded at 100 Hz with the excitation commands changing at
+/// the 10 Hz control rate and held in between (the models' 0.1 s zero-order hold).
+fn fit_gp_model(nominal: NominalModel, dt_secs: f64) -> anyhow::Result<LearnedModel> {
+    let seed = 3;
+    let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+    let excitation = excitation_commands(seed, GP_FLIGHT_SECS, 0.6);
+    let mut held = Input::zeros();
+    let mut policy = |t: f64, measured: &State| {
+        if ((t * 100.0).round() as u64).is_multiple_of(10) {
+            held = excitation.command(t, measured);
+        }
+        held
+    };
+    let flight = record_flight(
+        &plant,
+        &State::zeros(),
+        &mut policy,
+        GP_FLIGHT_SECS,
+        100.0,
+        seed,
+    )?;
+    let samples: Vec<_> = flight
+        .samples
+        .iter()
+        .map(|s| (s.t_secs, s.state, s.input))
+        .collect();
+    let series = resample(samples, dt_secs)?;
+    let data = TrainingData::from_series(&series, &nominal)?;
+    let fit = fit_residual_gp(
+        &data,
+        &ResidualGpSettings {
+            inducing: GP_INDUCING,
+            ..ResidualGpSettings::default()
+        },
+    )?;
+    Ok(LearnedModel::new(Arc::new(nominal), Some(fit.gp)))
+}
+
 fn measure(options: &BenchArgs) -> anyhow::Result<(BenchReport, Extras)> {
     let settings = MpcSettings::default();
     let nominal = NominalModel::new(NominalParams::default(), settings.dt_secs)?;
@@ -267,10 +322,23 @@ fn measure(options: &BenchArgs) -> anyhow::Result<(BenchReport, Extras)> {
     }
     let reference_timing = timing(&mut ref_times);
 
+    // GP: fitted once (untimed), one untimed warm-up flight, then the timed ones.
+    let learned = fit_gp_model(nominal, settings.dt_secs).context("fitting the GP")?;
+    fly(&learned, &settings, false)?;
+    let mut gp_times = Vec::new();
+    let mut gp_iterations = Vec::new();
+    let mut gp_not_converged = 0;
+    for _ in 0..options.flights.max(1) {
+        let f = fly(&learned, &settings, false)?;
+        gp_times.extend(f.times);
+        gp_iterations.extend(f.iterations);
+        gp_not_converged += f.not_converged;
+    }
+    let gp_timing = timing(&mut gp_times);
     let gp = GpTiming {
-        median_us: None,
-        p99_us: None,
-        missing: Some("the learned model (model::learned) is not merged yet".to_string()),
+        median_us: Some(gp_timing.median_us),
+        p99_us: Some(gp_timing.p99_us),
+        missing: None,
     };
     let sessions = gp.median_us.map(|m| 0.1 / (m * 1e-6));
     let report = BenchReport {
@@ -287,6 +355,9 @@ fn measure(options: &BenchArgs) -> anyhow::Result<(BenchReport, Extras)> {
         nominal_iterations_mean: iterations.iter().sum::<usize>() as f64
             / iterations.len().max(1) as f64,
         nominal_not_converged: not_converged,
+        gp_iterations_mean: gp_iterations.iter().sum::<usize>() as f64
+            / gp_iterations.len().max(1) as f64,
+        gp_not_converged,
         solves_per_model,
         reference_median_over_nominal: reference_timing.median_us / nominal_timing.median_us,
         nominal_sessions_per_core_10hz: 0.1 / (nominal_timing.median_us * 1e-6),
@@ -300,8 +371,11 @@ fn print_table(report: &BenchReport, extras: &Extras) {
         START[0], START[1]
     );
     println!(
-        "closed loop on the nominal model, warm-started; {} timed solves per model",
+        "closed loop on the solved model, warm-started; {} timed solves per model",
         extras.solves_per_model
+    );
+    println!(
+        "gp: nominal + sparse VFE residual, M = {GP_INDUCING}, fitted (untimed) on a {GP_FLIGHT_SECS} s simulated flight with quadratic_drag hidden"
     );
     println!();
     println!(
@@ -312,7 +386,10 @@ fn print_table(report: &BenchReport, extras: &Extras) {
         extras.nominal_not_converged
     );
     match (report.gp.median_us, report.gp.p99_us) {
-        (Some(m), Some(p)) => println!("gp (M=50) median {m:8.2} us   p99 {p:8.2} us"),
+        (Some(m), Some(p)) => println!(
+            "gp (M=50) median {m:8.2} us   p99 {p:8.2} us   (mean {:.2} iterations, {} not converged)",
+            extras.gp_iterations_mean, extras.gp_not_converged
+        ),
         _ => println!(
             "gp (M=50) missing: {}",
             report.gp.missing.as_deref().unwrap_or("unknown")
