@@ -169,6 +169,15 @@ pub enum ExperimentError {
     /// Bad spec.
     #[error("invalid flight spec: {0}")]
     Spec(&'static str),
+    /// Bad MPC settings.
+    #[error("mpc: {0}")]
+    Mpc(#[from] crate::mpc::MpcError),
+    /// Bad nominal model parameters.
+    #[error("model: {0}")]
+    Model(String),
+    /// The GP could not be trained on the training flight.
+    #[error("learning: {0}")]
+    Learning(String),
 }
 
 /// The server as a harness party: the session, ticked at the MPC rate.
@@ -465,3 +474,5 @@ pub fn exp2(
         separation_rmse: (se / n.max(1) as f64).sqrt(),
     })
 }
+
+pub mod thesis;
