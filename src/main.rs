@@ -19,6 +19,8 @@ enum Command {
     Bench(cloudpilot::cli::bench::BenchArgs),
     /// Fit the sparse GP residual on a flight CSV and report held-out prediction errors.
     Learn(cloudpilot::cli::learn::LearnArgs),
+    /// Reproduce the thesis's Experiments 1 and 2 in virtual time (MPC, delays, GP).
+    Experiment(cloudpilot::cli::experiment::ExperimentArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -27,5 +29,6 @@ fn main() -> anyhow::Result<()> {
         Command::Record(args) => cloudpilot::cli::record::run(&args),
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),
+        Command::Experiment(args) => cloudpilot::cli::experiment::run(&args),
     }
 }

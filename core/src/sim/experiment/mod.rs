@@ -423,6 +423,9 @@ pub struct Exp2Result {
     pub uavs: Vec<Rmse>,
     /// RMSE of `| |p1 − p2| − 0.5 |` over the window, m.
     pub separation_rmse: f64,
+    /// The two flights (for plots; not serialised).
+    #[serde(skip)]
+    pub flights: Vec<FlightResult>,
 }
 
 /// Runs Experiment 2 with `mode` (None for "without"), planner and model from the
@@ -472,6 +475,7 @@ pub fn exp2(
     Ok(Exp2Result {
         uavs: flights.iter().map(|f| f.rmse).collect(),
         separation_rmse: (se / n.max(1) as f64).sqrt(),
+        flights,
     })
 }
 
