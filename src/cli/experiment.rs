@@ -54,6 +54,10 @@ pub struct RunArgs {
     /// Hidden effects of the truth plant (default `time_constant,linear_drag`).
     #[arg(long)]
     pub effects: Option<Effects>,
+    /// Compensate in exact mode (the UAV reports which horizon input it applied)
+    /// instead of the thesis's rule.
+    #[arg(long)]
+    pub exact: bool,
 }
 
 /// Parses `1-5` or `1,3,7`.
@@ -117,6 +121,9 @@ fn settings(args: &RunArgs) -> ThesisSettings {
     let mut s = ThesisSettings::default();
     if let Some(e) = args.effects {
         s.effects = e;
+    }
+    if args.exact {
+        s.compensation = crate::ncs::CompensationMode::Exact;
     }
     s
 }
