@@ -22,6 +22,8 @@ enum Command {
     /// Find where the model and a measured flight disagree, name the missing effects,
     /// and show the gap shrink.
     Discrepancy(cloudpilot::cli::discrepancy::DiscrepancyArgs),
+    /// Reproduce the thesis's Experiments 1 and 2 in virtual time (MPC, delays, GP).
+    Experiment(cloudpilot::cli::experiment::ExperimentArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,5 +33,6 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),
         Command::Discrepancy(args) => cloudpilot::cli::discrepancy::run(&args),
+        Command::Experiment(args) => cloudpilot::cli::experiment::run(&args),
     }
 }

@@ -169,6 +169,15 @@ pub enum ExperimentError {
     /// Bad spec.
     #[error("invalid flight spec: {0}")]
     Spec(&'static str),
+    /// Bad MPC settings.
+    #[error("mpc: {0}")]
+    Mpc(#[from] crate::mpc::MpcError),
+    /// Bad nominal model parameters.
+    #[error("model: {0}")]
+    Model(String),
+    /// The GP could not be trained on the training flight.
+    #[error("learning: {0}")]
+    Learning(String),
 }
 
 /// The server as a harness party: the session, ticked at the MPC rate.
@@ -414,6 +423,9 @@ pub struct Exp2Result {
     pub uavs: Vec<Rmse>,
     /// RMSE of `| |p1 − p2| − 0.5 |` over the window, m.
     pub separation_rmse: f64,
+    /// The two flights (for plots; not serialised).
+    #[serde(skip)]
+    pub flights: Vec<FlightResult>,
 }
 
 /// Runs Experiment 2 with `mode` (None for "without"), planner and model from the
@@ -463,5 +475,8 @@ pub fn exp2(
     Ok(Exp2Result {
         uavs: flights.iter().map(|f| f.rmse).collect(),
         separation_rmse: (se / n.max(1) as f64).sqrt(),
+        flights,
     })
 }
+
+pub mod thesis;
