@@ -8,7 +8,7 @@
 //! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
 //!
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
-//! - [`viz`]: live visualisation behind the [`viz::VizSink`] trait (rerun, or nothing).
+//! - `viz` (feature `rerun`): live visualisation behind the `viz::VizSink` trait (rerun, or nothing).
 //! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
 //!   task per UAV) and its graceful shutdown.
 //! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
@@ -20,6 +20,7 @@ pub use cloudpilot_core as core;
 pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 
 pub mod cli;
-pub mod viz;
 pub mod service;
 pub mod store;
+#[cfg(feature = "rerun")]
+pub mod viz;

@@ -13,6 +13,13 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The main job: the server, simulated UAVs with network delays and hidden effects,
+    /// and the dashboard, on an embedded SQLite flight log.
+    Demo(cloudpilot::cli::serve::DemoArgs),
+    /// Run the fleet service: UAV WebSockets, REST API, operator streams, dashboard.
+    Serve(cloudpilot::cli::serve::ServeArgs),
+    /// A simulated UAV (truth plant + UAV client + emulated delays) over a real WebSocket.
+    Uav(cloudpilot::cli::serve::UavArgs),
     /// Fly the simulated truth UAV (with hidden effects) and record a flight CSV.
     Record(cloudpilot::cli::record::RecordArgs),
     /// Time the MPC solver on the standard circle scenario, next to a reference QP solver.
@@ -29,6 +36,9 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Demo(args) => cloudpilot::cli::serve::demo(&args),
+        Command::Serve(args) => cloudpilot::cli::serve::serve(&args),
+        Command::Uav(args) => cloudpilot::cli::serve::uav(&args),
         Command::Record(args) => cloudpilot::cli::record::run(&args),
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),

@@ -23,7 +23,9 @@ impl Drop for Guard {
 
 fn get(addr: &str, path: &str) -> (u16, String) {
     let mut stream = TcpStream::connect(addr).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
     write!(
         stream,
         "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {TOKEN}\r\nConnection: close\r\n\r\n"
@@ -33,7 +35,10 @@ fn get(addr: &str, path: &str) -> (u16, String) {
     stream.read_to_string(&mut raw).unwrap();
     let (head, body) = raw.split_once("\r\n\r\n").unwrap();
     let status = head.split(' ').nth(1).unwrap().parse().unwrap();
-    let body = if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+    let body = if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
         let mut out = String::new();
         let mut rest = body;
         while let Some((size, tail)) = rest.split_once("\r\n") {
@@ -58,7 +63,17 @@ fn demo_flies_three_uavs_exits_zero_and_a_restarted_serve_lists_their_flights() 
     let web = concat!(env!("CARGO_MANIFEST_DIR"), "/web");
 
     let demo = Command::new(BIN)
-        .args(["demo", "--uavs", "3", "--duration", "12", "--addr", "127.0.0.1:0", "--token", TOKEN])
+        .args([
+            "demo",
+            "--uavs",
+            "3",
+            "--duration",
+            "12",
+            "--addr",
+            "127.0.0.1:0",
+            "--token",
+            TOKEN,
+        ])
         .arg("--db")
         .arg(&db)
         .args(["--web", web])
@@ -67,9 +82,19 @@ fn demo_flies_three_uavs_exits_zero_and_a_restarted_serve_lists_their_flights() 
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&demo.stdout);
-    assert!(demo.status.success(), "demo failed: {stdout}\n{}", String::from_utf8_lossy(&demo.stderr));
-    let url = stdout.lines().find_map(|l| l.strip_prefix("dashboard: ")).expect("prints the URL");
-    assert!(url.starts_with("http://127.0.0.1:") && url.ends_with(&format!("/?token={TOKEN}")), "{url}");
+    assert!(
+        demo.status.success(),
+        "demo failed: {stdout}\n{}",
+        String::from_utf8_lossy(&demo.stderr)
+    );
+    let url = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("dashboard: "))
+        .expect("prints the URL");
+    assert!(
+        url.starts_with("http://127.0.0.1:") && url.ends_with(&format!("/?token={TOKEN}")),
+        "{url}"
+    );
 
     let serve = Command::new(BIN)
         .args(["serve", "--addr", "127.0.0.1:0", "--token", TOKEN])
@@ -93,16 +118,26 @@ fn demo_flies_three_uavs_exits_zero_and_a_restarted_serve_lists_their_flights() 
     let (status, body) = get(&addr, "/api/flights");
     assert_eq!(status, 200, "{body}");
     let flights: Vec<serde_json::Value> = serde_json::from_str(&body).unwrap();
-    let mut uavs: Vec<&str> = flights.iter().map(|f| f["uav_id"].as_str().unwrap()).collect();
+    let mut uavs: Vec<&str> = flights
+        .iter()
+        .map(|f| f["uav_id"].as_str().unwrap())
+        .collect();
     uavs.sort();
     assert_eq!(uavs, ["uav-1", "uav-2", "uav-3"], "{body}");
     for flight in &flights {
-        assert!(flight["ended_at_unix_ms"].is_i64(), "the demo ended every flight: {flight}");
+        assert!(
+            flight["ended_at_unix_ms"].is_i64(),
+            "the demo ended every flight: {flight}"
+        );
         let id = flight["id"].as_i64().unwrap();
         let (status, samples) = get(&addr, &format!("/api/flights/{id}/samples"));
         assert_eq!(status, 200);
         let samples: Vec<serde_json::Value> = serde_json::from_str(&samples).unwrap();
         // 10 Hz for ~12 s, minus the connection and clock-sync start-up.
-        assert!(samples.len() >= 50, "flight {id}: {} samples", samples.len());
+        assert!(
+            samples.len() >= 50,
+            "flight {id}: {} samples",
+            samples.len()
+        );
     }
 }

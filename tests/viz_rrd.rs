@@ -1,6 +1,8 @@
 //! Writes an `.rrd` through `RerunSink` (as `--rerun save:PATH.rrd` does), then decodes
 //! the file with rerun's own decoder and checks what is in it.
 
+#![cfg(feature = "rerun")]
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::BufReader;
 use std::path::PathBuf;

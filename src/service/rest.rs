@@ -140,18 +140,7 @@ pub async fn put_trajectory(
     Path(id): Path<String>,
     ApiJson(trajectory): ApiJson<Trajectory>,
 ) -> Result<axum::http::StatusCode, ApiError> {
-    let handle = state.handle(&id).ok_or_else(|| not_found_uav(&id))?;
-    trajectory
-        .validate(&state.config().limits)
-        .map_err(|e| ApiError::Unprocessable(e.to_string()))?;
-    let (done, wait) = oneshot::channel();
-    handle
-        .tx
-        .send(SessionCmd::SetTrajectory { trajectory, done })
-        .await
-        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
-    wait.await
-        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
+    state.assign_trajectory(&id, trajectory).await?;
     Ok(axum::http::StatusCode::NO_CONTENT)
 }
 

@@ -229,6 +229,30 @@ impl AppState {
             .collect()
     }
 
+    /// Validates `trajectory` against the service's limits and hands it to the UAV's
+    /// session; returns once the session has taken it. The REST endpoint and the demo
+    /// both assign trajectories through here.
+    pub async fn assign_trajectory(
+        &self,
+        uav_id: &str,
+        trajectory: crate::trajectory::Trajectory,
+    ) -> Result<(), ApiError> {
+        let handle = self
+            .handle(uav_id)
+            .ok_or_else(|| ApiError::NotFound(format!("no UAV `{uav_id}` is registered")))?;
+        trajectory
+            .validate(&self.config().limits)
+            .map_err(|e| ApiError::Unprocessable(e.to_string()))?;
+        let stopped = || ApiError::Unavailable("the UAV's session has stopped".into());
+        let (done, wait) = tokio::sync::oneshot::channel();
+        handle
+            .tx
+            .send(super::session::SessionCmd::SetTrajectory { trajectory, done })
+            .await
+            .map_err(|_| stopped())?;
+        wait.await.map_err(|_| stopped())
+    }
+
     pub(crate) fn handle(&self, uav_id: &str) -> Option<SessionHandle> {
         self.shared.fleet.read().ok()?.get(uav_id).cloned()
     }

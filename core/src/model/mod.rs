@@ -5,10 +5,10 @@
 //! discrete map at a fixed step `dt_secs` and implements [`Dynamics`], so the MPC, the
 //! delay compensators and the experiments work with any of them.
 
+pub mod effects;
 pub mod evaluate;
 pub mod gp;
 pub mod learned;
-pub mod effects;
 pub mod nominal;
 
 use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
