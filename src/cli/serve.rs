@@ -111,14 +111,14 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 fn session_factory() -> anyhow::Result<Arc<NcsFactory>> {
     let settings = MpcSettings::default();
     // Fail here, once, rather than in every session.
-    MpcPlanner::new(settings).context("MPC settings")?;
+    MpcPlanner::new(settings.clone()).context("MPC settings")?;
     let nominal = NominalParams::default();
     let model = NominalModel::new(nominal, settings.dt_secs).context("nominal model")?;
     Ok(Arc::new(NcsFactory {
         settings: SessionSettings::default(),
         nominal,
         model: Arc::new(model),
-        planner: Arc::new(move || match MpcPlanner::new(settings) {
+        planner: Arc::new(move || match MpcPlanner::new(settings.clone()) {
             Ok(p) => Box::new(p) as Box<dyn Planner>,
             Err(e) => unreachable!("settings were validated above: {e}"),
         }),

@@ -229,15 +229,13 @@ impl DownlinkCompensator {
         );
         if let (Some(a), Some(since)) = (sample.applied, sample.active_since_server_nanos) {
             let known = self.tau_u_secs.iter().any(|(s, _)| *s == a.horizon_seq);
-            if !known {
-                if let Some(h) = self.find_sent(a.horizon_seq) {
-                    let tau = nanos_to_secs(since - h.stamp_server_nanos);
-                    let window = self.settings.delay_window;
-                    if self.tau_u_secs.len() >= window {
-                        self.tau_u_secs.pop_front();
-                    }
-                    self.tau_u_secs.push_back((a.horizon_seq, tau));
+            if !known && let Some(h) = self.find_sent(a.horizon_seq) {
+                let tau = nanos_to_secs(since - h.stamp_server_nanos);
+                let window = self.settings.delay_window;
+                if self.tau_u_secs.len() >= window {
+                    self.tau_u_secs.pop_front();
                 }
+                self.tau_u_secs.push_back((a.horizon_seq, tau));
             }
         }
         if self

@@ -405,13 +405,13 @@ impl UavToServer {
             UavToServer::Telemetry(t) => {
                 check_state("state", &t.state, limits)?;
                 check_numbers("command", &t.command, limits.max_abs_velocity_mps)?;
-                if let Some(a) = &t.applied {
-                    if !(a.fraction.is_finite() && (0.0..=1.0).contains(&a.fraction)) {
-                        return Err(ProtocolError::InvalidField {
-                            field: "applied.fraction",
-                            reason: "must be in [0, 1]".to_string(),
-                        });
-                    }
+                if let Some(a) = &t.applied
+                    && !(a.fraction.is_finite() && (0.0..=1.0).contains(&a.fraction))
+                {
+                    return Err(ProtocolError::InvalidField {
+                        field: "applied.fraction",
+                        reason: "must be in [0, 1]".to_string(),
+                    });
                 }
                 if t.clock_rtt_nanos.is_some_and(|r| r < 0) {
                     return Err(ProtocolError::InvalidField {

@@ -133,14 +133,13 @@ where
         for _ in 0..30 {
             let trial = &x + &dir * step;
             evaluations += 1;
-            if let Some((ft, gt)) = objective(&trial) {
-                if ft.is_finite()
-                    && gt.iter().all(|v| v.is_finite())
-                    && ft <= f + 1e-4 * step * slope
-                {
-                    accepted = Some((trial, ft, gt));
-                    break;
-                }
+            if let Some((ft, gt)) = objective(&trial)
+                && ft.is_finite()
+                && gt.iter().all(|v| v.is_finite())
+                && ft <= f + 1e-4 * step * slope
+            {
+                accepted = Some((trial, ft, gt));
+                break;
             }
             step *= 0.5;
         }

@@ -487,14 +487,14 @@ fn wake<P: Party>(
         &mut outbox,
     );
     side.party.on_wakeup(&mut ctx);
-    if let Some(requested_local_nanos) = side.party.next_wakeup_local() {
-        if requested_local_nanos <= fired_local_nanos {
-            return Err(HarnessError::WakeupStalled {
-                role: side.role,
-                fired_local_nanos,
-                requested_local_nanos,
-            });
-        }
+    if let Some(requested_local_nanos) = side.party.next_wakeup_local()
+        && requested_local_nanos <= fired_local_nanos
+    {
+        return Err(HarnessError::WakeupStalled {
+            role: side.role,
+            fired_local_nanos,
+            requested_local_nanos,
+        });
     }
     finish_callback(side, queue, now_true_nanos, outbox);
     Ok(true)

@@ -247,19 +247,19 @@ impl Plant {
             let u = self.applied_at(self.time_secs);
             self.integrate(next - self.time_secs, &u);
             self.time_secs = next;
-            if let Some(s) = tick {
-                if (s - self.time_secs).abs() <= TIME_EPS_SECS {
-                    self.mocap.tick(s, &self.state, &mut self.rng);
-                }
+            if let Some(s) = tick
+                && (s - self.time_secs).abs() <= TIME_EPS_SECS
+            {
+                self.mocap.tick(s, &self.state, &mut self.rng);
             }
         }
         // Snap, so that the caller's t + dt is the plant time; a mocap sample that falls
         // within the snap tolerance of t_end is taken now.
         self.time_secs = t_end;
-        if let Some(s) = self.mocap.next_tick_secs() {
-            if (s - self.time_secs).abs() <= TIME_EPS_SECS {
-                self.mocap.tick(s, &self.state, &mut self.rng);
-            }
+        if let Some(s) = self.mocap.next_tick_secs()
+            && (s - self.time_secs).abs() <= TIME_EPS_SECS
+        {
+            self.mocap.tick(s, &self.state, &mut self.rng);
         }
         self.prune_history();
         Ok(())
