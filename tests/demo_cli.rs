@@ -3,6 +3,9 @@
 //! SQLite flight log with three ended flights and their samples, which a restarted
 //! `cloudpilot serve` lists over REST.
 
+// The helpers below are test code too; clippy's allow-unwrap-in-tests covers only #[test] fns.
+#![allow(clippy::unwrap_used)]
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};

@@ -3,6 +3,9 @@
 //! reads a clock or does I/O of its own. The crate boundary enforces the dependency
 //! half at compile time; this test guards the manifest and the sources against drift.
 
+// Helpers in this file are test code too (allow-unwrap-in-tests covers only #[test] fns).
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 
 const FORBIDDEN_CRATES: &[&str] = &[

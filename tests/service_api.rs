@@ -1,6 +1,9 @@
 //! REST, auth and the UAV socket's error handling, against a real server on
 //! 127.0.0.1:0 (stub control sessions: these tests are about the service).
 
+// Helpers in this file are test code too (allow-unwrap-in-tests covers only #[test] fns).
+#![allow(clippy::unwrap_used)]
+
 mod service_support;
 
 use std::sync::Arc;

@@ -2,6 +2,9 @@
 //! session) streams states over a real WebSocket; the operator stream, the stored
 //! samples, the CSV export and the replay must all agree.
 
+// Helpers in this file are test code too (allow-unwrap-in-tests covers only #[test] fns).
+#![allow(clippy::unwrap_used)]
+
 mod service_support;
 
 use std::sync::Arc;

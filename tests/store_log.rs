@@ -1,6 +1,9 @@
 //! The flight log against real SQLite files: round trip, time windows, CSV export,
 //! persistence across reopen, and the writer's never-blocking drop accounting.
 
+// Helpers in this file are test code too (allow-unwrap-in-tests covers only #[test] fns).
+#![allow(clippy::unwrap_used)]
+
 use cloudpilot::store::writer::run_writer;
 use cloudpilot::store::{
     Event, Horizon, LogRecord, LogWriter, NewFlight, Sample, Store, WriterSettings,

@@ -1,6 +1,8 @@
 //! Writes an `.rrd` through `RerunSink` (as `--rerun save:PATH.rrd` does), then decodes
 //! the file with rerun's own decoder and checks what is in it.
 
+// Helpers in this file are test code too (allow-unwrap-in-tests covers only #[test] fns).
+#![allow(clippy::unwrap_used)]
 #![cfg(feature = "rerun")]
 
 use std::collections::{BTreeMap, BTreeSet};
