@@ -166,12 +166,20 @@ async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
         .await
         .json();
         let tau_d = status["session"]["tau_d_secs"].as_f64().unwrap();
-        let want = match uav {
-            "near" => 0.02,
-            "thesis" => 0.5,
-            _ => 0.05,
+        // τd is the mean of the last 64 measured delays, each offset by the clock-sync
+        // error. With random delays each way the sync error is not zero (the
+        // asymmetry of the chosen exchanges; the core's tests bound it by ~15 ms under
+        // N(0.5, 0.1)), so the thesis link's tolerance is 4 standard errors of the
+        // window mean plus 30 ms of sync error; the constant links keep 50 ms.
+        let (want, tolerance) = match uav {
+            "near" => (0.02, 0.05),
+            "thesis" => (0.5, 4.0 * 0.1 / 64f64.sqrt() + 0.03),
+            _ => (0.05, 0.05),
         };
-        assert!((tau_d - want).abs() < 0.05, "{uav}: τd {tau_d} vs {want}");
+        assert!(
+            (tau_d - want).abs() < tolerance,
+            "{uav}: τd {tau_d} vs {want} ± {tolerance}"
+        );
     }
     s.stop().await;
 }
