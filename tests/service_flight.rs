@@ -29,6 +29,7 @@ fn factory() -> Arc<NcsFactory> {
         model,
         planner: Arc::new(|| Box::new(FeedbackPlanner::default())),
         initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning: None,
     })
 }
 

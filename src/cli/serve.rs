@@ -14,9 +14,11 @@ use tokio_util::sync::CancellationToken;
 
 use crate::model::nominal::{NominalModel, NominalParams};
 use crate::mpc::MpcSettings;
+use crate::ncs::learning::OnlineSettings;
 use crate::ncs::planner::{MpcPlanner, Planner};
 use crate::ncs::session::SessionSettings;
 use crate::service::auth::generate_token;
+use crate::service::learning::{LearningConfig, RefitPool};
 use crate::service::ncs_session::NcsFactory;
 use crate::service::sim_uav::{SimUavSettings, run_sim_uav};
 use crate::service::{self, AppState, ServiceConfig};
@@ -44,6 +46,10 @@ pub struct ServerArgs {
     /// Directory of the dashboard served at `/`.
     #[arg(long, default_value = "web")]
     pub web: PathBuf,
+    /// Whether sessions start with live GP learning on (operators can toggle it per
+    /// UAV). Default: off for `serve`, on for `demo`.
+    #[arg(long, value_name = "true|false", action = clap::ArgAction::Set)]
+    pub gp_learning: Option<bool>,
 }
 
 /// Arguments of `cloudpilot serve`.
@@ -107,8 +113,9 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 }
 
 /// The session factory every live session is made by: the thesis's MPC on the nominal
-/// model, exact delay compensation, hovering at the origin until told otherwise.
-fn session_factory() -> anyhow::Result<Arc<NcsFactory>> {
+/// model, exact delay compensation, hovering at the origin until told otherwise, with
+/// live GP learning available (one background refit worker) and on if `gp_learning`.
+fn session_factory(gp_learning: bool) -> anyhow::Result<Arc<NcsFactory>> {
     let settings = MpcSettings::default();
     // Fail here, once, rather than in every session.
     MpcPlanner::new(settings.clone()).context("MPC settings")?;
@@ -123,6 +130,11 @@ fn session_factory() -> anyhow::Result<Arc<NcsFactory>> {
             Err(e) => unreachable!("settings were validated above: {e}"),
         }),
         initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning: Some(LearningConfig {
+            settings: OnlineSettings::default(),
+            pool: RefitPool::new(1, 64).context("starting the GP refit worker")?,
+            start_enabled: gp_learning,
+        }),
     }))
 }
 
@@ -134,7 +146,7 @@ struct Running {
     server: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
-async fn start_server(args: &ServerArgs) -> anyhow::Result<Running> {
+async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::Result<Running> {
     let store = Store::open(&args.db)
         .await
         .with_context(|| format!("opening the flight log {}", args.db.display()))?;
@@ -148,7 +160,13 @@ async fn start_server(args: &ServerArgs) -> anyhow::Result<Running> {
         web_dir: Some(args.web.clone()),
         ..ServiceConfig::default()
     };
-    let state = AppState::new(config, store, log, &token, session_factory()?);
+    let state = AppState::new(
+        config,
+        store,
+        log,
+        &token,
+        session_factory(args.gp_learning.unwrap_or(gp_learning_default))?,
+    );
     let listener = TcpListener::bind(args.addr)
         .await
         .with_context(|| format!("binding {}", args.addr))?;
@@ -196,7 +214,7 @@ async fn stop_server(running: Running) -> anyhow::Result<()> {
 /// `cloudpilot serve`.
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async {
-        let running = start_server(&args.server).await?;
+        let running = start_server(&args.server, false).await?;
         for entry in &args.register {
             let (id, token) = entry
                 .split_once(':')
@@ -291,7 +309,7 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<()> {
         "--uavs must be between 1 and 50"
     );
     runtime()?.block_on(async {
-        let running = start_server(&args.server).await?;
+        let running = start_server(&args.server, true).await?;
         let cancel = CancellationToken::new();
         let mut fleet = Vec::new();
         for n in 0..args.uavs {

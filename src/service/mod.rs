@@ -4,12 +4,14 @@
 //!   until a [`CancellationToken`] fires, then stops every session and connection
 //!   and flushes the flight log.
 //! - [`state`]: configuration, server clock, fleet registry ([`AppState`]).
-//! - [`session`]: the per-UAV session task and the [`ControlSession`] seam.
+//! - [`session`]: the per-UAV session task and the [`ControlSession`] seam;
+//!   [`ncs_session`] the real session; [`learning`] its background GP refits.
 //! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`].
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document.
 
 pub mod auth;
 pub mod error;
+pub mod learning;
 pub mod ncs_session;
 pub mod openapi;
 pub mod operator;

@@ -14,6 +14,7 @@ use crate::ncs::planner::Planner;
 use crate::ncs::session::{Session, SessionSettings};
 use crate::trajectory::Trajectory;
 
+use super::learning::{GpLearner, LearnerEvent, LearningConfig};
 use super::session::{
     CompensationMode, ControlSession, SessionFactory, SessionOutput, SessionStatus, TickHorizon,
     TickSample, UavCommand,
@@ -34,6 +35,8 @@ pub struct NcsFactory {
     pub planner: PlannerFactory,
     /// Trajectory flown until the operator assigns one.
     pub initial_trajectory: Trajectory,
+    /// Live GP learning; `None`: sessions fly `model` only and refuse `gp_learning`.
+    pub learning: Option<LearningConfig>,
 }
 
 impl SessionFactory for NcsFactory {
@@ -47,10 +50,16 @@ impl SessionFactory for NcsFactory {
             self.initial_trajectory.clone(),
             now_nanos,
         );
+        let learner = self.learning.clone().map(|config| {
+            GpLearner::new(config, self.model.clone())
+                .unwrap_or_else(|e| panic!("invalid learning settings: {e}"))
+        });
         match session {
             Ok(s) => Box::new(NcsSession {
                 session: s,
                 last_logged_seq: None,
+                learner,
+                last_learned_stamp: None,
             }),
             // Settings are validated when the factory is built (`NcsFactory::check`),
             // so this is unreachable in practice; fail loudly rather than fly wrong.
@@ -71,6 +80,53 @@ impl SessionFactory for NcsFactory {
 pub struct NcsSession {
     session: Session,
     last_logged_seq: Option<u64>,
+    learner: Option<GpLearner>,
+    last_learned_stamp: Option<Nanos>,
+}
+
+impl NcsSession {
+    /// Feeds the newest telemetry (every one, not just one per tick) to the learner.
+    fn learn_from_telemetry(&mut self) {
+        let (Some(learner), Some(t)) = (self.learner.as_mut(), self.session.last_telemetry())
+        else {
+            return;
+        };
+        if self.last_learned_stamp == Some(t.stamp_uav_nanos) {
+            return;
+        }
+        self.last_learned_stamp = Some(t.stamp_uav_nanos);
+        learner.observe(
+            crate::core::nanos_to_secs(t.stamp_uav_nanos),
+            t.state.into(),
+            t.command.into(),
+        );
+    }
+
+    /// Installs a finished refit (between two ticks) and starts the next when due.
+    fn poll_learner(&mut self, out: &mut SessionOutput) {
+        let Some(learner) = self.learner.as_mut() else {
+            return;
+        };
+        match learner.poll() {
+            Some(LearnerEvent::Installed { model, report }) => {
+                match self.session.set_model(model) {
+                    Ok(()) => out.events.push((
+                        "gp_refit".into(),
+                        json!({ "model": self.session.model().name(), "refits": learner.refits(), "report": report }),
+                    )),
+                    Err(e) => out
+                        .events
+                        .push(("gp_refit_failed".into(), json!({ "reason": e.to_string() }))),
+                }
+            }
+            Some(LearnerEvent::Failed { reason }) => {
+                tracing::warn!(uav = %self.session.uav_id(), %reason, "GP refit failed");
+                out.events
+                    .push(("gp_refit_failed".into(), json!({ "reason": reason })));
+            }
+            None => {}
+        }
+    }
 }
 
 fn to_ncs(mode: CompensationMode) -> NcsCompensation {
@@ -119,6 +175,7 @@ impl ControlSession for NcsSession {
         text: &str,
     ) -> SessionOutput {
         let replies = self.session.on_text(text, received_nanos);
+        self.learn_from_telemetry();
         SessionOutput {
             to_uav: texts(replies, now_nanos),
             ..SessionOutput::default()
@@ -134,6 +191,7 @@ impl ControlSession for NcsSession {
 
     fn on_tick(&mut self, now_nanos: Nanos) -> SessionOutput {
         let mut out = SessionOutput::default();
+        self.poll_learner(&mut out);
         let sent = self.session.on_tick(now_nanos);
         if let Some(ServerToUav::Horizon(h)) = &sent {
             out.horizon = Some(TickHorizon {
@@ -199,10 +257,18 @@ impl ControlSession for NcsSession {
                     &self.session.command(WireCommand::Resume),
                 ));
             }
-            UavCommand::GpLearning { .. } => {
-                return Err(
-                    "GP learning is not available: this server has no GP learner configured".into(),
-                );
+            UavCommand::GpLearning { enabled } => {
+                let learner = self.learner.as_mut().ok_or(
+                    "GP learning is not available: this server has no GP learner configured",
+                )?;
+                learner.set_enabled(*enabled);
+                if !*enabled {
+                    // Fly the base model again; the window keeps filling.
+                    let base = learner.base().clone();
+                    self.session
+                        .set_model(base)
+                        .map_err(|e| format!("could not restore the base model: {e}"))?;
+                }
             }
             UavCommand::Compensation { mode } => self.session.set_compensation(to_ncs(*mode)),
         }
@@ -224,7 +290,7 @@ impl ControlSession for NcsSession {
             tracking_rmse_m: s.tracking_rmse_xy_m,
             model: s.model,
             trajectory: Some(self.session.trajectory().0.clone()),
-            gp_learning: false,
+            gp_learning: self.learner.as_ref().is_some_and(GpLearner::enabled),
             compensation: from_ncs(s.compensation),
         }
     }
@@ -235,6 +301,10 @@ impl ControlSession for NcsSession {
             "session": self.session.settings(),
             "planner": stats.planner,
             "model": stats.model,
+            "learning": self.learner.as_ref().map(|l| json!({
+                "enabled": l.enabled(),
+                "settings": l.settings(),
+            })),
         })
     }
 }

@@ -8,6 +8,8 @@
 //! - [`downlink`]: the server's downlink compensator, `x̂(k) = f^{τd}(x(k−τd))`, in the
 //!   thesis's mode and in an exact mode that replays the inputs the UAV applied.
 //! - [`planner`]: the trait the session plans with, and a simple feedback planner.
+//! - [`learning`]: online GP learning's data window and refit schedule (the fit runs
+//!   wherever the caller puts it).
 //! - [`session`]: the server-side per-UAV state machine.
 //! - [`uav_client`]: the UAV-side state machine.
 //!
@@ -15,6 +17,7 @@
 
 pub mod clock_sync;
 pub mod downlink;
+pub mod learning;
 pub mod messages;
 pub mod planner;
 pub mod session;

@@ -1,0 +1,212 @@
+//! Live GP learning over real WebSockets: the thesis's UAV (N(0.5, 0.1) s delays each
+//! way, Experiment 1's hidden effects) flown by the real MPC against a real server, once
+//! with live GP learning switched on by the operator and once without, side by side.
+//! The learning session refits in the background and swaps the model in; it must
+//! track the way Experiment 1's case (c) does, clearly better than case (b).
+//! Runs in real time (~50 s).
+
+#![allow(clippy::unwrap_used)] // test helpers below unwrap like the tests do
+
+mod service_support;
+
+use std::sync::Arc;
+
+use cloudpilot::model::Dynamics;
+use cloudpilot::model::nominal::{NominalModel, NominalParams};
+use cloudpilot::mpc::MpcSettings;
+use cloudpilot::ncs::learning::OnlineSettings;
+use cloudpilot::ncs::planner::{MpcPlanner, Planner};
+use cloudpilot::ncs::session::SessionSettings;
+use cloudpilot::service::ServiceConfig;
+use cloudpilot::service::learning::{LearningConfig, RefitPool};
+use cloudpilot::service::ncs_session::NcsFactory;
+use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
+use cloudpilot::sim::experiment::thesis::thesis_effects;
+use cloudpilot::sim::network::LinkSettings;
+use cloudpilot::sim::plant::PlantSettings;
+use cloudpilot::trajectory::Trajectory;
+use service_support::*;
+use tokio_util::sync::CancellationToken;
+
+fn factory() -> Arc<NcsFactory> {
+    let nominal = NominalParams::default();
+    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
+    Arc::new(NcsFactory {
+        settings: SessionSettings::default(),
+        nominal,
+        model,
+        planner: Arc::new(|| {
+            Box::new(MpcPlanner::new(MpcSettings::default()).unwrap()) as Box<dyn Planner>
+        }),
+        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning: Some(LearningConfig {
+            settings: OnlineSettings::default(),
+            pool: RefitPool::new(1, 8).unwrap(),
+            start_enabled: false,
+        }),
+    })
+}
+
+/// XY RMSE of stored positions against the stored desired positions over
+/// `from_secs ≤ t`.
+fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
+    let rows: Vec<_> = samples
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["t_secs"].as_f64().unwrap() >= from_secs)
+        .collect();
+    let sum: f64 = rows
+        .iter()
+        .map(|s| {
+            let ex = s["x"].as_f64().unwrap() - s["desired_x"].as_f64().unwrap();
+            let ey = s["y"].as_f64().unwrap() - s["desired_y"].as_f64().unwrap();
+            ex * ex + ey * ey
+        })
+        .sum();
+    ((sum / rows.len() as f64).sqrt(), rows.len())
+}
+
+async fn command(s: &Server, uav: &str, body: &str) -> u16 {
+    http(
+        s.addr,
+        "POST",
+        &format!("/api/uavs/{uav}/command"),
+        Some(OPERATOR),
+        Some(body),
+    )
+    .await
+    .status
+}
+
+async fn status(s: &Server, uav: &str) -> serde_json::Value {
+    http(
+        s.addr,
+        "GET",
+        &format!("/api/uavs/{uav}"),
+        Some(OPERATOR),
+        None,
+    )
+    .await
+    .json()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_gp_learning_tracks_like_experiment_1_case_c() {
+    let s = Server::start(
+        ServiceConfig {
+            web_dir: None,
+            ..ServiceConfig::default()
+        },
+        factory(),
+    )
+    .await;
+    let cancel = CancellationToken::new();
+    let uavs = ["learning", "nominal"];
+    let mut runs = Vec::new();
+    for (i, id) in uavs.iter().enumerate() {
+        let token = format!("token-{id}");
+        s.state.register_uav(id, &token).unwrap();
+        let cx = -1.0 + 2.0 * i as f64;
+        let circle = Trajectory::Circle {
+            center_x_m: cx,
+            center_y_m: 0.0,
+            radius_m: 0.5,
+            period_secs: 10.0,
+            phase_rad: 0.0,
+        };
+        s.state.assign_trajectory(id, circle).await.unwrap();
+        let settings = SimUavSettings {
+            server_url: format!("ws://{}", s.addr),
+            uav_id: id.to_string(),
+            token,
+            uplink: LinkSettings::thesis(),
+            downlink: LinkSettings::thesis(),
+            plant: PlantSettings::with_effects(thesis_effects()),
+            initial_state: [cx + 0.5, 0.0, 0.0, 0.0],
+            seed: 40 + i as u64,
+            ..SimUavSettings::default()
+        };
+        runs.push(tokio::spawn(run_sim_uav(settings, cancel.clone())));
+    }
+    // Without a learner configured for it the command would be refused; here it is on.
+    assert_eq!(
+        command(
+            &s,
+            "learning",
+            r#"{"command":"gp_learning","enabled":true}"#
+        )
+        .await,
+        204
+    );
+    assert_eq!(status(&s, "learning").await["session"]["gp_learning"], true);
+    assert_eq!(status(&s, "nominal").await["session"]["gp_learning"], false);
+
+    tokio::time::sleep(std::time::Duration::from_secs(48)).await;
+
+    let learning = status(&s, "learning").await;
+    assert_eq!(learning["session"]["model"], "nominal+gp", "{learning}");
+    assert_eq!(status(&s, "nominal").await["session"]["model"], "nominal");
+
+    // Turning learning off flies the base model again, at once.
+    assert_eq!(
+        command(
+            &s,
+            "learning",
+            r#"{"command":"gp_learning","enabled":false}"#
+        )
+        .await,
+        204
+    );
+    let off = status(&s, "learning").await;
+    assert_eq!(off["session"]["model"], "nominal", "{off}");
+    assert_eq!(off["session"]["gp_learning"], false);
+
+    cancel.cancel();
+    for r in runs {
+        r.await.unwrap().unwrap();
+    }
+    s.state.log().flush().await.unwrap();
+
+    let mut rmse = std::collections::BTreeMap::new();
+    for id in uavs {
+        let flight_id = status(&s, id).await["flight_id"].as_i64().unwrap();
+        let samples = http(
+            s.addr,
+            "GET",
+            &format!("/api/flights/{flight_id}/samples?from=25&to=46"),
+            Some(OPERATOR),
+            None,
+        )
+        .await
+        .json();
+        let (r, n) = rmse_from(&samples, 25.0);
+        assert!(n > 120, "{id}: {n} samples");
+        rmse.insert(id, r);
+        let events = s.state.store().events(flight_id).await.unwrap();
+        let refits: Vec<_> = events.iter().filter(|e| e.kind == "gp_refit").collect();
+        if id == "learning" {
+            // First refit after 15 s of data, then every 10 s: 15, 25, 35, 45.
+            assert!(refits.len() >= 2, "{id}: {} refits", refits.len());
+            let pairs = refits[0].detail["report"]["pairs"].as_u64().unwrap();
+            assert!(pairs >= 140, "first refit on {pairs} pairs");
+        } else {
+            assert!(refits.is_empty(), "{id} never learned");
+        }
+    }
+    eprintln!("XY RMSE 25–46 s: {rmse:?}");
+    // Experiment 1 (the same plant and delays in virtual time): case (b) 0.081 m,
+    // case (c) 0.018 m; the thesis's Table 5.1 has (b) 0.095, (c) 0.062.
+    assert!(
+        rmse["learning"] < 0.5 * rmse["nominal"],
+        "learning {:.4} m vs nominal {:.4} m",
+        rmse["learning"],
+        rmse["nominal"]
+    );
+    assert!(
+        rmse["learning"] < 0.05,
+        "learning {:.4} m",
+        rmse["learning"]
+    );
+    s.stop().await;
+}
