@@ -168,6 +168,27 @@ async fn live_gp_learning_tracks_like_experiment_1_case_c() {
     }
     s.state.log().flush().await.unwrap();
 
+    // The service's metrics saw both sessions' ticks and the log's rows.
+    let metrics = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None).await;
+    assert_eq!(metrics.status, 200);
+    let m = metrics.json();
+    assert_eq!(m["sessions"], 2);
+    // ~48 s at 10 Hz for two sessions, all but the first few ticks with a horizon.
+    assert!(m["horizons"].as_u64().unwrap() > 800, "{m}");
+    assert!(m["ticks"].as_u64().unwrap() >= m["horizons"].as_u64().unwrap());
+    let lat = &m["tick_to_horizon"];
+    let (p50, p99, max) = (
+        lat["p50_us"].as_f64().unwrap(),
+        lat["p99_us"].as_f64().unwrap(),
+        lat["max_us"].as_f64().unwrap(),
+    );
+    assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{m}");
+    assert!(m["log_written"].as_u64().unwrap() > 1000, "{m}");
+    assert_eq!(
+        http(s.addr, "GET", "/api/metrics", None, None).await.status,
+        401
+    );
+
     let mut rmse = std::collections::BTreeMap::new();
     for id in uavs {
         let flight_id = status(&s, id).await["flight_id"].as_i64().unwrap();

@@ -43,6 +43,16 @@ pub struct BenchArgs {
     /// Timed repetitions of the 10 s flight (100 solves each) per model.
     #[arg(long, default_value_t = 20)]
     pub flights: usize,
+    /// Benchmark the live service instead of the solver: sessions served at 10 Hz with
+    /// simulated UAVs over loopback, tick-to-horizon latency, DB rows/s.
+    #[arg(long)]
+    pub service: bool,
+    /// Fleet sizes to run with `--service`.
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 5, 10, 20, 40])]
+    pub uavs: Vec<usize>,
+    /// Measured seconds per fleet size with `--service` (after a 5 s warm-up).
+    #[arg(long, default_value_t = 10.0)]
+    pub secs: f64,
 }
 
 /// Median and 99th percentile of a set of solve times.
@@ -106,6 +116,9 @@ struct Extras {
 
 /// Runs the benchmark and prints the report.
 pub fn run(options: &BenchArgs) -> anyhow::Result<()> {
+    if options.service {
+        return super::bench_service::run(&options.uavs, options.secs, options.json);
+    }
     let (report, extras) = measure(options)?;
     if options.json {
         println!("{}", serde_json::to_string(&report)?);

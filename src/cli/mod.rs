@@ -1,5 +1,6 @@
 //! Implementations of the `cloudpilot` subcommands. `main.rs` only parses arguments.
 pub mod bench;
+pub mod bench_service;
 pub mod discrepancy;
 pub mod experiment;
 pub mod learn;

@@ -115,7 +115,7 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 /// The session factory every live session is made by: the thesis's MPC on the nominal
 /// model, exact delay compensation, hovering at the origin until told otherwise, with
 /// live GP learning available (one background refit worker) and on if `gp_learning`.
-fn session_factory(gp_learning: bool) -> anyhow::Result<Arc<NcsFactory>> {
+pub(crate) fn session_factory(gp_learning: bool) -> anyhow::Result<Arc<NcsFactory>> {
     let settings = MpcSettings::default();
     // Fail here, once, rather than in every session.
     MpcPlanner::new(settings.clone()).context("MPC settings")?;

@@ -7,11 +7,13 @@
 //! - [`session`]: the per-UAV session task and the [`ControlSession`] seam;
 //!   [`ncs_session`] the real session; [`learning`] its background GP refits.
 //! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`].
-//! - [`operator`]: the operator stream's messages; [`openapi`]: the API document.
+//! - [`operator`]: the operator stream's messages; [`openapi`]: the API document;
+//!   [`metrics`]: tick latency and log throughput (`GET /api/metrics`).
 
 pub mod auth;
 pub mod error;
 pub mod learning;
+pub mod metrics;
 pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
@@ -49,6 +51,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}", get(rest::get_uav))
         .route("/api/uavs/{id}/trajectory", put(rest::put_trajectory))
         .route("/api/uavs/{id}/command", post(rest::post_command))
+        .route("/api/metrics", get(rest::get_metrics))
         .route("/api/flights", get(rest::list_flights))
         .route("/api/flights/{id}", get(rest::get_flight))
         .route("/api/flights/{id}/samples", get(rest::get_samples))

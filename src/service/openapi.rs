@@ -4,6 +4,7 @@ use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
 use super::error::ErrorBody;
+use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
 use super::rest;
 use super::session::{CompensationMode, SessionStatus, UavCommand};
@@ -18,6 +19,7 @@ use crate::store::{Event, Flight, Horizon, Sample};
         description = "Fleet GP-MPC service. REST and operator endpoints need `Authorization: Bearer <operator token>`. WebSockets: `/ws/uav/{id}` (UAV protocol, see docs/protocol.md), `/ws/operator` and `/ws/replay/{flight_id}?speed=` (OperatorMsg frames; browsers may pass `?token=`)."
     ),
     paths(
+        rest::get_metrics,
         rest::list_uavs,
         rest::get_uav,
         rest::register_uav,
@@ -30,7 +32,7 @@ use crate::store::{Event, Flight, Horizon, Sample};
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, CompensationMode, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
 )]

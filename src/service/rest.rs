@@ -14,6 +14,7 @@ use crate::trajectory::Trajectory;
 
 use super::auth::{generate_token, request_token};
 use super::error::{ApiError, ErrorBody};
+use super::metrics::MetricsSnapshot;
 use super::session::{SessionCmd, UavCommand};
 use super::state::{AppState, UavStatus};
 
@@ -62,6 +63,15 @@ where
 
 fn not_found_uav(id: &str) -> ApiError {
     ApiError::NotFound(format!("no UAV `{id}` is registered"))
+}
+
+/// Service metrics: sessions, ticks, tick-to-horizon latency percentiles, flight-log
+/// rows written and dropped.
+#[utoipa::path(get, path = "/api/metrics", tag = "service",
+    responses((status = 200, body = MetricsSnapshot), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn get_metrics(_: Operator, State(state): State<AppState>) -> Json<MetricsSnapshot> {
+    Json(state.metrics())
 }
 
 /// List every UAV's status.

@@ -260,6 +260,7 @@ async fn run_session(
     };
     // `Option` so the tick can move the session to the blocking pool and back.
     let mut session = Some(session);
+    let period_us = (shared.config.tick_period_secs * 1e6) as u64;
     let mut interval =
         tokio::time::interval(Duration::from_secs_f64(shared.config.tick_period_secs));
     // A slow solve delays the next tick instead of causing a burst of catch-up ticks.
@@ -286,7 +287,11 @@ async fn run_session(
                 .await;
                 match joined {
                     Ok((s, out)) => {
+                        let sent_horizon = out.horizon.is_some();
                         task.emit(now, out);
+                        let latency_us = sent_horizon
+                            .then(|| (shared.clock.now_nanos() - now).max(0) as u64 / 1000);
+                        shared.metrics.record_tick(latency_us, period_us);
                         task.publish(s.as_ref());
                         session = Some(s);
                     }

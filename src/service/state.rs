@@ -17,6 +17,7 @@ use crate::trajectory::TrajectoryLimits;
 
 use super::auth::Tokens;
 use super::error::ApiError;
+use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::Operators;
 use super::session::{SessionFactory, SessionHandle, SessionStatus, spawn_session};
 
@@ -112,6 +113,7 @@ pub(crate) struct Shared {
     pub tracker: TaskTracker,
     pub cancel: CancellationToken,
     pub next_conn_id: std::sync::atomic::AtomicU64,
+    pub metrics: Metrics,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -159,6 +161,7 @@ impl AppState {
                 tracker: TaskTracker::new(),
                 cancel: CancellationToken::new(),
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
+                metrics: Metrics::default(),
             }),
         }
     }
@@ -258,6 +261,23 @@ impl AppState {
     }
 
     /// The flight-log store.
+    pub fn metrics(&self) -> MetricsSnapshot {
+        let log = &self.shared.log;
+        MetricsSnapshot {
+            sessions: self.shared.fleet.read().map_or(0, |f| f.len()),
+            log_written: log.written(),
+            log_dropped: log.dropped(),
+            log_failed: log.failed(),
+            ..self.shared.metrics.snapshot()
+        }
+    }
+
+    /// Forgets the tick latencies kept so far (the counters keep counting).
+    pub fn clear_latencies(&self) {
+        self.shared.metrics.clear_latencies();
+    }
+
+    /// The flight store.
     pub fn store(&self) -> &Store {
         &self.shared.store
     }
