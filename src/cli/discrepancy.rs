@@ -1,9 +1,8 @@
 //! `cloudpilot discrepancy`: run the model-discrepancy workflow on a flight CSV, print
 //! the report (text or JSON), optionally save the new model version and write SVG plots.
 //!
-//! Not yet: `--flight ID --db PATH` (a stored flight) and `POST
-//! /api/flights/{id}/discrepancy` come with the service and the store; both will call
-//! [`report_for`] with the flight loaded from the database.
+//! `--flight ID --db PATH` analyses a stored flight instead, exactly as
+//! `POST /api/flights/{id}/discrepancy` does ([`crate::service::discrepancy`]).
 
 mod svg;
 
@@ -21,14 +20,29 @@ use cloudpilot_core::model::effects::{Effect, EffectsModel, ModelVersion};
 use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::sim::flight_csv::Flight;
 
+use crate::service::discrepancy::{StoredFlightReport, analyse_stored_flight};
+use crate::store::Store;
+
 use svg::{Chart, Mark, Series};
 
 /// Arguments of `cloudpilot discrepancy`.
 #[derive(Debug, Clone, Args)]
 pub struct DiscrepancyArgs {
     /// Flight CSV (`t,x,y,vx,vy,ux,uy`, uniform sampling).
-    #[arg(long, value_name = "FILE")]
-    pub csv: PathBuf,
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "flight",
+        conflicts_with = "flight"
+    )]
+    pub csv: Option<PathBuf>,
+    /// A stored flight's id (with `--db`): its longest stretch without a 0.5 s gap,
+    /// resampled onto its mean step.
+    #[arg(long, value_name = "ID", requires = "db")]
+    pub flight: Option<i64>,
+    /// The flight log the `--flight` is in.
+    #[arg(long, value_name = "PATH", requires = "flight")]
+    pub db: Option<PathBuf>,
     /// Nominal x time constant of the starting model, s.
     #[arg(long, value_name = "S", default_value_t = 0.3)]
     pub tau_x: f64,
@@ -61,10 +75,6 @@ pub fn report_for(
 
 /// The subcommand.
 pub fn run(args: &DiscrepancyArgs) -> Result<()> {
-    let file = std::fs::File::open(&args.csv)
-        .with_context(|| format!("opening {}", args.csv.display()))?;
-    let flight =
-        Flight::read_csv(file).with_context(|| format!("reading {}", args.csv.display()))?;
     let start = match &args.model {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -81,8 +91,30 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
             "nominal",
         ),
     };
-    let (measured, mut report) = report_for(&flight, &start)?;
-    report.model.source = format!("cloudpilot discrepancy --csv {}", args.csv.display());
+    let (label, measured, report, json) = match (&args.csv, args.flight, &args.db) {
+        (Some(csv), _, _) => {
+            let file =
+                std::fs::File::open(csv).with_context(|| format!("opening {}", csv.display()))?;
+            let flight =
+                Flight::read_csv(file).with_context(|| format!("reading {}", csv.display()))?;
+            let (measured, mut report) = report_for(&flight, &start)?;
+            report.model.source = format!("cloudpilot discrepancy --csv {}", csv.display());
+            let json = serde_json::to_string_pretty(&report)?;
+            (csv.display().to_string(), measured, report, json)
+        }
+        (None, Some(id), Some(db)) => {
+            let (measured, stored) = stored_flight_report(db, id, start.clone())?;
+            let json = serde_json::to_string_pretty(&stored)?;
+            let label = format!(
+                "{} flight {id} ({:.1}–{:.1} s)",
+                db.display(),
+                stored.analysed.from_secs,
+                stored.analysed.to_secs
+            );
+            (label, measured, stored.report, json)
+        }
+        _ => anyhow::bail!("give --csv FILE or --flight ID --db PATH"),
+    };
     if let Some(path) = &args.save_model {
         let json = serde_json::to_string_pretty(&report.model)?;
         std::fs::write(path, json + "\n").with_context(|| format!("writing {}", path.display()))?;
@@ -91,9 +123,9 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
         write_plots(dir, &measured, &start, &report)?;
     }
     let out = if args.json {
-        serde_json::to_string_pretty(&report)? + "\n"
+        json + "\n"
     } else {
-        text_report(&args.csv, &measured, &report)
+        text_report(&label, &measured, &report)
     };
     // `write_all` rather than `print!`, so a closed pipe (`| head`) is an error, not a panic.
     use std::io::Write as _;
@@ -104,14 +136,37 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
     Ok(())
 }
 
+/// Opens the flight log and runs the workflow on a stored flight.
+fn stored_flight_report(
+    db: &Path,
+    flight_id: i64,
+    start: ModelVersion,
+) -> Result<(MeasuredFlight, StoredFlightReport)> {
+    anyhow::ensure!(db.exists(), "no flight log at {}", db.display());
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting tokio")?;
+    runtime.block_on(async {
+        let store = Store::open(db)
+            .await
+            .with_context(|| format!("opening {}", db.display()))?;
+        let result = analyse_stored_flight(&store, flight_id, start)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"));
+        store.close().await;
+        result
+    })
+}
+
 /// The human-readable report.
-pub fn text_report(csv: &Path, flight: &MeasuredFlight, r: &DiscrepancyReport) -> String {
+pub fn text_report(source: &str, flight: &MeasuredFlight, r: &DiscrepancyReport) -> String {
     let mut s = String::new();
     let fit_secs = flight.duration_secs() - r.holdout_secs;
     let _ = writeln!(
         s,
         "flight {}: {:.1} s at {:.0} Hz ({fit_secs:.1} s to find and fit, {:.1} s held out)",
-        csv.display(),
+        source,
         flight.duration_secs(),
         1.0 / flight.dt_secs(),
         r.holdout_secs
@@ -496,7 +551,9 @@ mod tests {
             .write_csv(std::fs::File::create(&csv).unwrap())
             .unwrap();
         let args = DiscrepancyArgs {
-            csv: csv.clone(),
+            csv: Some(csv.clone()),
+            flight: None,
+            db: None,
             tau_x: 0.3,
             tau_y: 0.3,
             model: None,
@@ -538,7 +595,7 @@ mod tests {
         assert!(json["effects"][0]["params"]["limit_mps"].as_f64().unwrap() > 0.3);
         assert!(json["gap_before"].as_f64().unwrap() > json["gap_after"].as_f64().unwrap());
         assert_eq!(json["verdict"], "effects_named");
-        let text = text_report(Path::new("f.csv"), &measured, &report);
+        let text = text_report("f.csv", &measured, &report);
         assert!(
             text.contains("verdict: named: input_saturation (limit_mps="),
             "{text}"

@@ -8,9 +8,11 @@
 //!   [`ncs_session`] the real session; [`learning`] its background GP refits.
 //! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`].
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document;
-//!   [`metrics`]: tick latency and log throughput (`GET /api/metrics`).
+//!   [`metrics`]: tick latency and log throughput (`GET /api/metrics`);
+//!   [`discrepancy`]: the model-discrepancy workflow on a stored flight.
 
 pub mod auth;
+pub mod discrepancy;
 pub mod error;
 pub mod learning;
 pub mod metrics;
@@ -56,6 +58,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/flights/{id}", get(rest::get_flight))
         .route("/api/flights/{id}/samples", get(rest::get_samples))
         .route("/api/flights/{id}/export.csv", get(rest::export_csv))
+        .route(
+            "/api/flights/{id}/discrepancy",
+            post(rest::post_discrepancy),
+        )
         .route("/api/{*rest}", get(api_not_found))
         .route("/ws/uav/{id}", get(ws::uav_ws))
         .route("/ws/operator", get(ws::operator_ws))

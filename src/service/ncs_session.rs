@@ -9,6 +9,8 @@ use crate::core::Nanos;
 use crate::model::Dynamics;
 use crate::model::nominal::NominalParams;
 use crate::ncs::CompensationMode as NcsCompensation;
+use crate::ncs::learning::mean_applied_input;
+use crate::ncs::messages::Telemetry;
 use crate::ncs::messages::{self, ErrorCode, ServerToUav, UavCommand as WireCommand};
 use crate::ncs::planner::Planner;
 use crate::ncs::session::{Session, SessionSettings};
@@ -57,9 +59,9 @@ impl SessionFactory for NcsFactory {
         match session {
             Ok(s) => Box::new(NcsSession {
                 session: s,
-                last_logged_seq: None,
+                last_logged_stamp: None,
                 learner,
-                last_learned_stamp: None,
+                pending_sample: None,
             }),
             // Settings are validated when the factory is built (`NcsFactory::check`),
             // so this is unreachable in practice; fail loudly rather than fly wrong.
@@ -79,27 +81,54 @@ impl SessionFactory for NcsFactory {
 /// `ncs::Session` as a [`ControlSession`].
 pub struct NcsSession {
     session: Session,
-    last_logged_seq: Option<u64>,
+    last_logged_stamp: Option<Nanos>,
     learner: Option<GpLearner>,
-    last_learned_stamp: Option<Nanos>,
+    /// The newest telemetry and its sample, waiting for the next telemetry.
+    pending_sample: Option<(Telemetry, TickSample)>,
 }
 
 impl NcsSession {
-    /// Feeds the newest telemetry (every one, not just one per tick) to the learner.
-    fn learn_from_telemetry(&mut self) {
-        let (Some(learner), Some(t)) = (self.learner.as_mut(), self.session.last_telemetry())
-        else {
-            return;
-        };
-        if self.last_learned_stamp == Some(t.stamp_uav_nanos) {
-            return;
+    /// One sample per telemetry (20 Hz by default), logged when the next telemetry
+    /// arrives: the measured state at its stamp (placed on the server clock), the
+    /// desired position then, and as input the mean of what the UAV applied until the
+    /// next sample ([`mean_applied_input`]), so a stored flight's zero-order-hold
+    /// inputs line up with the state. The same pair feeds the GP learner. Duplicate and
+    /// stale telemetry (the session keeps the newest) log nothing.
+    fn on_new_telemetry(&mut self, now_nanos: Nanos) -> Option<TickSample> {
+        let t = self.session.last_telemetry()?;
+        if self.last_logged_stamp == Some(t.stamp_uav_nanos) {
+            return None;
         }
-        self.last_learned_stamp = Some(t.stamp_uav_nanos);
-        learner.observe(
-            crate::core::nanos_to_secs(t.stamp_uav_nanos),
-            t.state.into(),
-            t.command.into(),
-        );
+        self.last_logged_stamp = Some(t.stamp_uav_nanos);
+        let t = t.clone();
+        let stamp = t
+            .clock_offset_nanos
+            .map_or(now_nanos, |o| t.stamp_uav_nanos + o);
+        let (trajectory, start) = self.session.trajectory();
+        let d = trajectory.sample(crate::core::nanos_to_secs(stamp - start));
+        let downlink = self.session.downlink();
+        let sample = TickSample {
+            t_nanos: Some(stamp),
+            state: t.state,
+            input: t.command,
+            desired: [d[0], d[1]],
+            tau_u_secs: downlink.tau_u_secs(),
+            tau_d_secs: downlink.tau_d_secs(),
+        };
+        let step_secs = self.session.model().dt_secs();
+        let done = self.pending_sample.take().map(|(prev, mut sample)| {
+            sample.input = mean_applied_input(&prev, &t, step_secs);
+            if let Some(learner) = self.learner.as_mut() {
+                learner.observe(
+                    crate::core::nanos_to_secs(prev.stamp_uav_nanos),
+                    prev.state.into(),
+                    sample.input.into(),
+                );
+            }
+            sample
+        });
+        self.pending_sample = Some((t, sample));
+        done
     }
 
     /// Installs a finished refit (between two ticks) and starts the next when due.
@@ -175,18 +204,21 @@ impl ControlSession for NcsSession {
         text: &str,
     ) -> SessionOutput {
         let replies = self.session.on_text(text, received_nanos);
-        self.learn_from_telemetry();
         SessionOutput {
             to_uav: texts(replies, now_nanos),
+            sample: self.on_new_telemetry(now_nanos),
             ..SessionOutput::default()
         }
     }
 
     fn on_link(&mut self, _now_nanos: Nanos, connected: bool) -> SessionOutput {
+        let mut out = SessionOutput::default();
         if !connected {
             self.session.on_disconnect();
+            // The last sample has no successor: log it with the command it reported.
+            out.sample = self.pending_sample.take().map(|(_, s)| s);
         }
-        SessionOutput::default()
+        out
     }
 
     fn on_tick(&mut self, now_nanos: Nanos) -> SessionOutput {
@@ -201,28 +233,6 @@ impl ControlSession for NcsSession {
             });
         }
         out.to_uav = sent.into_iter().map(|m| messages::to_json(&m)).collect();
-        // One sample per new telemetry: the measured state at its stamp (placed on
-        // the server clock), the command the UAV applied, and the desired position
-        // at that time.
-        if let Some(t) = self.session.last_telemetry()
-            && self.last_logged_seq != Some(t.seq)
-        {
-            self.last_logged_seq = Some(t.seq);
-            let stamp = t
-                .clock_offset_nanos
-                .map_or(now_nanos, |o| t.stamp_uav_nanos + o);
-            let (trajectory, start) = self.session.trajectory();
-            let d = trajectory.sample(crate::core::nanos_to_secs(stamp - start));
-            let downlink = self.session.downlink();
-            out.sample = Some(TickSample {
-                t_nanos: Some(stamp),
-                state: t.state,
-                input: t.command,
-                desired: [d[0], d[1]],
-                tau_u_secs: downlink.tau_u_secs(),
-                tau_d_secs: downlink.tau_d_secs(),
-            });
-        }
         out
     }
 

@@ -3,6 +3,7 @@
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
+use super::discrepancy::{AnalysedStretch, DiscrepancyRequest};
 use super::error::ErrorBody;
 use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
@@ -29,10 +30,11 @@ use crate::store::{Event, Flight, Horizon, Sample};
         rest::get_flight,
         rest::get_samples,
         rest::export_csv,
+        rest::post_discrepancy,
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, CompensationMode, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, DiscrepancyRequest, AnalysedStretch, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
 )]

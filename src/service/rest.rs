@@ -13,6 +13,7 @@ use crate::store::{Flight, Sample};
 use crate::trajectory::Trajectory;
 
 use super::auth::{generate_token, request_token};
+use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
 use super::metrics::MetricsSnapshot;
 use super::session::{SessionCmd, UavCommand};
@@ -255,4 +256,33 @@ pub async fn export_csv(
     flight_or_404(&state, id).await?;
     let csv = state.store().export_csv(id).await?;
     Ok(([(CONTENT_TYPE, "text/csv; charset=utf-8")], csv))
+}
+
+/// Run the model-discrepancy workflow on a stored flight: where the model and the
+/// measured flight disagree, the missing effects named with fitted parameters, the
+/// held-out gap before and after, and the new model version. The body is optional:
+/// `{"tau_x_secs", "tau_y_secs"}` or `{"model": <model version>}` (default: the
+/// nominal 0.3 s time constants). The flight's longest stretch without a 0.5 s gap is
+/// analysed; `analysed` says which.
+#[utoipa::path(post, path = "/api/flights/{id}/discrepancy", tag = "flights",
+    params(("id" = i64, Path, description = "Flight id")),
+    request_body(content = DiscrepancyRequest, description = "Optional starting model"),
+    responses((status = 200, body = Object, description = "The report: `flight_id`, `analysed`, `effects`, `gap_before`, `gap_after`, ... (the same fields as `cloudpilot discrepancy --json`)"),
+        (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn post_discrepancy(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<i64>,
+    body: axum::body::Bytes,
+) -> Result<Json<StoredFlightReport>, ApiError> {
+    let request: DiscrepancyRequest = if body.iter().all(u8::is_ascii_whitespace) {
+        DiscrepancyRequest::default()
+    } else {
+        serde_json::from_slice(&body)
+            .map_err(|e| ApiError::BadRequest(format!("invalid request body: {e}")))?
+    };
+    let start = request.start_model()?;
+    let (_, report) = analyse_stored_flight(state.store(), id, start).await?;
+    Ok(Json(report))
 }
