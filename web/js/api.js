@@ -153,6 +153,23 @@ function parseFlight(f) {
  * A client for one server, authenticated with the operator token.
  * `base` is the server's origin (default: the page's).
  */
+/** The discrepancy report, in the dashboard's terms. */
+export function parseDiscrepancy(r) {
+  const num = (v) => (typeof v === 'number' && Number.isFinite(v) ? v : null);
+  return {
+    flightId: r.flight_id,
+    verdict: r.verdict,
+    summary: String(r.summary || ''),
+    effects: (r.effects || []).map((e) => ({ name: String(e.name), params: { ...(e.params || {}) } })),
+    gapBefore: num(r.gap_before),
+    gapAfter: num(r.gap_after),
+    analysed: r.analysed ? {
+      fromSecs: num(r.analysed.from_secs), toSecs: num(r.analysed.to_secs),
+      dtSecs: num(r.analysed.dt_secs), samples: r.analysed.samples,
+    } : null,
+  };
+}
+
 export function createApi(token, base = window.location.origin) {
   const origin = new URL(base);
   const wsBase = `${origin.protocol === 'https:' ? 'wss:' : 'ws:'}//${origin.host}`;
@@ -214,6 +231,9 @@ export function createApi(token, base = window.location.origin) {
     listFlights: async () => (await request('GET', '/api/flights')).map(parseFlight),
     flightSamples: async (id) =>
       (await request('GET', `/api/flights/${encodeURIComponent(id)}/samples`)).map(parseSample),
+    /** Runs the model-discrepancy workflow on a stored flight (nominal start model). */
+    flightDiscrepancy: async (id) => parseDiscrepancy(
+      await request('POST', `/api/flights/${encodeURIComponent(id)}/discrepancy`, {})),
     /** The live stream of every UAV. */
     operatorStream: (handlers) => socket('/ws/operator', handlers),
     /** A stored flight's stream at `speed`× real time. */

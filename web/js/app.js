@@ -11,7 +11,7 @@ import {
 
 const TOKEN_KEY = 'cloudpilot.operatorToken';
 const COLORS = ['#2563eb', '#dc2626', '#059669', '#d97706', '#7c3aed', '#0891b2', '#db2777', '#4d7c0f'];
-const TRAIL_SAMPLES = 600; // 60 s at 10 Hz
+const TRAIL_SAMPLES = 1200; // 60 s of 20 Hz telemetry samples
 const PLOT_WINDOW_SECS = 30;
 const FRAME_MS = 66; // ~15 frames/s: smooth enough, light on shared CPUs
 
@@ -502,6 +502,57 @@ function updateReplayUi() {
   $('replay-play').setAttribute('aria-pressed', String(r.playing));
 }
 
+// ---------------------------------------------------------------- model discrepancy
+
+async function runDiscrepancy() {
+  const id = Number($('flight-select').value);
+  const err = $('disc-error');
+  err.hidden = true;
+  if (!app.api || !id) { err.textContent = 'choose a flight in Replay first'; err.hidden = false; return; }
+  const button = $('disc-run');
+  button.disabled = true;
+  $('disc-status').textContent = `analysing flight #${id}…`;
+  try {
+    const r = await app.api.flightDiscrepancy(id);
+    showDiscrepancy(r);
+    $('disc-status').textContent = `flight #${r.flightId}`;
+  } catch (e) {
+    $('disc-result').hidden = true;
+    $('disc-status').textContent = '';
+    err.textContent = e instanceof ApiError ? `${e.message} (${e.status})` : String(e.message || e);
+    err.hidden = false;
+  } finally {
+    button.disabled = false;
+  }
+}
+
+function showDiscrepancy(r) {
+  $('disc-verdict').textContent = r.verdict === 'no_significant_discrepancy'
+    ? 'No significant discrepancy: the model explains this flight down to noise.'
+    : `Named: ${r.effects.map((e) => e.name).join(', ')}`;
+  const body = $('disc-effects');
+  body.textContent = '';
+  for (const e of r.effects) {
+    const tr = document.createElement('tr');
+    tr.dataset.effect = e.name;
+    const params = Object.entries(e.params).map(([k, v]) => `${k} = ${Number(v).toFixed(4)}`).join(', ');
+    tr.innerHTML = `<td>${escapeHtml(e.name)}</td><td class="mono">${escapeHtml(params)}</td>`;
+    body.append(tr);
+  }
+  const gap = $('disc-gap');
+  if (r.gapBefore !== null && r.gapAfter !== null) {
+    const cut = r.gapBefore > 0 ? (1 - r.gapAfter / r.gapBefore) * 100 : 0;
+    gap.textContent = `held-out gap ${(r.gapBefore * 100).toFixed(1)} cm → ${(r.gapAfter * 100).toFixed(1)} cm (−${cut.toFixed(0)} %)`;
+    gap.dataset.before = String(r.gapBefore);
+    gap.dataset.after = String(r.gapAfter);
+  }
+  const a = r.analysed;
+  $('disc-stretch').textContent = a
+    ? `analysed ${a.fromSecs.toFixed(1)}–${a.toSecs.toFixed(1)} s of the flight, ${a.samples} samples at ${(1 / a.dtSecs).toFixed(0)} Hz`
+    : '';
+  $('disc-result').hidden = false;
+}
+
 // ---------------------------------------------------------------- drawing
 
 const mapView = new FleetMap($('map'));
@@ -637,6 +688,7 @@ function wire() {
     if (app.replay) { app.replay.seek(Number(ev.target.value)); updateReplayUi(); }
   });
   $('replay-exit').addEventListener('click', stopReplay);
+  $('disc-run').addEventListener('click', runDiscrepancy);
 
   showKindFields();
   app.previewOn = false;

@@ -261,6 +261,34 @@ describe('operator dashboard', { timeout: 240000 }, () => {
     assert.equal((await text('map-mode')).trim(), 'live');
   });
 
+  test('runs the model-discrepancy workflow on a flight and shows what the server answered', async () => {
+    await page.click('[data-testid="flights-refresh"]');
+    const flights = (await api('GET', '/api/flights')).json;
+    // The longest flight: the most data to analyse.
+    const flight = flights.reduce((a, b) => (b.sample_count > a.sample_count ? b : a));
+    await poll(10000, 'the flight list to offer the flight', async () =>
+      (await page.$$eval('[data-testid="flight-select"] option', (o) => o.map((x) => x.value))).includes(String(flight.id)));
+    await page.selectOption('[data-testid="flight-select"]', String(flight.id));
+    // The flight is still growing, so a second analysis would see more data: compare
+    // the UI with the server's own answer to the UI's request.
+    const answered = page.waitForResponse((r) => r.url().endsWith(`/api/flights/${flight.id}/discrepancy`), { timeout: 60000 });
+    await page.click('[data-testid="disc-run"]');
+    const response = await answered;
+    assert.equal(response.status(), 200, await response.text());
+    const report = await response.json();
+    await poll(10000, 'the discrepancy result', async () => visible('disc-result'));
+    assert.equal(await visible('disc-error'), false);
+    const shown = await page.$$eval('[data-testid="disc-effects"] tr', (rows) => rows.map((r) => r.dataset.effect));
+    assert.deepEqual(shown, report.effects.map((e) => e.name));
+    const gap = await page.$eval('[data-testid="disc-gap"]', (el) => ({ before: Number(el.dataset.before), after: Number(el.dataset.after) }));
+    assert.equal(gap.before, report.gap_before);
+    assert.equal(gap.after, report.gap_after);
+    assert.match(await text('disc-stretch'), new RegExp(`${report.analysed.samples} samples at \\d+ Hz`));
+    // The demo's UAVs fly with hidden effects: the workflow must find something.
+    assert.equal(report.verdict, 'effects_named', report.summary);
+    assert.ok(report.gap_after < report.gap_before, report.summary);
+  });
+
   test('refuses a wrong token at the sign-in form and accepts the right one', async () => {
     const fresh = await browser.context.newPage(); // a new tab: empty sessionStorage
     try {

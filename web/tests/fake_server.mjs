@@ -311,6 +311,19 @@ const server = http.createServer(async (req, res) => {
       const to = url.searchParams.has('to') ? Number(url.searchParams.get('to')) : Infinity;
       return send(res, 200, f.samples.filter((s) => s.t_secs >= from && s.t_secs <= to));
     }
+    if ((m = p.match(/^\/api\/flights\/(\d+)\/discrepancy$/)) && req.method === 'POST') {
+      const f = flights.find((v) => v.id === Number(m[1]));
+      if (!f) return err(res, 404, 'not_found', `no flight ${m[1]}`);
+      if (f.samples.length < 50) return err(res, 422, 'unprocessable', `flight ${f.id} cannot be analysed: ${f.samples.length} samples, need at least 50`);
+      const t = f.samples.map((s) => s.t_secs);
+      return send(res, 200, {
+        flight_id: f.id,
+        analysed: { from_secs: t[0], to_secs: t[t.length - 1], dt_secs: 0.05, samples: t.length },
+        effects: [{ name: 'linear_drag', params: { c_per_sec: 0.4 } }],
+        gap_before: 0.05, gap_after: 0.01, verdict: 'effects_named',
+        summary: 'named: linear_drag (c_per_sec=0.4000)',
+      });
+    }
     return err(res, 404, 'not_found', 'no such endpoint');
   }
   // static files
