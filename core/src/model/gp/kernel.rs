@@ -118,32 +118,48 @@ pub fn scaled_sq_dist(inv_length_sq: &[f64; INPUT_DIM], a: &GpInput, b: &GpInput
 /// vectorised: `x = k ln 2 + r` with `k = round(x / ln 2)` (magic-number rounding),
 /// `e^r` by its degree-12 Taylor polynomial (`|r| ≤ ln2/2`, truncation < 2e-16
 /// relative), `2^k` assembled in the exponent bits.
+///
+/// The polynomial is evaluated by Estrin's scheme (pairs, then `r²`, `r⁴`, `r⁸`): the
+/// dependency chain is 8 operations deep instead of Horner's 24, which is what bounds
+/// the throughput of the vectorised kernel loop.
 #[inline(always)]
 pub fn exp_nonpositive(x: f64) -> f64 {
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²: adding it rounds to an integer
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // 1/n! for n = 0..=12.
+    const C: [f64; 13] = [
+        1.0,
+        1.0,
+        0.5,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+    ];
     let x = x.clamp(-708.0, 0.0);
     let t = x * std::f64::consts::LOG2_E + MAGIC;
     let k = t - MAGIC;
     let r = (x - k * LN2_HI) - k * LN2_LO;
-    let mut p = 1.0 / 479_001_600.0; // 1/12!
-    for c in [
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + c;
-    }
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let a0 = C[0] + C[1] * r;
+    let a1 = C[2] + C[3] * r;
+    let a2 = C[4] + C[5] * r;
+    let a3 = C[6] + C[7] * r;
+    let a4 = C[8] + C[9] * r;
+    let a5 = C[10] + C[11] * r;
+    let b0 = a0 + a1 * r2;
+    let b1 = a2 + a3 * r2;
+    let b2 = a4 + a5 * r2;
+    let p = (b0 + b1 * r4) + (b2 + C[12] * r4) * r8;
     // k is the integer in t's low mantissa bits; −1022 ≤ k ≤ 0 here, so 2^k is normal.
     let k_int = (t.to_bits() as i64).wrapping_sub(MAGIC.to_bits() as i64);
     p * f64::from_bits(((k_int + 1023) as u64) << 52)

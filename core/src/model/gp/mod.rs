@@ -23,6 +23,7 @@ pub mod hyperopt;
 pub mod inducing;
 pub mod kernel;
 pub mod residual;
+mod simd;
 pub mod sparse;
 pub mod training;
 

@@ -24,7 +24,8 @@
 use nalgebra::{Cholesky, DMatrix, DVector, RowVector4};
 use serde::{Deserialize, Serialize};
 
-use super::kernel::{Hyperparameters, LogHyper, N_HYPER, exp_nonpositive};
+use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
+use super::simd::{self, Chunk, LANES};
 use super::{GpError, GpInput, INPUT_DIM, SparseMethod};
 
 /// Checks lengths and finiteness of training data, and that there are at least `need`
@@ -327,7 +328,7 @@ struct SparseGpStored {
 
 impl From<SparseGpStored> for SparseGp {
     fn from(s: SparseGpStored) -> Self {
-        let cache = MeanCache::new(&s.hyper, &s.inducing);
+        let cache = MeanCache::new(&s.hyper, &s.inducing, &s.alpha_scaled);
         Self {
             method: s.method,
             hyper: s.hyper,
@@ -341,25 +342,38 @@ impl From<SparseGpStored> for SparseGp {
     }
 }
 
-/// Structure-of-arrays copy of the inducing inputs scaled by `1/ℓ`, so the O(M) mean and
-/// Jacobian loop is a straight, vectorisable pass.
+/// What the `O(M)` mean and Jacobian need, laid out for one straight pass
+/// ([`super::simd`]): the inducing inputs scaled by `1/ℓ` with their weights, in chunks.
 #[derive(Debug, Clone, PartialEq, Default)]
 struct MeanCache {
-    /// `u_{m,d} / ℓ_d`, one vector per input dimension.
-    scaled: [Vec<f64>; INPUT_DIM],
+    chunks: Vec<Chunk>,
     /// `1 / ℓ_d`.
     inv_length: [f64; INPUT_DIM],
 }
 
-/// Inducing inputs are processed in blocks of this many (a stack buffer per block).
-const BLOCK: usize = 32;
-
 impl MeanCache {
-    fn new(hyper: &Hyperparameters, inducing: &[GpInput]) -> Self {
+    fn new(hyper: &Hyperparameters, inducing: &[GpInput], alpha_scaled: &[f64]) -> Self {
         let inv_length = hyper.length_scales.map(|l| 1.0 / l);
-        let scaled =
-            std::array::from_fn(|d| inducing.iter().map(|u| u[d] * inv_length[d]).collect());
-        Self { scaled, inv_length }
+        let chunks = inducing
+            .chunks(LANES)
+            .zip(alpha_scaled.chunks(LANES))
+            .map(|(us, alphas)| {
+                let mut chunk = Chunk::default();
+                for (lane, (u, a)) in us.iter().zip(alphas).enumerate() {
+                    for d in 0..INPUT_DIM {
+                        chunk.z[d][lane] = u[d] * inv_length[d];
+                    }
+                    chunk.alpha[lane] = *a;
+                }
+                chunk
+            })
+            .collect();
+        Self { chunks, inv_length }
+    }
+
+    /// `x / ℓ`.
+    fn scale(&self, x: &GpInput) -> [f64; INPUT_DIM] {
+        std::array::from_fn(|d| x[d] * self.inv_length[d])
     }
 }
 
@@ -420,57 +434,24 @@ impl SparseGp {
     }
 
     fn with_cache(mut self) -> Self {
-        self.cache = MeanCache::new(&self.hyper, &self.inducing);
+        self.cache = MeanCache::new(&self.hyper, &self.inducing, &self.alpha_scaled);
         self
     }
 
-    /// Posterior mean at `x`: `O(M)`, no solves.
+    /// Posterior mean at `x`: `O(M)`, no solves, no allocation (cheaper than
+    /// [`SparseGp::mean_and_gradient`]: no gradient accumulators).
     pub fn mean(&self, x: &GpInput) -> f64 {
-        self.mean_and_gradient(x).0
+        simd::mean(&self.cache.chunks, &self.cache.scale(x))
     }
 
-    /// Posterior mean and its gradient `∂μ/∂x̃` at `x`: `O(M)`, no solves.
+    /// Posterior mean and its gradient `∂μ/∂x̃` at `x`: `O(M)`, no solves, no allocation.
     ///
     /// `μ = Σ_m w_m`, `w_m = σ_s² α_m exp(−½‖(u_m − x)/ℓ‖²)`, and
-    /// `∂μ/∂x_d = Σ_m w_m (u_{m,d} − x_d) / ℓ_d²`.
+    /// `∂μ/∂x_d = Σ_m w_m (u_{m,d} − x_d) / ℓ_d²`, fused in one pass over the inducing
+    /// inputs.
     pub fn mean_and_gradient(&self, x: &GpInput) -> (f64, RowVector4<f64>) {
         let c = &self.cache;
-        let xs: [f64; INPUT_DIM] = std::array::from_fn(|d| x[d] * c.inv_length[d]);
-        let m = self.alpha_scaled.len();
-        let mut mean = 0.0;
-        let mut acc = [0.0; INPUT_DIM];
-        let mut w = [0.0; BLOCK];
-        let mut start = 0;
-        while start < m {
-            let end = (start + BLOCK).min(m);
-            let (z0, z1, z2, z3) = (
-                &c.scaled[0][start..end],
-                &c.scaled[1][start..end],
-                &c.scaled[2][start..end],
-                &c.scaled[3][start..end],
-            );
-            let alpha = &self.alpha_scaled[start..end];
-            let w = &mut w[..end - start];
-            // Pass 1 (no reductions, so it vectorises): the weighted kernel values.
-            for i in 0..w.len() {
-                let d0 = z0[i] - xs[0];
-                let d1 = z1[i] - xs[1];
-                let d2 = z2[i] - xs[2];
-                let d3 = z3[i] - xs[3];
-                let r2 = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3;
-                w[i] = alpha[i] * exp_nonpositive(-0.5 * r2);
-            }
-            // Pass 2: the five reductions.
-            for i in 0..w.len() {
-                let wi = w[i];
-                mean += wi;
-                acc[0] += wi * (z0[i] - xs[0]);
-                acc[1] += wi * (z1[i] - xs[1]);
-                acc[2] += wi * (z2[i] - xs[2]);
-                acc[3] += wi * (z3[i] - xs[3]);
-            }
-            start = end;
-        }
+        let (mean, acc) = simd::mean_and_gradient(&c.chunks, &c.scale(x));
         let inv = c.inv_length;
         let grad = RowVector4::new(
             acc[0] * inv[0],
