@@ -29,6 +29,7 @@ const SHRINK: f64 = 0.6;
 /// Smallest step of the projected line search before giving up.
 const MIN_STEP: f64 = 1e-22;
 
+#[inline(always)]
 fn clamp(v: &Vector2<f64>, lower: &Vector2<f64>, upper: &Vector2<f64>) -> Vector2<f64> {
     Vector2::new(
         v[0].clamp(lower[0], upper[0]),
@@ -36,11 +37,13 @@ fn clamp(v: &Vector2<f64>, lower: &Vector2<f64>, upper: &Vector2<f64>) -> Vector
     )
 }
 
+#[inline(always)]
 fn value(h: &Matrix2<f64>, g: &Vector2<f64>, d: &Vector2<f64>) -> f64 {
     0.5 * d.dot(&(h * d)) + g.dot(d)
 }
 
 /// The coordinates held at a bound by the gradient `grad` at `d`.
+#[inline(always)]
 fn clamped_set(
     d: &Vector2<f64>,
     grad: &Vector2<f64>,
@@ -52,6 +55,7 @@ fn clamped_set(
 
 /// Solves `H_ff s_f = r_f` on the free coordinates, `None` if `H_ff` is not positive
 /// definite (the caller then raises the regularisation).
+#[inline(always)]
 pub(crate) fn solve_free(
     h: &Matrix2<f64>,
     free: [bool; 2],
@@ -77,10 +81,36 @@ pub(crate) fn solve_free(
     }
 }
 
+/// `H_ff⁻¹` embedded in a 2×2 matrix (zero rows and columns for the clamped
+/// coordinates), `None` if `H_ff` is not positive definite (the same test as
+/// [`solve_free`]). The feedback gains of a stage are `−H_ff⁻¹ Q_ux`, four right-hand
+/// sides with one factorisation.
+#[inline(always)]
+pub(crate) fn free_inverse(h: &Matrix2<f64>, free: [bool; 2]) -> Option<Matrix2<f64>> {
+    match free {
+        [true, true] => {
+            let det = h[(0, 0)] * h[(1, 1)] - h[(0, 1)] * h[(1, 0)];
+            let scale = h[(0, 0)].abs().max(h[(1, 1)].abs());
+            if h[(0, 0)] <= 0.0 || det <= 1e-14 * scale * scale {
+                return None;
+            }
+            Some(Matrix2::new(h[(1, 1)], -h[(0, 1)], -h[(1, 0)], h[(0, 0)]) / det)
+        }
+        [true, false] => (h[(0, 0)] > 0.0).then(|| Matrix2::new(1.0 / h[(0, 0)], 0.0, 0.0, 0.0)),
+        [false, true] => (h[(1, 1)] > 0.0).then(|| Matrix2::new(0.0, 0.0, 0.0, 1.0 / h[(1, 1)])),
+        [false, false] => Some(Matrix2::zeros()),
+    }
+}
+
 /// Minimises the box QP from the starting point `start` (clamped into the box first).
 /// `None` if the Hessian restricted to the free coordinates is not positive definite.
 /// `lower ≤ upper` is the caller's invariant (here always `lower ≤ 0 ≤ upper`, since the
 /// current input is inside the box).
+///
+/// Fast path first: if `H` is positive definite and the unconstrained minimiser
+/// `−H⁻¹ g` lies strictly inside the box, it is the (unique) solution with both
+/// coordinates free, whatever the start; most stages of a solve end here.
+#[inline(always)]
 pub(crate) fn solve_box_qp(
     h: &Matrix2<f64>,
     g: &Vector2<f64>,
@@ -89,6 +119,15 @@ pub(crate) fn solve_box_qp(
     start: &Vector2<f64>,
     max_iterations: usize,
 ) -> Option<BoxQpSolution> {
+    if let Some(newton) = solve_free(h, [true, true], g) {
+        let d = -newton;
+        if (0..2).all(|j| lower[j] < d[j] && d[j] < upper[j]) {
+            return Some(BoxQpSolution {
+                delta: d,
+                free: [true, true],
+            });
+        }
+    }
     let mut d = clamp(start, lower, upper);
     let mut v = value(h, g, &d);
     // Gradient tolerance relative to the problem's scale: below it the free-subspace

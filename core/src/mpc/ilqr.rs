@@ -18,9 +18,9 @@
 //! All buffers are allocated in [`MpcSolver::new`]; a solve allocates nothing except the
 //! owned result of [`MpcSolver::solve`] ([`MpcSolver::solve_in_place`] avoids even that).
 
-use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
+use nalgebra::{Matrix2, Matrix2x4, Vector2, Vector4};
 
-use super::box_qp::{solve_box_qp, solve_free};
+use super::box_qp::{free_inverse, solve_box_qp};
 use super::problem::validate_problem;
 use super::{MpcError, MpcProblem, MpcSettings, MpcSolution, MpcStatus};
 use crate::model::{Dynamics, Input, InputJacobian, State, StateJacobian};
@@ -167,8 +167,34 @@ impl MpcSolver {
         self.gains.fill(Matrix2x4::zeros());
     }
 
-    /// The iterations proper, from the prepared initial inputs.
+    /// The iterations proper, from the prepared initial inputs. On x86-64 CPUs with
+    /// AVX2 the same code runs compiled for AVX2 (16 three-operand 256-bit registers
+    /// instead of SSE2's two-operand 128-bit ones: far fewer moves and shuffles in the
+    /// 4×4 algebra). No fused multiply-adds are introduced, so both builds do exactly the
+    /// same IEEE operations and return bit-identical results.
     fn iterate(&mut self, model: &dyn Dynamics, problem: &MpcProblem<'_>) -> SolveSummary {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.iterate_avx2(model, problem) };
+        }
+        self.iterate_impl(model, problem)
+    }
+
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn iterate_avx2(
+        &mut self,
+        model: &dyn Dynamics,
+        problem: &MpcProblem<'_>,
+    ) -> SolveSummary {
+        self.iterate_impl(model, problem)
+    }
+
+    #[inline(always)]
+    fn iterate_impl(&mut self, model: &dyn Dynamics, problem: &MpcProblem<'_>) -> SolveSummary {
         let settings = &self.settings;
         let (max_iterations, step_tol, cost_tol) = (
             settings.max_iterations,
@@ -266,10 +292,12 @@ impl MpcSolver {
         }
     }
 
+    #[inline(always)]
     fn increase(&self, mu: f64) -> f64 {
         (mu * self.settings.regularization_factor).max(self.settings.regularization_min)
     }
 
+    #[inline(always)]
     fn decrease(&self, mu: f64) -> f64 {
         let mu = mu / self.settings.regularization_factor;
         if mu < self.settings.regularization_min {
@@ -280,6 +308,7 @@ impl MpcSolver {
     }
 
     /// Half the stage cost at stage `i` (state term only for `i ≥ 1`).
+    #[inline(always)]
     fn stage_cost(&self, i: usize, x: &State, u: &Input, reference: &[State]) -> f64 {
         let mut c = 0.5 * u.dot(&self.r.component_mul(u));
         if i >= 1 {
@@ -293,6 +322,7 @@ impl MpcSolver {
         c
     }
 
+    #[inline(always)]
     fn terminal_cost(&self, x: &State, reference: &[State]) -> f64 {
         let e = x - reference[self.settings.horizon_steps - 1];
         0.5 * e.dot(&self.p.component_mul(&e))
@@ -300,6 +330,7 @@ impl MpcSolver {
 
     /// Rolls the initial inputs out (linearising on the way); `None` if the model
     /// returns non-finite numbers.
+    #[inline(always)]
     fn rollout_initial(&mut self, model: &dyn Dynamics, reference: &[State]) -> Option<f64> {
         let horizon = self.settings.horizon_steps;
         let mut cost = 0.0;
@@ -319,6 +350,7 @@ impl MpcSolver {
 
     /// The forward pass at step size `alpha` into the candidate buffers; returns its
     /// (half) cost, `None` if it is not finite.
+    #[inline(always)]
     fn forward_pass(
         &mut self,
         model: &dyn Dynamics,
@@ -351,15 +383,20 @@ impl MpcSolver {
     /// Returns `(ΔV₁, ΔV₂, max |k_i|)` with the expected decrease of a step α being
     /// `−(α ΔV₁ + α² ΔV₂)`, or `None` if some `Q_uu + μI` is not positive definite on
     /// its free subspace.
+    #[inline(always)]
     fn backward_pass(&mut self, reference: &[State], mu: f64) -> Option<(f64, f64, f64)> {
         let horizon = self.settings.horizon_steps;
         let e_terminal = self.x[horizon] - reference[horizon - 1];
-        let mut v_x: Vector4<f64> = self.p.component_mul(&e_terminal);
-        let mut v_xx: Matrix4<f64> = Matrix4::from_diagonal(&self.p);
+        let mut v_x: [f64; 4] = std::array::from_fn(|r| self.p[r] * e_terminal[r]);
+        let mut v_xx: Sym4 = [[0.0; 4]; 4];
+        for r in 0..4 {
+            v_xx[r][r] = self.p[r];
+        }
         let (mut dv1, mut dv2, mut step_max) = (0.0, 0.0, 0.0f64);
         for i in (0..horizon).rev() {
-            let a = &self.a[i];
-            let b = &self.b[i];
+            // Column-major copies: a[c][r] = A(r, c), b[j][r] = B(r, j).
+            let a: [[f64; 4]; 4] = self.a[i].data.0;
+            let b: [[f64; 4]; 2] = self.b[i].data.0;
             let u = &self.u[i];
 
             let mut l_u = self.r.component_mul(u);
@@ -368,10 +405,18 @@ impl MpcSolver {
                 l_u += self.s.component_mul(&(u - self.consistency[i]));
                 l_uu += self.s;
             }
-            let vb = v_xx * b;
-            let q_u = l_u + b.tr_mul(&v_x);
-            let q_uu = Matrix2::from_diagonal(&l_uu) + b.tr_mul(&vb);
-            let q_ux = vb.tr_mul(a);
+            // V_xx B (V_xx symmetric), then Q_u = l_u + Bᵀ V_x, Q_uu = l_uu + Bᵀ V_xx B,
+            // Q_ux = (V_xx B)ᵀ A.
+            let vb: [[f64; 4]; 2] = std::array::from_fn(|j| mul_sym_vec(&v_xx, &b[j]));
+            let q_u = l_u + Vector2::new(dot4(&b[0], &v_x), dot4(&b[1], &v_x));
+            let q_uu_01 = dot4(&b[0], &vb[1]);
+            let q_uu = Matrix2::new(
+                l_uu[0] + dot4(&b[0], &vb[0]),
+                q_uu_01,
+                q_uu_01,
+                l_uu[1] + dot4(&b[1], &vb[1]),
+            );
+            let q_ux = Matrix2x4::from_fn(|j, c| dot4(&vb[j], &a[c]));
 
             let mut q_uu_reg = q_uu;
             q_uu_reg[(0, 0)] += mu;
@@ -387,40 +432,119 @@ impl MpcSolver {
                 self.settings.box_qp_max_iterations,
             )?;
             let k = sol.delta;
-            // Feedback on the free coordinates: K_f = −(Q_uu,ff)⁻¹ Q_ux,f, column by column.
-            let mut gain = Matrix2x4::zeros();
-            for c in 0..4 {
-                let col = solve_free(&q_uu_reg, sol.free, &q_ux.column(c).into_owned())?;
-                gain[(0, c)] = -col[0];
-                gain[(1, c)] = -col[1];
-            }
+            // Feedback on the free coordinates: K_f = −(Q_uu,ff)⁻¹ Q_ux,f (zero rows for
+            // the clamped ones).
+            let gain: Matrix2x4<f64> = -(free_inverse(&q_uu_reg, sol.free)? * q_ux);
             self.k[i] = k;
             self.gains[i] = gain;
             step_max = step_max.max(k.amax());
+            let quu_k = q_uu * k;
             dv1 += k.dot(&q_u);
-            dv2 += 0.5 * k.dot(&(q_uu * k));
+            dv2 += 0.5 * k.dot(&quu_k);
 
             if i == 0 {
                 // V at x(k) is never needed: x(k) is fixed.
                 break;
             }
             let e = self.x[i] - reference[i - 1];
-            let q_x = self.q.component_mul(&e) + a.tr_mul(&v_x);
-            let q_xx = Matrix4::from_diagonal(&self.q) + a.tr_mul(&(v_xx * a));
-            // V_x = Q_x + Kᵀ Q_uu k + Kᵀ Q_u + Q_uxᵀ k;  V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K.
-            let quu_k = q_uu * k;
-            v_x = q_x + gain.tr_mul(&(quu_k + q_u)) + q_ux.tr_mul(&k);
-            let cross = gain.tr_mul(&q_ux);
-            v_xx = q_xx + gain.tr_mul(&(q_uu * gain)) + cross + cross.transpose();
-            v_xx = (v_xx + v_xx.transpose()) * 0.5;
+            // V_x = Q_x + Kᵀ (Q_uu k + Q_u) + Q_uxᵀ k,  Q_x = Q e + Aᵀ V_x.
+            let t = quu_k + q_u;
+            let v_x_next: [f64; 4] = std::array::from_fn(|c| {
+                self.q[c] * e[c]
+                    + dot4(&a[c], &v_x)
+                    + gain[(0, c)] * t[0]
+                    + gain[(1, c)] * t[1]
+                    + q_ux[(0, c)] * k[0]
+                    + q_ux[(1, c)] * k[1]
+            });
+            // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K with Q_xx = Q + Aᵀ V_xx A, as
+            // Q_xx + Kᵀ (Q_uu K + Q_ux) + Q_uxᵀ K; every term is symmetric, so only the
+            // upper triangle is computed and mirrored.
+            let va: [[f64; 4]; 4] = std::array::from_fn(|c| mul_sym_vec(&v_xx, &a[c]));
+            let m2 = q_uu * gain + q_ux;
+            let mut next: Sym4 = [[0.0; 4]; 4];
+            for c in 0..4 {
+                for r in 0..=c {
+                    let v = dot4(&a[r], &va[c])
+                        + gain[(0, r)] * m2[(0, c)]
+                        + gain[(1, r)] * m2[(1, c)]
+                        + q_ux[(0, r)] * gain[(0, c)]
+                        + q_ux[(1, r)] * gain[(1, c)];
+                    next[c][r] = v;
+                    next[r][c] = v;
+                }
+                next[c][c] += self.q[c];
+            }
+            v_x = v_x_next;
+            v_xx = next;
         }
         Some((dv1, dv2, step_max))
     }
 }
 
+/// A symmetric 4×4 matrix as columns (`m[c][r]`, equal to `m[r][c]`).
+type Sym4 = [[f64; 4]; 4];
+
+#[inline(always)]
+fn dot4(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3])
+}
+
+/// `M v` for symmetric `M`: `(M v)_r = Σ_k M[k][r] v_k`, accumulated column by column.
+#[inline(always)]
+fn mul_sym_vec(m: &Sym4, v: &[f64; 4]) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    for (col, vk) in m.iter().zip(v) {
+        for r in 0..4 {
+            out[r] += col[r] * vk;
+        }
+    }
+    out
+}
+
+#[inline(always)]
 fn clamp_box(u: &Input, u_max: &Vector2<f64>) -> Input {
     Input::new(
         u[0].clamp(-u_max[0], u_max[0]),
         u[1].clamp(-u_max[1], u_max[1]),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::nominal::{NominalModel, NominalParams};
+
+    /// The AVX2 build of the iterations does the same IEEE operations as the baseline
+    /// build (no fused multiply-adds), so both return the same bits.
+    #[test]
+    fn avx2_and_baseline_iterations_agree_bit_for_bit() {
+        let settings = MpcSettings::default();
+        let model = NominalModel::new(NominalParams::default(), settings.dt_secs).unwrap();
+        let reference: Vec<State> = (1..=settings.horizon_steps)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                State::new(0.5 * t.cos(), 0.5 * t.sin(), -0.5 * t.sin(), 0.5 * t.cos())
+            })
+            .collect();
+        let previous = vec![Input::new(0.3, -0.2); settings.horizon_steps];
+        let problem =
+            MpcProblem::new(State::new(1.5, -1.0, 0.0, 0.0), &reference).with_previous(&previous);
+        let mut baseline = MpcSolver::new(settings.clone()).unwrap();
+        baseline.prepare(&problem);
+        let s_base = baseline.iterate_impl(&model, &problem);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let mut avx = MpcSolver::new(settings).unwrap();
+            avx.prepare(&problem);
+            // SAFETY: AVX2 was just detected.
+            let s_avx = unsafe { avx.iterate_avx2(&model, &problem) };
+            assert_eq!(s_base, s_avx);
+            assert_eq!(baseline.inputs(), avx.inputs());
+            assert_eq!(baseline.states(), avx.states());
+        }
+        assert_eq!(s_base.status, MpcStatus::Converged);
+        // Bounds are active at this start.
+        assert!(baseline.inputs().iter().any(|u| u.amax() >= 0.6 - 1e-12));
+    }
 }
