@@ -22,6 +22,7 @@ pub mod dense;
 pub mod hyperopt;
 pub mod inducing;
 pub mod kernel;
+mod linalg;
 pub mod residual;
 mod simd;
 pub mod sparse;

@@ -25,6 +25,7 @@ use nalgebra::{Cholesky, DMatrix, DVector, RowVector4};
 use serde::{Deserialize, Serialize};
 
 use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
+use super::linalg;
 use super::simd::{self, Chunk, LANES};
 use super::{GpError, GpInput, INPUT_DIM, SparseMethod};
 
@@ -74,18 +75,18 @@ fn lower_cholesky(m: DMatrix<f64>) -> Result<DMatrix<f64>, GpError> {
         .ok_or(GpError::NotPositiveDefinite)
 }
 
-/// Solves `L X = B` in place for lower-triangular `L`.
+/// Solves `L X = B` in place for lower-triangular `L` ([`linalg::solve_lower`]).
 fn solve_lower(l: &DMatrix<f64>, b: &mut DMatrix<f64>) -> Result<(), GpError> {
-    if l.solve_lower_triangular_mut(b) {
+    if linalg::solve_lower(l, b) {
         Ok(())
     } else {
         Err(GpError::NotPositiveDefinite)
     }
 }
 
-/// Solves `Lᵀ X = B` in place for lower-triangular `L`.
+/// Solves `Lᵀ X = B` in place for lower-triangular `L` ([`linalg::solve_lower_tr`]).
 fn solve_lower_tr(l: &DMatrix<f64>, b: &mut DMatrix<f64>) -> Result<(), GpError> {
-    if l.tr_solve_lower_triangular_mut(b) {
+    if linalg::solve_lower_tr(l, b) {
         Ok(())
     } else {
         Err(GpError::NotPositiveDefinite)
@@ -218,7 +219,7 @@ pub fn log_marginal_likelihood_with_gradient(
     // using K_uf Σ⁻¹ = L_uu A⁻¹ V D⁻¹ (Woodbury), so no N × N matrix is ever formed.
     let mut beta_tail = f.t.clone();
     solve_lower_tr_vec(&f.la, &mut beta_tail)?; // A⁻¹ V D⁻¹ z
-    let vt_tail = f.v.transpose() * &beta_tail;
+    let vt_tail = f.v.tr_mul(&beta_tail);
     let beta = DVector::from_iterator(n, (0..n).map(|i| (targets[i] - vt_tail[i]) / f.d[i]));
     let mut c = f.v.clone();
     for (j, mut col) in c.column_iter_mut().enumerate() {
@@ -229,12 +230,13 @@ pub fn log_marginal_likelihood_with_gradient(
         n,
         (0..n).map(|i| 0.5 * (beta[i] * beta[i] - (1.0 / f.d[i] - c.column(i).norm_squared()))),
     );
-    let mut h = c;
-    solve_lower_tr(&f.la, &mut h)?;
-    solve_lower_tr(&f.luu, &mut h)?; // H = L_uu⁻ᵀ L_a⁻ᵀ C
-    let mut r = f.v.clone();
-    solve_lower_tr(&f.luu, &mut r)?; // R = K_uu⁻¹ K_uf
-    let g = &r * &beta;
+    // P = L_a⁻ᵀ C = A⁻¹ V D⁻¹, so H = L_uu⁻ᵀ P; with R = L_uu⁻ᵀ V and g = L_uu⁻ᵀ (V β)
+    // every term of the two matrix gradients has L_uu⁻ᵀ in front (and ∂L/∂K_uu also
+    // L_uu⁻¹ behind), which is applied once at the end rather than to H and R apiece:
+    // two M × N triangular solves here instead of three.
+    let mut p = c;
+    solve_lower_tr(&f.la, &mut p)?;
+    let vb = &f.v * &beta;
 
     // Diagonal terms. FITC: D_ii = k_ii − q_ii + σ_n², so ∂/∂q_ii = −W_ii, ∂/∂k_ii = W_ii.
     // VFE: D = σ_n² I, plus the trace term −Σ(k_ii − q_ii)/(2σ_n²):
@@ -252,15 +254,26 @@ pub fn log_marginal_likelihood_with_gradient(
             )
         }
     };
-    let mut r_c = r.clone();
-    for (j, mut col) in r_c.column_iter_mut().enumerate() {
-        col *= coef_q[j];
+    // Y = ½ P − V diag(c). Then
+    //   ∂L/∂K_uf = g βᵀ − H + 2 R diag(c)              = L_uu⁻ᵀ (V β βᵀ − 2 Y),
+    //   ∂L/∂K_uu = −½ (g gᵀ − H Rᵀ) − R diag(c) Rᵀ     = L_uu⁻ᵀ (Y Vᵀ − ½ V β βᵀ Vᵀ) L_uu⁻¹.
+    let mut y = p;
+    for (j, (mut col, v)) in y.column_iter_mut().zip(f.v.column_iter()).enumerate() {
+        col *= 0.5;
+        col.axpy(-coef_q[j], &v, 1.0);
     }
-    // ∂L/∂K_uf
-    let mut g_uf = &g * beta.transpose() - &h + &r_c * 2.0;
-    // ∂L/∂K_uu (symmetric)
-    let g_uu = (&g * g.transpose() - &h * r.transpose()) * -0.5 - &r_c * r.transpose();
+    let mut core_uu = &y * f.v.transpose();
+    core_uu.ger(-0.5, &vb, &vb, 1.0);
+    // ∂L/∂K_uu (symmetric): L_uu⁻ᵀ core L_uu⁻¹ = L_uu⁻ᵀ (L_uu⁻ᵀ coreᵀ)ᵀ.
+    solve_lower_tr(&f.luu, &mut core_uu)?;
+    let mut g_uu = core_uu.transpose();
+    solve_lower_tr(&f.luu, &mut g_uu)?;
     let g_uu = (&g_uu + g_uu.transpose()) * 0.5;
+    // ∂L/∂K_uf
+    let mut g_uf = y;
+    g_uf *= -2.0;
+    g_uf.ger(1.0, &vb, &beta, 1.0);
+    solve_lower_tr(&f.luu, &mut g_uf)?;
 
     // Contract with the SE-ARD derivatives: ∂k/∂ln σ_s² = k, ∂k/∂ln ℓ_d = k (a_d − b_d)²/ℓ_d².
     let inv = hyper.inv_length_sq();
