@@ -65,6 +65,49 @@ pub struct MpcSolver {
     /// `u(k+i|k−1)` (the shifted previous horizon) for the `S` term, `i = 0..H−2`.
     consistency: Vec<Input>,
     has_consistency: bool,
+    /// The second-order half of the last successful backward pass, see [`RiccatiCache`].
+    riccati: RiccatiCache,
+}
+
+/// What a backward pass computed per stage that depends only on the Jacobians, the
+/// regularisation, the free sets and the second-order part `V_xx` of the value
+/// function (not on the states, inputs or reference). A stage whose `A`, `B`, `μ` and
+/// free set are bit for bit those of the last pass, below stages that were all reused
+/// too, would recompute exactly these numbers, so the `O(n³)` Riccati algebra is
+/// skipped and only the first-order terms (`Q_u`, `k`, `V_x`) are formed. On a model
+/// with constant Jacobians (the nominal model) most stages of a warm-started solve are
+/// reused, also across solves; on the GP model the Jacobians move and nothing is.
+#[derive(Debug, Clone)]
+struct RiccatiCache {
+    /// The entries are from a completed pass (a failed pass invalidates them).
+    valid: bool,
+    mu: f64,
+    has_consistency: bool,
+    a: Vec<StateJacobian>,
+    b: Vec<InputJacobian>,
+    free: Vec<[bool; 2]>,
+    q_uu: Vec<Matrix2<f64>>,
+    q_ux: Vec<Matrix2x4<f64>>,
+    gain: Vec<Matrix2x4<f64>>,
+    /// `v_xx_in[i]`: the `V_xx` stage `i` started from (the output of stage `i + 1`).
+    v_xx_in: Vec<Sym4>,
+}
+
+impl RiccatiCache {
+    fn new(h: usize) -> Self {
+        Self {
+            valid: false,
+            mu: 0.0,
+            has_consistency: false,
+            a: vec![StateJacobian::zeros(); h],
+            b: vec![InputJacobian::zeros(); h],
+            free: vec![[false; 2]; h],
+            q_uu: vec![Matrix2::zeros(); h],
+            q_ux: vec![Matrix2x4::zeros(); h],
+            gain: vec![Matrix2x4::zeros(); h],
+            v_xx_in: vec![[[0.0; 4]; 4]; h],
+        }
+    }
 }
 
 impl MpcSolver {
@@ -90,6 +133,7 @@ impl MpcSolver {
             gains: vec![Matrix2x4::zeros(); h],
             consistency: vec![Input::zeros(); h],
             has_consistency: false,
+            riccati: RiccatiCache::new(h),
             settings,
         })
     }
@@ -393,11 +437,20 @@ impl MpcSolver {
             v_xx[r][r] = self.p[r];
         }
         let (mut dv1, mut dv2, mut step_max) = (0.0, 0.0, 0.0f64);
+        let cache_ok = self.riccati.valid
+            && self.riccati.mu == mu
+            && self.riccati.has_consistency == self.has_consistency;
+        self.riccati.valid = false;
+        // True while every stage after the current one was reused: then `v_xx` is the
+        // cached input of the current stage too.
+        let mut chain = cache_ok;
         for i in (0..horizon).rev() {
             // Column-major copies: a[c][r] = A(r, c), b[j][r] = B(r, j).
             let a: [[f64; 4]; 4] = self.a[i].data.0;
             let b: [[f64; 4]; 2] = self.b[i].data.0;
             let u = &self.u[i];
+            let same_jacobians =
+                chain && self.a[i] == self.riccati.a[i] && self.b[i] == self.riccati.b[i];
 
             let mut l_u = self.r.component_mul(u);
             let mut l_uu = self.r;
@@ -405,19 +458,27 @@ impl MpcSolver {
                 l_u += self.s.component_mul(&(u - self.consistency[i]));
                 l_uu += self.s;
             }
-            // V_xx B (V_xx symmetric), then Q_u = l_u + Bᵀ V_x, Q_uu = l_uu + Bᵀ V_xx B,
-            // Q_ux = (V_xx B)ᵀ A.
-            let vb: [[f64; 4]; 2] = std::array::from_fn(|j| mul_sym_vec(&v_xx, &b[j]));
             let q_u = l_u + Vector2::new(dot4(&b[0], &v_x), dot4(&b[1], &v_x));
-            let q_uu_01 = dot4(&b[0], &vb[1]);
-            let q_uu = Matrix2::new(
-                l_uu[0] + dot4(&b[0], &vb[0]),
-                q_uu_01,
-                q_uu_01,
-                l_uu[1] + dot4(&b[1], &vb[1]),
-            );
-            let q_ux = Matrix2x4::from_fn(|j, c| dot4(&vb[j], &a[c]));
-
+            let (q_uu, q_ux) = if same_jacobians {
+                (self.riccati.q_uu[i], self.riccati.q_ux[i])
+            } else {
+                // V_xx B (V_xx symmetric), then Q_uu = l_uu + Bᵀ V_xx B, Q_ux = (V_xx B)ᵀ A.
+                let vb: [[f64; 4]; 2] = std::array::from_fn(|j| mul_sym_vec(&v_xx, &b[j]));
+                let q_uu_01 = dot4(&b[0], &vb[1]);
+                let q_uu = Matrix2::new(
+                    l_uu[0] + dot4(&b[0], &vb[0]),
+                    q_uu_01,
+                    q_uu_01,
+                    l_uu[1] + dot4(&b[1], &vb[1]),
+                );
+                let q_ux = Matrix2x4::from_fn(|j, c| dot4(&vb[j], &a[c]));
+                self.riccati.a[i] = self.a[i];
+                self.riccati.b[i] = self.b[i];
+                self.riccati.q_uu[i] = q_uu;
+                self.riccati.q_ux[i] = q_ux;
+                self.riccati.v_xx_in[i] = v_xx;
+                (q_uu, q_ux)
+            };
             let mut q_uu_reg = q_uu;
             q_uu_reg[(0, 0)] += mu;
             q_uu_reg[(1, 1)] += mu;
@@ -434,7 +495,15 @@ impl MpcSolver {
             let k = sol.delta;
             // Feedback on the free coordinates: K_f = −(Q_uu,ff)⁻¹ Q_ux,f (zero rows for
             // the clamped ones).
-            let gain: Matrix2x4<f64> = -(free_inverse(&q_uu_reg, sol.free)? * q_ux);
+            let reuse = same_jacobians && sol.free == self.riccati.free[i];
+            let gain: Matrix2x4<f64> = if reuse {
+                self.riccati.gain[i]
+            } else {
+                let gain = -(free_inverse(&q_uu_reg, sol.free)? * q_ux);
+                self.riccati.free[i] = sol.free;
+                self.riccati.gain[i] = gain;
+                gain
+            };
             self.k[i] = k;
             self.gains[i] = gain;
             step_max = step_max.max(k.amax());
@@ -457,6 +526,13 @@ impl MpcSolver {
                     + q_ux[(0, c)] * k[0]
                     + q_ux[(1, c)] * k[1]
             });
+            v_x = v_x_next;
+            if reuse {
+                // Stage i's output is the cached input of stage i − 1.
+                v_xx = self.riccati.v_xx_in[i - 1];
+                continue;
+            }
+            chain = false;
             // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K with Q_xx = Q + Aᵀ V_xx A, as
             // Q_xx + Kᵀ (Q_uu K + Q_ux) + Q_uxᵀ K; every term is symmetric, so only the
             // upper triangle is computed and mirrored.
@@ -475,9 +551,11 @@ impl MpcSolver {
                 }
                 next[c][c] += self.q[c];
             }
-            v_x = v_x_next;
             v_xx = next;
         }
+        self.riccati.valid = true;
+        self.riccati.mu = mu;
+        self.riccati.has_consistency = self.has_consistency;
         Some((dv1, dv2, step_max))
     }
 }
@@ -546,5 +624,41 @@ mod tests {
         assert_eq!(s_base.status, MpcStatus::Converged);
         // Bounds are active at this start.
         assert!(baseline.inputs().iter().any(|u| u.amax() >= 0.6 - 1e-12));
+    }
+
+    /// Reusing the Riccati algebra of earlier passes (and earlier solves) is exact: a
+    /// solver carried through a closed loop returns the same bits as a fresh solver
+    /// per step.
+    #[test]
+    fn riccati_reuse_is_bit_for_bit_a_fresh_solve() {
+        let settings = MpcSettings::default();
+        let model = NominalModel::new(NominalParams::default(), settings.dt_secs).unwrap();
+        let mut carried = MpcSolver::new(settings.clone()).unwrap();
+        let mut x = State::new(1.5, -1.0, 0.0, 0.0);
+        let mut prev: Option<Vec<Input>> = None;
+        let mut reused_stages = 0;
+        for k in 0..40 {
+            let reference: Vec<State> = (1..=settings.horizon_steps)
+                .map(|i| {
+                    let t = (k + i) as f64 * 0.1 * 0.6;
+                    State::new(0.5 * t.cos(), 0.5 * t.sin(), -0.3 * t.sin(), 0.3 * t.cos())
+                })
+                .collect();
+            let mut problem = MpcProblem::new(x, &reference);
+            if let Some(p) = prev.as_deref() {
+                problem = problem.with_previous(p);
+            }
+            let before = carried.riccati.valid;
+            let a = carried.solve(&model, &problem).unwrap();
+            reused_stages += usize::from(before);
+            let b = MpcSolver::new(settings.clone())
+                .unwrap()
+                .solve(&model, &problem)
+                .unwrap();
+            assert_eq!(a, b, "step {k}");
+            x = model.step(&x, &a.inputs[0]);
+            prev = Some(a.inputs);
+        }
+        assert!(reused_stages > 0);
     }
 }
