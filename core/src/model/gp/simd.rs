@@ -1,11 +1,16 @@
 //! The `O(M)` posterior-mean (and gradient) kernel of [`super::sparse::SparseGp`]: one
 //! pass over the inducing inputs, `LANES` at a time.
 //!
-//! The inducing inputs are stored in chunks of [`LANES`] ([`Chunk`]: scaled by `1/ℓ`,
-//! dimension-major within the chunk, with their weights `σ_s² α_m`; the last chunk is
-//! padded with zero weights so the loop has no remainder). Per lane the kernel
-//! accumulates `w_m = σ_s² α_m exp(−½‖z_m − x/ℓ‖²)` and `w_m (z_m − x/ℓ)_d`; the lanes
-//! are summed in a fixed order at the end.
+//! The inducing inputs are stored in chunks of [`LANES`] ([`Chunk`]: scaled by
+//! `1/(√2 ℓ)`, so the ½ of the kernel is folded in, dimension-major within the chunk,
+//! with their weights `σ_s² α_m`; the last chunk is padded with zero weights so the loop
+//! has no remainder). Per lane the kernel accumulates `w_m = σ_s² α_m exp(−‖z_m − xs‖²)`
+//! and `w_m (z_m − xs)_d` with `xs = x/(√2 ℓ)`; the lanes are summed in a fixed order at
+//! the end.
+//!
+//! The vector paths evaluate `e^{−y}` with a degree-10 polynomial after the usual
+//! `k ln 2` reduction (relative error ≤ 3e-13, tested), the portable path with
+//! [`super::kernel::exp_nonpositive`] (degree 12, a few ulp).
 //!
 //! Three implementations of the same arithmetic, chosen at run time:
 //! - x86-64 with AVX-512F: one 8-wide vector per chunk, fused multiply-adds;
@@ -14,10 +19,10 @@
 //! - portable (any target, or x86-64 without AVX2/FMA): plain `f64` code the compiler
 //!   vectorises as far as the baseline allows (2-wide SSE2 on x86-64, ≈ 3–5× slower).
 //!
-//! All are deterministic (no data-dependent order). The portable path rounds each
-//! multiply-add twice, so it agrees with the vector paths to ≈ 1e-16 relative, not bit
-//! for bit: a machine without AVX2+FMA predicts the same means and Jacobians to ~15
-//! digits.
+//! All are deterministic (no data-dependent order). The portable path has its own exp
+//! and rounds each multiply-add twice, so it agrees with the vector paths to ≈ 3e-13
+//! relative, not bit for bit: a machine without AVX2+FMA predicts the same means and
+//! Jacobians to ~12 digits.
 
 use super::INPUT_DIM;
 use super::kernel::exp_nonpositive;
@@ -29,13 +34,13 @@ pub(crate) const LANES: usize = 8;
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C, align(64))]
 pub(crate) struct Chunk {
-    /// `u_{m,d} / ℓ_d` for the chunk's `m`, per dimension `d`.
+    /// `u_{m,d} / (√2 ℓ_d)` for the chunk's `m`, per dimension `d`.
     pub z: [[f64; LANES]; INPUT_DIM],
     /// `σ_s² α_m`; 0 for the padding after the last inducing input.
     pub alpha: [f64; LANES],
 }
 
-/// `Σ_m w_m` at the scaled input `xs = x/ℓ`.
+/// `Σ_m w_m` at the scaled input `xs = x/(√2 ℓ)`.
 pub(crate) fn mean(chunks: &[Chunk], xs: &[f64; INPUT_DIM]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     match x86::level() {
@@ -47,7 +52,7 @@ pub(crate) fn mean(chunks: &[Chunk], xs: &[f64; INPUT_DIM]) -> f64 {
     portable::mean(chunks, xs)
 }
 
-/// `(Σ_m w_m, Σ_m w_m (z_m − xs))` at the scaled input `xs = x/ℓ`.
+/// `(Σ_m w_m, Σ_m w_m (z_m − xs))` at the scaled input `xs = x/(√2 ℓ)`.
 pub(crate) fn mean_and_gradient(
     chunks: &[Chunk],
     xs: &[f64; INPUT_DIM],
@@ -65,7 +70,7 @@ pub(crate) fn mean_and_gradient(
 /// The lanes of a per-lane accumulator, summed pairwise in a fixed order.
 #[inline(always)]
 fn lane_sum(v: &[f64; LANES]) -> f64 {
-    ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]))
+    ((v[0] + v[4]) + (v[2] + v[6])) + ((v[1] + v[5]) + (v[3] + v[7]))
 }
 
 mod portable {
@@ -81,7 +86,7 @@ mod portable {
                 + diff[1][l] * diff[1][l]
                 + diff[2][l] * diff[2][l]
                 + diff[3][l] * diff[3][l];
-            chunk.alpha[l] * exp_nonpositive(-0.5 * r2)
+            chunk.alpha[l] * exp_nonpositive(-r2)
         });
         (w, diff)
     }
@@ -128,21 +133,20 @@ mod x86 {
     const MAGIC: f64 = 6_755_399_441_055_744.0;
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    /// `1/n!`, `n = 0..=12`.
-    const C: [f64; 13] = [
+    /// `(−1)ⁿ/n!`, `n = 0..=10`: `e^{−s} = Σ Cₙ sⁿ` truncated at degree 10, whose error
+    /// for `|s| ≤ ln2/2` is below `(ln2/2)¹¹/11! < 2.2e-13` (relative error ≤ 3e-13).
+    const C: [f64; 11] = [
         1.0,
-        1.0,
+        -1.0,
         0.5,
-        1.0 / 6.0,
+        -1.0 / 6.0,
         1.0 / 24.0,
-        1.0 / 120.0,
+        -1.0 / 120.0,
         1.0 / 720.0,
-        1.0 / 5_040.0,
+        -1.0 / 5_040.0,
         1.0 / 40_320.0,
-        1.0 / 362_880.0,
+        -1.0 / 362_880.0,
         1.0 / 3_628_800.0,
-        1.0 / 39_916_800.0,
-        1.0 / 479_001_600.0,
     ];
 
     /// Which kernel the CPU can run.
@@ -172,31 +176,31 @@ mod x86 {
             $mean:ident, $mean_and_gradient:ident,
             set1 = $set1:ident, setzero = $setzero:ident, load = $load:ident,
             store = $store:ident, add = $add:ident, sub = $sub:ident, mul = $mul:ident,
-            min = $min:ident, max = $max:ident, fmadd = $fmadd:ident,
+            min = $min:ident, fmadd = $fmadd:ident,
             fnmadd = $fnmadd:ident, set1_epi64 = $set1_epi64:ident,
             add_epi64 = $add_epi64:ident, slli_epi64 = $slli_epi64:ident,
             castpd_si = $castpd_si:ident, castsi_pd = $castsi_pd:ident $(,)?
         ) => {
-            /// `exp_nonpositive` on a vector: the same range reduction, polynomial
-            /// (degree-12 Taylor by Estrin's scheme) and exponent assembly, with fused
-            /// multiply-adds.
+            /// `e^{−y}` for `y ≥ 0` on a vector (clamped at `y = 708`, where it underflows
+            /// anyway): `−y = k ln 2 − s` with `k = round(−y / ln 2)` by the magic-number
+            /// trick, `e^{−s}` by its degree-10 Taylor polynomial in Estrin's form (a short
+            /// dependency chain), `2^k` assembled in the exponent bits.
             #[target_feature(enable = $feature)]
-            fn exp(x: $vec) -> $vec {
+            fn exp_neg(y: $vec) -> $vec {
                 let c = |v: f64| $set1(v);
-                let x = $min($max(x, c(-708.0)), c(0.0));
+                let y = $min(y, c(708.0));
                 let magic = c(MAGIC);
-                let t = $fmadd(x, c(std::f64::consts::LOG2_E), magic);
+                let t = $fnmadd(y, c(std::f64::consts::LOG2_E), magic);
                 let k = $sub(t, magic);
-                let r = $fnmadd(k, c(LN2_LO), $fnmadd(k, c(LN2_HI), x));
-                let r2 = $mul(r, r);
-                let r4 = $mul(r2, r2);
-                let r8 = $mul(r4, r4);
-                let pair = |i: usize| $fmadd(c(C[i + 1]), r, c(C[i]));
-                let b0 = $fmadd(pair(2), r2, pair(0));
-                let b1 = $fmadd(pair(6), r2, pair(4));
-                let b2 = $fmadd(pair(10), r2, pair(8));
-                let b3 = $fmadd(c(C[12]), r4, b2);
-                let p = $fmadd(b3, r8, $fmadd(b1, r4, b0));
+                let s = $fmadd(k, c(LN2_LO), $fmadd(k, c(LN2_HI), y));
+                let s2 = $mul(s, s);
+                let s4 = $mul(s2, s2);
+                let s8 = $mul(s4, s4);
+                let pair = |i: usize| $fmadd(c(C[i + 1]), s, c(C[i]));
+                let b0 = $fmadd(pair(2), s2, pair(0));
+                let b1 = $fmadd(pair(6), s2, pair(4));
+                let b2 = $fmadd(c(C[10]), s2, pair(8));
+                let p = $fmadd(b2, s8, $fmadd(b1, s4, b0));
                 // 2^k in the exponent bits: t's low mantissa bits hold k (−1022 ≤ k ≤ 0).
                 let bias = $set1_epi64(1023 - MAGIC.to_bits() as i64);
                 let e = $slli_epi64::<52>($add_epi64($castpd_si(t), bias));
@@ -223,7 +227,7 @@ mod x86 {
                     d[3],
                     $fmadd(d[2], d[2], $fmadd(d[1], d[1], $mul(d[0], d[0]))),
                 );
-                let e = exp($mul(r2, $set1(-0.5)));
+                let e = exp_neg(r2);
                 ($mul(load(&chunk.alpha), e), d)
             }
 
@@ -299,7 +303,6 @@ mod x86 {
             sub = _mm256_sub_pd,
             mul = _mm256_mul_pd,
             min = _mm256_min_pd,
-            max = _mm256_max_pd,
             fmadd = _mm256_fmadd_pd,
             fnmadd = _mm256_fnmadd_pd,
             set1_epi64 = _mm256_set1_epi64x,
@@ -326,7 +329,6 @@ mod x86 {
             sub = _mm512_sub_pd,
             mul = _mm512_mul_pd,
             min = _mm512_min_pd,
-            max = _mm512_max_pd,
             fmadd = _mm512_fmadd_pd,
             fnmadd = _mm512_fnmadd_pd,
             set1_epi64 = _mm512_set1_epi64,
@@ -363,7 +365,7 @@ mod tests {
         for c in chunks {
             for l in 0..LANES {
                 let d: [f64; INPUT_DIM] = std::array::from_fn(|j| c.z[j][l] - xs[j]);
-                let w = c.alpha[l] * (-0.5 * d.iter().map(|v| v * v).sum::<f64>()).exp();
+                let w = c.alpha[l] * (-d.iter().map(|v| v * v).sum::<f64>()).exp();
                 m += w;
                 for j in 0..INPUT_DIM {
                     g[j] += w * d[j];
@@ -410,5 +412,26 @@ mod tests {
                 assert_eq!(a, b, "the AVX2 and AVX-512 kernels agree bit for bit");
             }
         }
+    }
+
+    /// The dispatched kernel's exp, through a single inducing input with unit weight:
+    /// `mean = e^{−y}` at `‖z − xs‖² = y`.
+    #[test]
+    fn dispatched_exp_is_accurate_to_3e_13() {
+        let mut worst: f64 = 0.0;
+        for i in 0..=20_000 {
+            let y = 700.0 * (i as f64 / 20_000.0).powi(3);
+            let mut chunk = Chunk::default();
+            chunk.z[0][0] = y.sqrt();
+            chunk.alpha[0] = 1.0;
+            let got = mean(&[chunk], &[0.0; INPUT_DIM]);
+            let want = (-(y.sqrt() * y.sqrt())).exp();
+            worst = worst.max((got - want).abs() / want);
+        }
+        assert!(worst <= 3e-13, "worst relative error {worst}");
+        let mut far = Chunk::default();
+        far.z[0][0] = 1e3;
+        far.alpha[0] = 1.0;
+        assert!(mean(&[far], &[0.0; INPUT_DIM]) <= 1e-300);
     }
 }

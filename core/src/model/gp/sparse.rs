@@ -356,17 +356,23 @@ impl From<SparseGpStored> for SparseGp {
 }
 
 /// What the `O(M)` mean and Jacobian need, laid out for one straight pass
-/// ([`super::simd`]): the inducing inputs scaled by `1/ℓ` with their weights, in chunks.
+/// ([`super::simd`]): the inducing inputs scaled by `1/(√2 ℓ)` with their weights, in
+/// chunks.
 #[derive(Debug, Clone, PartialEq, Default)]
 struct MeanCache {
     chunks: Vec<Chunk>,
-    /// `1 / ℓ_d`.
-    inv_length: [f64; INPUT_DIM],
+    /// `1 / (√2 ℓ_d)`: `x̃ ↦ xs`.
+    input_scale: [f64; INPUT_DIM],
+    /// `√2 / ℓ_d`: `Σ w (z − xs)_d ↦ ∂μ/∂x̃_d`.
+    grad_scale: [f64; INPUT_DIM],
 }
 
 impl MeanCache {
     fn new(hyper: &Hyperparameters, inducing: &[GpInput], alpha_scaled: &[f64]) -> Self {
-        let inv_length = hyper.length_scales.map(|l| 1.0 / l);
+        let input_scale = hyper
+            .length_scales
+            .map(|l| 1.0 / (std::f64::consts::SQRT_2 * l));
+        let grad_scale = hyper.length_scales.map(|l| std::f64::consts::SQRT_2 / l);
         let chunks = inducing
             .chunks(LANES)
             .zip(alpha_scaled.chunks(LANES))
@@ -374,19 +380,23 @@ impl MeanCache {
                 let mut chunk = Chunk::default();
                 for (lane, (u, a)) in us.iter().zip(alphas).enumerate() {
                     for d in 0..INPUT_DIM {
-                        chunk.z[d][lane] = u[d] * inv_length[d];
+                        chunk.z[d][lane] = u[d] * input_scale[d];
                     }
                     chunk.alpha[lane] = *a;
                 }
                 chunk
             })
             .collect();
-        Self { chunks, inv_length }
+        Self {
+            chunks,
+            input_scale,
+            grad_scale,
+        }
     }
 
-    /// `x / ℓ`.
+    /// `xs = x / (√2 ℓ)`.
     fn scale(&self, x: &GpInput) -> [f64; INPUT_DIM] {
-        std::array::from_fn(|d| x[d] * self.inv_length[d])
+        std::array::from_fn(|d| x[d] * self.input_scale[d])
     }
 }
 
@@ -465,7 +475,7 @@ impl SparseGp {
     pub fn mean_and_gradient(&self, x: &GpInput) -> (f64, RowVector4<f64>) {
         let c = &self.cache;
         let (mean, acc) = simd::mean_and_gradient(&c.chunks, &c.scale(x));
-        let inv = c.inv_length;
+        let inv = c.grad_scale;
         let grad = RowVector4::new(
             acc[0] * inv[0],
             acc[1] * inv[1],
