@@ -128,7 +128,7 @@ mod portable {
 mod x86 {
     use std::arch::x86_64::*;
 
-    use super::{Chunk, INPUT_DIM, LANES, lane_sum};
+    use super::{Chunk, INPUT_DIM, LANES};
 
     const MAGIC: f64 = 6_755_399_441_055_744.0;
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
@@ -174,8 +174,7 @@ mod x86 {
         (
             $feature:literal, $vec:ty, $width:literal,
             $mean:ident, $mean_and_gradient:ident,
-            set1 = $set1:ident, setzero = $setzero:ident, load = $load:ident,
-            store = $store:ident, add = $add:ident, sub = $sub:ident, mul = $mul:ident,
+            set1 = $set1:ident, setzero = $setzero:ident, load = $load:ident, add = $add:ident, sub = $sub:ident, mul = $mul:ident,
             min = $min:ident, fmadd = $fmadd:ident,
             fnmadd = $fnmadd:ident, set1_epi64 = $set1_epi64:ident,
             add_epi64 = $add_epi64:ident, slli_epi64 = $slli_epi64:ident,
@@ -231,15 +230,11 @@ mod x86 {
                 ($mul(load(&chunk.alpha), e), d)
             }
 
-            /// Stores the per-lane accumulators (`LANES / width` vectors) and sums them.
+            /// Sums the per-lane accumulators (`LANES / width` vectors) in
+            /// `lane_sum`'s order.
             #[target_feature(enable = $feature)]
             fn reduce(acc: &[$vec; LANES / $width]) -> f64 {
-                let mut lanes = [0.0; LANES];
-                for (h, v) in acc.iter().enumerate() {
-                    // SAFETY: `lanes[h·width..]` has `width` writable f64.
-                    unsafe { $store(lanes[h * $width..].as_mut_ptr(), *v) };
-                }
-                lane_sum(&lanes)
+                sum_lanes(acc)
             }
 
             /// # Safety
@@ -287,8 +282,23 @@ mod x86 {
         };
     }
 
+    /// `((v0 + v4) + (v2 + v6)) + ((v1 + v5) + (v3 + v7))` of the 4 lanes
+    /// `[v0 + v4, v1 + v5, v2 + v6, v3 + v7]`: `lane_sum`'s order, by halving.
+    #[target_feature(enable = "avx2")]
+    fn sum_halves(t: __m256d) -> f64 {
+        let q = _mm_add_pd(_mm256_castpd256_pd128(t), _mm256_extractf128_pd::<1>(t));
+        _mm_cvtsd_f64(_mm_add_sd(q, _mm_unpackhi_pd(q, q)))
+    }
+
     mod avx2 {
         use super::*;
+
+        /// The two 4-lane halves of an 8-lane accumulator, summed in `lane_sum`'s order.
+        #[target_feature(enable = "avx2,fma")]
+        fn sum_lanes(acc: &[__m256d; 2]) -> f64 {
+            sum_halves(_mm256_add_pd(acc[0], acc[1]))
+        }
+
         kernel!(
             "avx2,fma",
             __m256d,
@@ -298,7 +308,6 @@ mod x86 {
             set1 = _mm256_set1_pd,
             setzero = _mm256_setzero_pd,
             load = _mm256_loadu_pd,
-            store = _mm256_storeu_pd,
             add = _mm256_add_pd,
             sub = _mm256_sub_pd,
             mul = _mm256_mul_pd,
@@ -315,6 +324,17 @@ mod x86 {
 
     mod avx512 {
         use super::*;
+
+        /// An 8-lane accumulator summed in `lane_sum`'s order.
+        #[target_feature(enable = "avx512f")]
+        fn sum_lanes(acc: &[__m512d; 1]) -> f64 {
+            let v = acc[0];
+            sum_halves(_mm256_add_pd(
+                _mm512_castpd512_pd256(v),
+                _mm512_extractf64x4_pd::<1>(v),
+            ))
+        }
+
         kernel!(
             "avx512f",
             __m512d,
@@ -324,7 +344,6 @@ mod x86 {
             set1 = _mm512_set1_pd,
             setzero = _mm512_setzero_pd,
             load = _mm512_loadu_pd,
-            store = _mm512_storeu_pd,
             add = _mm512_add_pd,
             sub = _mm512_sub_pd,
             mul = _mm512_mul_pd,
