@@ -432,10 +432,11 @@ impl MpcSolver {
         let horizon = self.settings.horizon_steps;
         let e_terminal = self.x[horizon] - reference[horizon - 1];
         let mut v_x: [f64; 4] = std::array::from_fn(|r| self.p[r] * e_terminal[r]);
-        let mut v_xx: Sym4 = [[0.0; 4]; 4];
-        for r in 0..4 {
-            v_xx[r][r] = self.p[r];
-        }
+        let mut v_xx: Sym4 = std::array::from_fn(|c| {
+            let mut col = [0.0; 4];
+            col[c] = self.p[c];
+            col
+        });
         let (mut dv1, mut dv2, mut step_max) = (0.0, 0.0, 0.0f64);
         let cache_ok = self.riccati.valid
             && self.riccati.mu == mu

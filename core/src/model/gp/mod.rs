@@ -13,6 +13,10 @@
 //! - [`residual`]: the four-output residual GP and the input map `x̃(x, u)`.
 //! - [`training`]: resampling a flight to the model step, residual targets, a sliding
 //!   window for online use, and [`training::fit_residual_gp`] which ties it together.
+//! - `simd` (private): the `O(M)` mean/gradient kernel over chunked inducing inputs,
+//!   AVX-512 or AVX2+FMA when the CPU has them (detected at run time), portable otherwise.
+//! - `linalg` (private): triangular solves with many right-hand sides for the evidence
+//!   gradient.
 //!
 //! Numerical conventions: every Cholesky of a kernel matrix is taken of
 //! `K + jitter·I` with `jitter = JITTER_REL · σ_s²` ([`JITTER_REL`] = 1e-8); no matrix
