@@ -24,7 +24,9 @@
 use nalgebra::{Cholesky, DMatrix, DVector, RowVector4};
 use serde::{Deserialize, Serialize};
 
-use super::kernel::{Hyperparameters, LogHyper, N_HYPER, exp_nonpositive};
+use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
+use super::linalg;
+use super::simd::{self, Chunk, LANES};
 use super::{GpError, GpInput, INPUT_DIM, SparseMethod};
 
 /// Checks lengths and finiteness of training data, and that there are at least `need`
@@ -73,18 +75,18 @@ fn lower_cholesky(m: DMatrix<f64>) -> Result<DMatrix<f64>, GpError> {
         .ok_or(GpError::NotPositiveDefinite)
 }
 
-/// Solves `L X = B` in place for lower-triangular `L`.
+/// Solves `L X = B` in place for lower-triangular `L` ([`linalg::solve_lower`]).
 fn solve_lower(l: &DMatrix<f64>, b: &mut DMatrix<f64>) -> Result<(), GpError> {
-    if l.solve_lower_triangular_mut(b) {
+    if linalg::solve_lower(l, b) {
         Ok(())
     } else {
         Err(GpError::NotPositiveDefinite)
     }
 }
 
-/// Solves `Lᵀ X = B` in place for lower-triangular `L`.
+/// Solves `Lᵀ X = B` in place for lower-triangular `L` ([`linalg::solve_lower_tr`]).
 fn solve_lower_tr(l: &DMatrix<f64>, b: &mut DMatrix<f64>) -> Result<(), GpError> {
-    if l.tr_solve_lower_triangular_mut(b) {
+    if linalg::solve_lower_tr(l, b) {
         Ok(())
     } else {
         Err(GpError::NotPositiveDefinite)
@@ -217,7 +219,7 @@ pub fn log_marginal_likelihood_with_gradient(
     // using K_uf Σ⁻¹ = L_uu A⁻¹ V D⁻¹ (Woodbury), so no N × N matrix is ever formed.
     let mut beta_tail = f.t.clone();
     solve_lower_tr_vec(&f.la, &mut beta_tail)?; // A⁻¹ V D⁻¹ z
-    let vt_tail = f.v.transpose() * &beta_tail;
+    let vt_tail = f.v.tr_mul(&beta_tail);
     let beta = DVector::from_iterator(n, (0..n).map(|i| (targets[i] - vt_tail[i]) / f.d[i]));
     let mut c = f.v.clone();
     for (j, mut col) in c.column_iter_mut().enumerate() {
@@ -228,12 +230,13 @@ pub fn log_marginal_likelihood_with_gradient(
         n,
         (0..n).map(|i| 0.5 * (beta[i] * beta[i] - (1.0 / f.d[i] - c.column(i).norm_squared()))),
     );
-    let mut h = c;
-    solve_lower_tr(&f.la, &mut h)?;
-    solve_lower_tr(&f.luu, &mut h)?; // H = L_uu⁻ᵀ L_a⁻ᵀ C
-    let mut r = f.v.clone();
-    solve_lower_tr(&f.luu, &mut r)?; // R = K_uu⁻¹ K_uf
-    let g = &r * &beta;
+    // P = L_a⁻ᵀ C = A⁻¹ V D⁻¹, so H = L_uu⁻ᵀ P; with R = L_uu⁻ᵀ V and g = L_uu⁻ᵀ (V β)
+    // every term of the two matrix gradients has L_uu⁻ᵀ in front (and ∂L/∂K_uu also
+    // L_uu⁻¹ behind), which is applied once at the end rather than to H and R apiece:
+    // two M × N triangular solves here instead of three.
+    let mut p = c;
+    solve_lower_tr(&f.la, &mut p)?;
+    let vb = &f.v * &beta;
 
     // Diagonal terms. FITC: D_ii = k_ii − q_ii + σ_n², so ∂/∂q_ii = −W_ii, ∂/∂k_ii = W_ii.
     // VFE: D = σ_n² I, plus the trace term −Σ(k_ii − q_ii)/(2σ_n²):
@@ -251,15 +254,26 @@ pub fn log_marginal_likelihood_with_gradient(
             )
         }
     };
-    let mut r_c = r.clone();
-    for (j, mut col) in r_c.column_iter_mut().enumerate() {
-        col *= coef_q[j];
+    // Y = ½ P − V diag(c). Then
+    //   ∂L/∂K_uf = g βᵀ − H + 2 R diag(c)              = L_uu⁻ᵀ (V β βᵀ − 2 Y),
+    //   ∂L/∂K_uu = −½ (g gᵀ − H Rᵀ) − R diag(c) Rᵀ     = L_uu⁻ᵀ (Y Vᵀ − ½ V β βᵀ Vᵀ) L_uu⁻¹.
+    let mut y = p;
+    for (j, (mut col, v)) in y.column_iter_mut().zip(f.v.column_iter()).enumerate() {
+        col *= 0.5;
+        col.axpy(-coef_q[j], &v, 1.0);
     }
-    // ∂L/∂K_uf
-    let mut g_uf = &g * beta.transpose() - &h + &r_c * 2.0;
-    // ∂L/∂K_uu (symmetric)
-    let g_uu = (&g * g.transpose() - &h * r.transpose()) * -0.5 - &r_c * r.transpose();
+    let mut core_uu = &y * f.v.transpose();
+    core_uu.ger(-0.5, &vb, &vb, 1.0);
+    // ∂L/∂K_uu (symmetric): L_uu⁻ᵀ core L_uu⁻¹ = L_uu⁻ᵀ (L_uu⁻ᵀ coreᵀ)ᵀ.
+    solve_lower_tr(&f.luu, &mut core_uu)?;
+    let mut g_uu = core_uu.transpose();
+    solve_lower_tr(&f.luu, &mut g_uu)?;
     let g_uu = (&g_uu + g_uu.transpose()) * 0.5;
+    // ∂L/∂K_uf
+    let mut g_uf = y;
+    g_uf *= -2.0;
+    g_uf.ger(1.0, &vb, &beta, 1.0);
+    solve_lower_tr(&f.luu, &mut g_uf)?;
 
     // Contract with the SE-ARD derivatives: ∂k/∂ln σ_s² = k, ∂k/∂ln ℓ_d = k (a_d − b_d)²/ℓ_d².
     let inv = hyper.inv_length_sq();
@@ -327,7 +341,7 @@ struct SparseGpStored {
 
 impl From<SparseGpStored> for SparseGp {
     fn from(s: SparseGpStored) -> Self {
-        let cache = MeanCache::new(&s.hyper, &s.inducing);
+        let cache = MeanCache::new(&s.hyper, &s.inducing, &s.alpha_scaled);
         Self {
             method: s.method,
             hyper: s.hyper,
@@ -341,25 +355,48 @@ impl From<SparseGpStored> for SparseGp {
     }
 }
 
-/// Structure-of-arrays copy of the inducing inputs scaled by `1/ℓ`, so the O(M) mean and
-/// Jacobian loop is a straight, vectorisable pass.
+/// What the `O(M)` mean and Jacobian need, laid out for one straight pass
+/// ([`super::simd`]): the inducing inputs scaled by `1/(√2 ℓ)` with their weights, in
+/// chunks.
 #[derive(Debug, Clone, PartialEq, Default)]
 struct MeanCache {
-    /// `u_{m,d} / ℓ_d`, one vector per input dimension.
-    scaled: [Vec<f64>; INPUT_DIM],
-    /// `1 / ℓ_d`.
-    inv_length: [f64; INPUT_DIM],
+    chunks: Vec<Chunk>,
+    /// `1 / (√2 ℓ_d)`: `x̃ ↦ xs`.
+    input_scale: [f64; INPUT_DIM],
+    /// `√2 / ℓ_d`: `Σ w (z − xs)_d ↦ ∂μ/∂x̃_d`.
+    grad_scale: [f64; INPUT_DIM],
 }
 
-/// Inducing inputs are processed in blocks of this many (a stack buffer per block).
-const BLOCK: usize = 32;
-
 impl MeanCache {
-    fn new(hyper: &Hyperparameters, inducing: &[GpInput]) -> Self {
-        let inv_length = hyper.length_scales.map(|l| 1.0 / l);
-        let scaled =
-            std::array::from_fn(|d| inducing.iter().map(|u| u[d] * inv_length[d]).collect());
-        Self { scaled, inv_length }
+    fn new(hyper: &Hyperparameters, inducing: &[GpInput], alpha_scaled: &[f64]) -> Self {
+        let input_scale = hyper
+            .length_scales
+            .map(|l| 1.0 / (std::f64::consts::SQRT_2 * l));
+        let grad_scale = hyper.length_scales.map(|l| std::f64::consts::SQRT_2 / l);
+        let chunks = inducing
+            .chunks(LANES)
+            .zip(alpha_scaled.chunks(LANES))
+            .map(|(us, alphas)| {
+                let mut chunk = Chunk::default();
+                for (lane, (u, a)) in us.iter().zip(alphas).enumerate() {
+                    for d in 0..INPUT_DIM {
+                        chunk.z[d][lane] = u[d] * input_scale[d];
+                    }
+                    chunk.alpha[lane] = *a;
+                }
+                chunk
+            })
+            .collect();
+        Self {
+            chunks,
+            input_scale,
+            grad_scale,
+        }
+    }
+
+    /// `xs = x / (√2 ℓ)`.
+    fn scale(&self, x: &GpInput) -> [f64; INPUT_DIM] {
+        std::array::from_fn(|d| x[d] * self.input_scale[d])
     }
 }
 
@@ -420,58 +457,25 @@ impl SparseGp {
     }
 
     fn with_cache(mut self) -> Self {
-        self.cache = MeanCache::new(&self.hyper, &self.inducing);
+        self.cache = MeanCache::new(&self.hyper, &self.inducing, &self.alpha_scaled);
         self
     }
 
-    /// Posterior mean at `x`: `O(M)`, no solves.
+    /// Posterior mean at `x`: `O(M)`, no solves, no allocation (cheaper than
+    /// [`SparseGp::mean_and_gradient`]: no gradient accumulators).
     pub fn mean(&self, x: &GpInput) -> f64 {
-        self.mean_and_gradient(x).0
+        simd::mean(&self.cache.chunks, &self.cache.scale(x))
     }
 
-    /// Posterior mean and its gradient `∂μ/∂x̃` at `x`: `O(M)`, no solves.
+    /// Posterior mean and its gradient `∂μ/∂x̃` at `x`: `O(M)`, no solves, no allocation.
     ///
     /// `μ = Σ_m w_m`, `w_m = σ_s² α_m exp(−½‖(u_m − x)/ℓ‖²)`, and
-    /// `∂μ/∂x_d = Σ_m w_m (u_{m,d} − x_d) / ℓ_d²`.
+    /// `∂μ/∂x_d = Σ_m w_m (u_{m,d} − x_d) / ℓ_d²`, fused in one pass over the inducing
+    /// inputs.
     pub fn mean_and_gradient(&self, x: &GpInput) -> (f64, RowVector4<f64>) {
         let c = &self.cache;
-        let xs: [f64; INPUT_DIM] = std::array::from_fn(|d| x[d] * c.inv_length[d]);
-        let m = self.alpha_scaled.len();
-        let mut mean = 0.0;
-        let mut acc = [0.0; INPUT_DIM];
-        let mut w = [0.0; BLOCK];
-        let mut start = 0;
-        while start < m {
-            let end = (start + BLOCK).min(m);
-            let (z0, z1, z2, z3) = (
-                &c.scaled[0][start..end],
-                &c.scaled[1][start..end],
-                &c.scaled[2][start..end],
-                &c.scaled[3][start..end],
-            );
-            let alpha = &self.alpha_scaled[start..end];
-            let w = &mut w[..end - start];
-            // Pass 1 (no reductions, so it vectorises): the weighted kernel values.
-            for i in 0..w.len() {
-                let d0 = z0[i] - xs[0];
-                let d1 = z1[i] - xs[1];
-                let d2 = z2[i] - xs[2];
-                let d3 = z3[i] - xs[3];
-                let r2 = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3;
-                w[i] = alpha[i] * exp_nonpositive(-0.5 * r2);
-            }
-            // Pass 2: the five reductions.
-            for i in 0..w.len() {
-                let wi = w[i];
-                mean += wi;
-                acc[0] += wi * (z0[i] - xs[0]);
-                acc[1] += wi * (z1[i] - xs[1]);
-                acc[2] += wi * (z2[i] - xs[2]);
-                acc[3] += wi * (z3[i] - xs[3]);
-            }
-            start = end;
-        }
-        let inv = c.inv_length;
+        let (mean, acc) = simd::mean_and_gradient(&c.chunks, &c.scale(x));
+        let inv = c.grad_scale;
         let grad = RowVector4::new(
             acc[0] * inv[0],
             acc[1] * inv[1],
