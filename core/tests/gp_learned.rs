@@ -87,6 +87,7 @@ fn learned_model_without_gp_is_the_base_and_spec_round_trips() {
     assert_eq!(plain.name(), "nominal");
     let spec = LearnedModelSpec {
         nominal: NominalParams::default(),
+        effects: vec![],
         dt_secs: 0.1,
         gp: Some(small_gp()),
     };
@@ -94,6 +95,32 @@ fn learned_model_without_gp_is_the_base_and_spec_round_trips() {
         serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
     let (a, b) = (spec.build().unwrap(), back.build().unwrap());
     assert!((a.step(&x, &u) - b.step(&x, &u)).amax() < 1e-12);
+    // A file from before effects existed has none.
+    let mut old: serde_json::Value = serde_json::to_value(&spec).unwrap();
+    old.as_object_mut().unwrap().remove("effects");
+    let back: LearnedModelSpec = serde_json::from_value(old).unwrap();
+    assert!(back.effects.is_empty());
+}
+
+#[test]
+fn a_spec_with_effects_builds_on_the_effects_model() {
+    use cloudpilot_core::model::effects::{Effect, EffectsModel};
+    let effects = vec![Effect::LinearDrag { c_per_sec: 0.4 }];
+    let spec = LearnedModelSpec {
+        nominal: NominalParams::default(),
+        effects: effects.clone(),
+        dt_secs: 0.1,
+        gp: None,
+    };
+    let built = spec.build().unwrap();
+    let reference = EffectsModel::new(NominalParams::default(), effects, 0.1).unwrap();
+    let x = State::new(0.1, 0.2, 0.3, 0.4);
+    let u = Input::new(-0.2, 0.1);
+    assert_eq!(built.step(&x, &u), reference.step(&x, &u));
+    assert_eq!(built.name(), "nominal+linear_drag");
+    let back: LearnedModelSpec =
+        serde_json::from_str(&serde_json::to_string(&spec).unwrap()).unwrap();
+    assert_eq!(back, spec);
 }
 
 #[test]

@@ -83,7 +83,7 @@ async fn fleet_row(uavs: usize, warmup_secs: f64, secs: f64) -> anyhow::Result<F
         store.clone(),
         log,
         "bench-operator",
-        super::serve::session_factory(false)?,
+        super::serve::session_factory(None, false)?,
     );
     let listener = TcpListener::bind("127.0.0.1:0").await?;
     let addr = listener.local_addr()?;

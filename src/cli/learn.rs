@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
+use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
 use cloudpilot_core::model::gp::SparseMethod;
 use cloudpilot_core::model::gp::kernel::Hyperparameters;
@@ -15,7 +16,7 @@ use cloudpilot_core::model::gp::training::{
     ResidualGpSettings, TrainingData, fit_residual_gp, resample,
 };
 use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
-use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
+use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::sim::flight_csv::Flight;
 use serde::Serialize;
 
@@ -34,6 +35,11 @@ pub struct LearnArgs {
     /// Nominal time constant of the x velocity loop, seconds.
     #[arg(long, default_value_t = 0.3)]
     pub tau_x: f64,
+    /// Learn on top of a saved model version (nominal + named effects, as
+    /// `cloudpilot discrepancy --save-model` writes) instead of the nominal model: the
+    /// GP then learns only what the named effects leave.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["tau_x", "tau_y"])]
+    pub model: Option<PathBuf>,
     /// Nominal time constant of the y velocity loop, seconds.
     #[arg(long, default_value_t = 0.3)]
     pub tau_y: f64,
@@ -67,9 +73,10 @@ pub struct OutputHyperparameters {
 /// The report; serialises to the JSON shape of issue 3.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LearnReport {
-    /// Held-out metrics of the nominal model.
+    /// Held-out metrics of the base model (nominal, or the `--model` version; the
+    /// key stays `nominal` so the JSON shape does not depend on the base).
     pub nominal: PredictionMetrics,
-    /// Held-out metrics of nominal + GP.
+    /// Held-out metrics of base + GP.
     pub gp: PredictionMetrics,
     /// Wall-clock time of the GP fit, seconds.
     pub fit_secs: f64,
@@ -80,10 +87,10 @@ pub struct LearnReport {
 /// Fits and evaluates on `flight`; returns the report and the learned model.
 pub fn learn(
     flight: &Flight,
-    nominal_params: NominalParams,
+    base: &ModelVersion,
     settings: &ResidualGpSettings,
 ) -> anyhow::Result<(LearnReport, LearnedModelSpec)> {
-    let nominal = NominalModel::new(nominal_params, MODEL_DT_SECS).context("nominal parameters")?;
+    let nominal = base.build(MODEL_DT_SECS).context("the base model")?;
     let series = resample(
         flight.samples.iter().map(|s| (s.t_secs, s.state, s.input)),
         MODEL_DT_SECS,
@@ -95,7 +102,7 @@ pub fn learn(
     let fit = fit_residual_gp(&data, settings).context("fitting the residual GP")?;
     let fit_secs = started.elapsed().as_secs_f64();
     let [dx, dy, dvx, dvy] = fit.gp.hyperparameters();
-    let learned = LearnedModel::new(Arc::new(nominal), Some(fit.gp.clone()));
+    let learned = LearnedModel::new(Arc::new(nominal.clone()), Some(fit.gp.clone()));
     let ol = OpenLoopSettings::default();
     let too_short = || {
         anyhow::anyhow!(
@@ -111,7 +118,8 @@ pub fn learn(
         hyperparameters: OutputHyperparameters { dx, dy, dvx, dvy },
     };
     let spec = LearnedModelSpec {
-        nominal: nominal_params,
+        nominal: base.nominal,
+        effects: base.effects.clone(),
         dt_secs: MODEL_DT_SECS,
         gp: Some(fit.gp),
     };
@@ -129,11 +137,18 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
         inducing: args.inducing,
         ..ResidualGpSettings::default()
     };
-    let params = NominalParams {
-        tau_x_secs: args.tau_x,
-        tau_y_secs: args.tau_y,
+    let base = match &args.model {
+        Some(path) => super::serve::read_model_version(path)?,
+        None => ModelVersion::new(
+            NominalParams {
+                tau_x_secs: args.tau_x,
+                tau_y_secs: args.tau_y,
+            },
+            vec![],
+            "nominal",
+        ),
     };
-    let (report, spec) = learn(&flight, params, &settings)?;
+    let (report, spec) = learn(&flight, &base, &settings)?;
     if let Some(path) = &args.save {
         let json = serde_json::to_string(&spec).context("serialising the model")?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;

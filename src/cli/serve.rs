@@ -12,6 +12,8 @@ use anyhow::Context;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 
+use crate::model::Dynamics;
+use crate::model::effects::{Effect, ModelVersion};
 use crate::model::nominal::{NominalModel, NominalParams};
 use crate::mpc::MpcSettings;
 use crate::ncs::learning::OnlineSettings;
@@ -46,6 +48,11 @@ pub struct ServerArgs {
     /// Directory of the dashboard served at `/`.
     #[arg(long, default_value = "web")]
     pub web: PathBuf,
+    /// Fly every session on a saved model version (nominal + named effects, as
+    /// `cloudpilot discrepancy --save-model` writes) instead of the nominal model; live
+    /// GP learning then learns only what it leaves.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
     /// Whether sessions start with live GP learning on (operators can toggle it per
     /// UAV). Default: off for `serve`, on for `demo`.
     #[arg(long, value_name = "true|false", action = clap::ArgAction::Set)]
@@ -112,19 +119,66 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
         .context("starting tokio")
 }
 
+/// Reads a model version (`cloudpilot discrepancy --save-model` output).
+pub(crate) fn read_model_version(path: &std::path::Path) -> anyhow::Result<ModelVersion> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let version: ModelVersion = serde_json::from_str(&text)
+        .with_context(|| format!("parsing the model version {}", path.display()))?;
+    anyhow::ensure!(
+        version.kind == ModelVersion::KIND,
+        "{} is not a model version (kind `{}`, expected `{}`)",
+        path.display(),
+        version.kind,
+        ModelVersion::KIND
+    );
+    Ok(version)
+}
+
 /// The session factory every live session is made by: the thesis's MPC on the nominal
-/// model, exact delay compensation, hovering at the origin until told otherwise, with
-/// live GP learning available (one background refit worker) and on if `gp_learning`.
-pub(crate) fn session_factory(gp_learning: bool) -> anyhow::Result<Arc<NcsFactory>> {
+/// model (or on `model`, a nominal + effects version), exact delay compensation,
+/// hovering at the origin until told otherwise, with live GP learning available (one
+/// background refit worker) and on if `gp_learning`.
+pub(crate) fn session_factory(
+    model: Option<&ModelVersion>,
+    gp_learning: bool,
+) -> anyhow::Result<Arc<NcsFactory>> {
     let settings = MpcSettings::default();
     // Fail here, once, rather than in every session.
     MpcPlanner::new(settings.clone()).context("MPC settings")?;
-    let nominal = NominalParams::default();
-    let model = NominalModel::new(nominal, settings.dt_secs).context("nominal model")?;
+    let (nominal, model): (NominalParams, Arc<dyn Dynamics>) = match model {
+        Some(version) => {
+            let built = version
+                .build(settings.dt_secs)
+                .context("the model version")?;
+            // The downlink compensator rolls the state forward with first-order
+            // steps: give it the model's own time constants.
+            let nominal = version
+                .effects
+                .iter()
+                .find_map(|e| match *e {
+                    Effect::TimeConstant {
+                        tau_x_secs,
+                        tau_y_secs,
+                    } => Some(NominalParams {
+                        tau_x_secs,
+                        tau_y_secs,
+                    }),
+                    _ => None,
+                })
+                .unwrap_or(version.nominal);
+            (nominal, Arc::new(built))
+        }
+        None => {
+            let nominal = NominalParams::default();
+            let model = NominalModel::new(nominal, settings.dt_secs).context("nominal model")?;
+            (nominal, Arc::new(model))
+        }
+    };
     Ok(Arc::new(NcsFactory {
         settings: SessionSettings::default(),
         nominal,
-        model: Arc::new(model),
+        model,
         planner: Arc::new(move || match MpcPlanner::new(settings.clone()) {
             Ok(p) => Box::new(p) as Box<dyn Planner>,
             Err(e) => unreachable!("settings were validated above: {e}"),
@@ -147,6 +201,7 @@ struct Running {
 }
 
 async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::Result<Running> {
+    let model = args.model.as_deref().map(read_model_version).transpose()?;
     let store = Store::open(&args.db)
         .await
         .with_context(|| format!("opening the flight log {}", args.db.display()))?;
@@ -165,7 +220,10 @@ async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::R
         store,
         log,
         &token,
-        session_factory(args.gp_learning.unwrap_or(gp_learning_default))?,
+        session_factory(
+            model.as_ref(),
+            args.gp_learning.unwrap_or(gp_learning_default),
+        )?,
     );
     let listener = TcpListener::bind(args.addr)
         .await

@@ -9,6 +9,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::effects::{Effect, EffectsModel};
 use super::gp::residual::{ResidualGp, gp_input};
 use super::nominal::{NominalModel, NominalParams};
 use super::{Dynamics, Input, Linearization, ModelError, State};
@@ -84,21 +85,39 @@ impl Dynamics for LearnedModel {
     }
 }
 
-/// The serialisable form of a nominal + GP model (what `cloudpilot learn --save` writes).
+/// The serialisable form of a nominal (+ named effects) + GP model (what
+/// `cloudpilot learn --save` writes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LearnedModelSpec {
     /// The nominal model's time constants.
     pub nominal: NominalParams,
+    /// Named effects added to the nominal model (a discrepancy model version's);
+    /// empty for the plain nominal model. Files written before effects existed have
+    /// none.
+    #[serde(default)]
+    pub effects: Vec<Effect>,
     /// The model step, seconds.
     pub dt_secs: f64,
-    /// The residual GP trained against that nominal model, if any.
+    /// The residual GP trained against that base model, if any.
     pub gp: Option<ResidualGp>,
 }
 
 impl LearnedModelSpec {
+    /// The base model: nominal, or nominal + effects.
+    pub fn base(&self) -> Result<Arc<dyn Dynamics>, ModelError> {
+        Ok(if self.effects.is_empty() {
+            Arc::new(NominalModel::new(self.nominal, self.dt_secs)?)
+        } else {
+            Arc::new(EffectsModel::new(
+                self.nominal,
+                self.effects.clone(),
+                self.dt_secs,
+            )?)
+        })
+    }
+
     /// Builds the [`LearnedModel`] the spec describes.
     pub fn build(&self) -> Result<LearnedModel, ModelError> {
-        let nominal = NominalModel::new(self.nominal, self.dt_secs)?;
-        Ok(LearnedModel::new(Arc::new(nominal), self.gp.clone()))
+        Ok(LearnedModel::new(self.base()?, self.gp.clone()))
     }
 }
