@@ -7,15 +7,7 @@
 
 mod service_support;
 
-use std::sync::Arc;
-
-use cloudpilot::model::Dynamics;
-use cloudpilot::model::nominal::{NominalModel, NominalParams};
-use cloudpilot::mpc::MpcSettings;
-use cloudpilot::ncs::planner::{MpcPlanner, Planner};
-use cloudpilot::ncs::session::SessionSettings;
 use cloudpilot::service::ServiceConfig;
-use cloudpilot::service::ncs_session::NcsFactory;
 use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
 use cloudpilot::sim::network::LinkSettings;
 use cloudpilot::sim::plant::PlantSettings;
@@ -25,21 +17,6 @@ use service_support::*;
 use tokio_util::sync::CancellationToken;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cloudpilot");
-
-fn factory() -> Arc<NcsFactory> {
-    let nominal = NominalParams::default();
-    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
-    Arc::new(NcsFactory {
-        settings: SessionSettings::default(),
-        nominal,
-        model,
-        planner: Arc::new(|| {
-            Box::new(MpcPlanner::new(MpcSettings::default()).unwrap()) as Box<dyn Planner>
-        }),
-        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
-        learning: None,
-    })
-}
 
 async fn post(s: &Server, path: &str, body: Option<&str>) -> Answer {
     http(s.addr, "POST", path, Some(OPERATOR), body).await
@@ -61,7 +38,7 @@ async fn a_stored_flight_names_its_hidden_effect_over_rest_and_the_cli() {
             web_dir: None,
             ..ServiceConfig::default()
         },
-        factory(),
+        mpc_factory(None),
     )
     .await;
     s.state.register_uav("windy", "token-windy").unwrap();

@@ -33,26 +33,6 @@ fn factory() -> Arc<NcsFactory> {
     })
 }
 
-/// RMSE of stored positions against the stored desired positions, over samples with
-/// `t_secs >= from_secs` (an independent check of the server's own RMSE).
-fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
-    let rows: Vec<_> = samples
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|s| s["t_secs"].as_f64().unwrap() >= from_secs)
-        .collect();
-    let sum: f64 = rows
-        .iter()
-        .map(|s| {
-            let ex = s["x"].as_f64().unwrap() - s["desired_x"].as_f64().unwrap();
-            let ey = s["y"].as_f64().unwrap() - s["desired_y"].as_f64().unwrap();
-            ex * ex + ey * ey
-        })
-        .sum();
-    ((sum / rows.len() as f64).sqrt(), rows.len())
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
     let s = Server::start(

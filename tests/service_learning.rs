@@ -9,17 +9,9 @@
 
 mod service_support;
 
-use std::sync::Arc;
-
-use cloudpilot::model::Dynamics;
-use cloudpilot::model::nominal::{NominalModel, NominalParams};
-use cloudpilot::mpc::MpcSettings;
 use cloudpilot::ncs::learning::OnlineSettings;
-use cloudpilot::ncs::planner::{MpcPlanner, Planner};
-use cloudpilot::ncs::session::SessionSettings;
 use cloudpilot::service::ServiceConfig;
 use cloudpilot::service::learning::{LearningConfig, RefitPool};
-use cloudpilot::service::ncs_session::NcsFactory;
 use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
 use cloudpilot::sim::experiment::thesis::thesis_effects;
 use cloudpilot::sim::network::LinkSettings;
@@ -27,45 +19,6 @@ use cloudpilot::sim::plant::PlantSettings;
 use cloudpilot::trajectory::Trajectory;
 use service_support::*;
 use tokio_util::sync::CancellationToken;
-
-fn factory() -> Arc<NcsFactory> {
-    let nominal = NominalParams::default();
-    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
-    Arc::new(NcsFactory {
-        settings: SessionSettings::default(),
-        nominal,
-        model,
-        planner: Arc::new(|| {
-            Box::new(MpcPlanner::new(MpcSettings::default()).unwrap()) as Box<dyn Planner>
-        }),
-        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
-        learning: Some(LearningConfig {
-            settings: OnlineSettings::default(),
-            pool: RefitPool::new(1, 8).unwrap(),
-            start_enabled: false,
-        }),
-    })
-}
-
-/// XY RMSE of stored positions against the stored desired positions over
-/// `from_secs ≤ t`.
-fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
-    let rows: Vec<_> = samples
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|s| s["t_secs"].as_f64().unwrap() >= from_secs)
-        .collect();
-    let sum: f64 = rows
-        .iter()
-        .map(|s| {
-            let ex = s["x"].as_f64().unwrap() - s["desired_x"].as_f64().unwrap();
-            let ey = s["y"].as_f64().unwrap() - s["desired_y"].as_f64().unwrap();
-            ex * ex + ey * ey
-        })
-        .sum();
-    ((sum / rows.len() as f64).sqrt(), rows.len())
-}
 
 async fn command(s: &Server, uav: &str, body: &str) -> u16 {
     http(
@@ -98,7 +51,11 @@ async fn live_gp_learning_tracks_like_experiment_1_case_c() {
             web_dir: None,
             ..ServiceConfig::default()
         },
-        factory(),
+        mpc_factory(Some(LearningConfig {
+            settings: OnlineSettings::default(),
+            pool: RefitPool::new(1, 8).unwrap(),
+            start_enabled: false,
+        })),
     )
     .await;
     let cancel = CancellationToken::new();

@@ -76,20 +76,11 @@ pub fn report_for(
 /// The subcommand.
 pub fn run(args: &DiscrepancyArgs) -> Result<()> {
     let start = match &args.model {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            serde_json::from_str::<ModelVersion>(&text)
-                .with_context(|| format!("parsing model version {}", path.display()))?
-        }
-        None => ModelVersion::new(
-            NominalParams {
-                tau_x_secs: args.tau_x,
-                tau_y_secs: args.tau_y,
-            },
-            vec![],
-            "nominal",
-        ),
+        Some(path) => super::serve::read_model_version(path)?,
+        None => ModelVersion::nominal_only(NominalParams {
+            tau_x_secs: args.tau_x,
+            tau_y_secs: args.tau_y,
+        }),
     };
     let (label, measured, report, json) = match (&args.csv, args.flight, &args.db) {
         (Some(csv), _, _) => {

@@ -139,14 +139,10 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
     };
     let base = match &args.model {
         Some(path) => super::serve::read_model_version(path)?,
-        None => ModelVersion::new(
-            NominalParams {
-                tau_x_secs: args.tau_x,
-                tau_y_secs: args.tau_y,
-            },
-            vec![],
-            "nominal",
-        ),
+        None => ModelVersion::nominal_only(NominalParams {
+            tau_x_secs: args.tau_x,
+            tau_y_secs: args.tau_y,
+        }),
     };
     let (report, spec) = learn(&flight, &base, &settings)?;
     if let Some(path) = &args.save {

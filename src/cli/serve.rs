@@ -13,7 +13,7 @@ use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 
 use crate::model::Dynamics;
-use crate::model::effects::{Effect, ModelVersion};
+use crate::model::effects::ModelVersion;
 use crate::model::nominal::{NominalModel, NominalParams};
 use crate::mpc::MpcSettings;
 use crate::ncs::learning::OnlineSettings;
@@ -153,20 +153,7 @@ pub(crate) fn session_factory(
                 .context("the model version")?;
             // The downlink compensator rolls the state forward with first-order
             // steps: give it the model's own time constants.
-            let nominal = version
-                .effects
-                .iter()
-                .find_map(|e| match *e {
-                    Effect::TimeConstant {
-                        tau_x_secs,
-                        tau_y_secs,
-                    } => Some(NominalParams {
-                        tau_x_secs,
-                        tau_y_secs,
-                    }),
-                    _ => None,
-                })
-                .unwrap_or(version.nominal);
+            let nominal = version.effective_time_constants();
             (nominal, Arc::new(built))
         }
         None => {

@@ -178,3 +178,47 @@ pub async fn next_of_type(ws: &mut Ws, ty: &str) -> serde_json::Value {
         }
     }
 }
+
+/// A factory of real sessions: the thesis's MPC on the nominal model, hovering at the
+/// origin until told otherwise, with `learning` (or none).
+pub fn mpc_factory(
+    learning: Option<cloudpilot::service::learning::LearningConfig>,
+) -> Arc<cloudpilot::service::ncs_session::NcsFactory> {
+    use cloudpilot::model::Dynamics;
+    use cloudpilot::model::nominal::{NominalModel, NominalParams};
+    use cloudpilot::ncs::planner::{MpcPlanner, Planner};
+    let nominal = NominalParams::default();
+    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
+    Arc::new(cloudpilot::service::ncs_session::NcsFactory {
+        settings: cloudpilot::ncs::session::SessionSettings::default(),
+        nominal,
+        model,
+        planner: Arc::new(|| {
+            Box::new(MpcPlanner::new(cloudpilot::mpc::MpcSettings::default()).unwrap())
+                as Box<dyn Planner>
+        }),
+        initial_trajectory: cloudpilot::trajectory::Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning,
+    })
+}
+
+/// XY RMSE of stored positions (`GET /api/flights/{id}/samples` JSON) against the
+/// stored desired positions over `from_secs ≤ t`, and how many samples that is (an
+/// independent check of the server's own RMSE).
+pub fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
+    let rows: Vec<_> = samples
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["t_secs"].as_f64().unwrap() >= from_secs)
+        .collect();
+    let sum: f64 = rows
+        .iter()
+        .map(|s| {
+            let ex = s["x"].as_f64().unwrap() - s["desired_x"].as_f64().unwrap();
+            let ey = s["y"].as_f64().unwrap() - s["desired_y"].as_f64().unwrap();
+            ex * ex + ey * ey
+        })
+        .sum();
+    ((sum / rows.len() as f64).sqrt(), rows.len())
+}

@@ -29,7 +29,6 @@ pub use find::{FindSettings, Findings};
 pub use select::{Selection, SelectionSettings};
 
 use crate::model::effects::{Effect, EffectsModel, ModelVersion};
-use crate::model::nominal::NominalParams;
 use predict::Gap;
 
 /// Errors in the workflow's input or settings (numerical outcomes are in the report).
@@ -168,23 +167,6 @@ pub struct DiscrepancyReport {
     pub model: ModelVersion,
 }
 
-/// The effective time constants of `nominal` with `effects` applied.
-fn effective_tau(nominal: &NominalParams, effects: &[Effect]) -> NominalParams {
-    effects
-        .iter()
-        .find_map(|e| match *e {
-            Effect::TimeConstant {
-                tau_x_secs,
-                tau_y_secs,
-            } => Some(NominalParams {
-                tau_x_secs,
-                tau_y_secs,
-            }),
-            _ => None,
-        })
-        .unwrap_or(*nominal)
-}
-
 /// Runs the workflow (see the module docs).
 pub fn analyse(
     flight: &MeasuredFlight,
@@ -228,7 +210,7 @@ pub fn analyse(
     let findings_after = find::find(&after, flight, 0..split, gap_h, gap_stride, &settings.find);
     let noise = noise::estimate(
         &after,
-        &effective_tau(&start.nominal, after.effects()),
+        &ModelVersion::new(start.nominal, after.effects().to_vec(), "").effective_time_constants(),
         flight,
         split..n,
         gap_h,

@@ -337,6 +337,29 @@ impl ModelVersion {
         }
     }
 
+    /// The plain nominal model as a version (no effects).
+    pub fn nominal_only(nominal: NominalParams) -> Self {
+        Self::new(nominal, vec![], "nominal")
+    }
+
+    /// The velocity-loop time constants in effect: a `time_constant` effect's, else
+    /// the nominal ones.
+    pub fn effective_time_constants(&self) -> NominalParams {
+        self.effects
+            .iter()
+            .find_map(|e| match *e {
+                Effect::TimeConstant {
+                    tau_x_secs,
+                    tau_y_secs,
+                } => Some(NominalParams {
+                    tau_x_secs,
+                    tau_y_secs,
+                }),
+                _ => None,
+            })
+            .unwrap_or(self.nominal)
+    }
+
     /// Builds the discrete model at step `dt_secs`.
     pub fn build(&self, dt_secs: f64) -> Result<EffectsModel, ModelError> {
         EffectsModel::new(self.nominal, self.effects.clone(), dt_secs)
