@@ -22,5 +22,4 @@ pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 pub mod cli;
 pub mod service;
 pub mod store;
-#[cfg(feature = "rerun")]
 pub mod viz;

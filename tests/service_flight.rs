@@ -17,6 +17,7 @@ use cloudpilot::service::ncs_session::NcsFactory;
 use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
 use cloudpilot::sim::network::LinkSettings;
 use cloudpilot::trajectory::Trajectory;
+use cloudpilot::viz::{MemoryViz, VizSink};
 use service_support::*;
 use tokio_util::sync::CancellationToken;
 
@@ -35,12 +36,15 @@ fn factory() -> Arc<NcsFactory> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
-    let s = Server::start(
+    // Everything the session tasks hand to the visualisation sink (rerun's feed).
+    let viz = Arc::new(MemoryViz::new());
+    let s = Server::start_with_viz(
         ServiceConfig {
             web_dir: None,
             ..ServiceConfig::default()
         },
         factory(),
+        viz.clone(),
     )
     .await;
     let cancel = CancellationToken::new();
@@ -162,5 +166,39 @@ async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
             "{uav}: τd {tau_d} vs {want} ± {tolerance}"
         );
     }
+    // The visualisation feed: every UAV's assigned path, and a frame per logged
+    // sample with the newest predicted horizon.
+    let paths = viz.paths();
+    let frames = viz.frames();
+    for (i, (id, _, _)) in cases.iter().enumerate() {
+        let path: Vec<_> = paths.iter().filter(|p| p.uav_id == *id).collect();
+        assert_eq!(path.len(), 1, "{id}: one assigned path");
+        let cx = -2.0 + 2.0 * i as f64;
+        assert!(
+            path[0]
+                .points
+                .iter()
+                .all(|q| ((q[0] - cx).hypot(q[1]) - 0.5).abs() < 1e-9),
+            "{id}: the path is the assigned circle"
+        );
+        let mine: Vec<_> = frames.iter().filter(|f| f.uav_id == *id).collect();
+        // ~15 s of 20 Hz telemetry; on the N(0.5, 0.1) link about half arrives behind
+        // a newer one and is not logged (the session keeps the newest state).
+        let least = if *id == "thesis" { 100 } else { 200 };
+        assert!(mine.len() > least, "{id}: {} frames", mine.len());
+        // H = 20 predicted positions (the default SessionSettings horizon).
+        let with_horizon = mine.iter().filter(|f| f.horizon_xy.len() == 20).count();
+        assert!(
+            with_horizon as f64 > 0.9 * mine.len() as f64,
+            "{id}: {with_horizon} of {} frames carry the 20-point horizon (first: {:?})",
+            mine.len(),
+            mine.iter().map(|f| f.horizon_xy.len()).max()
+        );
+        for f in &mine {
+            let e = (f.position_xy[0] - f.desired_xy[0]).hypot(f.position_xy[1] - f.desired_xy[1]);
+            assert!((f.tracking_error_m - e).abs() < 1e-12);
+        }
+    }
+    assert_eq!(viz.dropped_messages(), 0);
     s.stop().await;
 }

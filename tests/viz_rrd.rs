@@ -223,3 +223,51 @@ fn connect_to_an_absent_viewer_neither_blocks_logging_nor_hangs_shutdown() {
         other => panic!("expected a flush error for an absent viewer, got {other:?}"),
     }
 }
+
+/// The main job with `--rerun save:PATH.rrd`: the demo's three UAVs, read back from the
+/// file the real binary wrote.
+#[test]
+fn rrd_written_by_the_demo_holds_every_uavs_entities() {
+    let path = rrd_path("viz_rrd_demo.rrd");
+    let _ = std::fs::remove_file(&path);
+    let db = rrd_path("viz_rrd_demo.db");
+    let _ = std::fs::remove_file(&db);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_cloudpilot"))
+        .args([
+            "demo",
+            "--uavs",
+            "3",
+            "--duration",
+            "8",
+            "--addr",
+            "127.0.0.1:0",
+            "--token",
+            "t",
+        ])
+        .arg("--db")
+        .arg(&db)
+        .arg("--rerun")
+        .arg(format!("save:{}", path.display()))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let decoded = decode(&path);
+    for id in ["uav-1", "uav-2", "uav-3"] {
+        for leaf in LEAVES {
+            let entity = format!("/uav/{id}/{leaf}");
+            assert!(
+                decoded.rows.get(&entity).copied().unwrap_or(0) > 0,
+                "{entity} missing; found {:?}",
+                decoded.rows.keys().collect::<Vec<_>>()
+            );
+        }
+        // ~8 s of 20 Hz telemetry, less what reordering drops on the slow link.
+        let frames = decoded.rows[&format!("/uav/{id}/tracking_error_m")];
+        assert!(frames > 60, "{id}: {frames} frames");
+        assert_eq!(decoded.rows[&format!("/uav/{id}/desired_path")], 1);
+    }
+}

@@ -17,6 +17,8 @@ use crate::sim::experiment::thesis::{
 };
 use crate::sim::experiment::{Exp1Case, FlightResult, FlightSpec, Rmse};
 use crate::sim::plant::Effects;
+use crate::viz::{self, DesiredPath, RerunTarget, UavFrame, VizSink};
+
 use plot::{Chart, Series};
 
 /// Arguments of `cloudpilot experiment`.
@@ -58,6 +60,59 @@ pub struct RunArgs {
     /// instead of the thesis's rule.
     #[arg(long)]
     pub exact: bool,
+    /// Log every flight to rerun on the virtual-time timeline, one entity per flight
+    /// (`uav/s{seed}-{case}/…`): `save:PATH.rrd` or `connect[:URL]` (needs a build with
+    /// `--features rerun`).
+    #[arg(long, value_name = "TARGET")]
+    pub rerun: Option<RerunTarget>,
+}
+
+/// Logs a finished flight to the visualisation sink: its desired path, then a frame
+/// every 0.1 s of virtual time (true position, desired position, delays unknown to
+/// the UAV side, tracking error). The simulator keeps no horizons, so frames carry none.
+fn log_flight(sink: &dyn VizSink, uav_id: &str, flight: &FlightResult) {
+    const EVERY: usize = 10; // 100 Hz ticks → 10 Hz frames
+    let points: Vec<[f64; 2]> = flight
+        .samples
+        .iter()
+        .step_by(EVERY)
+        .map(|s| [s.desired[0], s.desired[1]])
+        .collect();
+    sink.desired_path(DesiredPath {
+        uav_id: uav_id.to_owned(),
+        t_secs: flight.samples.first().map_or(0.0, |s| s.t_secs),
+        points,
+    });
+    for s in flight.samples.iter().step_by(EVERY) {
+        let (p, d) = ([s.state[0], s.state[1]], [s.desired[0], s.desired[1]]);
+        sink.frame(UavFrame {
+            uav_id: uav_id.to_owned(),
+            t_secs: s.t_secs,
+            desired_xy: d,
+            position_xy: p,
+            horizon_xy: Vec::new(),
+            tau_u_secs: None,
+            tau_d_secs: None,
+            tracking_error_m: (p[0] - d[0]).hypot(p[1] - d[1]),
+            failsafe: s.failsafe != crate::ncs::messages::FailsafeStatus::Off,
+        });
+    }
+}
+
+/// Opens `--rerun`, logs `flights` (id, flight) and closes the stream.
+fn log_to_rerun<'a>(
+    target: Option<&RerunTarget>,
+    flights: impl IntoIterator<Item = (String, &'a FlightResult)>,
+) -> anyhow::Result<()> {
+    let Some(target) = target else {
+        return Ok(());
+    };
+    let sink = viz::open(Some(target)).context("--rerun")?;
+    for (id, flight) in flights {
+        log_flight(sink.as_ref(), &id, flight);
+    }
+    sink.shutdown().context("closing the rerun stream")?;
+    Ok(())
 }
 
 /// Parses `1-5` or `1,3,7`.
@@ -204,6 +259,12 @@ fn run_exp1(args: &RunArgs) -> anyhow::Result<()> {
         let (seed, first) = &outcomes[0];
         plot_exp1(dir, *seed, first)?;
     }
+    log_to_rerun(
+        args.rerun.as_ref(),
+        outcomes.iter().flat_map(|(seed, o)| {
+            [("a", &o.a), ("b", &o.b), ("c", &o.c)].map(|(case, f)| (format!("s{seed}-{case}"), f))
+        }),
+    )?;
     if args.json {
         let mut v = json!({
             "a": rmse_json(&means[0].1),
@@ -276,6 +337,19 @@ fn run_exp2(args: &RunArgs) -> anyhow::Result<()> {
         let (seed, first) = &outcomes[0];
         plot_exp2(dir, *seed, first)?;
     }
+    log_to_rerun(
+        args.rerun.as_ref(),
+        outcomes.iter().flat_map(|(seed, o)| {
+            [("without", &o.without), ("with", &o.with)]
+                .into_iter()
+                .flat_map(move |(mode, r)| {
+                    r.flights
+                        .iter()
+                        .enumerate()
+                        .map(move |(i, f)| (format!("s{seed}-{mode}-{}", i + 1), f))
+                })
+        }),
+    )?;
     let n = outcomes.len() as f64;
     let summary = |f: fn(&Exp2Outcome) -> &crate::sim::experiment::Exp2Result| {
         let sep = outcomes

@@ -28,6 +28,7 @@ use crate::sim::network::LinkSettings;
 use crate::sim::plant::{Effects, PlantSettings};
 use crate::store::{LogWriter, Store, WriterSettings};
 use crate::trajectory::Trajectory;
+use crate::viz::{self, RerunTarget, VizSink};
 
 /// Environment variable that sets the operator token when `--token` is not given.
 pub const TOKEN_ENV: &str = "CLOUDPILOT_TOKEN";
@@ -48,6 +49,11 @@ pub struct ServerArgs {
     /// Directory of the dashboard served at `/`.
     #[arg(long, default_value = "web")]
     pub web: PathBuf,
+    /// Stream every UAV's desired path, flown path, predicted horizon, delays and
+    /// tracking error to rerun: `save:PATH.rrd` or `connect[:URL]` (needs a build with
+    /// `--features rerun`).
+    #[arg(long, value_name = "TARGET")]
+    pub rerun: Option<RerunTarget>,
     /// Fly every session on a saved model version (nominal + named effects, as
     /// `cloudpilot discrepancy --save-model` writes) instead of the nominal model; live
     /// GP learning then learns only what it leaves.
@@ -185,6 +191,7 @@ struct Running {
     token: String,
     shutdown: CancellationToken,
     server: tokio::task::JoinHandle<std::io::Result<()>>,
+    viz: Arc<dyn VizSink>,
 }
 
 async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::Result<Running> {
@@ -202,7 +209,9 @@ async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::R
         web_dir: Some(args.web.clone()),
         ..ServiceConfig::default()
     };
-    let state = AppState::new(
+    // Before the store is opened for nothing: a bad target fails the start.
+    let viz = viz::open(args.rerun.as_ref()).context("--rerun")?;
+    let state = AppState::with_viz(
         config,
         store,
         log,
@@ -211,6 +220,7 @@ async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::R
             model.as_ref(),
             args.gp_learning.unwrap_or(gp_learning_default),
         )?,
+        viz.clone(),
     );
     let listener = TcpListener::bind(args.addr)
         .await
@@ -224,6 +234,7 @@ async fn start_server(args: &ServerArgs, gp_learning_default: bool) -> anyhow::R
         token,
         shutdown,
         server,
+        viz,
     })
 }
 
@@ -253,6 +264,16 @@ async fn stop_server(running: Running) -> anyhow::Result<()> {
         .context("server task")?
         .context("serving")?;
     running.state.store().close().await;
+    // Flushing a file or a viewer connection may block: off the runtime's workers.
+    let viz = running.viz;
+    let dropped = viz.dropped_messages();
+    tokio::task::spawn_blocking(move || viz.shutdown())
+        .await
+        .context("rerun shutdown")?
+        .context("closing the rerun stream")?;
+    if dropped > 0 {
+        eprintln!("rerun: {dropped} frames dropped (the logger could not keep up)");
+    }
     Ok(())
 }
 

@@ -9,7 +9,8 @@
 //! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`].
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document;
 //!   [`metrics`]: tick latency and log throughput (`GET /api/metrics`);
-//!   [`discrepancy`]: the model-discrepancy workflow on a stored flight.
+//!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
+//!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
 
 pub mod auth;
 pub mod discrepancy;
@@ -24,6 +25,7 @@ pub mod session;
 pub mod sim_uav;
 pub mod state;
 pub mod stub;
+pub mod viz_feed;
 pub mod ws;
 
 use axum::Json;

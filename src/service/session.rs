@@ -24,6 +24,7 @@ use crate::trajectory::Trajectory;
 
 use super::operator::OperatorMsg;
 use super::state::Shared;
+use super::viz_feed;
 
 /// An operator command for one UAV (`POST /api/uavs/{id}/command`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -240,6 +241,8 @@ struct Task {
     flight: Option<(i64, Nanos)>,
     published: watch::Sender<Published>,
     last_seen_nanos: Option<Nanos>,
+    /// Positions of the newest predicted horizon, for the visualisation frames.
+    horizon_xy: Vec<[f64; 2]>,
 }
 
 async fn run_session(
@@ -257,6 +260,7 @@ async fn run_session(
         flight: None,
         published,
         last_seen_nanos: None,
+        horizon_xy: Vec::new(),
     };
     // `Option` so the tick can move the session to the blocking pool and back.
     let mut session = Some(session);
@@ -360,6 +364,11 @@ impl Task {
             }
             SessionCmd::SetTrajectory { trajectory, done } => {
                 let detail = serde_json::to_value(&trajectory).unwrap_or_default();
+                self.shared.viz.desired_path(viz_feed::desired_path(
+                    &self.uav_id,
+                    crate::core::nanos_to_secs(now),
+                    &trajectory,
+                ));
                 let out = s.set_trajectory(now, trajectory);
                 self.emit(now, out);
                 self.event(now, "trajectory", detail);
@@ -422,7 +431,7 @@ impl Task {
 
     /// Sends the output's messages (never waiting: a UAV that does not read its
     /// socket loses messages, not the session), logs and streams the rest.
-    fn emit(&self, now: Nanos, out: SessionOutput) {
+    fn emit(&mut self, now: Nanos, out: SessionOutput) {
         if let Some((_, tx)) = &self.conn {
             for text in out.to_uav {
                 if tx.try_send(text).is_err() {
@@ -453,8 +462,17 @@ impl Task {
                 .operators
                 .send(&OperatorMsg::sample(&self.uav_id, &sample));
             self.shared.log.log(LogRecord::Sample(sample));
+            let failsafe = self.published.borrow().status.failsafe.is_some();
+            self.shared.viz.frame(viz_feed::frame(
+                &self.uav_id,
+                crate::core::nanos_to_secs(s.t_nanos.unwrap_or(now)),
+                &s,
+                &self.horizon_xy,
+                failsafe,
+            ));
         }
         if let Some(h) = out.horizon {
+            self.horizon_xy = h.predicted.iter().map(|x| [x[0], x[1]]).collect();
             let horizon = Horizon {
                 flight_id: self.flight_id(),
                 t_secs,

@@ -14,6 +14,7 @@ use utoipa::ToSchema;
 use crate::core::Nanos;
 use crate::store::{LogWriter, Store};
 use crate::trajectory::TrajectoryLimits;
+use crate::viz::{NoViz, VizSink};
 
 use super::auth::Tokens;
 use super::error::ApiError;
@@ -114,6 +115,7 @@ pub(crate) struct Shared {
     pub cancel: CancellationToken,
     pub next_conn_id: std::sync::atomic::AtomicU64,
     pub metrics: Metrics,
+    pub viz: Arc<dyn VizSink>,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -147,6 +149,19 @@ impl AppState {
         operator_token: &str,
         factory: Arc<dyn SessionFactory>,
     ) -> Self {
+        Self::with_viz(config, store, log, operator_token, factory, Arc::new(NoViz))
+    }
+
+    /// Like [`AppState::new`], also streaming every UAV's samples, horizons and
+    /// assigned paths to `viz` (e.g. rerun).
+    pub fn with_viz(
+        config: ServiceConfig,
+        store: Store,
+        log: LogWriter,
+        operator_token: &str,
+        factory: Arc<dyn SessionFactory>,
+        viz: Arc<dyn VizSink>,
+    ) -> Self {
         let operators = Operators::new(config.operator_buffer);
         Self {
             shared: Arc::new(Shared {
@@ -162,6 +177,7 @@ impl AppState {
                 cancel: CancellationToken::new(),
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
                 metrics: Metrics::default(),
+                viz,
             }),
         }
     }

@@ -25,8 +25,11 @@
 //! Entity paths and timelines: see [`rerun_sink`] and `docs/rerun.md`.
 
 mod frame;
+#[cfg(feature = "rerun")]
 mod logger;
+#[cfg(feature = "rerun")]
 mod queue;
+#[cfg(feature = "rerun")]
 pub mod rerun_sink;
 mod sink;
 mod target;
@@ -34,6 +37,7 @@ mod target;
 use std::sync::Arc;
 
 pub use frame::{DesiredPath, UavFrame};
+#[cfg(feature = "rerun")]
 pub use rerun_sink::{APPLICATION_ID, RerunSettings, RerunSink, TIMELINE};
 pub use sink::{MemoryViz, NoViz, VizSink};
 pub use target::{DEFAULT_CONNECT_URL, RerunTarget, RerunTargetError};
@@ -41,6 +45,11 @@ pub use target::{DEFAULT_CONNECT_URL, RerunTarget, RerunTargetError};
 /// Why a visualisation sink could not be opened or closed cleanly.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
+    /// This binary was built without the rerun SDK (cargo feature `rerun`).
+    #[error(
+        "this build has no rerun support: rebuild with `cargo build --release --features rerun` to use --rerun"
+    )]
+    NotBuilt,
     /// Invalid [`RerunSettings`].
     #[error("invalid rerun settings: {0}")]
     Settings(String),
@@ -71,13 +80,24 @@ pub enum VizError {
     },
 }
 
-/// Opens the sink for `--rerun TARGET` with default [`RerunSettings`], or [`NoViz`] when
-/// there is no target.
+/// Opens the sink for `--rerun TARGET` with default settings, or [`NoViz`] when there is
+/// no target. In a build without the `rerun` feature a target is [`VizError::NotBuilt`].
 pub fn open(target: Option<&RerunTarget>) -> Result<Arc<dyn VizSink>, VizError> {
-    open_with(target, RerunSettings::default())
+    #[cfg(feature = "rerun")]
+    {
+        open_with(target, RerunSettings::default())
+    }
+    #[cfg(not(feature = "rerun"))]
+    {
+        match target {
+            None => Ok(Arc::new(NoViz)),
+            Some(_) => Err(VizError::NotBuilt),
+        }
+    }
 }
 
 /// Like [`open`], with explicit settings.
+#[cfg(feature = "rerun")]
 pub fn open_with(
     target: Option<&RerunTarget>,
     settings: RerunSettings,

@@ -6,7 +6,30 @@ use std::str::FromStr;
 
 /// The default URL of `connect`: a rerun viewer (or `rerun --serve`) on this machine,
 /// `rerun+http://127.0.0.1:9876/proxy` for the pinned rerun version.
-pub const DEFAULT_CONNECT_URL: &str = rerun::DEFAULT_CONNECT_URL;
+pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// Checks a `connect:` URL: with the rerun SDK built in, with rerun's own parser (only
+/// proxy endpoints take a logging stream); without it, by shape only (the sink cannot
+/// be opened in such a build anyway).
+fn check_proxy_url(url: &str) -> Result<(), String> {
+    #[cfg(feature = "rerun")]
+    {
+        rerun::external::re_uri::ProxyUri::from_str(url)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+    #[cfg(not(feature = "rerun"))]
+    {
+        let rest = ["rerun+http://", "rerun+https://", "rerun://"]
+            .iter()
+            .find_map(|scheme| url.strip_prefix(scheme))
+            .ok_or("the scheme must be rerun+http://, rerun+https:// or rerun://")?;
+        match rest.split_once('/') {
+            Some((host, "proxy")) if !host.is_empty() => Ok(()),
+            _ => Err("expected HOST:PORT/proxy after the scheme".to_owned()),
+        }
+    }
+}
 
 /// The destination of a rerun stream.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -66,11 +89,11 @@ impl FromStr for RerunTarget {
         if let Some(url) = s.strip_prefix("connect:") {
             // Parse with rerun's own parser so a bad URL fails at the CLI, not later in
             // the logger thread. Only proxy endpoints accept a logging stream.
-            return match rerun::external::re_uri::ProxyUri::from_str(url) {
-                Ok(_) => Ok(Self::Connect(url.to_owned())),
-                Err(err) => Err(RerunTargetError::BadUrl {
+            return match check_proxy_url(url) {
+                Ok(()) => Ok(Self::Connect(url.to_owned())),
+                Err(reason) => Err(RerunTargetError::BadUrl {
                     url: url.to_owned(),
-                    reason: err.to_string(),
+                    reason,
                 }),
             };
         }
@@ -152,6 +175,12 @@ mod tests {
                 "connect:{bad:?} should be refused, got {got:?}"
             );
         }
+    }
+
+    #[cfg(feature = "rerun")]
+    #[test]
+    fn the_default_url_is_the_pinned_sdks() {
+        assert_eq!(DEFAULT_CONNECT_URL, rerun::DEFAULT_CONNECT_URL);
     }
 
     #[test]

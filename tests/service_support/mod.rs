@@ -30,11 +30,19 @@ pub struct Server {
 
 impl Server {
     pub async fn start(config: ServiceConfig, factory: Arc<dyn SessionFactory>) -> Server {
+        Self::start_with_viz(config, factory, Arc::new(cloudpilot::viz::NoViz)).await
+    }
+
+    pub async fn start_with_viz(
+        config: ServiceConfig,
+        factory: Arc<dyn SessionFactory>,
+        viz: Arc<dyn cloudpilot::viz::VizSink>,
+    ) -> Server {
         let dir = tempfile::tempdir().unwrap();
         let db_path = dir.path().join("flights.db");
         let store = Store::open(&db_path).await.unwrap();
         let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
-        let state = AppState::new(config, store, log, OPERATOR, factory);
+        let state = AppState::with_viz(config, store, log, OPERATOR, factory, viz);
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let shutdown = CancellationToken::new();
