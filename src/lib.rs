@@ -8,7 +8,8 @@
 //! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
 //!
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
-//! - `viz` (feature `rerun`): live visualisation behind the `viz::VizSink` trait (rerun, or nothing).
+//! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
+//!   `rerun`, or nothing).
 //! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
 //!   task per UAV) and its graceful shutdown.
 //! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
