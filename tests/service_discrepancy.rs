@@ -97,7 +97,10 @@ async fn a_stored_flight_names_its_hidden_effect_over_rest_and_the_cli() {
         wind["params"]["ay_mps2"].as_f64().unwrap(),
     );
     eprintln!("effects {}", report["effects"]);
-    eprintln!("summary {}", report["summary"]);
+    eprintln!(
+        "summary {}; gap {} → {} m",
+        report["summary"], report["gap_before"], report["gap_after"]
+    );
     // Through the live pipeline (closed loop, 20 Hz telemetry over a jittery link)
     // the fits land within 25 %; on plant flights the core tests hold them to 15 %.
     assert!((ax - 0.12).abs() < 0.25 * 0.12, "ax {ax}");
