@@ -167,7 +167,9 @@ async fn live_gp_learning_tracks_like_experiment_1_case_c() {
             // First refit after 15 s of data, then every 10 s: 15, 25, 35, 45.
             assert!(refits.len() >= 2, "{id}: {} refits", refits.len());
             let pairs = refits[0].detail["report"]["pairs"].as_u64().unwrap();
-            assert!(pairs >= 140, "first refit on {pairs} pairs");
+            // 15 s at the 0.1 s model step is 150 pairs; telemetry overtaken on the
+            // N(0.5, 0.1) link is not logged, and the runs split at the holes it leaves.
+            assert!(pairs >= 100, "first refit on {pairs} pairs");
         } else {
             assert!(refits.is_empty(), "{id} never learned");
         }
