@@ -11,16 +11,12 @@
 use std::hint::black_box;
 use std::sync::Arc;
 
-use cloudpilot_core::model::gp::training::{
-    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
-};
+use cloudpilot_core::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp};
 use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
 use cloudpilot_core::mpc::{MpcProblem, MpcSettings, MpcSolver, fill_reference};
-use cloudpilot_core::sim::plant::{
-    EffectName, Effects, PlantSettings, excitation_commands, record_flight as record_plant,
-};
+use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
 use cloudpilot_core::trajectory::Trajectory;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -101,32 +97,10 @@ fn bench_nominal(c: &mut Criterion) {
 /// The residual GP (M = 50) fitted on a 120 s truth-plant flight with `quadratic_drag`
 /// hidden, commands held at the 10 Hz control rate (the models' zero-order hold).
 fn learned_model(nominal: NominalModel) -> LearnedModel {
-    let (seed, duration_secs) = (3, 120.0);
     let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
-    let excitation = excitation_commands(seed, duration_secs, 0.6);
-    let mut held = Input::zeros();
-    let mut policy = |t: f64, measured: &State| {
-        if ((t * 100.0).round() as u64).is_multiple_of(10) {
-            held = excitation.command(t, measured);
-        }
-        held
-    };
-    let flight = record_plant(
-        &plant,
-        &State::zeros(),
-        &mut policy,
-        duration_secs,
-        100.0,
-        seed,
-    )
-    .expect("valid plant settings and recording parameters");
-    let samples: Vec<_> = flight
-        .samples
-        .iter()
-        .map(|s| (s.t_secs, s.state, s.input))
-        .collect();
-    let series = resample(samples, 0.1).expect("a regular 100 Hz recording");
-    let data = TrainingData::from_series(&series, &nominal).expect("dt matches");
+    let flight = record_excitation_flight(&plant, 120.0, 100.0, 10.0, 0.6, 3)
+        .expect("valid plant settings and recording parameters");
+    let data = TrainingData::from_flight(&flight, &nominal).expect("a regular 100 Hz recording");
     let settings = ResidualGpSettings {
         inducing: 50,
         ..ResidualGpSettings::default()

@@ -20,9 +20,7 @@ use cloudpilot_core::model::gp::{GpInput, SparseMethod};
 use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
-use cloudpilot_core::sim::plant::{
-    EffectName, Effects, PlantSettings, excitation_commands, record_flight,
-};
+use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
 use nalgebra::DVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -269,30 +267,11 @@ fn evidence_maximisation_raises_the_likelihood_to_a_stationary_point() {
 /// its realistic magnitude, excited over the whole ±0.6 m/s range, recorded at 100 Hz.
 fn drag_flight(seed: u64) -> Vec<(f64, State, Input)> {
     let settings = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
-    let duration = 300.0;
-    let excitation = excitation_commands(seed, duration, 0.6);
     // Commands change at the 10 Hz control rate and are held in between, as a flight
     // under the MPC (and the model's zero-order hold) has them.
-    let mut held = Input::zeros();
-    let mut policy = |t: f64, measured: &State| {
-        if ((t * 100.0).round() as u64).is_multiple_of(10) {
-            held = excitation.command(t, measured);
-        }
-        held
-    };
-    let flight = record_flight(
-        &settings,
-        &State::zeros(),
-        &mut policy,
-        duration,
-        100.0,
-        seed,
-    )
-    .expect("valid plant settings and recording parameters");
-    flight
-        .samples
-        .iter()
-        .map(|s| (s.t_secs, s.state, s.input))
+    record_excitation_flight(&settings, 300.0, 100.0, 10.0, 0.6, seed)
+        .expect("valid plant settings and recording parameters")
+        .points()
         .collect()
 }
 

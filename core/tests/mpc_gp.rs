@@ -8,50 +8,23 @@
 
 use std::sync::Arc;
 
-use cloudpilot_core::model::gp::training::{
-    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
-};
+use cloudpilot_core::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp};
 use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State, rollout};
 use cloudpilot_core::mpc::{MpcProblem, MpcSettings, MpcSolver, MpcStatus, fill_reference};
-use cloudpilot_core::sim::plant::{
-    EffectName, Effects, PlantSettings, excitation_commands, record_flight,
-};
+use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
 use cloudpilot_core::trajectory::Trajectory;
 
 /// Fits the residual GP (M = 50) on a 90 s flight of the truth plant with only
 /// `quadratic_drag` hidden, recorded at 100 Hz, the commands changing at the 10 Hz
 /// control rate and held in between (the models' zero-order hold over 0.1 s).
 fn learned_drag_model() -> LearnedModel {
-    let seed = 3;
-    let duration_secs = 90.0;
     let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
-    let excitation = excitation_commands(seed, duration_secs, 0.6);
-    let mut held = Input::zeros();
-    let mut policy = |t: f64, measured: &State| {
-        if ((t * 100.0).round() as u64).is_multiple_of(10) {
-            held = excitation.command(t, measured);
-        }
-        held
-    };
-    let flight = record_flight(
-        &plant,
-        &State::zeros(),
-        &mut policy,
-        duration_secs,
-        100.0,
-        seed,
-    )
-    .expect("valid plant settings and recording parameters");
-    let samples: Vec<_> = flight
-        .samples
-        .iter()
-        .map(|s| (s.t_secs, s.state, s.input))
-        .collect();
-    let series = resample(samples, 0.1).expect("a regular 100 Hz recording");
+    let flight = record_excitation_flight(&plant, 90.0, 100.0, 10.0, 0.6, 3)
+        .expect("valid plant settings and recording parameters");
     let nominal = NominalModel::new(NominalParams::default(), 0.1).expect("default params");
-    let data = TrainingData::from_series(&series, &nominal).expect("dt matches");
+    let data = TrainingData::from_flight(&flight, &nominal).expect("a regular 100 Hz recording");
     let settings = ResidualGpSettings {
         inducing: 50,
         ..ResidualGpSettings::default()

@@ -18,18 +18,14 @@ use clarabel::solver::{
 };
 use std::sync::Arc;
 
-use cloudpilot_core::model::gp::training::{
-    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
-};
+use cloudpilot_core::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp};
 use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
 use cloudpilot_core::mpc::{
     CondensedQp, MpcProblem, MpcSettings, MpcSolver, MpcStatus, fill_reference,
 };
-use cloudpilot_core::sim::plant::{
-    EffectName, Effects, PlantSettings, excitation_commands, record_flight,
-};
+use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
 use cloudpilot_core::trajectory::Trajectory;
 use nalgebra::DVector;
 use serde::Serialize;
@@ -262,32 +258,10 @@ const GP_FLIGHT_SECS: f64 = 120.0;
 /// Fits the residual GP (M = 50) on a simulated flight of the truth plant with
 /// `quadratic_drag` hidden, recorded at 100 Hz with the excitation commands changing at
 /// the 10 Hz control rate and held in between (the models' 0.1 s zero-order hold).
-fn fit_gp_model(nominal: NominalModel, dt_secs: f64) -> anyhow::Result<LearnedModel> {
-    let seed = 3;
+fn fit_gp_model(nominal: NominalModel) -> anyhow::Result<LearnedModel> {
     let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
-    let excitation = excitation_commands(seed, GP_FLIGHT_SECS, 0.6);
-    let mut held = Input::zeros();
-    let mut policy = |t: f64, measured: &State| {
-        if ((t * 100.0).round() as u64).is_multiple_of(10) {
-            held = excitation.command(t, measured);
-        }
-        held
-    };
-    let flight = record_flight(
-        &plant,
-        &State::zeros(),
-        &mut policy,
-        GP_FLIGHT_SECS,
-        100.0,
-        seed,
-    )?;
-    let samples: Vec<_> = flight
-        .samples
-        .iter()
-        .map(|s| (s.t_secs, s.state, s.input))
-        .collect();
-    let series = resample(samples, dt_secs)?;
-    let data = TrainingData::from_series(&series, &nominal)?;
+    let flight = record_excitation_flight(&plant, GP_FLIGHT_SECS, 100.0, 10.0, 0.6, 3)?;
+    let data = TrainingData::from_flight(&flight, &nominal)?;
     let fit = fit_residual_gp(
         &data,
         &ResidualGpSettings {
@@ -336,7 +310,7 @@ fn measure(options: &BenchArgs) -> anyhow::Result<(BenchReport, Extras)> {
     let reference_timing = timing(&mut ref_times);
 
     // GP: fitted once (untimed), one untimed warm-up flight, then the timed ones.
-    let learned = fit_gp_model(nominal, settings.dt_secs).context("fitting the GP")?;
+    let learned = fit_gp_model(nominal).context("fitting the GP")?;
     fly(&learned, &settings, false)?;
     let mut gp_times = Vec::new();
     let mut gp_iterations = Vec::new();

@@ -91,11 +91,8 @@ pub fn learn(
     settings: &ResidualGpSettings,
 ) -> anyhow::Result<(LearnReport, LearnedModelSpec)> {
     let nominal = base.build(MODEL_DT_SECS).context("the base model")?;
-    let series = resample(
-        flight.samples.iter().map(|s| (s.t_secs, s.state, s.input)),
-        MODEL_DT_SECS,
-    )
-    .context("resampling the flight to the model step")?;
+    let series = resample(flight.points(), MODEL_DT_SECS)
+        .context("resampling the flight to the model step")?;
     let (train, test) = series.split_at_fraction(TRAIN_FRACTION);
     let data = TrainingData::from_series(&train, &nominal).context("building training data")?;
     let started = Instant::now();

@@ -5,9 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::model::State;
 use crate::model::nominal::NominalParams;
-use crate::sim::plant::{Effects, PlantSettings, excitation_commands, record_flight};
+use crate::sim::plant::{Effects, PlantSettings, record_excitation_flight};
 
 /// Arguments of `cloudpilot record`.
 #[derive(Debug, clap::Args)]
@@ -50,27 +49,16 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         },
         ..PlantSettings::with_effects(args.effects)
     };
-    let excitation = excitation_commands(args.seed, args.duration, 0.6);
     anyhow::ensure!(
         args.control_rate.is_finite() && args.control_rate > 0.0 && args.control_rate <= args.rate,
         "--control-rate must be > 0 and at most --rate"
     );
-    let samples_per_command = (args.rate / args.control_rate).round().max(1.0) as u64;
-    let mut sample = 0_u64;
-    let mut held = crate::model::Input::zeros();
-    let mut policy = |t: f64, measured: &State| {
-        if sample.is_multiple_of(samples_per_command) {
-            held = excitation.command(t, measured);
-        }
-        sample += 1;
-        held
-    };
-    let flight = record_flight(
+    let flight = record_excitation_flight(
         &settings,
-        &State::zeros(),
-        &mut policy,
         args.duration,
         args.rate,
+        args.control_rate,
+        0.6,
         args.seed,
     )
     .context("recording the flight")?;

@@ -138,11 +138,7 @@ impl MeasuredFlight {
 
     /// Wraps a recorded [`Flight`] (checks uniform sampling and finiteness).
     pub fn from_flight(flight: &Flight) -> Result<Self, DiscrepancyError> {
-        let samples: Vec<(f64, State, Input)> = flight
-            .samples
-            .iter()
-            .map(|s| (s.t_secs, s.state, s.input))
-            .collect();
+        let samples: Vec<(f64, State, Input)> = flight.points().collect();
         Self::from_samples(&samples)
     }
 

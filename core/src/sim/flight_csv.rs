@@ -116,6 +116,12 @@ pub enum FlightCsvError {
 const COLUMN_NAMES: [&str; COLUMNS] = ["t", "x", "y", "vx", "vy", "ux", "uy"];
 
 impl Flight {
+    /// The samples as `(t_secs, state, input)`, the form resampling and the
+    /// discrepancy workflow take.
+    pub fn points(&self) -> impl Iterator<Item = (f64, State, Input)> + '_ {
+        self.samples.iter().map(|s| (s.t_secs, s.state, s.input))
+    }
+
     /// The sample period, s (from the first two samples), or `None` with fewer than two.
     pub fn sample_period_secs(&self) -> Option<f64> {
         match self.samples.as_slice() {

@@ -23,6 +23,7 @@ use super::residual::{ResidualGp, gp_input};
 use super::sparse::{SparseGp, check_data};
 use super::{GpError, GpInput, SparseMethod};
 use crate::model::{Dynamics, Input, State};
+use crate::sim::flight_csv::Flight;
 
 /// A uniformly sampled state/input series at the model step: `states[k]` at
 /// `t0 + k·dt_secs`, `inputs[k]` the command applied from then until the next sample.
@@ -144,6 +145,13 @@ impl TrainingData {
             data.targets.push(series.states[k + 1] - base.step(&x, &u));
         }
         Ok(data)
+    }
+
+    /// Residuals of a recorded flight (any uniform rate) against `base`: the flight
+    /// resampled onto the base model's step, then [`TrainingData::from_series`].
+    pub fn from_flight(flight: &Flight, base: &dyn Dynamics) -> Result<Self, GpError> {
+        let series = resample(flight.points(), base.dt_secs())?;
+        Self::from_series(&series, base)
     }
 
     /// Number of pairs.

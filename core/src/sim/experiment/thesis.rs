@@ -17,7 +17,7 @@ use super::{
     Exp1Case, Exp2Result, ExperimentError, FlightResult, FlightSpec, Rmse, exp2 as fly_exp2, fly,
 };
 use crate::model::Dynamics;
-use crate::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp, resample};
+use crate::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp};
 use crate::model::learned::LearnedModel;
 use crate::model::nominal::{NominalModel, NominalParams};
 use crate::mpc::MpcSettings;
@@ -136,12 +136,8 @@ pub fn train_learned_model(
         settings.planner()?,
     )?;
     let log = flight.to_flight();
-    let series = resample(
-        log.samples.iter().map(|s| (s.t_secs, s.state, s.input)),
-        settings.mpc.dt_secs,
-    )
-    .map_err(|e| ExperimentError::Learning(e.to_string()))?;
-    let data = TrainingData::from_series(&series, &nominal)
+    // The log is at the UAV's 100 Hz; the nominal model's step is the MPC's.
+    let data = TrainingData::from_flight(&log, &nominal)
         .map_err(|e| ExperimentError::Learning(e.to_string()))?;
     let fit = fit_residual_gp(&data, &settings.gp)
         .map_err(|e| ExperimentError::Learning(e.to_string()))?;

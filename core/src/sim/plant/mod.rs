@@ -32,7 +32,9 @@ pub use effects::{
     LinearDrag, QuadraticDrag, TimeConstant, UnknownEffect,
 };
 pub use mocap::{MocapFilter, MocapSettings};
-pub use record::{Excitation, ExcitationSettings, excitation_commands, record_flight};
+pub use record::{
+    Excitation, ExcitationSettings, excitation_commands, record_excitation_flight, record_flight,
+};
 
 /// Times closer than this are the same instant (absorbs rounding in `t + dt` sums).
 const TIME_EPS_SECS: f64 = 1e-9;

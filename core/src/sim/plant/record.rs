@@ -51,6 +51,48 @@ pub fn record_flight(
     Ok(Flight { samples })
 }
 
+/// Flies the default closed-loop excitation ([`excitation_commands`], command limit
+/// `u_max_mps`) from rest at the origin, recorded at `sample_rate_hz`, with each
+/// command held for `round(sample_rate_hz / control_rate_hz)` samples — at a 10 Hz
+/// control rate that is the MPC's (and the models') 0.1 s zero-order hold, which is
+/// what GP learning and identification need. `seed` drives the excitation and the
+/// measurement noise.
+pub fn record_excitation_flight(
+    settings: &PlantSettings,
+    duration_secs: f64,
+    sample_rate_hz: f64,
+    control_rate_hz: f64,
+    u_max_mps: f64,
+    seed: u64,
+) -> Result<Flight, PlantError> {
+    if !(control_rate_hz.is_finite() && control_rate_hz > 0.0 && control_rate_hz <= sample_rate_hz)
+    {
+        return Err(PlantError::InvalidRecording {
+            name: "control_rate_hz (must be > 0 and at most the sample rate)",
+            value: control_rate_hz,
+        });
+    }
+    let excitation = excitation_commands(seed, duration_secs, u_max_mps);
+    let samples_per_command = (sample_rate_hz / control_rate_hz).round().max(1.0) as u64;
+    let mut sample = 0_u64;
+    let mut held = Input::zeros();
+    let mut policy = |t: f64, measured: &State| {
+        if sample.is_multiple_of(samples_per_command) {
+            held = excitation.command(t, measured);
+        }
+        sample += 1;
+        held
+    };
+    record_flight(
+        settings,
+        &State::zeros(),
+        &mut policy,
+        duration_secs,
+        sample_rate_hz,
+        seed,
+    )
+}
+
 /// Settings of the excitation generator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ExcitationSettings {
