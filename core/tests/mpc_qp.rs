@@ -19,29 +19,11 @@ use rand_chacha::ChaCha8Rng;
 
 /// Solves the condensed QP with Clarabel at tight tolerances; returns `U`.
 fn clarabel_optimum(qp: &CondensedQp) -> DVector<f64> {
-    let n = qp.gradient.len();
-    // Upper triangle of H in CSC.
-    let (mut colptr, mut rowval, mut nzval) = (vec![0], vec![], vec![]);
-    for c in 0..n {
-        for r in 0..=c {
-            let v = qp.hessian[(r, c)];
-            if v != 0.0 {
-                rowval.push(r);
-                nzval.push(v);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    let p = CscMatrix::new(n, n, colptr, rowval, nzval);
-    // U + s = u_max and −U + s = u_max with s ≥ 0.
-    let a = CscMatrix::new(
-        2 * n,
-        n,
-        (0..=n).map(|j| 2 * j).collect(),
-        (0..n).flat_map(|j| [j, n + j]).collect(),
-        (0..n).flat_map(|_| [1.0, -1.0]).collect(),
-    );
-    let b: Vec<f64> = qp.upper.iter().chain(qp.upper.iter()).copied().collect();
+    let c = qp.conic_form();
+    let n = c.n;
+    let p = CscMatrix::new(n, n, c.p.colptr, c.p.rowval, c.p.nzval);
+    let a = CscMatrix::new(2 * n, n, c.a.colptr, c.a.rowval, c.a.nzval);
+    let b = c.b;
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .tol_gap_abs(1e-12)

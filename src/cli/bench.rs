@@ -215,27 +215,11 @@ fn timing(times: &mut [Duration]) -> Timing {
 
 /// Solves the condensed QP with Clarabel (default settings, quiet). Returns `U`.
 fn clarabel_solve(qp: &CondensedQp) -> anyhow::Result<DVector<f64>> {
-    let n = qp.gradient.len();
-    let (mut colptr, mut rowval, mut nzval) = (vec![0], vec![], vec![]);
-    for c in 0..n {
-        for r in 0..=c {
-            let v = qp.hessian[(r, c)];
-            if v != 0.0 {
-                rowval.push(r);
-                nzval.push(v);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    let p = CscMatrix::new(n, n, colptr, rowval, nzval);
-    let a = CscMatrix::new(
-        2 * n,
-        n,
-        (0..=n).map(|j| 2 * j).collect(),
-        (0..n).flat_map(|j| [j, n + j]).collect(),
-        (0..n).flat_map(|_| [1.0, -1.0]).collect(),
-    );
-    let b: Vec<f64> = qp.upper.iter().chain(qp.upper.iter()).copied().collect();
+    let c = qp.conic_form();
+    let n = c.n;
+    let p = CscMatrix::new(n, n, c.p.colptr, c.p.rowval, c.p.nzval);
+    let a = CscMatrix::new(2 * n, n, c.a.colptr, c.a.rowval, c.a.nzval);
+    let b = c.b;
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .build()

@@ -30,6 +30,30 @@ pub struct CondensedQp {
     pub upper: DVector<f64>,
 }
 
+/// A matrix in compressed sparse column form.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Csc {
+    /// Start of each column in `rowval`/`nzval` (length columns + 1).
+    pub colptr: Vec<usize>,
+    /// Row of each stored entry.
+    pub rowval: Vec<usize>,
+    /// Value of each stored entry.
+    pub nzval: Vec<f64>,
+}
+
+/// [`CondensedQp::conic_form`]: `P` is `n × n` (upper triangle), `A` is `2n × n`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConicQp {
+    /// Number of variables.
+    pub n: usize,
+    /// Upper triangle of the Hessian.
+    pub p: Csc,
+    /// `[I; −I]`.
+    pub a: Csc,
+    /// `[u_max; u_max]`.
+    pub b: Vec<f64>,
+}
+
 impl CondensedQp {
     /// Condenses `problem` on `model` linearised at `(x(k), 0)` (exact if `model` is
     /// affine) with the weights of `settings`.
@@ -104,6 +128,43 @@ impl CondensedQp {
         })
     }
 
+    /// The QP in the sparse conic form interior-point solvers take (Clarabel, OSQP):
+    /// `min ½ Uᵀ P U + gᵀ U` subject to `A U + s = b`, `s ≥ 0`, with `P` the upper
+    /// triangle of `H` and `A = [I; −I]`, `b = [u_max; u_max]` for the box.
+    pub fn conic_form(&self) -> ConicQp {
+        let n = self.gradient.len();
+        let (mut colptr, mut rowval, mut nzval) = (vec![0], vec![], vec![]);
+        for c in 0..n {
+            for r in 0..=c {
+                let v = self.hessian[(r, c)];
+                if v != 0.0 {
+                    rowval.push(r);
+                    nzval.push(v);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        ConicQp {
+            n,
+            p: Csc {
+                colptr,
+                rowval,
+                nzval,
+            },
+            a: Csc {
+                colptr: (0..=n).map(|j| 2 * j).collect(),
+                rowval: (0..n).flat_map(|j| [j, n + j]).collect(),
+                nzval: (0..n).flat_map(|_| [1.0, -1.0]).collect(),
+            },
+            b: self
+                .upper
+                .iter()
+                .chain(self.upper.iter())
+                .copied()
+                .collect(),
+        }
+    }
+
     /// Stacks a horizon into `U`.
     pub fn stack(inputs: &[Input]) -> DVector<f64> {
         DVector::from_iterator(inputs.len() * 2, inputs.iter().flat_map(|u| [u[0], u[1]]))
@@ -140,5 +201,43 @@ impl CondensedQp {
             worst = worst.max(violation);
         }
         worst
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_conic_form_holds_the_upper_triangle_and_the_box() {
+        let h = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.0, 1.0, 3.0, -2.0, 0.0, -2.0, 5.0]);
+        let qp = CondensedQp {
+            hessian: h.clone(),
+            gradient: DVector::from_vec(vec![1.0, 2.0, 3.0]),
+            constant: 0.0,
+            upper: DVector::from_vec(vec![0.6, 0.5, 0.4]),
+        };
+        let c = qp.conic_form();
+        assert_eq!(c.n, 3);
+        // Rebuild P from CSC: the upper triangle of H, zeros left out.
+        let mut p = DMatrix::zeros(3, 3);
+        for col in 0..3 {
+            for k in c.p.colptr[col]..c.p.colptr[col + 1] {
+                assert!(c.p.rowval[k] <= col, "only the upper triangle");
+                p[(c.p.rowval[k], col)] = c.p.nzval[k];
+            }
+        }
+        assert_eq!(p, h.upper_triangle());
+        assert_eq!(c.p.nzval.len(), 5);
+        // A U = [U; −U] and b = [u_max; u_max].
+        let u = [0.1, -0.2, 0.3];
+        let mut au = [0.0; 6];
+        for (col, &uj) in u.iter().enumerate() {
+            for k in c.a.colptr[col]..c.a.colptr[col + 1] {
+                au[c.a.rowval[k]] += c.a.nzval[k] * uj;
+            }
+        }
+        assert_eq!(au, [0.1, -0.2, 0.3, -0.1, 0.2, -0.3]);
+        assert_eq!(c.b, vec![0.6, 0.5, 0.4, 0.6, 0.5, 0.4]);
     }
 }

@@ -39,7 +39,7 @@ pub mod problem;
 pub mod reference;
 pub mod settings;
 
-pub use condensed::CondensedQp;
+pub use condensed::{CondensedQp, ConicQp, Csc};
 pub use ilqr::{MpcSolver, SolveSummary};
 pub use problem::{MpcError, MpcProblem, MpcSolution, MpcStatus};
 pub use reference::{fill_reference, shift_horizon};
