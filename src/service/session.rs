@@ -364,11 +364,13 @@ impl Task {
             }
             SessionCmd::SetTrajectory { trajectory, done } => {
                 let detail = serde_json::to_value(&trajectory).unwrap_or_default();
-                self.shared.viz.desired_path(viz_feed::desired_path(
-                    &self.uav_id,
-                    crate::core::nanos_to_secs(now),
-                    &trajectory,
-                ));
+                if self.shared.viz.is_active() {
+                    self.shared.viz.desired_path(viz_feed::desired_path(
+                        &self.uav_id,
+                        crate::core::nanos_to_secs(now),
+                        &trajectory,
+                    ));
+                }
                 let out = s.set_trajectory(now, trajectory);
                 self.emit(now, out);
                 self.event(now, "trajectory", detail);
@@ -462,17 +464,21 @@ impl Task {
                 .operators
                 .send(&OperatorMsg::sample(&self.uav_id, &sample));
             self.shared.log.log(LogRecord::Sample(sample));
-            let failsafe = self.published.borrow().status.failsafe.is_some();
-            self.shared.viz.frame(viz_feed::frame(
-                &self.uav_id,
-                crate::core::nanos_to_secs(s.t_nanos.unwrap_or(now)),
-                &s,
-                &self.horizon_xy,
-                failsafe,
-            ));
+            if self.shared.viz.is_active() {
+                let failsafe = self.published.borrow().status.failsafe.is_some();
+                self.shared.viz.frame(viz_feed::frame(
+                    &self.uav_id,
+                    crate::core::nanos_to_secs(s.t_nanos.unwrap_or(now)),
+                    &s,
+                    &self.horizon_xy,
+                    failsafe,
+                ));
+            }
         }
         if let Some(h) = out.horizon {
-            self.horizon_xy = h.predicted.iter().map(|x| [x[0], x[1]]).collect();
+            if self.shared.viz.is_active() {
+                self.horizon_xy = h.predicted.iter().map(|x| [x[0], x[1]]).collect();
+            }
             let horizon = Horizon {
                 flight_id: self.flight_id(),
                 t_secs,

@@ -11,6 +11,12 @@ use super::{DesiredPath, UavFrame, VizError};
 /// [`desired_path`](Self::desired_path): they are called from control loops, and a sink
 /// that cannot keep up drops data (and counts it) rather than delay a tick.
 pub trait VizSink: Send + Sync {
+    /// Whether this sink uses what it gets. Producers may skip building frames (and
+    /// their allocations) for a sink that does not; [`NoViz`] says no.
+    fn is_active(&self) -> bool {
+        true
+    }
+
     /// One UAV's state at one instant. Never blocks.
     fn frame(&self, _frame: UavFrame) {}
 
@@ -35,9 +41,17 @@ pub trait VizSink: Send + Sync {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NoViz;
 
-impl VizSink for NoViz {}
+impl VizSink for NoViz {
+    fn is_active(&self) -> bool {
+        false
+    }
+}
 
-impl VizSink for () {}
+impl VizSink for () {
+    fn is_active(&self) -> bool {
+        false
+    }
+}
 
 /// A sink that keeps everything in memory, for tests of code that produces frames
 /// (e.g. "the service emits a frame per UAV per tick").
@@ -77,4 +91,23 @@ impl VizSink for MemoryViz {
 /// Locks, ignoring poisoning: a panic elsewhere leaves a `Vec` that is still valid.
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_sinks_that_keep_data_ask_for_it() {
+        assert!(!NoViz.is_active());
+        assert!(!().is_active());
+        let memory = MemoryViz::new();
+        assert!(memory.is_active());
+        memory.desired_path(DesiredPath {
+            uav_id: "u".into(),
+            t_secs: 0.0,
+            points: vec![[0.0, 0.0]],
+        });
+        assert_eq!(memory.paths().len(), 1);
+    }
 }
