@@ -1,8 +1,9 @@
 //! Capability tests of the network emulator (`sim::network`) and the virtual-time
 //! harness (`sim::harness`), each against a closed form or an independent reference.
 
+use cloudpilot_core::sim::event_queue::EventQueue;
 use cloudpilot_core::sim::harness::{
-    Ctx, Endpoint, EventQueue, Harness, HarnessError, Party, PartyClock, Role,
+    Ctx, Endpoint, Harness, HarnessError, Party, PartyClock, Role,
 };
 use cloudpilot_core::sim::network::{
     Delivery, Link, LinkSettings, LinkSettingsError, LossCause, Outage, SendOutcome,

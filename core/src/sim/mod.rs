@@ -3,10 +3,13 @@
 //! - [`plant`]: the truth UAV with the named hidden effects and motion-capture noise.
 //! - [`network`]: an emulated one-way link (delay, jitter, reordering, loss, outages).
 //! - [`harness`]: the discrete-event virtual-time loop with a drifting clock per party.
+//! - [`event_queue`]: the time-ordered, FIFO-on-ties queue the harness and the links
+//!   schedule on.
 //! - [`flight_csv`]: the flight CSV format `t,x,y,vx,vy,ux,uy`.
 //! - [`experiment`]: networked flights (Session + UavClient + plant through the links)
 //!   and the thesis's Experiments 1 and 2.
 
+pub mod event_queue;
 pub mod experiment;
 pub mod flight_csv;
 pub mod harness;

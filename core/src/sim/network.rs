@@ -34,7 +34,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::sim::harness::EventQueue;
+use crate::sim::event_queue::EventQueue;
 use crate::{Nanos, nanos_to_secs, secs_to_nanos};
 
 /// A window of true time during which the link is down: every packet sent at a true

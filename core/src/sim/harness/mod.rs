@@ -89,12 +89,11 @@
 //! ```
 
 mod clock;
-mod event_queue;
 
 pub use clock::{ClockError, MAX_ABS_DRIFT_PPM, PartyClock};
-pub use event_queue::EventQueue;
 
 use crate::Nanos;
+use crate::sim::event_queue::EventQueue;
 use crate::sim::network::{Link, SendOutcome};
 
 /// One side of the conversation as the harness sees it: a pure state machine.

@@ -1,4 +1,5 @@
-//! A deterministic priority queue of timed events.
+//! A deterministic priority queue of timed events: the harness schedules its wakeups
+//! and deliveries on it, and each emulated link keeps its packets in flight on one.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
@@ -13,7 +14,7 @@ use crate::Nanos;
 /// otherwise process simultaneous events differently.
 ///
 /// ```
-/// use cloudpilot_core::sim::harness::EventQueue;
+/// use cloudpilot_core::sim::event_queue::EventQueue;
 ///
 /// let mut queue = EventQueue::new();
 /// queue.push(20, "late");
