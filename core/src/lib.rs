@@ -14,10 +14,12 @@
 //! - [`trajectory`]: desired trajectories (hover, circle, lemniscate, waypoints),
 //!   their validation (finite, geofence, speed limit) and sampling as `x_d(t)`.
 //! - [`sim`]: the truth plant with named hidden effects, the emulated network link,
-//!   the discrete-event virtual-time harness, and the flight CSV format.
+//!   the discrete-event virtual-time harness, networked experiments.
+//! - [`flight`]: flight logs (the CSV format), uniform series and the resampler.
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
+pub mod flight;
 pub mod model;
 pub mod mpc;
 pub mod ncs;

@@ -5,7 +5,8 @@
 
 mod discrepancy_support;
 
-use cloudpilot_core::discrepancy::{DiscrepancySettings, MeasuredFlight, Verdict, analyse};
+use cloudpilot_core::discrepancy::{DiscrepancySettings, Verdict, analyse};
+use cloudpilot_core::flight::UniformSeries;
 use cloudpilot_core::model::effects::{Effect, ModelVersion};
 use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::sim::plant::{EffectName, Effects};
@@ -20,7 +21,7 @@ fn nominal_start() -> ModelVersion {
 /// Runs the workflow on `truth` and checks the three must-shows; returns a failure
 /// description instead of panicking so one test can report every case.
 fn check(truth: &Effects, seed: u64) -> Result<(), String> {
-    let flight: MeasuredFlight = plant_flight(truth, seed, FLIGHT_SECS);
+    let flight: UniformSeries = plant_flight(truth, seed, FLIGHT_SECS);
     let report = analyse(&flight, &nominal_start(), &DiscrepancySettings::default())
         .map_err(|e| e.to_string())?;
     let hidden = Effect::from_plant(truth);

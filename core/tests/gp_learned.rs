@@ -3,6 +3,7 @@
 
 use std::sync::Arc;
 
+use cloudpilot_core::flight::{UniformSeries, resample_zoh};
 use cloudpilot_core::model::evaluate::{
     OpenLoopSettings, one_step_velocity_rmse, prediction_metrics,
 };
@@ -14,7 +15,7 @@ use cloudpilot_core::model::gp::kernel::Hyperparameters;
 use cloudpilot_core::model::gp::residual::{ResidualGp, gp_input};
 use cloudpilot_core::model::gp::sparse::{SparseGp, log_marginal_likelihood};
 use cloudpilot_core::model::gp::training::{
-    ResidualGpSettings, TrainingData, TrainingWindow, UniformSeries, fit_residual_gp, resample,
+    ResidualGpSettings, TrainingData, TrainingWindow, fit_residual_gp,
 };
 use cloudpilot_core::model::gp::{GpInput, SparseMethod};
 use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
@@ -135,14 +136,14 @@ fn resampling_interpolates_states_and_holds_inputs() {
             (t, State::new(t, 2.0 * t, 1.0, -1.0), u)
         })
         .collect();
-    let series = resample(samples, 0.1).unwrap();
+    let series = resample_zoh(&samples, 0.1).unwrap();
     assert_eq!(series.len(), 6);
-    for (k, x) in series.states.iter().enumerate() {
+    for (k, x) in series.states().iter().enumerate() {
         let t = k as f64 * 0.1;
         assert!((x - State::new(t, 2.0 * t, 1.0, -1.0)).amax() < 1e-12);
     }
-    assert_eq!(series.inputs[1], Input::new(0.1, 0.0)); // t = 0.1 < 0.15
-    assert_eq!(series.inputs[2], Input::new(0.5, -0.5)); // t = 0.2
+    assert_eq!(series.inputs()[1], Input::new(0.1, 0.0)); // t = 0.1 < 0.15
+    assert_eq!(series.inputs()[2], Input::new(0.5, -0.5)); // t = 0.2
     // Off-grid (irregular 30 ms) samples are interpolated too.
     let irregular: Vec<(f64, State, Input)> = (0..20)
         .map(|i| {
@@ -150,11 +151,11 @@ fn resampling_interpolates_states_and_holds_inputs() {
             (t, State::new(3.0 * t, 0.0, 0.0, 0.0), Input::zeros())
         })
         .collect();
-    let s2 = resample(irregular, 0.1).unwrap();
-    assert!((s2.states[5][0] - 1.5).abs() < 1e-12);
+    let s2 = resample_zoh(&irregular, 0.1).unwrap();
+    assert!((s2.states()[5][0] - 1.5).abs() < 1e-12);
     assert!(
-        resample(
-            vec![
+        resample_zoh(
+            &[
                 (0.0, State::zeros(), Input::zeros()),
                 (0.0, State::zeros(), Input::zeros())
             ],
@@ -176,17 +177,13 @@ fn residual_targets_vanish_on_data_from_the_nominal_model_itself() {
         inputs.push(u);
         x = nominal.step(&x, &u);
     }
-    let series = UniformSeries {
-        dt_secs: 0.1,
-        states,
-        inputs,
-    };
+    let series = UniformSeries::new(0.1, states, inputs).unwrap();
     let data = TrainingData::from_series(&series, &nominal).unwrap();
     assert_eq!(data.len(), 49);
     assert!(data.targets.iter().all(|z| z.amax() < 1e-14));
     assert_eq!(
         data.inputs[3],
-        gp_input(&series.states[3], &series.inputs[3])
+        gp_input(&series.states()[3], &series.inputs()[3])
     );
     assert_eq!(one_step_velocity_rmse(&nominal, &series), Some(0.0));
     let wrong_dt = NominalModel::new(NominalParams::default(), 0.05).unwrap();
@@ -278,7 +275,7 @@ fn drag_flight(seed: u64) -> Vec<(f64, State, Input)> {
 #[test]
 fn learning_hidden_quadratic_drag_halves_the_held_out_open_loop_error() {
     let nominal = NominalModel::new(NominalParams::default(), 0.1).unwrap();
-    let series = resample(drag_flight(7), 0.1).unwrap();
+    let series = resample_zoh(&drag_flight(7), 0.1).unwrap();
     let (train, test) = series.split_at_fraction(0.7);
     let data = TrainingData::from_series(&train, &nominal).unwrap();
     let ol = OpenLoopSettings::default();

@@ -54,7 +54,7 @@ fn compensation_cuts_tracking_error_in_the_harness() {
     assert_eq!(exact.session.messages_refused, 0);
     // The UAV's log is a valid, uniformly sampled flight CSV.
     let csv = exact.to_flight().to_csv_string().unwrap();
-    let back = cloudpilot_core::sim::flight_csv::Flight::read_csv(csv.as_bytes()).unwrap();
+    let back = cloudpilot_core::flight::Flight::read_csv(csv.as_bytes()).unwrap();
     assert_eq!(back.samples.len(), exact.samples.len());
     assert!((back.sample_period_secs().unwrap() - 0.01).abs() < 1e-9);
     // After start-up the UAV flies horizons, never the failsafe.

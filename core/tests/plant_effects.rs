@@ -4,9 +4,9 @@
 // Test helpers outside `#[test]` fns are not covered by `allow-unwrap-in-tests`.
 #![allow(clippy::unwrap_used)]
 
+use cloudpilot_core::flight::Flight;
 use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::model::{Input, State};
-use cloudpilot_core::sim::flight_csv::Flight;
 use cloudpilot_core::sim::plant::{
     AxisCoupling, ConstantWind, EffectName, Effects, Excitation, ExcitationSettings, InputDelay,
     InputSaturation, LinearDrag, MocapSettings, Plant, PlantError, PlantSettings, QuadraticDrag,

@@ -13,12 +13,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use cloudpilot_core::discrepancy::find::ResidualSample;
-use cloudpilot_core::discrepancy::{
-    DiscrepancyReport, DiscrepancySettings, MeasuredFlight, analyse,
-};
+use cloudpilot_core::discrepancy::{DiscrepancyReport, DiscrepancySettings, analyse};
+use cloudpilot_core::flight::{Flight, UniformSeries};
 use cloudpilot_core::model::effects::{Effect, EffectsModel, ModelVersion};
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::sim::flight_csv::Flight;
 
 use crate::service::discrepancy::{StoredFlightReport, analyse_stored_flight};
 use crate::store::Store;
@@ -67,8 +65,8 @@ pub struct DiscrepancyArgs {
 pub fn report_for(
     flight: &Flight,
     start: &ModelVersion,
-) -> Result<(MeasuredFlight, DiscrepancyReport)> {
-    let measured = MeasuredFlight::from_flight(flight)?;
+) -> Result<(UniformSeries, DiscrepancyReport)> {
+    let measured = UniformSeries::from_flight(flight)?;
     let report = analyse(&measured, start, &DiscrepancySettings::default())?;
     Ok((measured, report))
 }
@@ -132,7 +130,7 @@ fn stored_flight_report(
     db: &Path,
     flight_id: i64,
     start: ModelVersion,
-) -> Result<(MeasuredFlight, StoredFlightReport)> {
+) -> Result<(UniformSeries, StoredFlightReport)> {
     anyhow::ensure!(db.exists(), "no flight log at {}", db.display());
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -151,7 +149,7 @@ fn stored_flight_report(
 }
 
 /// The human-readable report.
-pub fn text_report(source: &str, flight: &MeasuredFlight, r: &DiscrepancyReport) -> String {
+pub fn text_report(source: &str, flight: &UniformSeries, r: &DiscrepancyReport) -> String {
     let mut s = String::new();
     let fit_secs = flight.duration_secs() - r.holdout_secs;
     let _ = writeln!(
@@ -274,7 +272,7 @@ pub fn text_report(source: &str, flight: &MeasuredFlight, r: &DiscrepancyReport)
 }
 
 /// The regressor that names `effect`, for a residual sample on `axis`, with its label.
-fn regressor(effect: &Effect, flight: &MeasuredFlight, s: &ResidualSample, axis: usize) -> f64 {
+fn regressor(effect: &Effect, flight: &UniformSeries, s: &ResidualSample, axis: usize) -> f64 {
     match *effect {
         Effect::TimeConstant { .. } => s.command[axis] - s.velocity[axis],
         Effect::LinearDrag { .. } => s.velocity[axis],
@@ -321,7 +319,7 @@ fn regressor_label(effect: &Effect) -> &'static str {
 /// is named), `prediction_error.svg` and `predicted_vs_measured_{x,y}.svg`.
 pub fn write_plots(
     dir: &Path,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     start: &ModelVersion,
     r: &DiscrepancyReport,
 ) -> Result<()> {

@@ -8,16 +8,14 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
+use cloudpilot_core::flight::Flight;
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
 use cloudpilot_core::model::gp::SparseMethod;
 use cloudpilot_core::model::gp::kernel::Hyperparameters;
-use cloudpilot_core::model::gp::training::{
-    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
-};
+use cloudpilot_core::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp};
 use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::sim::flight_csv::Flight;
 use serde::Serialize;
 
 /// Fraction of the flight used for training; the rest is held out.
@@ -91,7 +89,8 @@ pub fn learn(
     settings: &ResidualGpSettings,
 ) -> anyhow::Result<(LearnReport, LearnedModelSpec)> {
     let nominal = base.build(MODEL_DT_SECS).context("the base model")?;
-    let series = resample(flight.points(), MODEL_DT_SECS)
+    let series = flight
+        .resampled(MODEL_DT_SECS)
         .context("resampling the flight to the model step")?;
     let (train, test) = series.split_at_fraction(TRAIN_FRACTION);
     let data = TrainingData::from_series(&train, &nominal).context("building training data")?;

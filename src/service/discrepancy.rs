@@ -5,14 +5,15 @@
 //! jitter, the odd lost packet, and a hole wherever the link dropped. The workflow
 //! needs uniform samples, so the flight's longest stretch without a hole longer than
 //! [`MAX_GAP_SECS`] is resampled onto its own mean step
-//! ([`MeasuredFlight::from_irregular_samples`]) and analysed; which stretch was used is
+//! ([`crate::discrepancy::data::from_irregular_samples`]) and analysed; which stretch was used is
 //! part of the answer. The analysis is CPU work (about a second for a long flight) and
 //! runs on the blocking pool.
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::discrepancy::{DiscrepancyReport, DiscrepancySettings, MeasuredFlight, analyse};
+use crate::discrepancy::{DiscrepancyReport, DiscrepancySettings, analyse, data};
+use crate::flight::UniformSeries;
 use crate::model::effects::ModelVersion;
 use crate::model::nominal::NominalParams;
 use crate::model::{Input, State};
@@ -97,11 +98,11 @@ pub fn longest_run(samples: &[Sample], max_gap_secs: f64) -> &[Sample] {
     &samples[best]
 }
 
-/// Loads a flight's longest gap-free stretch as a [`MeasuredFlight`].
+/// Loads a flight's longest gap-free stretch as a measured [`UniformSeries`].
 pub async fn stored_flight(
     store: &Store,
     flight_id: i64,
-) -> Result<(MeasuredFlight, AnalysedStretch), ApiError> {
+) -> Result<(UniformSeries, AnalysedStretch), ApiError> {
     if store.get_flight(flight_id).await?.is_none() {
         return Err(ApiError::NotFound(format!("no flight {flight_id}")));
     }
@@ -122,7 +123,7 @@ pub async fn stored_flight(
             )
         })
         .collect();
-    let measured = MeasuredFlight::from_irregular_samples(&points, MAX_GAP_SECS).map_err(|e| {
+    let measured = data::from_irregular_samples(&points, MAX_GAP_SECS).map_err(|e| {
         ApiError::Unprocessable(format!(
             "flight {flight_id} cannot be analysed (its longest stretch without a {MAX_GAP_SECS} s gap is {:.1} s): {e}",
             last.t_secs - first.t_secs
@@ -155,7 +156,7 @@ pub async fn analyse_stored_flight(
     store: &Store,
     flight_id: i64,
     start: ModelVersion,
-) -> Result<(MeasuredFlight, StoredFlightReport), ApiError> {
+) -> Result<(UniformSeries, StoredFlightReport), ApiError> {
     let (measured, analysed) = stored_flight(store, flight_id).await?;
     let (measured, report) = tokio::task::spawn_blocking(move || {
         let report = analyse(&measured, &start, &DiscrepancySettings::default());

@@ -16,10 +16,10 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::flight::UniformSeries;
 use crate::model::effects::EffectsModel;
 use crate::sim::plant::EffectName;
 
-use super::data::MeasuredFlight;
 use super::predict::{Gap, open_loop_gap, window_starts};
 
 /// Settings of the diagnostics.
@@ -197,7 +197,7 @@ pub fn ljung_box(series: &[f64], lags: usize) -> LjungBox {
 /// The residual series of `model`: windows of `h` steps, non-overlapping, inside `range`.
 pub fn residual_series(
     model: &EffectsModel,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     range: std::ops::Range<usize>,
     h: usize,
 ) -> Vec<ResidualSample> {
@@ -264,7 +264,7 @@ fn binned(
 /// windows of `gap_horizon` steps every `gap_stride` steps.
 pub fn find(
     model: &EffectsModel,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     range: std::ops::Range<usize>,
     gap_horizon: usize,
     gap_stride: usize,

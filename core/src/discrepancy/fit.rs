@@ -18,11 +18,11 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+use crate::flight::UniformSeries;
 use crate::model::effects::{Effect, EffectsModel};
 use crate::model::nominal::NominalParams;
 use crate::sim::plant::EffectName;
 
-use super::data::MeasuredFlight;
 use super::predict::velocity_residuals;
 
 /// How a fit ended (a numerical outcome, not an error).
@@ -65,7 +65,7 @@ impl FitOutcome {
 #[derive(Debug, Clone)]
 pub struct FitProblem<'a> {
     /// The measured flight.
-    pub flight: &'a MeasuredFlight,
+    pub flight: &'a UniformSeries,
     /// Nominal time constants the effects are added to.
     pub nominal: NominalParams,
     /// Effects of the starting model, held fixed (fitted effects are added to them).

@@ -21,10 +21,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::flight::UniformSeries;
 use crate::model::effects::EffectsModel;
 use crate::model::nominal::NominalParams;
-
-use super::data::MeasuredFlight;
 
 /// Estimated measurement noise and the resulting floor of the gap metric.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -42,7 +41,7 @@ pub struct NoiseFloor {
 pub fn estimate(
     model: &EffectsModel,
     tau: &NominalParams,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     range: std::ops::Range<usize>,
     horizon: usize,
 ) -> NoiseFloor {

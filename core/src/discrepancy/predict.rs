@@ -8,9 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::flight::UniformSeries;
 use crate::model::effects::EffectsModel;
-
-use super::data::MeasuredFlight;
 
 /// Start indices of open-loop windows of `horizon` steps every `stride` steps inside
 /// samples `range` (each window's end stays inside the range).
@@ -46,7 +45,7 @@ pub struct Gap {
 /// `starts`, each begun at the measured state and driven by the logged commands.
 pub fn open_loop_gap(
     model: &EffectsModel,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     starts: &[usize],
     horizon: usize,
 ) -> Gap {
@@ -78,7 +77,7 @@ pub fn open_loop_gap(
 /// `[e_vx, e_vy]` per step per window: the residual vector the fits minimise.
 pub fn velocity_residuals(
     model: &EffectsModel,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     starts: &[usize],
     horizon: usize,
     out: &mut Vec<f64>,

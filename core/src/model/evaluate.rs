@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::gp::training::UniformSeries;
 use super::{Dynamics, State};
+use crate::flight::UniformSeries;
 
 /// Settings of the open-loop prediction test.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,8 +44,8 @@ pub fn one_step_velocity_rmse(model: &dyn Dynamics, series: &UniformSeries) -> O
     }
     let sum: f64 = (0..n - 1)
         .map(|k| {
-            let pred = model.step(&series.states[k], &series.inputs[k]);
-            let e = pred.fixed_rows::<2>(2) - series.states[k + 1].fixed_rows::<2>(2);
+            let pred = model.step(&series.states()[k], &series.inputs()[k]);
+            let e = pred.fixed_rows::<2>(2) - series.states()[k + 1].fixed_rows::<2>(2);
             e.norm_squared()
         })
         .sum();
@@ -61,17 +61,17 @@ pub fn open_loop_position_rmse(
     series: &UniformSeries,
     settings: &OpenLoopSettings,
 ) -> Option<f64> {
-    let dt = series.dt_secs;
+    let dt = series.dt_secs();
     let horizon = (settings.horizon_secs / dt).round().max(1.0) as usize;
     let stride = (settings.start_every_secs / dt).round().max(1.0) as usize;
     let mut sum = 0.0;
     let mut count = 0usize;
     let mut start = 0;
     while start + horizon < series.len() {
-        let mut x: State = series.states[start];
+        let mut x: State = series.states()[start];
         for k in start..start + horizon {
-            x = model.step(&x, &series.inputs[k]);
-            let e = x.fixed_rows::<2>(0) - series.states[k + 1].fixed_rows::<2>(0);
+            x = model.step(&x, &series.inputs()[k]);
+            let e = x.fixed_rows::<2>(0) - series.states()[k + 1].fixed_rows::<2>(0);
             sum += e.norm_squared();
             count += 1;
         }

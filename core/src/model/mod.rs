@@ -10,7 +10,6 @@ pub mod evaluate;
 pub mod gp;
 pub mod learned;
 pub mod nominal;
-pub mod resample;
 
 use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
 

@@ -10,7 +10,7 @@
 //! packets, a dropped link). The window is cut into runs wherever two consecutive
 //! samples are further apart than [`OnlineSettings::max_gap_secs`]; each run is
 //! resampled onto the model step (inputs as time-weighted means,
-//! [`crate::model::resample`]) and gives `x(k+1) − f_base(x(k), u(k))` pairs, so a
+//! [`crate::flight::resample`]) and gives `x(k+1) − f_base(x(k), u(k))` pairs, so a
 //! gap never becomes one long interpolated "transition".
 
 use std::collections::VecDeque;
@@ -18,10 +18,10 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use super::messages::Telemetry;
+use crate::flight::resample_zoh;
 use crate::model::Dynamics;
 use crate::model::gp::training::{ResidualGpSettings, TrainingData};
 use crate::model::gp::{GpError, SparseMethod};
-use crate::model::resample::resample_zoh;
 use crate::model::{Input, State};
 
 /// When and on what a session's GP is refitted.

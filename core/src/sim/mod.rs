@@ -5,13 +5,11 @@
 //! - [`harness`]: the discrete-event virtual-time loop with a drifting clock per party.
 //! - [`event_queue`]: the time-ordered, FIFO-on-ties queue the harness and the links
 //!   schedule on.
-//! - [`flight_csv`]: the flight CSV format `t,x,y,vx,vy,ux,uy`.
 //! - [`experiment`]: networked flights (Session + UavClient + plant through the links)
 //!   and the thesis's Experiments 1 and 2.
 
 pub mod event_queue;
 pub mod experiment;
-pub mod flight_csv;
 pub mod harness;
 pub mod network;
 pub mod plant;

@@ -1,9 +1,9 @@
 //! Measured flights for the discrepancy tests, recorded from the truth plant
 //! (`sim::plant`) with hidden effects under the plant's excitation generator, measured by
-//! its mocap + Kalman filter. The workflow only ever sees the resulting `MeasuredFlight`.
+//! its mocap + Kalman filter. The workflow only ever sees the resulting `UniformSeries`.
 #![allow(dead_code)]
 
-use cloudpilot_core::discrepancy::MeasuredFlight;
+use cloudpilot_core::flight::UniformSeries;
 use cloudpilot_core::model::State;
 use cloudpilot_core::model::effects::Effect;
 use cloudpilot_core::model::nominal::NominalParams;
@@ -16,7 +16,7 @@ pub const RATE_HZ: f64 = 100.0;
 
 /// A flight of `duration_secs` of the plant with `effects`, default mocap (IMU-aided
 /// Kalman filter, σ = 1 mm), default closed-loop excitation up to ±0.6 m/s.
-pub fn plant_flight(effects: &Effects, seed: u64, duration_secs: f64) -> MeasuredFlight {
+pub fn plant_flight(effects: &Effects, seed: u64, duration_secs: f64) -> UniformSeries {
     plant_flight_with(effects, seed, duration_secs, MocapSettings::default())
 }
 
@@ -26,7 +26,7 @@ pub fn plant_flight_with(
     seed: u64,
     duration_secs: f64,
     mocap: MocapSettings,
-) -> MeasuredFlight {
+) -> UniformSeries {
     let settings = PlantSettings {
         mocap,
         ..PlantSettings::with_effects(*effects)
@@ -41,7 +41,7 @@ pub fn plant_flight_with(
         seed.wrapping_add(1000),
     )
     .expect("valid plant settings");
-    MeasuredFlight::from_flight(&flight).expect("recorded flights are uniform")
+    UniformSeries::from_flight(&flight).expect("recorded flights are uniform")
 }
 
 /// `name` at `k` times its realistic magnitude (the plant's `Effects::realistic`).

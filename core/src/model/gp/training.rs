@@ -1,8 +1,7 @@
 //! Training data for the residual GP and the end-to-end fit.
 //!
-//! 1. [`resample`] a flight time series (any sample rate) onto the model's step:
-//!    states are linearly interpolated, the input is held (zero-order hold: the command
-//!    in force at each grid time), matching the model's ZOH assumption.
+//! 1. A flight (any sample rate) is resampled onto the model's step by the one
+//!    resampler, [`crate::flight::resample_zoh`].
 //! 2. [`TrainingData::from_series`] forms `x̃(k) = [v(k); u(k)]` and the residual
 //!    targets `z(k) = x(k+1) − f_n(x(k), u(k))` (3.5) against any base [`Dynamics`].
 //! 3. [`TrainingWindow`] keeps the most recent `capacity` pairs for online learning.
@@ -22,103 +21,8 @@ use super::inducing::{InducingSelection, greedy_variance, kmeans};
 use super::residual::{ResidualGp, gp_input};
 use super::sparse::{SparseGp, check_data};
 use super::{GpError, GpInput, SparseMethod};
+use crate::flight::{Flight, ResampleError, UniformSeries};
 use crate::model::{Dynamics, Input, State};
-use crate::sim::flight_csv::Flight;
-
-/// A uniformly sampled state/input series at the model step: `states[k]` at
-/// `t0 + k·dt_secs`, `inputs[k]` the command applied from then until the next sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct UniformSeries {
-    /// Sample period, seconds.
-    pub dt_secs: f64,
-    /// Measured states.
-    pub states: Vec<State>,
-    /// Applied inputs, same length as `states`.
-    pub inputs: Vec<Input>,
-}
-
-impl UniformSeries {
-    /// Number of samples.
-    pub fn len(&self) -> usize {
-        self.states.len()
-    }
-
-    /// True if there are no samples.
-    pub fn is_empty(&self) -> bool {
-        self.states.is_empty()
-    }
-
-    /// Splits into the first `round(fraction·len)` samples and the rest.
-    pub fn split_at_fraction(&self, fraction: f64) -> (UniformSeries, UniformSeries) {
-        let cut = ((self.len() as f64) * fraction.clamp(0.0, 1.0)).round() as usize;
-        let part = |r: std::ops::Range<usize>| UniformSeries {
-            dt_secs: self.dt_secs,
-            states: self.states[r.clone()].to_vec(),
-            inputs: self.inputs[r].to_vec(),
-        };
-        (part(0..cut), part(cut..self.len()))
-    }
-}
-
-/// Resamples `(t_secs, state, input)` samples (strictly increasing times, any rate) onto
-/// the grid `t0 + k·dt_secs` up to the last sample time.
-pub fn resample(
-    samples: impl IntoIterator<Item = (f64, State, Input)>,
-    dt_secs: f64,
-) -> Result<UniformSeries, GpError> {
-    if !(dt_secs.is_finite() && dt_secs > 0.0) {
-        return Err(GpError::InvalidSetting {
-            name: "dt_secs",
-            reason: "must be finite and > 0",
-        });
-    }
-    let samples: Vec<(f64, State, Input)> = samples.into_iter().collect();
-    for (index, (t, x, u)) in samples.iter().enumerate() {
-        if !t.is_finite() || x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
-            return Err(GpError::NonFinite { index });
-        }
-    }
-    if samples.windows(2).any(|w| w[1].0 <= w[0].0) {
-        return Err(GpError::Malformed(
-            "sample times must be strictly increasing",
-        ));
-    }
-    let Some(&(t0, _, _)) = samples.first() else {
-        return Ok(UniformSeries {
-            dt_secs,
-            states: Vec::new(),
-            inputs: Vec::new(),
-        });
-    };
-    let t_last = samples[samples.len() - 1].0;
-    // Grid times within a hair of a sample count as that sample (float round-off).
-    let tol = 1e-9 * dt_secs;
-    let n_grid = ((t_last - t0 + tol) / dt_secs).floor() as usize + 1;
-    let mut states = Vec::with_capacity(n_grid);
-    let mut inputs = Vec::with_capacity(n_grid);
-    let mut j = 0; // samples[j].0 ≤ t < samples[j+1].0
-    for k in 0..n_grid {
-        let t = t0 + k as f64 * dt_secs;
-        while j + 1 < samples.len() && samples[j + 1].0 <= t + tol {
-            j += 1;
-        }
-        let (ta, xa, ua) = samples[j];
-        let x = if j + 1 < samples.len() && t > ta + tol {
-            let (tb, xb, _) = samples[j + 1];
-            let w = (t - ta) / (tb - ta);
-            xa + (xb - xa) * w
-        } else {
-            xa
-        };
-        states.push(x);
-        inputs.push(ua);
-    }
-    Ok(UniformSeries {
-        dt_secs,
-        states,
-        inputs,
-    })
-}
 
 /// GP training pairs: inputs `x̃` and four-dimensional residual targets `z`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -133,24 +37,25 @@ impl TrainingData {
     /// Residuals of `series` against `base` (3.5). The series must be sampled at the
     /// base model's step.
     pub fn from_series(series: &UniformSeries, base: &dyn Dynamics) -> Result<Self, GpError> {
-        if (series.dt_secs - base.dt_secs()).abs() > 1e-9 * base.dt_secs() {
+        if (series.dt_secs() - base.dt_secs()).abs() > 1e-9 * base.dt_secs() {
             return Err(GpError::Malformed(
                 "series step differs from the model step",
             ));
         }
         let mut data = TrainingData::default();
+        let (states, inputs) = (series.states(), series.inputs());
         for k in 0..series.len().saturating_sub(1) {
-            let (x, u) = (series.states[k], series.inputs[k]);
+            let (x, u) = (states[k], inputs[k]);
             data.inputs.push(gp_input(&x, &u));
-            data.targets.push(series.states[k + 1] - base.step(&x, &u));
+            data.targets.push(states[k + 1] - base.step(&x, &u));
         }
         Ok(data)
     }
 
-    /// Residuals of a recorded flight (any uniform rate) against `base`: the flight
-    /// resampled onto the base model's step, then [`TrainingData::from_series`].
+    /// Residuals of a recorded flight (any rate) against `base`: the flight resampled
+    /// onto the base model's step, then [`TrainingData::from_series`].
     pub fn from_flight(flight: &Flight, base: &dyn Dynamics) -> Result<Self, GpError> {
-        let series = resample(flight.points(), base.dt_secs())?;
+        let series = flight.resampled(base.dt_secs()).map_err(resample_error)?;
         Self::from_series(&series, base)
     }
 
@@ -167,6 +72,20 @@ impl TrainingData {
     /// Output `i`'s targets as a vector.
     pub fn target_column(&self, i: usize) -> Vec<f64> {
         self.targets.iter().map(|z| z[i]).collect()
+    }
+}
+
+/// The resampler's refusal as a training-data error.
+fn resample_error(e: ResampleError) -> GpError {
+    match e {
+        ResampleError::BadStep => GpError::InvalidSetting {
+            name: "dt_secs",
+            reason: "must be finite and > 0",
+        },
+        ResampleError::NonFinite { index } => GpError::NonFinite { index },
+        ResampleError::NotIncreasing { .. } => {
+            GpError::Malformed("sample times must be strictly increasing")
+        }
     }
 }
 

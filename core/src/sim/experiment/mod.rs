@@ -15,6 +15,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use crate::flight::Flight;
 use crate::model::nominal::NominalParams;
 use crate::model::{Dynamics, Input, State};
 use crate::ncs::CompensationMode;
@@ -22,7 +23,6 @@ use crate::ncs::messages::{FailsafeStatus, to_json};
 use crate::ncs::planner::Planner;
 use crate::ncs::session::{Session, SessionError, SessionSettings, SessionStats};
 use crate::ncs::uav_client::{UavClient, UavClientError, UavClientSettings};
-use crate::sim::flight_csv::Flight;
 use crate::sim::harness::{ClockError, Ctx, Endpoint, Harness, HarnessError, Party, PartyClock};
 use crate::sim::network::{Link, LinkSettings, LinkSettingsError};
 use crate::sim::plant::{Plant, PlantError, PlantSettings};
@@ -135,7 +135,7 @@ impl FlightResult {
             samples: self
                 .samples
                 .iter()
-                .map(|s| crate::sim::flight_csv::FlightSample {
+                .map(|s| crate::flight::FlightSample {
                     t_secs: s.t_uav_secs,
                     state: State::from(s.measured),
                     input: Input::from(s.command),

@@ -4,7 +4,7 @@
 //! - [`effects`]: the seven named effects, their parameters, the pipeline order and the
 //!   CLI spec parser.
 //! - [`mocap`]: the measurement (mocap noise + Kalman filter at 100 Hz).
-//! - [`record`]: recording a [`crate::sim::flight_csv::Flight`] from the plant under a
+//! - [`record`]: recording a [`crate::flight::Flight`] from the plant under a
 //!   command policy, and the excitation generator for identification and GP learning.
 //!
 //! Integration: [`Plant::advance`] holds the command piecewise constant. The interval is

@@ -6,8 +6,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{Plant, PlantError, PlantSettings};
+use crate::flight::{Flight, FlightSample};
 use crate::model::{Input, State};
-use crate::sim::flight_csv::{Flight, FlightSample};
 
 /// Flies a fresh [`Plant`] from `initial_state` for `duration_secs` and records it at
 /// `sample_rate_hz`.

@@ -1,4 +1,5 @@
-//! Resampling irregular logs onto the model step, zero-order-hold consistent.
+//! Resampling logs onto a uniform step, zero-order-hold consistent: the one resampler
+//! (GP training data, online learning, stored service flights).
 //!
 //! A logged sample `(t_j, x_j, u_j)` means: state `x_j` measured at `t_j`, input
 //! `u_j` applied from `t_j` until the next sample. Onto the grid `g_k = t_0 + k·dt`
@@ -9,8 +10,8 @@
 //! discrepancy workflow then reads as a faster velocity loop than the true one.
 //! On a log sampled exactly on the grid both rules agree.
 
-use super::gp::training::UniformSeries;
-use super::{Input, State};
+use super::series::UniformSeries;
+use crate::model::{Input, State};
 
 /// Why a log cannot be resampled.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -32,6 +33,14 @@ pub enum ResampleError {
     },
 }
 
+impl super::Flight {
+    /// The flight resampled onto `t_0 + k·dt_secs` ([`resample_zoh`]).
+    pub fn resampled(&self, dt_secs: f64) -> Result<UniformSeries, ResampleError> {
+        let samples: Vec<(f64, State, Input)> = self.points().collect();
+        resample_zoh(&samples, dt_secs)
+    }
+}
+
 /// Resamples `(t_secs, state, input)` onto `t_0 + k·dt_secs` up to the last sample
 /// time (see the module docs). The last grid step's input window may run past the
 /// last sample; the last input is taken to continue.
@@ -51,11 +60,11 @@ pub fn resample_zoh(
         }
     }
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
-        return Ok(UniformSeries {
+        return Ok(UniformSeries::from_checked_parts(
             dt_secs,
-            states: Vec::new(),
-            inputs: Vec::new(),
-        });
+            Vec::new(),
+            Vec::new(),
+        ));
     };
     let (t0, t_last) = (first.0, last.0);
     let tol = 1e-9 * dt_secs;
@@ -97,11 +106,7 @@ pub fn resample_zoh(
         }
         inputs.push(acc / dt_secs);
     }
-    Ok(UniformSeries {
-        dt_secs,
-        states,
-        inputs,
-    })
+    Ok(UniformSeries::from_checked_parts(dt_secs, states, inputs))
 }
 
 #[cfg(test)]
@@ -122,7 +127,7 @@ mod tests {
             .collect();
         let r = resample_zoh(&s, 0.1).unwrap();
         assert_eq!(r.len(), 20);
-        for (k, (x, u)) in r.states.iter().zip(&r.inputs).enumerate() {
+        for (k, (x, u)) in r.states().iter().zip(r.inputs()).enumerate() {
             assert!((x[0] - k as f64 * 0.1).abs() < 1e-12);
             assert!((u[0] - k as f64).abs() < 1e-9, "k {k}: {}", u[0]);
             assert!((u[1] + k as f64).abs() < 1e-9);
@@ -148,11 +153,11 @@ mod tests {
         let r = resample_zoh(&s, 0.05).unwrap();
         assert_eq!(r.len(), 3);
         let want = [1.4, 2.4, 3.4];
-        for (u, w) in r.inputs.iter().zip(want) {
+        for (u, w) in r.inputs().iter().zip(want) {
             assert!((u[0] - w).abs() < 1e-9, "{} vs {w}", u[0]);
         }
         // States interpolate the linear position exactly.
-        for (k, x) in r.states.iter().enumerate() {
+        for (k, x) in r.states().iter().enumerate() {
             assert!((x[0] - 10.0 * 0.05 * k as f64).abs() < 1e-9);
         }
     }

@@ -1,0 +1,235 @@
+//! [`analyse`]: the whole workflow on one measured flight (see the module docs of
+//! [`crate::discrepancy`] for the steps).
+
+use serde::{Deserialize, Serialize};
+
+use crate::flight::UniformSeries;
+use crate::model::effects::{Effect, EffectsModel, ModelVersion};
+
+use super::error::DiscrepancyError;
+use super::find::{self, FindSettings, Findings};
+use super::predict::{self, Gap};
+use super::select::{self, Selection, SelectionSettings};
+use super::{data, fit, noise};
+
+/// Settings of the workflow.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DiscrepancySettings {
+    /// Share of the flight (its end) held out for the before/after gap (0.3).
+    pub holdout_fraction: f64,
+    /// Open-loop horizon of the gap metric, s (2.0: the MPC's horizon, 20 × 0.1 s).
+    pub gap_horizon_secs: f64,
+    /// Spacing of the gap windows' starts, s (0.5).
+    pub gap_stride_secs: f64,
+    /// Open-loop window length of the fits, s (1.0).
+    pub fit_horizon_secs: f64,
+    /// Spacing of the fit windows' starts, s (1.0: non-overlapping).
+    pub fit_stride_secs: f64,
+    /// Largest input delay considered, s (0.3).
+    pub max_delay_secs: f64,
+    /// Selection settings.
+    pub selection: SelectionSettings,
+    /// Diagnostics settings.
+    pub find: FindSettings,
+}
+
+impl Default for DiscrepancySettings {
+    fn default() -> Self {
+        Self {
+            holdout_fraction: 0.3,
+            gap_horizon_secs: 2.0,
+            gap_stride_secs: 0.5,
+            fit_horizon_secs: 1.0,
+            fit_stride_secs: 1.0,
+            max_delay_secs: 0.3,
+            selection: SelectionSettings::default(),
+            find: FindSettings::default(),
+        }
+    }
+}
+
+impl DiscrepancySettings {
+    fn validate(&self) -> Result<(), DiscrepancyError> {
+        let bad = |name: &'static str, reason: &str| {
+            Err(DiscrepancyError::InvalidSetting {
+                name,
+                reason: reason.to_string(),
+            })
+        };
+        if !(self.holdout_fraction > 0.0 && self.holdout_fraction < 1.0) {
+            return bad("holdout_fraction", "must be in (0, 1)");
+        }
+        for (name, v) in [
+            ("gap_horizon_secs", self.gap_horizon_secs),
+            ("gap_stride_secs", self.gap_stride_secs),
+            ("fit_horizon_secs", self.fit_horizon_secs),
+            ("fit_stride_secs", self.fit_stride_secs),
+            ("max_delay_secs", self.max_delay_secs),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, "must be finite and > 0");
+            }
+        }
+        if !(self.selection.min_rss_reduction >= 0.0 && self.selection.min_rss_reduction < 1.0) {
+            return bad("selection.min_rss_reduction", "must be in [0, 1)");
+        }
+        Ok(())
+    }
+}
+
+/// The workflow's verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// The starting model explains the data down to noise; nothing is named.
+    NoSignificantDiscrepancy,
+    /// One or more effects were named and added.
+    EffectsNamed,
+}
+
+/// What the workflow found, named, and achieved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DiscrepancyReport {
+    /// The named effects with fitted parameters (`[{"name", "params"}]`).
+    pub effects: Vec<Effect>,
+    /// Held-out multi-step open-loop position RMSE of the starting model, m.
+    pub gap_before: f64,
+    /// The same metric, same windows, of the new model, m.
+    pub gap_after: f64,
+    /// `1 − gap_after / gap_before`.
+    pub gap_reduction: f64,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// One line for people, e.g. `"named: input_delay (delay_secs=0.081)"`.
+    pub summary: String,
+    /// Per-component detail of `gap_before`.
+    pub gap_before_detail: Gap,
+    /// Per-component detail of `gap_after`.
+    pub gap_after_detail: Gap,
+    /// Estimated gap of a perfect model (measurement noise only), m.
+    pub noise_floor: f64,
+    /// `min(1, noise_floor² / gap_after²)`: the share of the remaining squared gap that is
+    /// noise.
+    pub noise_share: f64,
+    /// Noise estimate behind `noise_floor`.
+    pub noise: noise::NoiseFloor,
+    /// Horizon of the gap metric, s.
+    pub gap_horizon_secs: f64,
+    /// Held-out part of the flight, s.
+    pub holdout_secs: f64,
+    /// First sample of the held-out part.
+    pub holdout_start_sample: usize,
+    /// Diagnostics of the starting model (fitting part of the flight).
+    pub findings_before: Findings,
+    /// Diagnostics of the new model (fitting part).
+    pub findings_after: Findings,
+    /// The selection's rounds.
+    pub selection: Selection,
+    /// The new model version (starting model + named effects).
+    pub model: ModelVersion,
+}
+
+/// Runs the workflow (see the module docs).
+pub fn analyse(
+    flight: &UniformSeries,
+    start: &ModelVersion,
+    settings: &DiscrepancySettings,
+) -> Result<DiscrepancyReport, DiscrepancyError> {
+    settings.validate()?;
+    data::check_length(flight)?;
+    let dt = flight.dt_secs();
+    let steps = |secs: f64| ((secs / dt).round() as usize).max(1);
+    let n = flight.len();
+    let split = ((1.0 - settings.holdout_fraction) * n as f64).round() as usize;
+    let gap_h = steps(settings.gap_horizon_secs);
+    let fit_h = steps(settings.fit_horizon_secs);
+    if split <= fit_h + 1 || n - split <= gap_h + 1 {
+        return Err(DiscrepancyError::InvalidFlight(format!(
+            "{:.1} s is too short for {:.1} s fit windows and {:.1} s held-out gap windows",
+            flight.duration_secs(),
+            settings.fit_horizon_secs,
+            settings.gap_horizon_secs
+        )));
+    }
+    let before = start.build(dt)?;
+    let problem = fit::FitProblem {
+        flight,
+        nominal: start.nominal,
+        base: start.effects.clone(),
+        starts: predict::window_starts(0..split, fit_h, steps(settings.fit_stride_secs)),
+        horizon: fit_h,
+        max_delay_secs: settings.max_delay_secs,
+    };
+    let selection = select::select(&problem, &settings.selection);
+    let mut all_effects = start.effects.clone();
+    all_effects.extend(selection.effects.iter().copied());
+    let after = EffectsModel::new(start.nominal, all_effects, dt)?;
+
+    let gap_stride = steps(settings.gap_stride_secs);
+    let held_out = predict::window_starts(split..n, gap_h, gap_stride);
+    let gap_before_detail = predict::open_loop_gap(&before, flight, &held_out, gap_h);
+    let gap_after_detail = predict::open_loop_gap(&after, flight, &held_out, gap_h);
+    let findings_before = find::find(&before, flight, 0..split, gap_h, gap_stride, &settings.find);
+    let findings_after = find::find(&after, flight, 0..split, gap_h, gap_stride, &settings.find);
+    let noise = noise::estimate(
+        &after,
+        &ModelVersion::new(start.nominal, after.effects().to_vec(), "").effective_time_constants(),
+        flight,
+        split..n,
+        gap_h,
+    );
+    let gap_before = gap_before_detail.total_m;
+    let gap_after = gap_after_detail.total_m;
+    let verdict = if selection.effects.is_empty() {
+        Verdict::NoSignificantDiscrepancy
+    } else {
+        Verdict::EffectsNamed
+    };
+    let summary = match verdict {
+        Verdict::NoSignificantDiscrepancy => "no significant discrepancy".to_string(),
+        Verdict::EffectsNamed => {
+            let parts: Vec<String> = selection
+                .effects
+                .iter()
+                .map(|e| {
+                    let params: Vec<String> = e
+                        .param_names()
+                        .iter()
+                        .zip(e.params())
+                        .map(|(k, v)| format!("{k}={v:.4}"))
+                        .collect();
+                    format!("{} ({})", e.name(), params.join(", "))
+                })
+                .collect();
+            format!("named: {}", parts.join("; "))
+        }
+    };
+    Ok(DiscrepancyReport {
+        effects: selection.effects.clone(),
+        gap_before,
+        gap_after,
+        gap_reduction: if gap_before > 0.0 {
+            1.0 - gap_after / gap_before
+        } else {
+            0.0
+        },
+        verdict,
+        summary,
+        gap_before_detail,
+        gap_after_detail,
+        noise_floor: noise.floor_m,
+        noise_share: if gap_after > 0.0 {
+            (noise.floor_m * noise.floor_m / (gap_after * gap_after)).min(1.0)
+        } else {
+            1.0
+        },
+        noise,
+        gap_horizon_secs: gap_h as f64 * dt,
+        holdout_secs: (n - split) as f64 * dt,
+        holdout_start_sample: split,
+        findings_before,
+        findings_after,
+        model: after.to_version(format!("discrepancy workflow on top of `{}`", start.source)),
+        selection,
+    })
+}
