@@ -16,7 +16,8 @@ use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
 use cloudpilot_core::mpc::{MpcProblem, MpcSettings, MpcSolver, fill_reference};
-use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
+use cloudpilot_core::physics::{EffectName, EffectSet};
+use cloudpilot_core::sim::plant::{PlantSettings, record_excitation_flight};
 use cloudpilot_core::trajectory::Trajectory;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -97,7 +98,7 @@ fn bench_nominal(c: &mut Criterion) {
 /// The residual GP (M = 50) fitted on a 120 s truth-plant flight with `quadratic_drag`
 /// hidden, commands held at the 10 Hz control rate (the models' zero-order hold).
 fn learned_model(nominal: NominalModel) -> LearnedModel {
-    let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+    let plant = PlantSettings::with_effects(EffectSet::realistic(EffectName::QuadraticDrag));
     let flight = record_excitation_flight(&plant, 120.0, 100.0, 10.0, 0.6, 3)
         .expect("valid plant settings and recording parameters");
     let data = TrainingData::from_flight(&flight, &nominal).expect("a regular 100 Hz recording");

@@ -16,6 +16,8 @@
 //! - [`sim`]: the truth plant with named hidden effects, the emulated network link,
 //!   the discrete-event virtual-time harness, networked experiments.
 //! - [`flight`]: flight logs (the CSV format), uniform series and the resampler.
+//! - [`physics`]: the effect library: named effects, input pipeline, right-hand side,
+//!   RK4, used by the plant, the model versions and the discrepancy fitter.
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
@@ -23,6 +25,7 @@ pub mod flight;
 pub mod model;
 pub mod mpc;
 pub mod ncs;
+pub mod physics;
 pub mod sim;
 pub mod trajectory;
 

@@ -13,9 +13,9 @@
 mod discrepancy_support;
 
 use cloudpilot_core::discrepancy::{DiscrepancySettings, analyse};
-use cloudpilot_core::model::effects::{Effect, ModelVersion};
+use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::sim::plant::{EffectName, Effects};
+use cloudpilot_core::physics::{EffectName, EffectSet};
 use discrepancy_support::*;
 
 struct Outcome {
@@ -25,11 +25,11 @@ struct Outcome {
     gap_reduction: f64,
 }
 
-fn run(truth: &Effects, seed: u64) -> Outcome {
+fn run(truth: &EffectSet, seed: u64) -> Outcome {
     let flight = plant_flight(truth, seed, 60.0);
-    let start = ModelVersion::new(NominalParams::default(), vec![], "nominal");
+    let start = ModelVersion::new(NominalParams::default(), EffectSet::none(), "nominal");
     let r = analyse(&flight, &start, &DiscrepancySettings::default()).expect("valid flight");
-    let hidden = Effect::from_plant(truth);
+    let hidden = truth.to_vec();
     let named = names(&r.effects);
     let exact = named == names(&hidden);
     let worst_param_error = hidden
@@ -74,8 +74,8 @@ fn confusion_table() {
         "nothing", "exact", "max err", "min gap-"
     );
     println!("{header}");
-    let mut row = |label: String, cases: Vec<(Effects, u64)>| {
-        let outcomes: Vec<(Outcome, &Effects, u64)> =
+    let mut row = |label: String, cases: Vec<(EffectSet, u64)>| {
+        let outcomes: Vec<(Outcome, &EffectSet, u64)> =
             cases.iter().map(|(t, s)| (run(t, *s), t, *s)).collect();
         let mut line = format!("{label:<20}");
         for n in EffectName::ALL {
@@ -144,7 +144,7 @@ fn confusion_table() {
     row(format!("pairs x{}", pairs.len()), pairs);
     row(
         "none x6".to_string(),
-        (1..=6).map(|s| (Effects::none(), s)).collect(),
+        (1..=6).map(|s| (EffectSet::none(), s)).collect(),
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -4,21 +4,18 @@
 
 mod discrepancy_support;
 
-use cloudpilot_core::model::effects::{Effect, EffectsModel};
+use cloudpilot_core::model::Dynamics;
+use cloudpilot_core::model::effects::EffectsModel;
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::sim::plant::{Effects, MocapSettings};
+use cloudpilot_core::physics::EffectSet;
+use cloudpilot_core::sim::plant::MocapSettings;
 use discrepancy_support::*;
 
 #[test]
 fn effects_model_reproduces_the_plant_with_every_effect_on() {
-    let truth = Effects::all_realistic();
+    let truth = EffectSet::all_realistic();
     let flight = plant_flight_with(&truth, 3, 20.0, MocapSettings::exact());
-    let model = EffectsModel::new(
-        NominalParams::default(),
-        Effect::from_plant(&truth),
-        flight.dt_secs(),
-    )
-    .unwrap();
+    let model = EffectsModel::new(NominalParams::default(), truth, flight.dt_secs()).unwrap();
     let states = flight.states();
     // 2 s open-loop windows from the true state, as the workflow runs them.
     let mut worst: f64 = 0.0;

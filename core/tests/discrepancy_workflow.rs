@@ -7,24 +7,24 @@ mod discrepancy_support;
 
 use cloudpilot_core::discrepancy::{DiscrepancySettings, Verdict, analyse};
 use cloudpilot_core::flight::UniformSeries;
-use cloudpilot_core::model::effects::{Effect, ModelVersion};
+use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::sim::plant::{EffectName, Effects};
+use cloudpilot_core::physics::{EffectName, EffectSet};
 use discrepancy_support::*;
 
 const FLIGHT_SECS: f64 = 60.0;
 
 fn nominal_start() -> ModelVersion {
-    ModelVersion::new(NominalParams::default(), vec![], "nominal")
+    ModelVersion::new(NominalParams::default(), EffectSet::none(), "nominal")
 }
 
 /// Runs the workflow on `truth` and checks the three must-shows; returns a failure
 /// description instead of panicking so one test can report every case.
-fn check(truth: &Effects, seed: u64) -> Result<(), String> {
+fn check(truth: &EffectSet, seed: u64) -> Result<(), String> {
     let flight: UniformSeries = plant_flight(truth, seed, FLIGHT_SECS);
     let report = analyse(&flight, &nominal_start(), &DiscrepancySettings::default())
         .map_err(|e| e.to_string())?;
-    let hidden = Effect::from_plant(truth);
+    let hidden = truth.to_vec();
     let tag = format!("{:?} seed {seed}: {}", truth.enabled(), report.summary);
     if names(&report.effects) != names(&hidden) {
         return Err(format!("named wrong effects: {tag}"));
@@ -51,7 +51,7 @@ fn check(truth: &Effects, seed: u64) -> Result<(), String> {
     Ok(())
 }
 
-fn check_all(cases: &[(Effects, u64)]) {
+fn check_all(cases: &[(EffectSet, u64)]) {
     let failures: Vec<String> = cases
         .iter()
         .filter_map(|(truth, seed)| check(truth, *seed).err())
@@ -61,7 +61,7 @@ fn check_all(cases: &[(Effects, u64)]) {
 
 #[test]
 fn names_each_single_hidden_effect_at_realistic_magnitude() {
-    let cases: Vec<(Effects, u64)> = EffectName::ALL
+    let cases: Vec<(EffectSet, u64)> = EffectName::ALL
         .into_iter()
         .map(|n| (realistic(n, 1.0), 11))
         .collect();
@@ -70,7 +70,7 @@ fn names_each_single_hidden_effect_at_realistic_magnitude() {
 
 #[test]
 fn names_single_effects_at_other_magnitudes_and_seeds() {
-    let cases: Vec<(Effects, u64)> = EffectName::ALL
+    let cases: Vec<(EffectSet, u64)> = EffectName::ALL
         .into_iter()
         .enumerate()
         .map(|(i, n)| {
@@ -92,7 +92,7 @@ fn names_both_effects_of_a_pair() {
         (N::TimeConstant, N::InputSaturation),
         (N::LinearDrag, N::InputDelay),
     ];
-    let cases: Vec<(Effects, u64)> = pairs
+    let cases: Vec<(EffectSet, u64)> = pairs
         .iter()
         .enumerate()
         .map(|(i, (a, b))| {
@@ -108,7 +108,7 @@ fn names_both_effects_of_a_pair() {
 #[test]
 fn names_nothing_on_clean_flights() {
     for seed in [1, 2, 3] {
-        let flight = plant_flight(&Effects::none(), seed, FLIGHT_SECS);
+        let flight = plant_flight(&EffectSet::none(), seed, FLIGHT_SECS);
         let report = analyse(&flight, &nominal_start(), &DiscrepancySettings::default()).unwrap();
         assert_eq!(
             report.verdict,
@@ -209,9 +209,9 @@ fn diagnostics_point_at_the_hidden_effect() {
 
 #[test]
 fn rejects_bad_settings_and_too_short_flights() {
-    let flight = plant_flight(&Effects::none(), 1, 4.0);
+    let flight = plant_flight(&EffectSet::none(), 1, 4.0);
     assert!(analyse(&flight, &nominal_start(), &DiscrepancySettings::default()).is_err());
-    let flight = plant_flight(&Effects::none(), 1, 20.0);
+    let flight = plant_flight(&EffectSet::none(), 1, 20.0);
     let bad = DiscrepancySettings {
         holdout_fraction: 1.0,
         ..DiscrepancySettings::default()

@@ -21,7 +21,8 @@ use cloudpilot_core::model::gp::{GpInput, SparseMethod};
 use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State};
-use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
+use cloudpilot_core::physics::{EffectName, EffectSet};
+use cloudpilot_core::sim::plant::{PlantSettings, record_excitation_flight};
 use nalgebra::DVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -86,7 +87,7 @@ fn learned_model_without_gp_is_the_base_and_spec_round_trips() {
     assert_eq!(plain.name(), "nominal");
     let spec = LearnedModelSpec {
         nominal: NominalParams::default(),
-        effects: vec![],
+        effects: EffectSet::none(),
         dt_secs: 0.1,
         gp: Some(small_gp()),
     };
@@ -103,11 +104,12 @@ fn learned_model_without_gp_is_the_base_and_spec_round_trips() {
 
 #[test]
 fn a_spec_with_effects_builds_on_the_effects_model() {
-    use cloudpilot_core::model::effects::{Effect, EffectsModel};
+    use cloudpilot_core::model::effects::EffectsModel;
+    use cloudpilot_core::physics::Effect;
     let effects = vec![Effect::LinearDrag { c_per_sec: 0.4 }];
     let spec = LearnedModelSpec {
         nominal: NominalParams::default(),
-        effects: effects.clone(),
+        effects: EffectSet::new(effects.clone()).unwrap(),
         dt_secs: 0.1,
         gp: None,
     };
@@ -263,7 +265,7 @@ fn evidence_maximisation_raises_the_likelihood_to_a_stationary_point() {
 /// A 300 s flight of the truth plant (`sim::plant`) with only `quadratic_drag` hidden at
 /// its realistic magnitude, excited over the whole ±0.6 m/s range, recorded at 100 Hz.
 fn drag_flight(seed: u64) -> Vec<(f64, State, Input)> {
-    let settings = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+    let settings = PlantSettings::with_effects(EffectSet::realistic(EffectName::QuadraticDrag));
     // Commands change at the 10 Hz control rate and are held in between, as a flight
     // under the MPC (and the model's zero-order hold) has them.
     record_excitation_flight(&settings, 300.0, 100.0, 10.0, 0.6, seed)

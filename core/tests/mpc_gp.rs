@@ -13,14 +13,15 @@ use cloudpilot_core::model::learned::LearnedModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
 use cloudpilot_core::model::{Dynamics, Input, State, rollout};
 use cloudpilot_core::mpc::{MpcProblem, MpcSettings, MpcSolver, MpcStatus, fill_reference};
-use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
+use cloudpilot_core::physics::{EffectName, EffectSet};
+use cloudpilot_core::sim::plant::{PlantSettings, record_excitation_flight};
 use cloudpilot_core::trajectory::Trajectory;
 
 /// Fits the residual GP (M = 50) on a 90 s flight of the truth plant with only
 /// `quadratic_drag` hidden, recorded at 100 Hz, the commands changing at the 10 Hz
 /// control rate and held in between (the models' zero-order hold over 0.1 s).
 fn learned_drag_model() -> LearnedModel {
-    let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+    let plant = PlantSettings::with_effects(EffectSet::realistic(EffectName::QuadraticDrag));
     let flight = record_excitation_flight(&plant, 90.0, 100.0, 10.0, 0.6, 3)
         .expect("valid plant settings and recording parameters");
     let nominal = NominalModel::new(NominalParams::default(), 0.1).expect("default params");

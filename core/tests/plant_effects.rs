@@ -7,15 +7,15 @@
 use cloudpilot_core::flight::Flight;
 use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::model::{Input, State};
+use cloudpilot_core::physics::{Effect, EffectName, EffectSet};
 use cloudpilot_core::sim::plant::{
-    AxisCoupling, ConstantWind, EffectName, Effects, Excitation, ExcitationSettings, InputDelay,
-    InputSaturation, LinearDrag, MocapSettings, Plant, PlantError, PlantSettings, QuadraticDrag,
-    TimeConstant, excitation_commands, record_flight,
+    Excitation, ExcitationSettings, ExternalEffect, MocapSettings, Plant, PlantError,
+    PlantSettings, excitation_commands, record_flight,
 };
 
 const TAU: f64 = 0.3;
 
-fn exact_settings(effects: Effects) -> PlantSettings {
+fn exact_settings(effects: EffectSet) -> PlantSettings {
     PlantSettings {
         effects,
         mocap: MocapSettings::exact(),
@@ -24,7 +24,7 @@ fn exact_settings(effects: Effects) -> PlantSettings {
 }
 
 /// Holds `u` for `secs` from rest and returns the true velocity.
-fn steady_velocity(effects: Effects, u: Input, secs: f64) -> Input {
+fn steady_velocity(effects: EffectSet, u: Input, secs: f64) -> Input {
     let mut plant = Plant::new(exact_settings(effects), State::zeros(), 0).unwrap();
     for _ in 0..(secs / 0.01).round() as usize {
         plant.advance(0.01, &u).unwrap();
@@ -36,10 +36,7 @@ fn steady_velocity(effects: Effects, u: Input, secs: f64) -> Input {
 #[test]
 fn quadratic_drag_lowers_steady_speed_by_the_closed_form_amount() {
     let c = 1.0;
-    let e = Effects {
-        quadratic_drag: Some(QuadraticDrag { c_per_m: c }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::QuadraticDrag { c_per_m: c });
     let u = Input::new(0.5, -0.3);
     let v = steady_velocity(e, u, 10.0);
     for a in 0..2 {
@@ -59,10 +56,7 @@ fn quadratic_drag_lowers_steady_speed_by_the_closed_form_amount() {
 #[test]
 fn linear_drag_steady_speed_is_u_over_one_plus_c_tau() {
     let c = 0.4;
-    let e = Effects {
-        linear_drag: Some(LinearDrag { c_per_sec: c }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::LinearDrag { c_per_sec: c });
     let u = Input::new(0.5, -0.2);
     let v = steady_velocity(e, u, 10.0);
     assert!((v - u / (1.0 + c * TAU)).amax() < 1e-9, "{v}");
@@ -71,25 +65,72 @@ fn linear_drag_steady_speed_is_u_over_one_plus_c_tau() {
 #[test]
 fn constant_wind_steady_state_is_u_plus_tau_w() {
     let w = Input::new(0.05, -0.03);
-    let e = Effects {
-        constant_wind: Some(ConstantWind {
-            ax_mps2: w[0],
-            ay_mps2: w[1],
-        }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::ConstantWind {
+        ax_mps2: w[0],
+        ay_mps2: w[1],
+    });
     let u = Input::new(0.3, 0.2);
     let v = steady_velocity(e, u, 10.0);
     assert!((v - (u + w * TAU)).amax() < 1e-9, "{v}");
 }
 
+/// An acceleration from outside the library: `base + rate·t` on the x axis, `base` on y.
+#[derive(Debug)]
+struct Push {
+    base: Input,
+    rate_x_mps3: f64,
+}
+
+impl ExternalEffect for Push {
+    fn acceleration_mps2(&self, t_secs: f64, _x: &State) -> Input {
+        self.base + Input::new(self.rate_x_mps3 * t_secs, 0.0)
+    }
+}
+
+#[test]
+fn an_external_acceleration_adds_to_the_library_right_hand_side() {
+    // A constant push from outside the library flies exactly like the library's wind.
+    let w = Input::new(0.05, -0.03);
+    let drag = EffectSet::none().with(Effect::QuadraticDrag { c_per_m: 0.8 });
+    let wind = drag.with(Effect::ConstantWind {
+        ax_mps2: w[0],
+        ay_mps2: w[1],
+    });
+    let mut library = Plant::new(exact_settings(wind), State::zeros(), 0).unwrap();
+    let mut external = Plant::new(exact_settings(drag), State::zeros(), 0)
+        .unwrap()
+        .with_external_effect(std::sync::Arc::new(Push {
+            base: w,
+            rate_x_mps3: 0.0,
+        }));
+    for k in 0..300 {
+        let u = Input::new((k as f64 * 0.05).sin() * 0.5, 0.3);
+        library.advance(0.01, &u).unwrap();
+        external.advance(0.01, &u).unwrap();
+    }
+    assert!((library.true_state() - external.true_state()).amax() < 1e-12);
+    // A push growing in time sees the plant's time: from rest with no command,
+    // v' = −v/τ + c·t gives v(t) = cτ(t − τ(1 − e^{−t/τ})).
+    let c = 0.2;
+    let mut ramp = Plant::new(exact_settings(EffectSet::none()), State::zeros(), 0)
+        .unwrap()
+        .with_external_effect(std::sync::Arc::new(Push {
+            base: Input::zeros(),
+            rate_x_mps3: c,
+        }));
+    for _ in 0..150 {
+        ramp.advance(0.01, &Input::zeros()).unwrap();
+    }
+    let t = 1.5;
+    let expected = c * TAU * (t - TAU * (1.0 - (-t / TAU).exp()));
+    let v = ramp.true_state()[2];
+    assert!((v - expected).abs() < 1e-9, "{v} vs {expected}");
+}
+
 #[test]
 fn axis_coupling_rotates_the_steady_velocity_by_theta() {
     let theta = 0.15;
-    let e = Effects {
-        axis_coupling: Some(AxisCoupling { angle_rad: theta }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::AxisCoupling { angle_rad: theta });
     let u = Input::new(0.4, 0.1);
     let v = steady_velocity(e, u, 10.0);
     let expected = Input::new(
@@ -104,10 +145,7 @@ fn axis_coupling_rotates_the_steady_velocity_by_theta() {
 
 #[test]
 fn saturation_caps_the_steady_velocity_at_s() {
-    let e = Effects {
-        input_saturation: Some(InputSaturation { limit_mps: 0.4 }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::InputSaturation { limit_mps: 0.4 });
     let v = steady_velocity(e, Input::new(0.6, -0.5), 10.0);
     assert!((v - Input::new(0.4, -0.4)).amax() < 1e-9, "{v}");
     // Below the limit the command passes unchanged.
@@ -120,11 +158,9 @@ fn pipeline_rotates_before_saturating() {
     // u = (0.5, 0) rotated by 0.5 rad is (0.439, 0.240); saturating at 0.3 afterwards
     // gives (0.3, 0.240). Saturating first would give (0.3, 0) rotated = (0.263, 0.144).
     let theta: f64 = 0.5;
-    let e = Effects {
-        axis_coupling: Some(AxisCoupling { angle_rad: theta }),
-        input_saturation: Some(InputSaturation { limit_mps: 0.3 }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none()
+        .with(Effect::AxisCoupling { angle_rad: theta })
+        .with(Effect::InputSaturation { limit_mps: 0.3 });
     let v = steady_velocity(e, Input::new(0.5, 0.0), 10.0);
     assert!(
         (v - Input::new(0.3, 0.5 * theta.sin())).amax() < 1e-9,
@@ -135,13 +171,10 @@ fn pipeline_rotates_before_saturating() {
 #[test]
 fn time_constant_step_reaches_63_percent_at_the_true_tau() {
     let (tx, ty) = (0.42, 0.38);
-    let e = Effects {
-        time_constant: Some(TimeConstant {
-            tau_x_secs: tx,
-            tau_y_secs: ty,
-        }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::TimeConstant {
+        tau_x_secs: tx,
+        tau_y_secs: ty,
+    });
     let u = Input::new(0.5, -0.4);
     for (axis, tau) in [(0, tx), (1, ty)] {
         let mut plant = Plant::new(exact_settings(e), State::zeros(), 0).unwrap();
@@ -173,10 +206,7 @@ fn input_delay_matches_the_closed_form_shifted_by_d() {
     // inside an RK4 sub-step.
     let d = 0.083;
     let t0 = 0.2;
-    let e = Effects {
-        input_delay: Some(InputDelay { delay_secs: d }),
-        ..Effects::none()
-    };
+    let e = EffectSet::none().with(Effect::InputDelay { delay_secs: d });
     let u = Input::new(0.5, -0.25);
     let mut plant = Plant::new(exact_settings(e), State::zeros(), 0).unwrap();
     let mut worst = 0.0f64;
@@ -198,15 +228,10 @@ fn input_delay_shifts_a_response_by_exactly_d() {
     // With drag and wind (no closed form): the delayed plant at t equals the undelayed
     // plant at t − d, for a command sequence with several steps.
     let d = 0.08;
-    let base = Effects {
-        quadratic_drag: Some(QuadraticDrag { c_per_m: 1.0 }),
-        axis_coupling: Some(AxisCoupling { angle_rad: 0.1 }),
-        ..Effects::none()
-    };
-    let delayed_effects = Effects {
-        input_delay: Some(InputDelay { delay_secs: d }),
-        ..base
-    };
+    let base = EffectSet::none()
+        .with(Effect::QuadraticDrag { c_per_m: 1.0 })
+        .with(Effect::AxisCoupling { angle_rad: 0.1 });
+    let delayed_effects = base.with(Effect::InputDelay { delay_secs: d });
     let cmd = |k: usize| match k {
         0..20 => Input::zeros(),
         20..100 => Input::new(0.5, 0.2),
@@ -235,7 +260,7 @@ fn input_delay_shifts_a_response_by_exactly_d() {
 #[test]
 fn advancing_in_pieces_equals_advancing_at_once() {
     // The delay line must carry across calls: 10 × 10 ms = 1 × 100 ms for a held command.
-    let e = Effects::all_realistic();
+    let e = EffectSet::all_realistic();
     let mut a = Plant::new(exact_settings(e), State::zeros(), 0).unwrap();
     let mut b = Plant::new(exact_settings(e), State::zeros(), 0).unwrap();
     for u in [Input::new(0.5, 0.1), Input::new(-0.2, 0.6), Input::zeros()] {
@@ -255,7 +280,7 @@ fn rk4_halving_the_substep_changes_a_2s_flight_by_less_than_1e_9() {
     let fly = |substep: f64| {
         let settings = PlantSettings {
             rk4_max_substep_secs: substep,
-            ..exact_settings(Effects::all_realistic())
+            ..exact_settings(EffectSet::all_realistic())
         };
         let exc = excitation_commands(7, 2.0, 0.6);
         let mut plant = Plant::new(settings, State::new(0.3, -0.2, 0.1, 0.0), 0).unwrap();
@@ -282,7 +307,7 @@ fn effects_switch_off_to_the_nominal_model() {
     use cloudpilot_core::model::Dynamics;
     use cloudpilot_core::model::nominal::NominalModel;
     let nominal = NominalModel::new(NominalParams::default(), 0.1).unwrap();
-    let mut plant = Plant::new(exact_settings(Effects::none()), State::zeros(), 0).unwrap();
+    let mut plant = Plant::new(exact_settings(EffectSet::none()), State::zeros(), 0).unwrap();
     let mut x = State::zeros();
     for u in [
         Input::new(0.5, -0.2),
@@ -380,7 +405,7 @@ fn mocap_constant_velocity_filter_has_the_documented_lag() {
 #[test]
 fn exact_mocap_measures_the_true_state() {
     let mut plant = Plant::new(
-        exact_settings(Effects::all_realistic()),
+        exact_settings(EffectSet::all_realistic()),
         State::new(1.0, 2.0, 0.1, 0.0),
         0,
     )
@@ -391,7 +416,7 @@ fn exact_mocap_measures_the_true_state() {
 
 #[test]
 fn same_seed_gives_an_identical_flight() {
-    let settings = PlantSettings::with_effects(Effects::all_realistic());
+    let settings = PlantSettings::with_effects(EffectSet::all_realistic());
     let exc = excitation_commands(5, 10.0, 0.6);
     let fly = |seed| {
         record_flight(
@@ -439,7 +464,7 @@ fn closed_loop_excitation_stays_near_the_origin_and_excites_both_axes() {
     let secs = 300.0;
     let exc = excitation_commands(21, secs, 0.6);
     let flight = record_flight(
-        &PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag)),
+        &PlantSettings::with_effects(EffectSet::realistic(EffectName::QuadraticDrag)),
         &State::zeros(),
         &mut |t, x| exc.command(t, x),
         secs,
@@ -513,7 +538,7 @@ fn open_loop_excitation_is_bounded_and_changes_every_half_to_two_seconds() {
 
 #[test]
 fn rejects_bad_settings_and_arguments() {
-    let mut s = exact_settings(Effects::none());
+    let mut s = exact_settings(EffectSet::none());
     s.rk4_max_substep_secs = 0.003;
     assert!(matches!(
         Plant::new(s, State::zeros(), 0),
@@ -522,13 +547,10 @@ fn rejects_bad_settings_and_arguments() {
             ..
         })
     ));
-    let s = exact_settings(Effects {
-        constant_wind: Some(ConstantWind {
-            ax_mps2: f64::NAN,
-            ay_mps2: 0.0,
-        }),
-        ..Effects::none()
-    });
+    let s = exact_settings(EffectSet::none().with(Effect::ConstantWind {
+        ax_mps2: f64::NAN,
+        ay_mps2: 0.0,
+    }));
     assert!(matches!(
         Plant::new(s, State::zeros(), 0),
         Err(PlantError::Effects(_))

@@ -25,7 +25,8 @@ use cloudpilot_core::model::{Dynamics, Input, State};
 use cloudpilot_core::mpc::{
     CondensedQp, MpcProblem, MpcSettings, MpcSolver, MpcStatus, fill_reference,
 };
-use cloudpilot_core::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
+use cloudpilot_core::physics::{EffectName, EffectSet};
+use cloudpilot_core::sim::plant::{PlantSettings, record_excitation_flight};
 use cloudpilot_core::trajectory::Trajectory;
 use nalgebra::DVector;
 use serde::Serialize;
@@ -243,7 +244,7 @@ const GP_FLIGHT_SECS: f64 = 120.0;
 /// `quadratic_drag` hidden, recorded at 100 Hz with the excitation commands changing at
 /// the 10 Hz control rate and held in between (the models' 0.1 s zero-order hold).
 fn fit_gp_model(nominal: NominalModel) -> anyhow::Result<LearnedModel> {
-    let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+    let plant = PlantSettings::with_effects(EffectSet::realistic(EffectName::QuadraticDrag));
     let flight = record_excitation_flight(&plant, GP_FLIGHT_SECS, 100.0, 10.0, 0.6, 3)?;
     let data = TrainingData::from_flight(&flight, &nominal)?;
     let fit = fit_residual_gp(

@@ -15,8 +15,10 @@ use clap::Args;
 use cloudpilot_core::discrepancy::find::ResidualSample;
 use cloudpilot_core::discrepancy::{DiscrepancyReport, DiscrepancySettings, analyse};
 use cloudpilot_core::flight::{Flight, UniformSeries};
-use cloudpilot_core::model::effects::{Effect, EffectsModel, ModelVersion};
+use cloudpilot_core::model::Dynamics;
+use cloudpilot_core::model::effects::{EffectsModel, ModelVersion};
 use cloudpilot_core::model::nominal::NominalParams;
+use cloudpilot_core::physics::Effect;
 
 use crate::service::discrepancy::{StoredFlightReport, analyse_stored_flight};
 use crate::store::Store;
@@ -504,11 +506,10 @@ pub fn write_plots(
 mod tests {
     use super::*;
     use cloudpilot_core::model::State;
-    use cloudpilot_core::sim::plant::{
-        EffectName, Effects, PlantSettings, excitation_commands, record_flight,
-    };
+    use cloudpilot_core::physics::{EffectName, EffectSet};
+    use cloudpilot_core::sim::plant::{PlantSettings, excitation_commands, record_flight};
 
-    fn recorded(effects: Effects, seed: u64, secs: f64) -> Flight {
+    fn recorded(effects: EffectSet, seed: u64, secs: f64) -> Flight {
         let excitation = excitation_commands(seed, secs, 0.6);
         record_flight(
             &PlantSettings::with_effects(effects),
@@ -535,7 +536,7 @@ mod tests {
     fn run_reads_the_csv_writes_the_model_and_plots() {
         let dir = temp_dir("run");
         let csv = dir.join("flight.csv");
-        let flight = recorded(Effects::realistic(EffectName::AxisCoupling), 4, 40.0);
+        let flight = recorded(EffectSet::realistic(EffectName::AxisCoupling), 4, 40.0);
         flight
             .write_csv(std::fs::File::create(&csv).unwrap())
             .unwrap();
@@ -576,8 +577,8 @@ mod tests {
 
     #[test]
     fn json_report_has_the_documented_keys_and_text_names_the_effect() {
-        let flight = recorded(Effects::realistic(EffectName::InputSaturation), 9, 40.0);
-        let start = ModelVersion::new(NominalParams::default(), vec![], "nominal");
+        let flight = recorded(EffectSet::realistic(EffectName::InputSaturation), 9, 40.0);
+        let start = ModelVersion::new(NominalParams::default(), EffectSet::none(), "nominal");
         let (measured, report) = report_for(&flight, &start).unwrap();
         let json: serde_json::Value = serde_json::to_value(&report).unwrap();
         assert_eq!(json["effects"][0]["name"], "input_saturation");

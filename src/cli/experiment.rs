@@ -12,11 +12,11 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::json;
 
+use crate::physics::EffectSet;
 use crate::sim::experiment::thesis::{
     EXP1_STEPS, EXP2_STEPS, Exp1Outcome, Exp2Outcome, THESIS_TABLE_5_1, ThesisSettings, exp1, exp2,
 };
 use crate::sim::experiment::{Exp1Case, FlightResult, FlightSpec, Rmse};
-use crate::sim::plant::Effects;
 use crate::viz::{self, DesiredPath, RerunTarget, UavFrame, VizSink};
 
 use plot::{Chart, Series};
@@ -55,7 +55,7 @@ pub struct RunArgs {
     pub plot: Option<PathBuf>,
     /// Hidden effects of the truth plant (default `time_constant,linear_drag`).
     #[arg(long)]
-    pub effects: Option<Effects>,
+    pub effects: Option<EffectSet>,
     /// Compensate in exact mode (the UAV reports which horizon input it applied)
     /// instead of the thesis's rule.
     #[arg(long)]
@@ -183,7 +183,7 @@ fn settings(args: &RunArgs) -> ThesisSettings {
     s
 }
 
-fn effects_label(e: &Effects) -> String {
+fn effects_label(e: &EffectSet) -> String {
     let names: Vec<&str> = e.enabled().iter().map(|n| n.as_str()).collect();
     if names.is_empty() {
         "none".to_string()

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::model::nominal::NominalParams;
-use crate::sim::plant::{Effects, PlantSettings, record_excitation_flight};
+use crate::physics::EffectSet;
+use crate::sim::plant::{PlantSettings, record_excitation_flight};
 
 /// Arguments of `cloudpilot record`.
 #[derive(Debug, clap::Args)]
@@ -17,7 +18,7 @@ pub struct RecordArgs {
     /// Hidden effects of the truth plant, e.g. `quadratic_drag=0.8,constant_wind=0.05:-0.03`;
     /// a bare name takes its realistic magnitude; `none` for a clean plant.
     #[arg(long, default_value = "none")]
-    pub effects: Effects,
+    pub effects: EffectSet,
     /// Flight duration, seconds.
     #[arg(long, default_value_t = 120.0)]
     pub duration: f64,

@@ -19,13 +19,14 @@ use crate::mpc::MpcSettings;
 use crate::ncs::learning::OnlineSettings;
 use crate::ncs::planner::{MpcPlanner, Planner};
 use crate::ncs::session::SessionSettings;
+use crate::physics::EffectSet;
 use crate::service::auth::generate_token;
 use crate::service::learning::{LearningConfig, RefitPool};
 use crate::service::ncs_session::NcsFactory;
 use crate::service::sim_uav::{SimUavSettings, run_sim_uav};
 use crate::service::{self, AppState, ServiceConfig};
 use crate::sim::network::LinkSettings;
-use crate::sim::plant::{Effects, PlantSettings};
+use crate::sim::plant::PlantSettings;
 use crate::store::{LogWriter, Store, WriterSettings};
 use crate::trajectory::Trajectory;
 use crate::viz::{self, RerunTarget, VizSink};
@@ -96,7 +97,7 @@ pub struct UavArgs {
     pub delay_std: f64,
     /// Hidden effects of the simulated UAV (same spec as `record`).
     #[arg(long, default_value = "none")]
-    pub effects: Effects,
+    pub effects: EffectSet,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     pub duration: Option<f64>,

@@ -17,6 +17,7 @@ use crate::flight::UniformSeries;
 use crate::model::effects::ModelVersion;
 use crate::model::nominal::NominalParams;
 use crate::model::{Input, State};
+use crate::physics::EffectSet;
 use crate::store::{Sample, Store};
 
 use super::error::ApiError;
@@ -64,7 +65,7 @@ impl DiscrepancyRequest {
                 )));
             }
         }
-        Ok(ModelVersion::new(nominal, vec![], "nominal"))
+        Ok(ModelVersion::new(nominal, EffectSet::none(), "nominal"))
     }
 }
 
@@ -221,7 +222,11 @@ mod tests {
         assert!(matches!(bad.start_model(), Err(ApiError::Unprocessable(_))));
         let both = DiscrepancyRequest {
             tau_x_secs: Some(0.3),
-            model: Some(ModelVersion::new(NominalParams::default(), vec![], "x")),
+            model: Some(ModelVersion::new(
+                NominalParams::default(),
+                EffectSet::none(),
+                "x",
+            )),
             ..DiscrepancyRequest::default()
         };
         assert!(matches!(both.start_model(), Err(ApiError::BadRequest(_))));

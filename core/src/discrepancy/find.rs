@@ -17,8 +17,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
+use crate::model::Dynamics;
 use crate::model::effects::EffectsModel;
-use crate::sim::plant::EffectName;
+use crate::physics::EffectName;
 
 use super::predict::{Gap, open_loop_gap, window_starts};
 

@@ -9,7 +9,9 @@
 //!
 //! The minimiser is Levenberg–Marquardt with forward-difference Jacobians in parameter
 //! space (at most a handful of parameters, so `p + 1` simulations per iteration), with
-//! box bounds by clamping. Parameters in which the residual is not smooth or has local
+//! box bounds by clamping. The boxes are the effect table's search boxes
+//! ([`crate::physics::ParamSpec::search`]), which lie inside the physical bounds, so a
+//! fit never returns an unphysical parameter (a negative drag, say). Parameters in which the residual is not smooth or has local
 //! minima (the delay, the saturation limit, the time constants) are first placed by a
 //! 1-D grid search ([`initial_guess`]); the effects that enter linearly (drag, wind,
 //! small angles) start at their neutral value, where LM's first step is the linear
@@ -19,9 +21,9 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
-use crate::model::effects::{Effect, EffectsModel};
+use crate::model::effects::EffectsModel;
 use crate::model::nominal::NominalParams;
-use crate::sim::plant::EffectName;
+use crate::physics::{Effect, EffectName, EffectSet};
 
 use super::predict::velocity_residuals;
 
@@ -69,7 +71,7 @@ pub struct FitProblem<'a> {
     /// Nominal time constants the effects are added to.
     pub nominal: NominalParams,
     /// Effects of the starting model, held fixed (fitted effects are added to them).
-    pub base: Vec<Effect>,
+    pub base: EffectSet,
     /// Window start samples (inside the fitting part of the flight).
     pub starts: Vec<usize>,
     /// Window length, steps.
@@ -81,8 +83,7 @@ pub struct FitProblem<'a> {
 impl FitProblem<'_> {
     /// The model for the base effects plus `effects`, or `None` if a parameter is invalid.
     pub fn model(&self, effects: &[Effect]) -> Option<EffectsModel> {
-        let mut all = self.base.clone();
-        all.extend_from_slice(effects);
+        let all = self.base.iter().chain(effects).copied();
         EffectsModel::new(self.nominal, all, self.flight.dt_secs()).ok()
     }
 
@@ -108,22 +109,21 @@ impl FitProblem<'_> {
     }
 }
 
-/// Scale (typical magnitude) and bounds of the parameters of `effect` (the same for
-/// each of its parameters).
-fn param_info(effect: &Effect, max_delay_secs: f64) -> (f64, f64, f64) {
-    match effect {
-        Effect::TimeConstant { .. } => (0.3, 0.02, 5.0),
-        Effect::LinearDrag { .. } => (0.3, -5.0, 5.0),
-        Effect::QuadraticDrag { .. } => (0.5, -10.0, 10.0),
-        Effect::ConstantWind { .. } => (0.1, -5.0, 5.0),
-        Effect::InputDelay { .. } => (0.05, 0.0, max_delay_secs),
-        Effect::InputSaturation { .. } => (0.1, 0.01, 10.0),
-        Effect::AxisCoupling { .. } => (
-            0.1,
-            -std::f64::consts::FRAC_PI_2,
-            std::f64::consts::FRAC_PI_2,
-        ),
-    }
+/// `(scale, lower, upper)` of each parameter of `effect`: the table's typical magnitude
+/// and search box, the delay's upper end lowered to `max_delay_secs`.
+fn param_info(effect: &Effect, max_delay_secs: f64) -> Vec<(f64, f64, f64)> {
+    let name = effect.name();
+    name.spec()
+        .params
+        .iter()
+        .map(|p| {
+            let (lo, mut hi) = p.search;
+            if name == EffectName::InputDelay {
+                hi = hi.min(max_delay_secs).max(lo);
+            }
+            (p.typical, lo, hi)
+        })
+        .collect()
 }
 
 fn unflatten(template: &[Effect], theta: &[f64]) -> Vec<Effect> {
@@ -162,7 +162,7 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
     let mut theta: Vec<f64> = init.iter().flat_map(|e| e.params()).collect();
     let info: Vec<(f64, f64, f64)> = init
         .iter()
-        .flat_map(|e| vec![param_info(e, problem.max_delay_secs); e.params().len()])
+        .flat_map(|e| param_info(e, problem.max_delay_secs))
         .collect();
     for (t, (_, lo, hi)) in theta.iter_mut().zip(&info) {
         *t = t.clamp(*lo, *hi);

@@ -22,6 +22,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
+use crate::model::Dynamics;
 use crate::model::effects::EffectsModel;
 use crate::model::nominal::NominalParams;
 

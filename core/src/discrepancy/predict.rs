@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
+use crate::model::Dynamics;
 use crate::model::effects::EffectsModel;
 
 /// Start indices of open-loop windows of `horizon` steps every `stride` steps inside

@@ -21,8 +21,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::effects::Effect;
-use crate::sim::plant::EffectName;
+use crate::physics::{Effect, EffectName};
 
 use super::fit::{FitOutcome, FitProblem, FitSettings, fit, initial_guess};
 
@@ -105,7 +104,7 @@ pub fn select(problem: &FitProblem<'_>, settings: &SelectionSettings) -> Selecti
     let start = fit(problem, &[], &settings.fit);
     let mut current = start.clone();
     let mut rounds = Vec::new();
-    let base_names: Vec<EffectName> = problem.base.iter().map(Effect::name).collect();
+    let base_names = problem.base.enabled();
     while current.effects.len() < settings.max_effects {
         let mut candidates: Vec<CandidateScore> = settings
             .candidates

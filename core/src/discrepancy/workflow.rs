@@ -4,7 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
-use crate::model::effects::{Effect, EffectsModel, ModelVersion};
+use crate::model::effects::{EffectsModel, ModelVersion};
+use crate::physics::EffectSet;
 
 use super::error::DiscrepancyError;
 use super::find::{self, FindSettings, Findings};
@@ -91,7 +92,7 @@ pub enum Verdict {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DiscrepancyReport {
     /// The named effects with fitted parameters (`[{"name", "params"}]`).
-    pub effects: Vec<Effect>,
+    pub effects: EffectSet,
     /// Held-out multi-step open-loop position RMSE of the starting model, m.
     pub gap_before: f64,
     /// The same metric, same windows, of the new model, m.
@@ -155,14 +156,13 @@ pub fn analyse(
     let problem = fit::FitProblem {
         flight,
         nominal: start.nominal,
-        base: start.effects.clone(),
+        base: start.effects,
         starts: predict::window_starts(0..split, fit_h, steps(settings.fit_stride_secs)),
         horizon: fit_h,
         max_delay_secs: settings.max_delay_secs,
     };
     let selection = select::select(&problem, &settings.selection);
-    let mut all_effects = start.effects.clone();
-    all_effects.extend(selection.effects.iter().copied());
+    let all_effects = start.effects.iter().chain(&selection.effects).copied();
     let after = EffectsModel::new(start.nominal, all_effects, dt)?;
 
     let gap_stride = steps(settings.gap_stride_secs);
@@ -173,7 +173,7 @@ pub fn analyse(
     let findings_after = find::find(&after, flight, 0..split, gap_h, gap_stride, &settings.find);
     let noise = noise::estimate(
         &after,
-        &ModelVersion::new(start.nominal, after.effects().to_vec(), "").effective_time_constants(),
+        &after.effects().time_constants(&start.nominal),
         flight,
         split..n,
         gap_h,
@@ -205,7 +205,11 @@ pub fn analyse(
         }
     };
     Ok(DiscrepancyReport {
-        effects: selection.effects.clone(),
+        // Checked with the starting model's effects by `EffectsModel::new` above.
+        effects: selection
+            .effects
+            .iter()
+            .fold(EffectSet::none(), |set, e| set.with(*e)),
         gap_before,
         gap_after,
         gap_reduction: if gap_before > 0.0 {

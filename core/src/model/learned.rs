@@ -1,6 +1,6 @@
 //! The learned model `f(x, u) = f_base(x, u) + g(x̃)` (thesis (2.1)): a base model (the
-//! nominal model today; nominal + named effects once the discrepancy workflow lands —
-//! any [`Dynamics`] slots in as the base) plus an optional residual GP mean.
+//! nominal model, or nominal + named effects from the discrepancy workflow — any
+//! [`Dynamics`] slots in as the base) plus an optional residual GP mean.
 //!
 //! Jacobians by the chain rule through `x̃ = [vx, vy, ux, uy]`:
 //! `A = A_base + ∂g/∂x̃ · ∂x̃/∂x` (columns vx, vy), `B = B_base + ∂g/∂x̃ · ∂x̃/∂u`.
@@ -9,10 +9,11 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::effects::{Effect, EffectsModel};
+use super::effects::EffectsModel;
 use super::gp::residual::{ResidualGp, gp_input};
 use super::nominal::{NominalModel, NominalParams};
 use super::{Dynamics, Input, Linearization, ModelError, State};
+use crate::physics::EffectSet;
 
 /// `f = f_base + g`.
 #[derive(Clone)]
@@ -95,7 +96,7 @@ pub struct LearnedModelSpec {
     /// empty for the plain nominal model. Files written before effects existed have
     /// none.
     #[serde(default)]
-    pub effects: Vec<Effect>,
+    pub effects: EffectSet,
     /// The model step, seconds.
     pub dt_secs: f64,
     /// The residual GP trained against that base model, if any.
@@ -108,11 +109,7 @@ impl LearnedModelSpec {
         Ok(if self.effects.is_empty() {
             Arc::new(NominalModel::new(self.nominal, self.dt_secs)?)
         } else {
-            Arc::new(EffectsModel::new(
-                self.nominal,
-                self.effects.clone(),
-                self.dt_secs,
-            )?)
+            Arc::new(EffectsModel::new(self.nominal, self.effects, self.dt_secs)?)
         })
     }
 

@@ -50,10 +50,26 @@ pub trait Dynamics: Send + Sync {
 
     /// Short human-readable name ("nominal", "nominal+gp", ...), for logs and the API.
     fn name(&self) -> String;
+
+    /// Rolls the model for `steps` steps from `x0` at sample `start` of a logged input
+    /// sequence (`inputs[k]` held over `[k·dt, (k+1)·dt)`), returning
+    /// `x(start+1)..=x(start+steps)`, shorter if the log ends first. A model with an
+    /// input delay reads the delayed commands from the log; the default, for models
+    /// without one, steps with `inputs[k]`.
+    fn simulate_logged(
+        &self,
+        x0: &State,
+        inputs: &[Input],
+        start: usize,
+        steps: usize,
+    ) -> Vec<State> {
+        let end = (start + steps).min(inputs.len());
+        step_through(self, x0, &inputs[start.min(end)..end])
+    }
 }
 
-/// Rolls a model forward from `x0` through `inputs`, returning `x(1)..=x(n)`.
-pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State> {
+/// `x(1)..=x(n)` of `model` from `x0` under `inputs`, one step each.
+fn step_through<D: Dynamics + ?Sized>(model: &D, x0: &State, inputs: &[Input]) -> Vec<State> {
     let mut x = *x0;
     inputs
         .iter()
@@ -62,6 +78,11 @@ pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State>
             x
         })
         .collect()
+}
+
+/// Rolls a model forward from `x0` through `inputs`, returning `x(1)..=x(n)`.
+pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State> {
+    step_through(model, x0, inputs)
 }
 
 /// Errors in model parameters, reported once when a model is built.

@@ -5,10 +5,10 @@
 
 use cloudpilot_core::flight::UniformSeries;
 use cloudpilot_core::model::State;
-use cloudpilot_core::model::effects::Effect;
 use cloudpilot_core::model::nominal::NominalParams;
+use cloudpilot_core::physics::{Effect, EffectName, EffectSet};
 use cloudpilot_core::sim::plant::{
-    EffectName, Effects, MocapSettings, PlantSettings, excitation_commands, record_flight,
+    MocapSettings, PlantSettings, excitation_commands, record_flight,
 };
 
 /// Sample rate of the recorded flights, Hz (the mocap rate).
@@ -16,13 +16,13 @@ pub const RATE_HZ: f64 = 100.0;
 
 /// A flight of `duration_secs` of the plant with `effects`, default mocap (IMU-aided
 /// Kalman filter, σ = 1 mm), default closed-loop excitation up to ±0.6 m/s.
-pub fn plant_flight(effects: &Effects, seed: u64, duration_secs: f64) -> UniformSeries {
+pub fn plant_flight(effects: &EffectSet, seed: u64, duration_secs: f64) -> UniformSeries {
     plant_flight_with(effects, seed, duration_secs, MocapSettings::default())
 }
 
 /// As [`plant_flight`] with a chosen measurement.
 pub fn plant_flight_with(
-    effects: &Effects,
+    effects: &EffectSet,
     seed: u64,
     duration_secs: f64,
     mocap: MocapSettings,
@@ -44,9 +44,9 @@ pub fn plant_flight_with(
     UniformSeries::from_flight(&flight).expect("recorded flights are uniform")
 }
 
-/// `name` at `k` times its realistic magnitude (the plant's `Effects::realistic`).
-pub fn realistic(name: EffectName, k: f64) -> Effects {
-    Effects::realistic(name).scaled(k, &NominalParams::default())
+/// `name` at `k` times its realistic magnitude (`EffectSet::realistic`).
+pub fn realistic(name: EffectName, k: f64) -> EffectSet {
+    EffectSet::realistic(name).scaled(k, &NominalParams::default())
 }
 
 /// Largest parameter error of `fitted` relative to `truth` (same effect kind), with the

@@ -23,7 +23,8 @@ use crate::model::nominal::{NominalModel, NominalParams};
 use crate::mpc::MpcSettings;
 use crate::ncs::CompensationMode;
 use crate::ncs::planner::{MpcPlanner, Planner};
-use crate::sim::plant::{EffectName, Effects, PlantSettings};
+use crate::physics::{EffectName, EffectSet};
+use crate::sim::plant::PlantSettings;
 
 /// The thesis's Table 5.1 (m): `(case, X-, Y-, XY-RMSE)`.
 pub const THESIS_TABLE_5_1: [(Exp1Case, Rmse); 3] = [
@@ -56,8 +57,9 @@ pub const THESIS_TABLE_5_1: [(Exp1Case, Rmse); 3] = [
 /// The hidden effects every case flies with: a slower, axis-dependent velocity response
 /// (`time_constant`, τ = 0.42/0.38 s vs the nominal 0.3 s) and `linear_drag`
 /// (0.4 1/s) — what a real quadrotor's velocity loop shows and the nominal model misses.
-pub fn thesis_effects() -> Effects {
-    Effects::realistic(EffectName::TimeConstant).merged(&Effects::realistic(EffectName::LinearDrag))
+pub fn thesis_effects() -> EffectSet {
+    EffectSet::realistic(EffectName::TimeConstant)
+        .merged(&EffectSet::realistic(EffectName::LinearDrag))
 }
 
 /// Settings of [`exp1`] and [`exp2`].
@@ -65,7 +67,7 @@ pub fn thesis_effects() -> Effects {
 pub struct ThesisSettings {
     /// Hidden effects in the truth plant (the same in every case). Default
     /// [`thesis_effects`].
-    pub effects: Effects,
+    pub effects: EffectSet,
     /// Compensation for the compensated cases. Default [`CompensationMode::Thesis`].
     pub compensation: CompensationMode,
     /// The MPC. Default: the thesis's (H = 20, dt = 0.1 s, |u| ≤ 0.6 m/s).

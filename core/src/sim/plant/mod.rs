@@ -1,8 +1,8 @@
-//! The truth UAV: the first-order velocity loop with the named hidden effects, integrated
-//! with RK4 sub-steps, measured like a motion-capture system with a Kalman filter.
+//! The truth UAV: the effect library's physics ([`crate::physics`]: the hidden effects,
+//! the input pipeline, the right-hand side, RK4) plus effects outside the library
+//! ([`external`]), measured like a motion-capture system with a Kalman filter.
 //!
-//! - [`effects`]: the seven named effects, their parameters, the pipeline order and the
-//!   CLI spec parser.
+//! - [`external`]: the hook for accelerations the library does not have.
 //! - [`mocap`]: the measurement (mocap noise + Kalman filter at 100 Hz).
 //! - [`record`]: recording a [`crate::flight::Flight`] from the plant under a
 //!   command policy, and the excitation generator for identification and GP learning.
@@ -13,31 +13,26 @@
 //! equal RK4 sub-steps of at most `rk4_max_substep_secs`. Within a piece the right-hand
 //! side is smooth (up to `v|v|` at `v = 0`), so RK4 is accurate to ~1e-12 at 2 ms.
 
-pub mod effects;
+pub mod external;
 pub mod mocap;
 pub mod record;
 
-use std::collections::VecDeque;
+use std::sync::Arc;
 
-use nalgebra::Vector4;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::model::nominal::NominalParams;
 use crate::model::{Input, State};
+use crate::physics::pipeline::TIME_EPS_SECS;
+use crate::physics::{ContinuousDynamics, DelayLine, EffectSet, EffectsError, InputShaping, rk4};
 
-pub use effects::{
-    AxisCoupling, ConstantWind, EffectName, Effects, EffectsError, InputDelay, InputSaturation,
-    LinearDrag, QuadraticDrag, TimeConstant, UnknownEffect,
-};
+pub use external::ExternalEffect;
 pub use mocap::{MocapFilter, MocapSettings};
 pub use record::{
     Excitation, ExcitationSettings, excitation_commands, record_excitation_flight, record_flight,
 };
-
-/// Times closer than this are the same instant (absorbs rounding in `t + dt` sums).
-const TIME_EPS_SECS: f64 = 1e-9;
 
 /// Settings of the truth plant.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -45,7 +40,7 @@ pub struct PlantSettings {
     /// Time constants used when the `time_constant` effect is off (default 0.3 s).
     pub nominal: NominalParams,
     /// The hidden effects (default: none).
-    pub effects: Effects,
+    pub effects: EffectSet,
     /// The measurement (default: 100 Hz mocap, σ = 1 mm, IMU-aided Kalman filter).
     pub mocap: MocapSettings,
     /// Largest RK4 sub-step, s (in (0, 0.002]; default 0.002).
@@ -59,7 +54,7 @@ fn default_substep() -> f64 {
 
 impl PlantSettings {
     /// Default settings with `effects`.
-    pub fn with_effects(effects: Effects) -> Self {
+    pub fn with_effects(effects: EffectSet) -> Self {
         Self {
             effects,
             ..Self::default()
@@ -104,7 +99,7 @@ impl Default for PlantSettings {
     fn default() -> Self {
         Self {
             nominal: NominalParams::default(),
-            effects: Effects::none(),
+            effects: EffectSet::none(),
             mocap: MocapSettings::default(),
             rk4_max_substep_secs: default_substep(),
         }
@@ -146,20 +141,16 @@ pub enum PlantError {
     },
 }
 
-/// The truth UAV. See the module docs for the pipeline and the integration scheme.
+/// The truth UAV. See the module docs for the integration scheme.
 #[derive(Debug, Clone)]
 pub struct Plant {
     settings: PlantSettings,
-    /// True per-axis time constants, s.
-    tau_secs: [f64; 2],
-    delay_secs: f64,
+    dynamics: ContinuousDynamics,
+    shaping: InputShaping,
+    delay: DelayLine,
+    external: Vec<Arc<dyn ExternalEffect>>,
     state: State,
     time_secs: f64,
-    /// Commands `(issue time, u_cmd)` that are still, or will become, the delayed command.
-    /// The front is the one in force (once `t ≥ front.0 + d`). Only used with a delay.
-    history: VecDeque<(f64, Input)>,
-    /// The command given to the last `advance` (what the loop sees without delay).
-    last_cmd: Input,
     mocap: mocap::Mocap,
     rng: ChaCha8Rng,
 }
@@ -178,18 +169,23 @@ impl Plant {
         if !initial_state.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFiniteState(initial_state.into()));
         }
-        let tau_secs = settings.effects.true_tau_secs(&settings.nominal);
         Ok(Self {
             settings,
-            tau_secs,
-            delay_secs: settings.effects.delay_secs(),
+            dynamics: ContinuousDynamics::new(&settings.nominal, &settings.effects),
+            shaping: InputShaping::new(&settings.effects),
+            delay: DelayLine::new(settings.effects.delay_secs()),
+            external: Vec::new(),
             state: initial_state,
             time_secs: 0.0,
-            history: VecDeque::new(),
-            last_cmd: Input::zeros(),
             mocap: mocap::Mocap::new(settings.mocap, &initial_state, 0.0),
             rng: ChaCha8Rng::seed_from_u64(seed),
         })
+    }
+
+    /// The plant with `effect` added to the library's effects (see [`ExternalEffect`]).
+    pub fn with_external_effect(mut self, effect: Arc<dyn ExternalEffect>) -> Self {
+        self.external.push(effect);
+        self
     }
 
     /// The settings the plant was built with.
@@ -231,15 +227,12 @@ impl Plant {
         if !u_cmd.iter().all(|v| v.is_finite()) {
             return Err(PlantError::NonFiniteCommand((*u_cmd).into()));
         }
-        self.last_cmd = *u_cmd;
-        if self.delay_secs > 0.0 {
-            self.history.push_back((self.time_secs, *u_cmd));
-        }
+        self.delay.issue(self.time_secs, u_cmd);
         let t_end = self.time_secs + dt_secs;
         while self.time_secs < t_end - TIME_EPS_SECS {
-            self.prune_history();
+            self.delay.prune(self.time_secs);
             let mut next = t_end;
-            if let Some(s) = self.next_switch_secs() {
+            if let Some(s) = self.delay.next_switch_secs(self.time_secs) {
                 next = next.min(s);
             }
             let tick = self.mocap.next_tick_secs();
@@ -263,67 +256,34 @@ impl Plant {
         {
             self.mocap.tick(s, &self.state, &mut self.rng);
         }
-        self.prune_history();
+        self.delay.prune(self.time_secs);
         Ok(())
-    }
-
-    /// Drops commands that have been superseded at the current time.
-    fn prune_history(&mut self) {
-        let now = self.time_secs + TIME_EPS_SECS;
-        while self.history.len() >= 2 && self.history[1].0 + self.delay_secs <= now {
-            self.history.pop_front();
-        }
-    }
-
-    /// The next instant after now at which the delayed command changes.
-    fn next_switch_secs(&self) -> Option<f64> {
-        let now = self.time_secs + TIME_EPS_SECS;
-        self.history
-            .iter()
-            .map(|(t, _)| t + self.delay_secs)
-            .find(|s| *s > now)
     }
 
     /// `u_cmd(t − d)` (zero before the first command), rotated by θ and saturated.
     fn applied_at(&self, t_secs: f64) -> Input {
-        let delayed = if self.delay_secs > 0.0 {
-            self.history
-                .iter()
-                .rev()
-                .find(|(t, _)| t + self.delay_secs <= t_secs + TIME_EPS_SECS)
-                .map_or(Input::zeros(), |(_, u)| *u)
-        } else {
-            self.last_cmd
-        };
-        self.settings.effects.shape_command(&delayed)
+        self.shaping.apply(&self.delay.output_at(t_secs))
     }
 
-    /// `x'` under the applied command `u` (already delayed, rotated and saturated).
-    fn derivative(&self, x: &State, u: &Input) -> State {
-        let acc =
-            self.settings
-                .effects
-                .velocity_derivative(&self.tau_secs, &Input::new(x[2], x[3]), u);
-        Vector4::new(x[2], x[3], acc[0], acc[1])
-    }
-
-    /// RK4 over `len_secs` with `u` held, in equal sub-steps ≤ `rk4_max_substep_secs`.
+    /// RK4 over `len_secs` from now with the applied command `u` held, in equal sub-steps
+    /// ≤ `rk4_max_substep_secs`: the library's right-hand side plus the external effects.
     fn integrate(&mut self, len_secs: f64, u: &Input) {
-        if len_secs <= 0.0 {
-            return;
-        }
-        let n = (len_secs / self.settings.rk4_max_substep_secs)
-            .ceil()
-            .max(1.0);
-        let h = len_secs / n;
-        let mut x = self.state;
-        for _ in 0..n as u64 {
-            let k1 = self.derivative(&x, u);
-            let k2 = self.derivative(&(x + k1 * (h / 2.0)), u);
-            let k3 = self.derivative(&(x + k2 * (h / 2.0)), u);
-            let k4 = self.derivative(&(x + k3 * h), u);
-            x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
-        }
-        self.state = x;
+        let (dynamics, external) = (&self.dynamics, &self.external);
+        let field = |t: f64, x: &State| {
+            let mut dx = dynamics.derivative(x, u);
+            for e in external {
+                let a = e.acceleration_mps2(t, x);
+                dx[2] += a[0];
+                dx[3] += a[1];
+            }
+            dx
+        };
+        self.state = rk4::integrate(
+            &field,
+            self.time_secs,
+            &self.state,
+            len_secs,
+            self.settings.rk4_max_substep_secs,
+        );
     }
 }

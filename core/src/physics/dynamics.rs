@@ -1,0 +1,135 @@
+//! The continuous right-hand side of the velocity loop with every library effect:
+//!
+//! ```text
+//! p' = v,    v' = (u_applied − v)/τ − c_lin·v − c_quad·v∘|v| + w      (per axis)
+//! ```
+//!
+//! with `u_applied` the pipeline's output ([`super::pipeline`]) and `τ` the
+//! `time_constant` effect's, else the nominal one. Each term is neutral when its effect
+//! is absent. The coefficients are held per axis, so an effect that acts on one axis
+//! only sets one entry.
+
+use super::effect::Effect;
+use super::set::EffectSet;
+use crate::model::nominal::NominalParams;
+use crate::model::{Input, InputJacobian, State, StateJacobian};
+
+/// The resolved coefficients of the right-hand side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContinuousDynamics {
+    inv_tau_per_sec: [f64; 2],
+    lin_drag_per_sec: [f64; 2],
+    quad_drag_per_m: [f64; 2],
+    wind_mps2: [f64; 2],
+}
+
+impl ContinuousDynamics {
+    /// The velocity loop of `nominal` with `effects` (the input-pipeline effects act
+    /// before it and do not appear here).
+    pub fn new(nominal: &NominalParams, effects: &EffectSet) -> Self {
+        let mut d = Self {
+            inv_tau_per_sec: [1.0 / nominal.tau_x_secs, 1.0 / nominal.tau_y_secs],
+            lin_drag_per_sec: [0.0; 2],
+            quad_drag_per_m: [0.0; 2],
+            wind_mps2: [0.0; 2],
+        };
+        for effect in effects {
+            match *effect {
+                Effect::TimeConstant {
+                    tau_x_secs,
+                    tau_y_secs,
+                } => d.inv_tau_per_sec = [1.0 / tau_x_secs, 1.0 / tau_y_secs],
+                Effect::LinearDrag { c_per_sec } => d.lin_drag_per_sec = [c_per_sec; 2],
+                Effect::QuadraticDrag { c_per_m } => d.quad_drag_per_m = [c_per_m; 2],
+                Effect::ConstantWind { ax_mps2, ay_mps2 } => d.wind_mps2 = [ax_mps2, ay_mps2],
+                Effect::InputDelay { .. }
+                | Effect::InputSaturation { .. }
+                | Effect::AxisCoupling { .. } => {}
+            }
+        }
+        d
+    }
+
+    /// `v'` on `axis` at velocity `v` under the applied command `a`.
+    #[inline]
+    pub fn acceleration(&self, axis: usize, v: f64, a: f64) -> f64 {
+        (a - v) * self.inv_tau_per_sec[axis]
+            - self.lin_drag_per_sec[axis] * v
+            - self.quad_drag_per_m[axis] * v * v.abs()
+            + self.wind_mps2[axis]
+    }
+
+    /// `ẋ` at `x` under the applied command `a`.
+    #[inline]
+    pub fn derivative(&self, x: &State, a: &Input) -> State {
+        State::new(
+            x[2],
+            x[3],
+            self.acceleration(0, x[2], a[0]),
+            self.acceleration(1, x[3], a[1]),
+        )
+    }
+
+    /// `ẋ`, `∂ẋ/∂x` and `∂ẋ/∂a` at `x` under `a`.
+    #[inline]
+    pub fn derivative_and_jacobians(
+        &self,
+        x: &State,
+        a: &Input,
+    ) -> (State, StateJacobian, InputJacobian) {
+        let mut fx = StateJacobian::zeros();
+        let mut fa = InputJacobian::zeros();
+        fx[(0, 2)] = 1.0;
+        fx[(1, 3)] = 1.0;
+        for axis in 0..2 {
+            let v = x[axis + 2];
+            fx[(axis + 2, axis + 2)] = -self.inv_tau_per_sec[axis]
+                - self.lin_drag_per_sec[axis]
+                - 2.0 * self.quad_drag_per_m[axis] * v.abs();
+            fa[(axis + 2, axis)] = self.inv_tau_per_sec[axis];
+        }
+        (self.derivative(x, a), fx, fa)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::name::EffectName;
+
+    #[test]
+    fn jacobians_match_central_differences() {
+        let nominal = NominalParams::default();
+        let d = ContinuousDynamics::new(&nominal, &EffectSet::all_realistic());
+        let x = State::new(0.1, -0.2, 0.45, -0.3);
+        let a = Input::new(0.3, 0.2);
+        let (f, fx, fa) = d.derivative_and_jacobians(&x, &a);
+        assert_eq!(f, d.derivative(&x, &a));
+        let h = 1e-6;
+        for j in 0..4 {
+            let mut e = State::zeros();
+            e[j] = h;
+            let col = (d.derivative(&(x + e), &a) - d.derivative(&(x - e), &a)) / (2.0 * h);
+            assert!((col - fx.column(j)).amax() < 1e-8, "x col {j}");
+        }
+        for j in 0..2 {
+            let mut e = Input::zeros();
+            e[j] = h;
+            let col = (d.derivative(&x, &(a + e)) - d.derivative(&x, &(a - e))) / (2.0 * h);
+            assert!((col - fa.column(j)).amax() < 1e-8, "a col {j}");
+        }
+    }
+
+    #[test]
+    fn absent_effects_leave_the_nominal_first_order_loop() {
+        let nominal = NominalParams {
+            tau_x_secs: 0.25,
+            tau_y_secs: 0.5,
+        };
+        let input_only = EffectSet::realistic(EffectName::InputDelay)
+            .merged(&EffectSet::realistic(EffectName::AxisCoupling));
+        let d = ContinuousDynamics::new(&nominal, &input_only);
+        let f = d.derivative(&State::new(1.0, 2.0, 0.2, -0.1), &Input::new(0.4, 0.3));
+        assert!((f - State::new(0.2, -0.1, 0.8, 0.8)).amax() < 1e-15);
+    }
+}

@@ -1,0 +1,85 @@
+//! The effects' project-wide names (CLI, reports, API, model-version JSON).
+//! The parameter table of each is [`EffectName::spec`] ([`super::effect`]).
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+/// The name of one effect. `Display`/`FromStr`/serde all use the snake_case name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EffectName {
+    /// The true velocity-loop time constants differ from the nominal ones.
+    TimeConstant,
+    /// `v' += −c·v`.
+    LinearDrag,
+    /// `v' += −c·v∘|v|` (component-wise).
+    QuadraticDrag,
+    /// `v' += w`, a constant acceleration.
+    ConstantWind,
+    /// The command reaches the velocity loop `d` seconds late.
+    InputDelay,
+    /// The applied command is clipped to `±s` per axis.
+    InputSaturation,
+    /// The command is rotated by `θ` before the velocity loop (yaw misalignment).
+    AxisCoupling,
+}
+
+impl EffectName {
+    /// Every effect, in canonical order (the order of sets and specs, not the pipeline's).
+    pub const ALL: [EffectName; 7] = [
+        EffectName::TimeConstant,
+        EffectName::LinearDrag,
+        EffectName::QuadraticDrag,
+        EffectName::ConstantWind,
+        EffectName::InputDelay,
+        EffectName::InputSaturation,
+        EffectName::AxisCoupling,
+    ];
+
+    /// Number of effects.
+    pub const COUNT: usize = Self::ALL.len();
+
+    /// Position in [`EffectName::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The exact project-wide name, e.g. `"quadratic_drag"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EffectName::TimeConstant => "time_constant",
+            EffectName::LinearDrag => "linear_drag",
+            EffectName::QuadraticDrag => "quadratic_drag",
+            EffectName::ConstantWind => "constant_wind",
+            EffectName::InputDelay => "input_delay",
+            EffectName::InputSaturation => "input_saturation",
+            EffectName::AxisCoupling => "axis_coupling",
+        }
+    }
+}
+
+impl fmt::Display for EffectName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// An effect name that is not one of the library's.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown effect `{0}` (known: time_constant, linear_drag, quadratic_drag, constant_wind, input_delay, input_saturation, axis_coupling)"
+)]
+pub struct UnknownEffect(pub String);
+
+impl FromStr for EffectName {
+    type Err = UnknownEffect;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        EffectName::ALL
+            .into_iter()
+            .find(|e| e.as_str() == s)
+            .ok_or_else(|| UnknownEffect(s.to_string()))
+    }
+}
