@@ -21,7 +21,7 @@ use crate::model::Dynamics;
 use crate::model::effects::EffectsModel;
 use crate::physics::EffectName;
 
-use super::predict::{Gap, open_loop_gap, window_starts};
+use crate::model::evaluate::{Gap, open_loop_gap, window_starts};
 
 /// Settings of the diagnostics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

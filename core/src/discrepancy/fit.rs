@@ -22,10 +22,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
 use crate::model::effects::EffectsModel;
+use crate::model::evaluate::for_each_open_loop_error;
 use crate::model::nominal::NominalParams;
 use crate::physics::{Effect, EffectName, EffectSet};
-
-use super::predict::velocity_residuals;
 
 /// How a fit ended (a numerical outcome, not an error).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -107,6 +106,22 @@ impl FitProblem<'_> {
             f64::INFINITY
         }
     }
+}
+
+/// Velocity errors of `model` over open-loop windows, flattened as
+/// `[e_vx, e_vy]` per step per window: the residual vector the fits minimise.
+fn velocity_residuals(
+    model: &EffectsModel,
+    flight: &UniformSeries,
+    starts: &[usize],
+    horizon: usize,
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    for_each_open_loop_error(model, flight, starts, horizon, |e| {
+        out.push(e[2]);
+        out.push(e[3]);
+    });
 }
 
 /// `(scale, lower, upper)` of each parameter of `effect`: the table's typical magnitude

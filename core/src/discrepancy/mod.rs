@@ -12,16 +12,15 @@
 //! 3. **Name** ([`select`], [`fit`]): greedy forward selection over the seven candidate
 //!    effects by BIC with a stopping rule; nothing named ⇒ "no significant discrepancy".
 //! 4. **Add**: the named effects become a new model version.
-//! 5. **Show**: the held-out gap ([`predict::open_loop_gap`], multi-step open-loop
-//!    position RMSE) before and after with the same windows, and the noise floor
-//!    ([`noise`]).
+//! 5. **Show**: the held-out gap ([`crate::model::evaluate::open_loop_gap`],
+//!    multi-step open-loop position RMSE) before and after with the same windows, and
+//!    the noise floor ([`noise`]).
 
 pub mod data;
 pub mod error;
 pub mod find;
 pub mod fit;
 pub mod noise;
-pub mod predict;
 pub mod select;
 pub mod workflow;
 

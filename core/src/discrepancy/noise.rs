@@ -55,7 +55,7 @@ pub fn estimate(
     let t_end = horizon as f64 * dt;
     let (mut sp, mut np) = (0.0, 0usize);
     let (mut sv, mut nv) = (0.0, 0usize);
-    for k in super::predict::window_starts(range, horizon, (horizon / 10).max(1)) {
+    for k in crate::model::evaluate::window_starts(range, horizon, (horizon / 10).max(1)) {
         let pred = model.simulate_logged(&states[k], flight.inputs(), k, horizon);
         if let Some(p) = pred.first() {
             let e = p - states[k + 1];

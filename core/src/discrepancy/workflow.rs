@@ -5,11 +5,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
 use crate::model::effects::{EffectsModel, ModelVersion};
+use crate::model::evaluate::{Gap, open_loop_gap, window_starts};
 use crate::physics::EffectSet;
 
 use super::error::DiscrepancyError;
 use super::find::{self, FindSettings, Findings};
-use super::predict::{self, Gap};
 use super::select::{self, Selection, SelectionSettings};
 use super::{data, fit, noise};
 
@@ -157,7 +157,7 @@ pub fn analyse(
         flight,
         nominal: start.nominal,
         base: start.effects,
-        starts: predict::window_starts(0..split, fit_h, steps(settings.fit_stride_secs)),
+        starts: window_starts(0..split, fit_h, steps(settings.fit_stride_secs)),
         horizon: fit_h,
         max_delay_secs: settings.max_delay_secs,
     };
@@ -166,9 +166,9 @@ pub fn analyse(
     let after = EffectsModel::new(start.nominal, all_effects, dt)?;
 
     let gap_stride = steps(settings.gap_stride_secs);
-    let held_out = predict::window_starts(split..n, gap_h, gap_stride);
-    let gap_before_detail = predict::open_loop_gap(&before, flight, &held_out, gap_h);
-    let gap_after_detail = predict::open_loop_gap(&after, flight, &held_out, gap_h);
+    let held_out = window_starts(split..n, gap_h, gap_stride);
+    let gap_before_detail = open_loop_gap(&before, flight, &held_out, gap_h);
+    let gap_after_detail = open_loop_gap(&after, flight, &held_out, gap_h);
     let findings_before = find::find(&before, flight, 0..split, gap_h, gap_stride, &settings.find);
     let findings_after = find::find(&after, flight, 0..split, gap_h, gap_stride, &settings.find);
     let noise = noise::estimate(

@@ -1,5 +1,10 @@
 //! Prediction-quality metrics of any [`Dynamics`] on a measured [`UniformSeries`]: the
 //! numbers `cloudpilot learn`, the discrepancy workflow and the experiments report.
+//!
+//! Every metric is built on one open-loop simulation, [`open_loop_gap`]: windows that
+//! start from a measured state and are driven by the logged inputs through
+//! [`Dynamics::simulate_logged`], so a model with an input delay reads its delayed
+//! commands from the log.
 
 use serde::{Deserialize, Serialize};
 
@@ -34,28 +39,98 @@ pub struct PredictionMetrics {
     pub pos_rmse_2s: f64,
 }
 
+/// Multi-step open-loop error of a model on part of a flight.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gap {
+    /// RMS of the Euclidean position error over all windows and steps, m.
+    pub total_m: f64,
+    /// RMS of the x position error, m.
+    pub x_m: f64,
+    /// RMS of the y position error, m.
+    pub y_m: f64,
+    /// RMS of the vx error, m/s.
+    pub vx_mps: f64,
+    /// RMS of the vy error, m/s.
+    pub vy_mps: f64,
+    /// Number of windows averaged.
+    pub windows: usize,
+}
+
+/// Start indices of open-loop windows of `horizon` steps every `stride` steps inside
+/// samples `range` (each window's end stays inside the range).
+pub fn window_starts(range: std::ops::Range<usize>, horizon: usize, stride: usize) -> Vec<usize> {
+    let stride = stride.max(1);
+    let mut out = Vec::new();
+    let mut k = range.start;
+    while k + horizon < range.end {
+        out.push(k);
+        k += stride;
+    }
+    out
+}
+
+/// Open-loop windows of `horizon` steps from each start in `starts`, each begun at the
+/// measured state and driven by the logged inputs: `visit` gets the error
+/// `predicted − measured` of every predicted step of every window, in order.
+pub fn for_each_open_loop_error(
+    model: &dyn Dynamics,
+    series: &UniformSeries,
+    starts: &[usize],
+    horizon: usize,
+    mut visit: impl FnMut(&State),
+) {
+    let states = series.states();
+    for &k0 in starts {
+        let sim = model.simulate_logged(&states[k0], series.inputs(), k0, horizon);
+        for (j, s) in sim.iter().enumerate() {
+            visit(&(s - states[k0 + 1 + j]));
+        }
+    }
+}
+
+/// The open-loop gap of `model` on `series` over the windows of
+/// [`for_each_open_loop_error`].
+pub fn open_loop_gap(
+    model: &dyn Dynamics,
+    series: &UniformSeries,
+    starts: &[usize],
+    horizon: usize,
+) -> Gap {
+    let mut sums = [0.0; 4];
+    let mut n = 0usize;
+    for_each_open_loop_error(model, series, starts, horizon, |e| {
+        for (i, sum) in sums.iter_mut().enumerate() {
+            *sum += e[i] * e[i];
+        }
+        n += 1;
+    });
+    let n_f = n.max(1) as f64;
+    Gap {
+        total_m: ((sums[0] + sums[1]) / n_f).sqrt(),
+        x_m: (sums[0] / n_f).sqrt(),
+        y_m: (sums[1] / n_f).sqrt(),
+        vx_mps: (sums[2] / n_f).sqrt(),
+        vy_mps: (sums[3] / n_f).sqrt(),
+        windows: starts.len(),
+    }
+}
+
 /// `sqrt(mean_k ‖v̂(k+1) − v(k+1)‖²)` with `v̂(k+1)` the model's one-step prediction
-/// from the measured `x(k)` under `u(k)` (Euclidean norm over the two axes). `None`
-/// if the series has fewer than two samples.
+/// from the measured `x(k)` (Euclidean norm over the two axes): the one-step
+/// [`open_loop_gap`]. `None` if the series has fewer than two samples.
 pub fn one_step_velocity_rmse(model: &dyn Dynamics, series: &UniformSeries) -> Option<f64> {
-    let n = series.len();
-    if n < 2 {
+    let starts = window_starts(0..series.len(), 1, 1);
+    if starts.is_empty() {
         return None;
     }
-    let sum: f64 = (0..n - 1)
-        .map(|k| {
-            let pred = model.step(&series.states()[k], &series.inputs()[k]);
-            let e = pred.fixed_rows::<2>(2) - series.states()[k + 1].fixed_rows::<2>(2);
-            e.norm_squared()
-        })
-        .sum();
-    Some((sum / (n - 1) as f64).sqrt())
+    let gap = open_loop_gap(model, series, &starts, 1);
+    Some(gap.vx_mps.hypot(gap.vy_mps))
 }
 
 /// Open-loop position RMSE: from every `start_every_secs` (measured state), roll the
 /// model through the logged inputs for `horizon_secs`, and take
-/// `sqrt(mean ‖p̂ − p‖²)` over every predicted step of every window (Euclidean XY norm).
-/// `None` if the series is shorter than one horizon.
+/// `sqrt(mean ‖p̂ − p‖²)` over every predicted step of every window (Euclidean XY norm):
+/// [`Gap::total_m`]. `None` if the series is shorter than one horizon.
 pub fn open_loop_position_rmse(
     model: &dyn Dynamics,
     series: &UniformSeries,
@@ -64,20 +139,8 @@ pub fn open_loop_position_rmse(
     let dt = series.dt_secs();
     let horizon = (settings.horizon_secs / dt).round().max(1.0) as usize;
     let stride = (settings.start_every_secs / dt).round().max(1.0) as usize;
-    let mut sum = 0.0;
-    let mut count = 0usize;
-    let mut start = 0;
-    while start + horizon < series.len() {
-        let mut x: State = series.states()[start];
-        for k in start..start + horizon {
-            x = model.step(&x, &series.inputs()[k]);
-            let e = x.fixed_rows::<2>(0) - series.states()[k + 1].fixed_rows::<2>(0);
-            sum += e.norm_squared();
-            count += 1;
-        }
-        start += stride;
-    }
-    (count > 0).then(|| (sum / count as f64).sqrt())
+    let starts = window_starts(0..series.len(), horizon, stride);
+    (!starts.is_empty()).then(|| open_loop_gap(model, series, &starts, horizon).total_m)
 }
 
 /// Both metrics. `None` if the series is shorter than one open-loop horizon.
