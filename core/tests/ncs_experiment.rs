@@ -1,6 +1,6 @@
 //! Experiment-1-style flights in the virtual-time harness: Session + UavClient + truth
 //! plant through N(0.5, 0.1) s links, a drifting UAV clock, JSON on the wire.
-//! (Planner: the closed-form feedback planner until the MPC is plugged in.)
+//! (Planner: the closed-form feedback planner, so the harness is tested without the MPC.)
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
 

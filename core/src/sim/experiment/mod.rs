@@ -4,8 +4,9 @@
 //! every message crosses the links as its JSON text.
 //!
 //! [`fly`] runs one flight and scores it; the thesis's Experiments 1 and 2 are built
-//! from it ([`exp1_case`], [`exp2`]). The planner and the model are arguments, so the
-//! same flights run with the MPC and the learned (GP) model once they are plugged in.
+//! from it: [`exp1_case`] is the one way to fly an Experiment 1 case, [`exp2`] the two
+//! UAVs of Experiment 2. The planner and the model are arguments: [`thesis`] runs the
+//! experiments end to end with the MPC and a GP trained on a previous flight.
 //!
 //! RMSE window: the error of the **true** position against the trajectory, sampled at
 //! every UAV inner-loop tick (100 Hz) from `rmse_from_secs` (default 10 s: the first lap
@@ -394,6 +395,7 @@ pub enum Exp1Case {
 /// Runs one Experiment 1 case: the thesis's circle with N(0.5, 0.1) s links, `plant`'s
 /// hidden effects, case (a) uncompensated, (b)/(c) with `compensation` (the thesis's
 /// rule or exact mode), planning with `model` (nominal for a/b, learned for c).
+/// [`thesis::exp1`] flies all three with the MPC through this.
 pub fn exp1_case(
     case: Exp1Case,
     compensation: CompensationMode,

@@ -14,7 +14,8 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Exp1Case, Exp2Result, ExperimentError, FlightResult, FlightSpec, Rmse, exp2 as fly_exp2, fly,
+    Exp1Case, Exp2Result, ExperimentError, FlightResult, FlightSpec, Rmse, exp1_case,
+    exp2 as fly_exp2, fly,
 };
 use crate::model::Dynamics;
 use crate::model::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp};
@@ -153,28 +154,27 @@ pub fn train_learned_model(
     ))
 }
 
-/// Flies one Experiment 1 case with the MPC: (a) uncompensated and (b) compensated with
-/// the nominal model; (c) compensated with `learned` (required for (c)).
-pub fn exp1_flight(
+/// One Experiment 1 case with the MPC through [`exp1_case`]: the nominal model for (a)
+/// and (b), `learned` for (c) (required there).
+fn mpc_case(
     settings: &ThesisSettings,
     case: Exp1Case,
     seed: u64,
     learned: Option<&LearnedModel>,
 ) -> Result<FlightResult, ExperimentError> {
-    let (mode, model): (CompensationMode, Arc<dyn Dynamics>) = match case {
-        Exp1Case::A => (CompensationMode::None, Arc::new(settings.nominal_model()?)),
-        Exp1Case::B => (settings.compensation, Arc::new(settings.nominal_model()?)),
-        Exp1Case::C => (
-            settings.compensation,
-            Arc::new(
-                learned
-                    .ok_or(ExperimentError::Spec("case (c) needs a learned model"))?
-                    .clone(),
-            ),
+    let model: Arc<dyn Dynamics> = match case {
+        Exp1Case::A | Exp1Case::B => Arc::new(settings.nominal_model()?),
+        Exp1Case::C => Arc::new(
+            learned
+                .ok_or(ExperimentError::Spec("case (c) needs a learned model"))?
+                .clone(),
         ),
     };
-    fly(
-        &FlightSpec::thesis(mode, settings.plant(), seed),
+    exp1_case(
+        case,
+        settings.compensation,
+        settings.plant(),
+        seed,
         settings.nominal,
         model,
         settings.planner()?,
@@ -206,11 +206,11 @@ pub fn exp1(
 ) -> Result<Exp1Outcome, ExperimentError> {
     let (learned, training) = train_learned_model(settings, seed)?;
     progress("GP trained");
-    let a = exp1_flight(settings, Exp1Case::A, seed, None)?;
+    let a = mpc_case(settings, Exp1Case::A, seed, None)?;
     progress("case a");
-    let b = exp1_flight(settings, Exp1Case::B, seed, None)?;
+    let b = mpc_case(settings, Exp1Case::B, seed, None)?;
     progress("case b");
-    let c = exp1_flight(settings, Exp1Case::C, seed, Some(&learned))?;
+    let c = mpc_case(settings, Exp1Case::C, seed, Some(&learned))?;
     progress("case c");
     Ok(Exp1Outcome { a, b, c, training })
 }
