@@ -1,6 +1,9 @@
 //! The effects model against the truth plant: with the same effects and a noise-free
-//! measurement, `EffectsModel::simulate_logged` reproduces a recorded plant flight (an
-//! independent integration: 2 ms RK4 split at the delayed command switches).
+//! measurement, `EffectsModel::simulate_logged` reproduces a recorded plant flight. Both
+//! run the effect library's right-hand side; the plant integrates it in 2 ms RK4 pieces
+//! split at the delayed command switches (its delay line), the model in 10 ms sub-steps
+//! along the log (its logged delay), so this checks the two delay paths against each
+//! other. The physics itself is checked against closed forms in `plant_effects.rs`.
 
 mod discrepancy_support;
 
