@@ -3,10 +3,11 @@
 //! with its parameters).
 //!
 //! Adding an effect: a variant of [`EffectName`] (and its name in
-//! [`EffectName::as_str`]) and of [`Effect`], its row of [`EffectName::spec`], the arms of [`Effect::params`] / [`Effect::from_params`], and
-//! its contribution where it acts: the velocity loop
-//! ([`super::dynamics::ContinuousDynamics::new`]) or the input pipeline
-//! ([`super::pipeline`]). The compiler points at every match that needs the new arm.
+//! [`EffectName::as_str`]) and of [`Effect`], its row of the table below, the arms of
+//! [`Effect::name`], [`Effect::params`] and [`Effect::from_params`], and its contribution
+//! where it acts: the velocity loop ([`super::dynamics::ContinuousDynamics::new`], with
+//! its Jacobian term) or the input pipeline ([`super::pipeline`]). The compiler points
+//! at every match that needs the new arm.
 
 use serde::{Deserialize, Serialize};
 
@@ -247,6 +248,7 @@ const SPECS: [EffectSpec; EffectName::COUNT] = [
     },
 ];
 
+/// The table's side of [`EffectName`] (the names themselves are in [`super::name`]).
 impl EffectName {
     /// The effect's row of the parameter table.
     pub fn spec(self) -> &'static EffectSpec {
