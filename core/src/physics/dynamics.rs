@@ -10,9 +10,54 @@
 //! only sets one entry.
 
 use super::effect::Effect;
+use super::rk4::FieldJacobian;
 use super::set::EffectSet;
 use crate::model::nominal::NominalParams;
 use crate::model::{Input, InputJacobian, State, StateJacobian};
+
+/// `∂ẋ/∂x` of the velocity loop: `ṗ = v` and a diagonal `∂v'/∂v`, so
+/// `[[0, I], [0, diag(d)]]` with `d = −1/τ − c_lin − 2·c_quad·|v|` per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopJacobian {
+    dv_dv: [f64; 2],
+}
+
+impl LoopJacobian {
+    /// The dense matrix.
+    pub fn to_matrix(&self) -> StateJacobian {
+        let mut m = StateJacobian::zeros();
+        m[(0, 2)] = 1.0;
+        m[(1, 3)] = 1.0;
+        m[(2, 2)] = self.dv_dv[0];
+        m[(3, 3)] = self.dv_dv[1];
+        m
+    }
+}
+
+impl FieldJacobian for LoopJacobian {
+    /// Rows of `J·m`: `m`'s velocity rows, then them scaled by `d`.
+    #[inline]
+    fn times(&self, m: &StateJacobian) -> StateJacobian {
+        let mut out = StateJacobian::zeros();
+        for axis in 0..2 {
+            let row = m.row(axis + 2);
+            out.set_row(axis, &row);
+            out.set_row(axis + 2, &(row * self.dv_dv[axis]));
+        }
+        out
+    }
+
+    #[inline]
+    fn times_input(&self, m: &InputJacobian) -> InputJacobian {
+        let mut out = InputJacobian::zeros();
+        for axis in 0..2 {
+            let row = m.row(axis + 2);
+            out.set_row(axis, &row);
+            out.set_row(axis + 2, &(row * self.dv_dv[axis]));
+        }
+        out
+    }
+}
 
 /// The resolved coefficients of the right-hand side.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,19 +121,17 @@ impl ContinuousDynamics {
         &self,
         x: &State,
         a: &Input,
-    ) -> (State, StateJacobian, InputJacobian) {
-        let mut fx = StateJacobian::zeros();
+    ) -> (State, LoopJacobian, InputJacobian) {
         let mut fa = InputJacobian::zeros();
-        fx[(0, 2)] = 1.0;
-        fx[(1, 3)] = 1.0;
+        let mut dv_dv = [0.0; 2];
         for axis in 0..2 {
             let v = x[axis + 2];
-            fx[(axis + 2, axis + 2)] = -self.inv_tau_per_sec[axis]
+            dv_dv[axis] = -self.inv_tau_per_sec[axis]
                 - self.lin_drag_per_sec[axis]
                 - 2.0 * self.quad_drag_per_m[axis] * v.abs();
             fa[(axis + 2, axis)] = self.inv_tau_per_sec[axis];
         }
-        (self.derivative(x, a), fx, fa)
+        (self.derivative(x, a), LoopJacobian { dv_dv }, fa)
     }
 }
 
@@ -103,8 +146,14 @@ mod tests {
         let d = ContinuousDynamics::new(&nominal, &EffectSet::all_realistic());
         let x = State::new(0.1, -0.2, 0.45, -0.3);
         let a = Input::new(0.3, 0.2);
-        let (f, fx, fa) = d.derivative_and_jacobians(&x, &a);
+        let (f, jx, fa) = d.derivative_and_jacobians(&x, &a);
         assert_eq!(f, d.derivative(&x, &a));
+        let fx = jx.to_matrix();
+        // The structured products are the dense ones.
+        let m = StateJacobian::from_fn(|i, j| (i * 4 + j) as f64 - 7.5);
+        assert_eq!(jx.times(&m), fx * m);
+        let p = InputJacobian::from_fn(|i, j| (i * 2 + j) as f64 + 0.5);
+        assert_eq!(jx.times_input(&p), fx * p);
         let h = 1e-6;
         for j in 0..4 {
             let mut e = State::zeros();

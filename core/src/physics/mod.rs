@@ -17,7 +17,9 @@
 //! - [`spec`]: the CLI spec `name=a[:b],...` of an [`EffectSet`].
 //! - [`pipeline`]: delay ([`DelayLine`], [`LoggedDelay`]), rotation and saturation
 //!   ([`InputShaping`], with its Jacobian).
-//! - [`dynamics`]: [`ContinuousDynamics`], the right-hand side and its Jacobians.
+//! - [`dynamics`]: [`ContinuousDynamics`], the right-hand side and its Jacobians
+//!   ([`LoopJacobian`]: `∂ẋ/∂x` in its sparse form, which the sensitivity recursion
+//!   multiplies by without a dense 4×4 product).
 //! - [`rk4`]: the one RK4 stepper, with and without sensitivities.
 //! - [`error`]: the one error type, [`EffectsError`].
 //!
@@ -33,7 +35,7 @@ pub mod rk4;
 pub mod set;
 pub mod spec;
 
-pub use dynamics::ContinuousDynamics;
+pub use dynamics::{ContinuousDynamics, LoopJacobian};
 pub use effect::{Bounds, Effect, EffectSpec, Neutral, ParamSpec, Scaling};
 pub use error::EffectsError;
 pub use name::{EffectName, UnknownEffect};

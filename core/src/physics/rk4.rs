@@ -8,6 +8,26 @@
 
 use crate::model::{InputJacobian, State, StateJacobian};
 
+/// `∂ẋ/∂x` of a field as the sensitivity recursion uses it: only its products with
+/// matrices. A dense [`StateJacobian`] is one; a field with structure (the velocity
+/// loop's, [`super::dynamics::LoopJacobian`]) multiplies faster.
+pub trait FieldJacobian {
+    /// `J·m`.
+    fn times(&self, m: &StateJacobian) -> StateJacobian;
+    /// `J·m` for a state-by-input matrix.
+    fn times_input(&self, m: &InputJacobian) -> InputJacobian;
+}
+
+impl FieldJacobian for StateJacobian {
+    fn times(&self, m: &StateJacobian) -> StateJacobian {
+        self * m
+    }
+
+    fn times_input(&self, m: &InputJacobian) -> InputJacobian {
+        self * m
+    }
+}
+
 /// The number of equal sub-steps of at most `max_substep_secs` that cover `span_secs`
 /// (at least one).
 pub fn substeps(span_secs: f64, max_substep_secs: f64) -> usize {
@@ -29,23 +49,24 @@ pub fn step(f: &impl Fn(f64, &State) -> State, t_secs: f64, x: &State, h_secs: f
 /// command), and its sensitivities `∂x⁺/∂x`, `∂x⁺/∂p`. `f` returns `ẋ`, `∂ẋ/∂x` and
 /// `∂ẋ/∂p`. The returned state equals [`step`]'s for the same field.
 #[inline]
-pub fn step_with_sensitivity(
-    f: &impl Fn(&State) -> (State, StateJacobian, InputJacobian),
+pub fn step_with_sensitivity<J: FieldJacobian>(
+    f: &impl Fn(&State) -> (State, J, InputJacobian),
     x: &State,
     h_secs: f64,
 ) -> (State, StateJacobian, InputJacobian) {
     let eye = StateJacobian::identity();
     let half = h_secs / 2.0;
-    let (k1, k1x, k1p) = f(x);
+    let (k1, fx1, k1p) = f(x);
+    let k1x = fx1.times(&eye);
     let (k2, fx2, fp2) = f(&(x + k1 * half));
-    let k2x = fx2 * (eye + k1x * half);
-    let k2p = fx2 * k1p * half + fp2;
+    let k2x = fx2.times(&(eye + k1x * half));
+    let k2p = fx2.times_input(&k1p) * half + fp2;
     let (k3, fx3, fp3) = f(&(x + k2 * half));
-    let k3x = fx3 * (eye + k2x * half);
-    let k3p = fx3 * k2p * half + fp3;
+    let k3x = fx3.times(&(eye + k2x * half));
+    let k3p = fx3.times_input(&k2p) * half + fp3;
     let (k4, fx4, fp4) = f(&(x + k3 * h_secs));
-    let k4x = fx4 * (eye + k3x * h_secs);
-    let k4p = fx4 * k3p * h_secs + fp4;
+    let k4x = fx4.times(&(eye + k3x * h_secs));
+    let k4p = fx4.times_input(&k3p) * h_secs + fp4;
     let sixth = h_secs / 6.0;
     (
         x + (k1 + (k2 + k3) * 2.0 + k4) * sixth,
@@ -78,8 +99,8 @@ pub fn integrate(
 /// [`integrate`] for an autonomous field with a held parameter, with the sensitivities
 /// of the end state to the start state and to the parameter, chained over the
 /// sub-steps. The end state equals [`integrate`]'s for the same field.
-pub fn integrate_with_sensitivity(
-    f: &impl Fn(&State) -> (State, StateJacobian, InputJacobian),
+pub fn integrate_with_sensitivity<J: FieldJacobian>(
+    f: &impl Fn(&State) -> (State, J, InputJacobian),
     x: &State,
     span_secs: f64,
     max_substep_secs: f64,
