@@ -336,3 +336,58 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectN
     }
     best.1
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::evaluate::window_starts;
+    use crate::model::{Input, State};
+    use crate::physics::rk4;
+
+    /// 20 s at 100 Hz of a velocity loop that speeds up with `+0.5·v|v|`: what a
+    /// quadratic drag fit would explain with c = −0.5, an unphysical value.
+    fn pushed_flight() -> UniformSeries {
+        let dt = 0.01;
+        let tau = NominalParams::default().tau_x_secs;
+        let mut x = State::zeros();
+        let (mut states, mut inputs) = (Vec::new(), Vec::new());
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            let u = Input::new(0.5 * (0.9 * t).sin(), 0.4 * (0.6 * t).cos());
+            states.push(x);
+            inputs.push(u);
+            let field = |_: f64, s: &State| {
+                let acc = |a: usize| (u[a] - s[a + 2]) / tau + 0.5 * s[a + 2] * s[a + 2].abs();
+                State::new(s[2], s[3], acc(0), acc(1))
+            };
+            x = rk4::integrate(&field, t, &x, dt, 0.002);
+        }
+        UniformSeries::new(dt, states, inputs).unwrap()
+    }
+
+    #[test]
+    fn a_fit_never_leaves_the_physical_range() {
+        let flight = pushed_flight();
+        let problem = FitProblem {
+            flight: &flight,
+            nominal: NominalParams::default(),
+            base: EffectSet::none(),
+            starts: window_starts(0..flight.len(), 100, 100),
+            horizon: 100,
+            max_delay_secs: 0.3,
+        };
+        // The data pull the drag below zero: more drag is worse than none.
+        let none = problem.rss(&[Effect::QuadraticDrag { c_per_m: 0.0 }]);
+        assert!(problem.rss(&[Effect::QuadraticDrag { c_per_m: 0.1 }]) > none);
+        let out = fit(
+            &problem,
+            &[Effect::QuadraticDrag { c_per_m: 0.3 }],
+            &FitSettings::default(),
+        );
+        let Effect::QuadraticDrag { c_per_m } = out.effects[0] else {
+            panic!("{:?}", out.effects)
+        };
+        assert!((0.0..1e-6).contains(&c_per_m), "fitted c = {c_per_m}");
+        out.effects[0].validate().unwrap();
+    }
+}
