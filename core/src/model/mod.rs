@@ -35,8 +35,9 @@ pub struct Linearization {
 
 /// A discrete-time model `x(k+1) = f(x(k), u(k))` with step [`Dynamics::dt_secs`].
 ///
-/// Implemented by the nominal model, and by the learned model (nominal + named effects
-/// + GP residual). Object safe, so sessions can hold an `Arc<dyn Dynamics>` and swap it.
+/// Implemented by the nominal model, the effects model (nominal + named effects) and the
+/// learned model (any of them + GP residual). Object safe, so sessions can hold an
+/// `Arc<dyn Dynamics>` and swap it.
 pub trait Dynamics: Send + Sync {
     /// The step the map advances, in seconds.
     fn dt_secs(&self) -> f64;
