@@ -9,6 +9,8 @@
 //! is absent. The coefficients are held per axis, so an effect that acts on one axis
 //! only sets one entry.
 
+use nalgebra::SMatrix;
+
 use super::effect::Effect;
 use super::rk4::FieldJacobian;
 use super::set::EffectSet;
@@ -34,11 +36,11 @@ impl LoopJacobian {
     }
 }
 
-impl FieldJacobian for LoopJacobian {
-    /// Rows of `J·m`: `m`'s velocity rows, then them scaled by `d`.
+impl LoopJacobian {
+    /// `J·m` for any number of columns: `m`'s velocity rows, then them scaled by `d`.
     #[inline]
-    fn times(&self, m: &StateJacobian) -> StateJacobian {
-        let mut out = StateJacobian::zeros();
+    fn product<const C: usize>(&self, m: &SMatrix<f64, 4, C>) -> SMatrix<f64, 4, C> {
+        let mut out = SMatrix::<f64, 4, C>::zeros();
         for axis in 0..2 {
             let row = m.row(axis + 2);
             out.set_row(axis, &row);
@@ -46,16 +48,17 @@ impl FieldJacobian for LoopJacobian {
         }
         out
     }
+}
+
+impl FieldJacobian for LoopJacobian {
+    #[inline]
+    fn times(&self, m: &StateJacobian) -> StateJacobian {
+        self.product(m)
+    }
 
     #[inline]
     fn times_input(&self, m: &InputJacobian) -> InputJacobian {
-        let mut out = InputJacobian::zeros();
-        for axis in 0..2 {
-            let row = m.row(axis + 2);
-            out.set_row(axis, &row);
-            out.set_row(axis + 2, &(row * self.dv_dv[axis]));
-        }
-        out
+        self.product(m)
     }
 }
 
