@@ -1,6 +1,6 @@
 //! Experiment-1-style flights in the virtual-time harness: Session + UavClient + truth
 //! plant through N(0.5, 0.1) s links, a drifting UAV clock, JSON on the wire.
-//! (Planner: the closed-form feedback planner until the MPC is plugged in.)
+//! (Planner: the closed-form feedback planner, so the harness is tested without the MPC.)
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
 
@@ -54,7 +54,7 @@ fn compensation_cuts_tracking_error_in_the_harness() {
     assert_eq!(exact.session.messages_refused, 0);
     // The UAV's log is a valid, uniformly sampled flight CSV.
     let csv = exact.to_flight().to_csv_string().unwrap();
-    let back = cloudpilot_core::sim::flight_csv::Flight::read_csv(csv.as_bytes()).unwrap();
+    let back = cloudpilot_core::flight::Flight::read_csv(csv.as_bytes()).unwrap();
     assert_eq!(back.samples.len(), exact.samples.len());
     assert!((back.sample_period_secs().unwrap() - 0.01).abs() < 1e-9);
     // After start-up the UAV flies horizons, never the failsafe.

@@ -13,12 +13,12 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use cloudpilot_core::discrepancy::find::ResidualSample;
-use cloudpilot_core::discrepancy::{
-    DiscrepancyReport, DiscrepancySettings, MeasuredFlight, analyse,
-};
-use cloudpilot_core::model::effects::{Effect, EffectsModel, ModelVersion};
+use cloudpilot_core::discrepancy::{DiscrepancyReport, DiscrepancySettings, analyse};
+use cloudpilot_core::flight::{Flight, UniformSeries};
+use cloudpilot_core::model::Dynamics;
+use cloudpilot_core::model::effects::{EffectsModel, ModelVersion};
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::sim::flight_csv::Flight;
+use cloudpilot_core::physics::Effect;
 
 use crate::service::discrepancy::{StoredFlightReport, analyse_stored_flight};
 use crate::store::Store;
@@ -67,8 +67,8 @@ pub struct DiscrepancyArgs {
 pub fn report_for(
     flight: &Flight,
     start: &ModelVersion,
-) -> Result<(MeasuredFlight, DiscrepancyReport)> {
-    let measured = MeasuredFlight::from_flight(flight)?;
+) -> Result<(UniformSeries, DiscrepancyReport)> {
+    let measured = UniformSeries::from_flight(flight)?;
     let report = analyse(&measured, start, &DiscrepancySettings::default())?;
     Ok((measured, report))
 }
@@ -132,7 +132,7 @@ fn stored_flight_report(
     db: &Path,
     flight_id: i64,
     start: ModelVersion,
-) -> Result<(MeasuredFlight, StoredFlightReport)> {
+) -> Result<(UniformSeries, StoredFlightReport)> {
     anyhow::ensure!(db.exists(), "no flight log at {}", db.display());
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -151,7 +151,7 @@ fn stored_flight_report(
 }
 
 /// The human-readable report.
-pub fn text_report(source: &str, flight: &MeasuredFlight, r: &DiscrepancyReport) -> String {
+pub fn text_report(source: &str, flight: &UniformSeries, r: &DiscrepancyReport) -> String {
     let mut s = String::new();
     let fit_secs = flight.duration_secs() - r.holdout_secs;
     let _ = writeln!(
@@ -274,7 +274,7 @@ pub fn text_report(source: &str, flight: &MeasuredFlight, r: &DiscrepancyReport)
 }
 
 /// The regressor that names `effect`, for a residual sample on `axis`, with its label.
-fn regressor(effect: &Effect, flight: &MeasuredFlight, s: &ResidualSample, axis: usize) -> f64 {
+fn regressor(effect: &Effect, flight: &UniformSeries, s: &ResidualSample, axis: usize) -> f64 {
     match *effect {
         Effect::TimeConstant { .. } => s.command[axis] - s.velocity[axis],
         Effect::LinearDrag { .. } => s.velocity[axis],
@@ -321,7 +321,7 @@ fn regressor_label(effect: &Effect) -> &'static str {
 /// is named), `prediction_error.svg` and `predicted_vs_measured_{x,y}.svg`.
 pub fn write_plots(
     dir: &Path,
-    flight: &MeasuredFlight,
+    flight: &UniformSeries,
     start: &ModelVersion,
     r: &DiscrepancyReport,
 ) -> Result<()> {
@@ -506,11 +506,10 @@ pub fn write_plots(
 mod tests {
     use super::*;
     use cloudpilot_core::model::State;
-    use cloudpilot_core::sim::plant::{
-        EffectName, Effects, PlantSettings, excitation_commands, record_flight,
-    };
+    use cloudpilot_core::physics::{EffectName, EffectSet};
+    use cloudpilot_core::sim::plant::{PlantSettings, excitation_commands, record_flight};
 
-    fn recorded(effects: Effects, seed: u64, secs: f64) -> Flight {
+    fn recorded(effects: EffectSet, seed: u64, secs: f64) -> Flight {
         let excitation = excitation_commands(seed, secs, 0.6);
         record_flight(
             &PlantSettings::with_effects(effects),
@@ -537,7 +536,7 @@ mod tests {
     fn run_reads_the_csv_writes_the_model_and_plots() {
         let dir = temp_dir("run");
         let csv = dir.join("flight.csv");
-        let flight = recorded(Effects::realistic(EffectName::AxisCoupling), 4, 40.0);
+        let flight = recorded(EffectSet::realistic(EffectName::AxisCoupling), 4, 40.0);
         flight
             .write_csv(std::fs::File::create(&csv).unwrap())
             .unwrap();
@@ -578,8 +577,8 @@ mod tests {
 
     #[test]
     fn json_report_has_the_documented_keys_and_text_names_the_effect() {
-        let flight = recorded(Effects::realistic(EffectName::InputSaturation), 9, 40.0);
-        let start = ModelVersion::new(NominalParams::default(), vec![], "nominal");
+        let flight = recorded(EffectSet::realistic(EffectName::InputSaturation), 9, 40.0);
+        let start = ModelVersion::new(NominalParams::default(), EffectSet::none(), "nominal");
         let (measured, report) = report_for(&flight, &start).unwrap();
         let json: serde_json::Value = serde_json::to_value(&report).unwrap();
         assert_eq!(json["effects"][0]["name"], "input_saturation");

@@ -9,7 +9,9 @@
 //!
 //! The minimiser is Levenberg–Marquardt with forward-difference Jacobians in parameter
 //! space (at most a handful of parameters, so `p + 1` simulations per iteration), with
-//! box bounds by clamping. Parameters in which the residual is not smooth or has local
+//! box bounds by clamping. The boxes are the effect table's search boxes
+//! ([`crate::physics::ParamSpec::search`]), which lie inside the physical bounds, so a
+//! fit never returns an unphysical parameter (a negative drag, say). Parameters in which the residual is not smooth or has local
 //! minima (the delay, the saturation limit, the time constants) are first placed by a
 //! 1-D grid search ([`initial_guess`]); the effects that enter linearly (drag, wind,
 //! small angles) start at their neutral value, where LM's first step is the linear
@@ -18,12 +20,11 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::model::effects::{Effect, EffectsModel};
+use crate::flight::UniformSeries;
+use crate::model::effects::EffectsModel;
+use crate::model::evaluate::for_each_open_loop_error;
 use crate::model::nominal::NominalParams;
-use crate::sim::plant::EffectName;
-
-use super::data::MeasuredFlight;
-use super::predict::velocity_residuals;
+use crate::physics::{Effect, EffectName, EffectSet};
 
 /// How a fit ended (a numerical outcome, not an error).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -65,11 +66,11 @@ impl FitOutcome {
 #[derive(Debug, Clone)]
 pub struct FitProblem<'a> {
     /// The measured flight.
-    pub flight: &'a MeasuredFlight,
+    pub flight: &'a UniformSeries,
     /// Nominal time constants the effects are added to.
     pub nominal: NominalParams,
     /// Effects of the starting model, held fixed (fitted effects are added to them).
-    pub base: Vec<Effect>,
+    pub base: EffectSet,
     /// Window start samples (inside the fitting part of the flight).
     pub starts: Vec<usize>,
     /// Window length, steps.
@@ -81,8 +82,7 @@ pub struct FitProblem<'a> {
 impl FitProblem<'_> {
     /// The model for the base effects plus `effects`, or `None` if a parameter is invalid.
     pub fn model(&self, effects: &[Effect]) -> Option<EffectsModel> {
-        let mut all = self.base.clone();
-        all.extend_from_slice(effects);
+        let all = self.base.iter().chain(effects).copied();
         EffectsModel::new(self.nominal, all, self.flight.dt_secs()).ok()
     }
 
@@ -108,22 +108,37 @@ impl FitProblem<'_> {
     }
 }
 
-/// Scale (typical magnitude) and bounds of the parameters of `effect` (the same for
-/// each of its parameters).
-fn param_info(effect: &Effect, max_delay_secs: f64) -> (f64, f64, f64) {
-    match effect {
-        Effect::TimeConstant { .. } => (0.3, 0.02, 5.0),
-        Effect::LinearDrag { .. } => (0.3, -5.0, 5.0),
-        Effect::QuadraticDrag { .. } => (0.5, -10.0, 10.0),
-        Effect::ConstantWind { .. } => (0.1, -5.0, 5.0),
-        Effect::InputDelay { .. } => (0.05, 0.0, max_delay_secs),
-        Effect::InputSaturation { .. } => (0.1, 0.01, 10.0),
-        Effect::AxisCoupling { .. } => (
-            0.1,
-            -std::f64::consts::FRAC_PI_2,
-            std::f64::consts::FRAC_PI_2,
-        ),
-    }
+/// Velocity errors of `model` over open-loop windows, flattened as
+/// `[e_vx, e_vy]` per step per window: the residual vector the fits minimise.
+fn velocity_residuals(
+    model: &EffectsModel,
+    flight: &UniformSeries,
+    starts: &[usize],
+    horizon: usize,
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    for_each_open_loop_error(model, flight, starts, horizon, |e| {
+        out.push(e[2]);
+        out.push(e[3]);
+    });
+}
+
+/// `(scale, lower, upper)` of each parameter of `effect`: the table's typical magnitude
+/// and search box, the delay's upper end lowered to `max_delay_secs`.
+fn param_info(effect: &Effect, max_delay_secs: f64) -> Vec<(f64, f64, f64)> {
+    let name = effect.name();
+    name.spec()
+        .params
+        .iter()
+        .map(|p| {
+            let (lo, mut hi) = p.search;
+            if name == EffectName::InputDelay {
+                hi = hi.min(max_delay_secs).max(lo);
+            }
+            (p.typical, lo, hi)
+        })
+        .collect()
 }
 
 fn unflatten(template: &[Effect], theta: &[f64]) -> Vec<Effect> {
@@ -162,7 +177,7 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
     let mut theta: Vec<f64> = init.iter().flat_map(|e| e.params()).collect();
     let info: Vec<(f64, f64, f64)> = init
         .iter()
-        .flat_map(|e| vec![param_info(e, problem.max_delay_secs); e.params().len()])
+        .flat_map(|e| param_info(e, problem.max_delay_secs))
         .collect();
     for (t, (_, lo, hi)) in theta.iter_mut().zip(&info) {
         *t = t.clamp(*lo, *hi);
@@ -320,4 +335,59 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectN
         }
     }
     best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::evaluate::window_starts;
+    use crate::model::{Input, State};
+    use crate::physics::rk4;
+
+    /// 20 s at 100 Hz of a velocity loop that speeds up with `+0.5·v|v|`: what a
+    /// quadratic drag fit would explain with c = −0.5, an unphysical value.
+    fn pushed_flight() -> UniformSeries {
+        let dt = 0.01;
+        let tau = NominalParams::default().tau_x_secs;
+        let mut x = State::zeros();
+        let (mut states, mut inputs) = (Vec::new(), Vec::new());
+        for k in 0..2000 {
+            let t = k as f64 * dt;
+            let u = Input::new(0.5 * (0.9 * t).sin(), 0.4 * (0.6 * t).cos());
+            states.push(x);
+            inputs.push(u);
+            let field = |_: f64, s: &State| {
+                let acc = |a: usize| (u[a] - s[a + 2]) / tau + 0.5 * s[a + 2] * s[a + 2].abs();
+                State::new(s[2], s[3], acc(0), acc(1))
+            };
+            x = rk4::integrate(&field, t, &x, dt, 0.002);
+        }
+        UniformSeries::new(dt, states, inputs).unwrap()
+    }
+
+    #[test]
+    fn a_fit_never_leaves_the_physical_range() {
+        let flight = pushed_flight();
+        let problem = FitProblem {
+            flight: &flight,
+            nominal: NominalParams::default(),
+            base: EffectSet::none(),
+            starts: window_starts(0..flight.len(), 100, 100),
+            horizon: 100,
+            max_delay_secs: 0.3,
+        };
+        // The data pull the drag below zero: more drag is worse than none.
+        let none = problem.rss(&[Effect::QuadraticDrag { c_per_m: 0.0 }]);
+        assert!(problem.rss(&[Effect::QuadraticDrag { c_per_m: 0.1 }]) > none);
+        let out = fit(
+            &problem,
+            &[Effect::QuadraticDrag { c_per_m: 0.3 }],
+            &FitSettings::default(),
+        );
+        let Effect::QuadraticDrag { c_per_m } = out.effects[0] else {
+            panic!("{:?}", out.effects)
+        };
+        assert!((0.0..1e-6).contains(&c_per_m), "fitted c = {c_per_m}");
+        out.effects[0].validate().unwrap();
+    }
 }

@@ -10,7 +10,6 @@ pub mod evaluate;
 pub mod gp;
 pub mod learned;
 pub mod nominal;
-pub mod resample;
 
 use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
 
@@ -36,8 +35,9 @@ pub struct Linearization {
 
 /// A discrete-time model `x(k+1) = f(x(k), u(k))` with step [`Dynamics::dt_secs`].
 ///
-/// Implemented by the nominal model, and by the learned model (nominal + named effects
-/// + GP residual). Object safe, so sessions can hold an `Arc<dyn Dynamics>` and swap it.
+/// Implemented by the nominal model, the effects model (nominal + named effects) and the
+/// learned model (any of them + GP residual). Object safe, so sessions can hold an
+/// `Arc<dyn Dynamics>` and swap it.
 pub trait Dynamics: Send + Sync {
     /// The step the map advances, in seconds.
     fn dt_secs(&self) -> f64;
@@ -51,10 +51,26 @@ pub trait Dynamics: Send + Sync {
 
     /// Short human-readable name ("nominal", "nominal+gp", ...), for logs and the API.
     fn name(&self) -> String;
+
+    /// Rolls the model for `steps` steps from `x0` at sample `start` of a logged input
+    /// sequence (`inputs[k]` held over `[k·dt, (k+1)·dt)`), returning
+    /// `x(start+1)..=x(start+steps)`, shorter if the log ends first. A model with an
+    /// input delay reads the delayed commands from the log; the default, for models
+    /// without one, steps with `inputs[k]`.
+    fn simulate_logged(
+        &self,
+        x0: &State,
+        inputs: &[Input],
+        start: usize,
+        steps: usize,
+    ) -> Vec<State> {
+        let end = (start + steps).min(inputs.len());
+        step_through(self, x0, &inputs[start.min(end)..end])
+    }
 }
 
-/// Rolls a model forward from `x0` through `inputs`, returning `x(1)..=x(n)`.
-pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State> {
+/// `x(1)..=x(n)` of `model` from `x0` under `inputs`, one step each.
+fn step_through<D: Dynamics + ?Sized>(model: &D, x0: &State, inputs: &[Input]) -> Vec<State> {
     let mut x = *x0;
     inputs
         .iter()
@@ -63,6 +79,11 @@ pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State>
             x
         })
         .collect()
+}
+
+/// Rolls a model forward from `x0` through `inputs`, returning `x(1)..=x(n)`.
+pub fn rollout(model: &dyn Dynamics, x0: &State, inputs: &[Input]) -> Vec<State> {
+    step_through(model, x0, inputs)
 }
 
 /// Errors in model parameters, reported once when a model is built.
