@@ -15,9 +15,11 @@
 //!   their validation (finite, geofence, speed limit) and sampling as `x_d(t)`.
 //! - [`sim`]: the truth plant with named hidden effects, the emulated network link,
 //!   the discrete-event virtual-time harness, and the flight CSV format.
+//! - [`figure`]: figures as plain data (title, axes, named series), rendered by the shell.
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
+pub mod figure;
 pub mod model;
 pub mod mpc;
 pub mod ncs;

@@ -16,7 +16,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::effects::EffectsModel;
+use crate::model::Input;
+use crate::model::effects::{Effect, EffectsModel};
 use crate::sim::plant::EffectName;
 
 use super::data::MeasuredFlight;
@@ -40,6 +41,13 @@ impl Default for FindSettings {
             ljung_box_lags: 10,
             max_lag_secs: 0.3,
         }
+    }
+}
+
+impl FindSettings {
+    /// The residual windows' length in samples of `dt_secs` (at least one).
+    pub fn residual_window_steps(&self, dt_secs: f64) -> usize {
+        ((self.residual_horizon_secs / dt_secs).round() as usize).max(1)
     }
 }
 
@@ -79,6 +87,162 @@ pub struct RegressorCorrelation {
     pub effect: EffectName,
     /// Pearson correlation per axis (for `"constant"`: mean / standard error, a t-statistic).
     pub value: [f64; 2],
+}
+
+/// The regressor that points at one candidate effect: what the residual correlates with
+/// when that effect is missing from the model. The one definition of the per-effect
+/// regressors, used by the diagnostics ([`find`]) and the figures
+/// ([`super::figures`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Regressor {
+    /// `u − v`, m/s: a different time constant.
+    CommandMinusVelocity,
+    /// `v`, m/s: linear drag.
+    Velocity,
+    /// `v|v|`, m²/s²: quadratic drag.
+    VelocityTimesSpeed,
+    /// The other axis's command, `−u_y` for x and `u_x` for y, m/s: axis coupling.
+    OtherAxisCommand,
+    /// `(|u| − q75)⁺ · sign(u)`, m/s: the command's excess over the 75th percentile of
+    /// `|u|` over the series, where a saturation would cut.
+    SaturationExcess,
+    /// The constant 1: a bias (constant wind). A constant has no correlation; the
+    /// diagnostics test it by the mean residual over its standard error (a t-statistic).
+    Constant,
+    /// `u(t − L) − u(t)` averaged over the residual's window, m/s, `L = lag_steps`
+    /// samples: the command change an input delay of `L` hides.
+    CommandChange {
+        /// The lag, samples.
+        lag_steps: usize,
+    },
+}
+
+impl Regressor {
+    /// The regressors whose Pearson correlation with the residual the diagnostics
+    /// report, in report order (then [`Regressor::Constant`]'s t-statistic).
+    pub const CORRELATED: [Regressor; 5] = [
+        Regressor::CommandMinusVelocity,
+        Regressor::Velocity,
+        Regressor::VelocityTimesSpeed,
+        Regressor::OtherAxisCommand,
+        Regressor::SaturationExcess,
+    ];
+
+    /// The regressor of a named effect (an input delay's at its own delay, rounded to
+    /// samples of `dt_secs`).
+    pub fn for_effect(effect: &Effect, dt_secs: f64) -> Self {
+        match *effect {
+            Effect::TimeConstant { .. } => Self::CommandMinusVelocity,
+            Effect::LinearDrag { .. } => Self::Velocity,
+            Effect::QuadraticDrag { .. } => Self::VelocityTimesSpeed,
+            Effect::ConstantWind { .. } => Self::Constant,
+            Effect::InputDelay { delay_secs } => Self::CommandChange {
+                lag_steps: (delay_secs / dt_secs).round().max(0.0) as usize,
+            },
+            Effect::InputSaturation { .. } => Self::SaturationExcess,
+            Effect::AxisCoupling { .. } => Self::OtherAxisCommand,
+        }
+    }
+
+    /// Its name in [`RegressorCorrelation::regressor`].
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::CommandMinusVelocity => "u-v",
+            Self::Velocity => "v",
+            Self::VelocityTimesSpeed => "v|v|",
+            Self::OtherAxisCommand => "u_other_axis",
+            Self::SaturationExcess => "saturation_excess",
+            Self::Constant => "constant",
+            Self::CommandChange { .. } => "command_change",
+        }
+    }
+
+    /// The effect it points at.
+    pub fn effect(&self) -> EffectName {
+        match self {
+            Self::CommandMinusVelocity => EffectName::TimeConstant,
+            Self::Velocity => EffectName::LinearDrag,
+            Self::VelocityTimesSpeed => EffectName::QuadraticDrag,
+            Self::OtherAxisCommand => EffectName::AxisCoupling,
+            Self::SaturationExcess => EffectName::InputSaturation,
+            Self::Constant => EffectName::ConstantWind,
+            Self::CommandChange { .. } => EffectName::InputDelay,
+        }
+    }
+
+    /// What it is, with its unit (an axis label).
+    pub fn label(&self) -> &'static str {
+        match self {
+            Self::CommandMinusVelocity => "u - v (m/s)",
+            Self::Velocity => "v (m/s)",
+            Self::VelocityTimesSpeed => "v|v| (m2/s2)",
+            Self::OtherAxisCommand => "other axis command (-u_y for x, u_x for y) (m/s)",
+            Self::SaturationExcess => "command beyond the 75th percentile of |u| (m/s)",
+            Self::Constant => "constant (a bias)",
+            Self::CommandChange { .. } => "u(t - d) - u(t) (m/s)",
+        }
+    }
+
+    /// Its value for residual sample `s` on `axis` (0 = x, 1 = y).
+    pub fn value(&self, s: &ResidualSample, axis: usize, ctx: &RegressorContext<'_>) -> f64 {
+        let (u, v) = (s.command[axis], s.velocity[axis]);
+        match *self {
+            Self::CommandMinusVelocity => u - v,
+            Self::Velocity => v,
+            Self::VelocityTimesSpeed => v * v.abs(),
+            Self::OtherAxisCommand => {
+                if axis == 0 {
+                    -s.command[1]
+                } else {
+                    s.command[0]
+                }
+            }
+            Self::SaturationExcess => {
+                (u.abs() - ctx.saturation_threshold_mps).max(0.0) * u.signum()
+            }
+            Self::Constant => 1.0,
+            Self::CommandChange { lag_steps } => {
+                let inputs = ctx.inputs;
+                let k0 = ((s.t_secs / ctx.dt_secs).round() as usize).min(inputs.len());
+                let k1 = (k0 + ctx.window_steps).min(inputs.len());
+                mean((k0..k1).map(|k| inputs[k.saturating_sub(lag_steps)][axis] - inputs[k][axis]))
+            }
+        }
+    }
+}
+
+/// What some regressors need besides the sample: the logged commands and the
+/// window length (the command change) and the 75th percentile of `|u|` (the
+/// saturation excess).
+#[derive(Debug, Clone, Copy)]
+pub struct RegressorContext<'a> {
+    inputs: &'a [Input],
+    dt_secs: f64,
+    window_steps: usize,
+    saturation_threshold_mps: f64,
+}
+
+impl<'a> RegressorContext<'a> {
+    /// For `series`, a residual series of `flight` with windows of `window_steps`
+    /// samples ([`residual_series`]).
+    pub fn new(flight: &'a MeasuredFlight, series: &[ResidualSample], window_steps: usize) -> Self {
+        let mut mags: Vec<f64> = series
+            .iter()
+            .flat_map(|s| [s.command[0].abs(), s.command[1].abs()])
+            .collect();
+        mags.sort_by(f64::total_cmp);
+        Self {
+            inputs: flight.inputs(),
+            dt_secs: flight.dt_secs(),
+            window_steps,
+            saturation_threshold_mps: mags.get(mags.len() * 3 / 4).copied().unwrap_or(0.0),
+        }
+    }
+
+    /// The window length of the residual series, samples.
+    pub fn window_steps(&self) -> usize {
+        self.window_steps
+    }
 }
 
 /// Residual statistics of one regime bin.
@@ -272,7 +436,6 @@ pub fn find(
 ) -> Findings {
     let dt = flight.dt_secs();
     let states = flight.states();
-    let inputs = flight.inputs();
     let one_step = open_loop_gap(model, flight, &window_starts(range.clone(), 1, 1), 1);
     let open_loop = open_loop_gap(
         model,
@@ -280,7 +443,7 @@ pub fn find(
         &window_starts(range.clone(), gap_horizon, gap_stride),
         gap_horizon,
     );
-    let h = ((settings.residual_horizon_secs / dt).round() as usize).max(1);
+    let h = settings.residual_window_steps(dt);
     let series = residual_series(model, flight, range.clone(), h);
     let res = |axis: usize| -> Vec<f64> { series.iter().map(|s| s.residual[axis]).collect() };
     let r = [res(0), res(1)];
@@ -294,40 +457,17 @@ pub fn find(
     ];
 
     // Candidate regressors per axis.
-    let mut mags: Vec<f64> = series
+    let ctx = RegressorContext::new(flight, &series, h);
+    let mut correlations: Vec<RegressorCorrelation> = Regressor::CORRELATED
         .iter()
-        .flat_map(|s| [s.command[0].abs(), s.command[1].abs()])
-        .collect();
-    mags.sort_by(f64::total_cmp);
-    let q75 = mags.get(mags.len() * 3 / 4).copied().unwrap_or(0.0);
-    type Reg = fn(&ResidualSample, usize, f64) -> f64;
-    let regs: [(&str, EffectName, Reg); 5] = [
-        ("u-v", EffectName::TimeConstant, |s, a, _| {
-            s.command[a] - s.velocity[a]
-        }),
-        ("v", EffectName::LinearDrag, |s, a, _| s.velocity[a]),
-        ("v|v|", EffectName::QuadraticDrag, |s, a, _| {
-            s.velocity[a] * s.velocity[a].abs()
-        }),
-        ("u_other_axis", EffectName::AxisCoupling, |s, a, _| {
-            if a == 0 { -s.command[1] } else { s.command[0] }
-        }),
-        (
-            "saturation_excess",
-            EffectName::InputSaturation,
-            |s, a, q| (s.command[a].abs() - q).max(0.0) * s.command[a].signum(),
-        ),
-    ];
-    let mut correlations: Vec<RegressorCorrelation> = regs
-        .iter()
-        .map(|(name, effect, f)| {
+        .map(|reg| {
             let value = [0, 1].map(|a| {
-                let x: Vec<f64> = series.iter().map(|s| f(s, a, q75)).collect();
+                let x: Vec<f64> = series.iter().map(|s| reg.value(s, a, &ctx)).collect();
                 correlation(&r[a], &x)
             });
             RegressorCorrelation {
-                regressor: name.to_string(),
-                effect: *effect,
+                regressor: reg.name().to_string(),
+                effect: reg.effect(),
                 value,
             }
         })
@@ -339,8 +479,8 @@ pub fn find(
         if sd > 0.0 { m / (sd / n.sqrt()) } else { 0.0 }
     });
     correlations.push(RegressorCorrelation {
-        regressor: "constant".to_string(),
-        effect: EffectName::ConstantWind,
+        regressor: Regressor::Constant.name().to_string(),
+        effect: Regressor::Constant.effect(),
         value: t_stat,
     });
 
@@ -351,14 +491,9 @@ pub fn find(
         correlation: 0.0,
     };
     for l in 1..=max_lag {
+        let reg = Regressor::CommandChange { lag_steps: l };
         let c = mean([0, 1].into_iter().map(|a| {
-            let x: Vec<f64> = series
-                .iter()
-                .map(|s| {
-                    let k0 = (s.t_secs / dt).round() as usize;
-                    mean((k0..k0 + h).map(|k| inputs[k.saturating_sub(l)][a] - inputs[k][a]))
-                })
-                .collect();
+            let x: Vec<f64> = series.iter().map(|s| reg.value(s, a, &ctx)).collect();
             correlation(&r[a], &x)
         }));
         if c.abs() > lag.correlation.abs() {
@@ -440,6 +575,50 @@ mod tests {
         assert!((normal_upper_tail(0.0) - 0.5).abs() < 1e-7);
         assert!((normal_upper_tail(1.959_964) - 0.025).abs() < 1e-6);
         assert!((normal_upper_tail(-1.644_854) - 0.95).abs() < 1e-6);
+    }
+
+    #[test]
+    fn regressors_follow_their_definitions() {
+        // Commands u_x = k (sample index), u_y = −2k; velocities 0.
+        let n = 60;
+        let states = vec![crate::model::State::zeros(); n];
+        let inputs: Vec<Input> = (0..n)
+            .map(|k| Input::new(k as f64, -2.0 * k as f64))
+            .collect();
+        let flight = MeasuredFlight::new(0.01, states, inputs).unwrap();
+        let sample = |k0: usize, command: [f64; 2]| ResidualSample {
+            t_secs: k0 as f64 * 0.01,
+            residual: [0.0; 2],
+            velocity: [0.5, -0.25],
+            command,
+            accel: [0.0; 2],
+        };
+        // |u| over the series: 1, 2, 3, 4, 5, 6, 7, 8 → the 75th percentile is 7.
+        let series: Vec<ResidualSample> = (0..4)
+            .map(|i| sample(10 * i, [i as f64 + 1.0, -(i as f64) - 5.0]))
+            .collect();
+        let ctx = RegressorContext::new(&flight, &series, 10);
+        let s = series[3]; // command [4, −8]
+        assert_eq!(Regressor::SaturationExcess.value(&s, 0, &ctx), 0.0);
+        assert_eq!(Regressor::SaturationExcess.value(&s, 1, &ctx), -1.0);
+        assert_eq!(Regressor::CommandMinusVelocity.value(&s, 0, &ctx), 3.5);
+        assert_eq!(Regressor::VelocityTimesSpeed.value(&s, 1, &ctx), -0.0625);
+        assert_eq!(Regressor::OtherAxisCommand.value(&s, 0, &ctx), 8.0);
+        assert_eq!(Regressor::OtherAxisCommand.value(&s, 1, &ctx), 4.0);
+        // Window 30..40, lag 3: u_x(k − 3) − u_x(k) = −3, u_y: +6.
+        let lag = Regressor::CommandChange { lag_steps: 3 };
+        assert!((lag.value(&s, 0, &ctx) + 3.0).abs() < 1e-12);
+        assert!((lag.value(&s, 1, &ctx) - 6.0).abs() < 1e-12);
+        // An input delay's regressor is the command change at its delay.
+        let delay = Effect::InputDelay { delay_secs: 0.031 };
+        assert_eq!(Regressor::for_effect(&delay, 0.01), lag);
+        assert_eq!(lag.effect(), EffectName::InputDelay);
+        for r in Regressor::CORRELATED {
+            assert_eq!(
+                Regressor::for_effect(&Effect::neutral(r.effect(), &Default::default()), 0.01),
+                r
+            );
+        }
     }
 
     #[test]

@@ -14,12 +14,16 @@
 //! 5. **Show**: the held-out gap ([`predict::open_loop_gap`], multi-step open-loop
 //!    position RMSE) before and after with the same windows, and the noise floor
 //!    ([`noise`]).
+//!
+//! The report's text for people is [`report::text`], its figures [`figures::figures`].
 
 pub mod data;
+pub mod figures;
 pub mod find;
 pub mod fit;
 pub mod noise;
 pub mod predict;
+pub mod report;
 pub mod select;
 
 use serde::{Deserialize, Serialize};

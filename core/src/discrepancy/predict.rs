@@ -8,6 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::model::State;
 use crate::model::effects::EffectsModel;
 
 use super::data::MeasuredFlight;
@@ -93,4 +94,32 @@ pub fn velocity_residuals(
             out.push(s[3] - m[3]);
         }
     }
+}
+
+/// One open-loop window: begun at the measured state of sample `start`, driven by the
+/// logged commands.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OpenLoopWindow {
+    /// The sample it starts from.
+    pub start: usize,
+    /// The predicted states at samples `start + 1 ..= start + horizon`.
+    pub predicted: Vec<State>,
+}
+
+/// The open-loop windows of `model` on `flight`, `horizon` steps from each start in
+/// `starts`: the simulations [`open_loop_gap`] scores, for showing them.
+pub fn open_loop_windows(
+    model: &EffectsModel,
+    flight: &MeasuredFlight,
+    starts: &[usize],
+    horizon: usize,
+) -> Vec<OpenLoopWindow> {
+    let states = flight.states();
+    starts
+        .iter()
+        .map(|&start| OpenLoopWindow {
+            start,
+            predicted: model.simulate_logged(&states[start], flight.inputs(), start, horizon),
+        })
+        .collect()
 }
