@@ -8,6 +8,7 @@
 pub mod effects;
 pub mod evaluate;
 pub mod gp;
+pub mod learn;
 pub mod learned;
 pub mod nominal;
 pub mod resample;

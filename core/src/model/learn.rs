@@ -1,0 +1,204 @@
+//! Learning the residual GP from one logged flight and saying how much it helps: the
+//! flight is resampled to the model step, the GP is fitted on its first
+//! [`TRAIN_FRACTION`] on top of a base model (nominal, or nominal + named effects), and
+//! the base model and base + GP are scored on the rest ([`super::evaluate`]).
+//!
+//! The core owns no clock: the caller passes one, read just before and after the fit,
+//! and the report carries the difference as `fit_secs`.
+
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use super::ModelError;
+use super::effects::ModelVersion;
+use super::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
+use super::gp::GpError;
+use super::gp::kernel::Hyperparameters;
+use super::gp::training::{ResidualGpSettings, TrainingData, fit_residual_gp, resample};
+use super::learned::{LearnedModel, LearnedModelSpec};
+use crate::sim::flight_csv::Flight;
+
+/// Fraction of the flight used for training; the rest is held out.
+pub const TRAIN_FRACTION: f64 = 0.7;
+
+/// Model step, seconds (the MPC's dt).
+pub const MODEL_DT_SECS: f64 = 0.1;
+
+/// Hyperparameters of the four output GPs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct OutputHyperparameters {
+    /// Position-x residual GP.
+    pub dx: Hyperparameters,
+    /// Position-y residual GP.
+    pub dy: Hyperparameters,
+    /// Velocity-x residual GP.
+    pub dvx: Hyperparameters,
+    /// Velocity-y residual GP.
+    pub dvy: Hyperparameters,
+}
+
+/// What [`learn`] found; serialises to `cloudpilot learn --json`
+/// (`nominal`, `gp`, `fit_secs`, `hyperparameters`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LearnReport {
+    /// Held-out metrics of the base model (nominal, or the model version learned on;
+    /// the key stays `nominal` so the JSON shape does not depend on the base).
+    pub nominal: PredictionMetrics,
+    /// Held-out metrics of base + GP.
+    pub gp: PredictionMetrics,
+    /// Time the GP fit took on the caller's clock, seconds.
+    pub fit_secs: f64,
+    /// The learned hyperparameters.
+    pub hyperparameters: OutputHyperparameters,
+}
+
+/// Why [`learn`] could not learn.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// The base model is invalid.
+    #[error("the base model")]
+    BaseModel(#[source] ModelError),
+    /// The flight cannot be resampled to the model step.
+    #[error("resampling the flight to the model step")]
+    Resample(#[source] GpError),
+    /// The training part yields no usable training data.
+    #[error("building training data")]
+    TrainingData(#[source] GpError),
+    /// The fit failed.
+    #[error("fitting the residual GP")]
+    Fit(#[source] GpError),
+    /// The held-out part is shorter than one open-loop window.
+    #[error(
+        "the held-out {held_out_percent:.0} % ({samples} samples at {MODEL_DT_SECS} s) is shorter than one {horizon_secs} s open-loop window"
+    )]
+    HeldOutTooShort {
+        /// Share of the flight held out, %.
+        held_out_percent: f64,
+        /// Samples in it, at the model step.
+        samples: usize,
+        /// The open-loop horizon, s.
+        horizon_secs: f64,
+    },
+}
+
+/// Fits the residual GP on the first [`TRAIN_FRACTION`] of `flight` on top of `base`
+/// and scores base and base + GP on the rest. `now_secs` is the caller's clock, read
+/// just before and just after the fit. Returns the report and the learned model.
+pub fn learn(
+    flight: &Flight,
+    base: &ModelVersion,
+    settings: &ResidualGpSettings,
+    now_secs: &mut dyn FnMut() -> f64,
+) -> Result<(LearnReport, LearnedModelSpec), LearnError> {
+    let base_model = base.build(MODEL_DT_SECS).map_err(LearnError::BaseModel)?;
+    let series = resample(flight.points(), MODEL_DT_SECS).map_err(LearnError::Resample)?;
+    let (train, test) = series.split_at_fraction(TRAIN_FRACTION);
+    let data = TrainingData::from_series(&train, &base_model).map_err(LearnError::TrainingData)?;
+    let started_secs = now_secs();
+    let fit = fit_residual_gp(&data, settings).map_err(LearnError::Fit)?;
+    let fit_secs = now_secs() - started_secs;
+    let [dx, dy, dvx, dvy] = fit.gp.hyperparameters();
+    let learned = LearnedModel::new(Arc::new(base_model.clone()), Some(fit.gp.clone()));
+    let ol = OpenLoopSettings::default();
+    let too_short = || LearnError::HeldOutTooShort {
+        held_out_percent: 100.0 * (1.0 - TRAIN_FRACTION),
+        samples: test.len(),
+        horizon_secs: ol.horizon_secs,
+    };
+    let report = LearnReport {
+        nominal: prediction_metrics(&base_model, &test, &ol).ok_or_else(too_short)?,
+        gp: prediction_metrics(&learned, &test, &ol).ok_or_else(too_short)?,
+        fit_secs,
+        hyperparameters: OutputHyperparameters { dx, dy, dvx, dvy },
+    };
+    let spec = LearnedModelSpec {
+        nominal: base.nominal,
+        effects: base.effects.clone(),
+        dt_secs: MODEL_DT_SECS,
+        gp: Some(fit.gp),
+    };
+    Ok((report, spec))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::evaluate::open_loop_position_rmse;
+    use crate::model::nominal::NominalParams;
+    use crate::sim::plant::{EffectName, Effects, PlantSettings, record_excitation_flight};
+
+    fn drag_flight(secs: f64) -> Flight {
+        let plant = PlantSettings::with_effects(Effects::realistic(EffectName::QuadraticDrag));
+        record_excitation_flight(&plant, secs, 100.0, 10.0, 0.6, 5).unwrap()
+    }
+
+    #[test]
+    fn the_gp_learns_what_the_base_misses_on_the_held_out_part() {
+        let flight = drag_flight(90.0);
+        let base = ModelVersion::nominal_only(NominalParams::default());
+        let settings = ResidualGpSettings {
+            inducing: 20,
+            ..ResidualGpSettings::default()
+        };
+        // A clock that advances 0.25 s per read: the fit is timed by exactly one read pair.
+        let mut t = 0.0;
+        let mut clock = || {
+            t += 0.25;
+            t
+        };
+        let (report, spec) = learn(&flight, &base, &settings, &mut clock).unwrap();
+        assert_eq!(report.fit_secs, 0.25);
+        assert!(
+            report.gp.pos_rmse_2s < 0.7 * report.nominal.pos_rmse_2s,
+            "{report:?}"
+        );
+        assert!(report.gp.vel_rmse < report.nominal.vel_rmse, "{report:?}");
+        // The report's base metric is the base model's on the held-out 30 %, computed
+        // independently here.
+        let series = resample(flight.points(), MODEL_DT_SECS).unwrap();
+        let (_, test) = series.split_at_fraction(TRAIN_FRACTION);
+        let nominal = base.build(MODEL_DT_SECS).unwrap();
+        let expected = open_loop_position_rmse(&nominal, &test, &OpenLoopSettings::default());
+        assert_eq!(Some(report.nominal.pos_rmse_2s), expected);
+        // The learned model is the saved one.
+        assert_eq!(spec.dt_secs, MODEL_DT_SECS);
+        assert_eq!(spec.nominal, base.nominal);
+        let json = serde_json::to_value(report).unwrap();
+        let mut keys: Vec<&str> = json
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        keys.sort_unstable();
+        assert_eq!(keys, ["fit_secs", "gp", "hyperparameters", "nominal"]);
+        assert_eq!(
+            json["hyperparameters"].as_object().unwrap().len(),
+            4,
+            "{json}"
+        );
+        assert!(json["nominal"]["pos_rmse_2s"].is_f64() && json["gp"]["vel_rmse"].is_f64());
+    }
+
+    #[test]
+    fn a_flight_too_short_to_hold_out_a_window_is_an_error() {
+        // 5 s: 35 training samples at the model step, 15 held out (a window needs 21).
+        let flight = drag_flight(5.0);
+        let base = ModelVersion::nominal_only(NominalParams::default());
+        let settings = ResidualGpSettings {
+            inducing: 10,
+            ..ResidualGpSettings::default()
+        };
+        let err = learn(&flight, &base, &settings, &mut || 0.0).unwrap_err();
+        assert!(
+            matches!(err, LearnError::HeldOutTooShort { samples, .. } if samples < 21),
+            "{err}"
+        );
+        assert!(
+            err.to_string()
+                .contains("shorter than one 2 s open-loop window"),
+            "{err}"
+        );
+    }
+}
