@@ -28,6 +28,7 @@ use crate::sim::network::{Link, LinkSettings, LinkSettingsError};
 use crate::sim::plant::{Plant, PlantError, PlantSettings};
 use crate::trajectory::Trajectory;
 use crate::{Nanos, nanos_to_secs, secs_to_nanos};
+use separation::{separation_errors, separation_rmse};
 
 /// One networked flight.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,6 +125,8 @@ pub struct FlightResult {
     pub session: SessionStats,
     /// Messages the UAV could not parse.
     pub uav_parse_errors: u64,
+    /// What was flown.
+    pub spec: FlightSpec,
 }
 
 impl FlightResult {
@@ -376,6 +379,7 @@ pub fn fly(
         samples: uav.samples,
         session: server.session.stats(),
         uav_parse_errors: uav.parse_errors,
+        spec: spec.clone(),
     })
 }
 
@@ -415,13 +419,18 @@ pub fn exp1_case(
     )
 }
 
-/// Experiment 2: two UAVs on the same circle 0.5 m apart in x, delays N(0.5, 0.1) and
-/// N(0.3, 0.05) s. Each pair runs in its own harness (nothing couples them in flight).
+/// Distance between the centres of Experiment 2's two circles (along x), m: the
+/// nominal spacing of its two UAVs.
+pub const EXP2_SPACING_M: f64 = 0.5;
+
+/// Experiment 2: two UAVs on the same circle [`EXP2_SPACING_M`] apart in x, delays
+/// N(0.5, 0.1) and N(0.3, 0.05) s. Each pair runs in its own harness (nothing couples
+/// them in flight).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Exp2Result {
     /// Per UAV.
     pub uavs: Vec<Rmse>,
-    /// RMSE of `| |p1 − p2| − 0.5 |` over the window, m.
+    /// RMSE of `| |p1 − p2| − spacing |` over the window, m ([`separation`]).
     pub separation_rmse: f64,
     /// The two flights (for plots; not serialised).
     #[serde(skip)]
@@ -446,7 +455,7 @@ pub fn exp2(
         spec.uplink = LinkSettings::normal(mean, std);
         spec.downlink = LinkSettings::normal(mean, std);
         spec.trajectory = Trajectory::Circle {
-            center_x_m: 0.5 * i as f64,
+            center_x_m: EXP2_SPACING_M * i as f64,
             center_y_m: 0.0,
             radius_m: 0.5,
             period_secs: 10.0,
@@ -455,28 +464,15 @@ pub fn exp2(
         spec.client.uav_id = format!("uav-{}", i + 1);
         flights.push(fly(&spec, nominal_params, model(), planner())?);
     }
-    let (a, b) = (&flights[0].samples, &flights[1].samples);
     let from = FlightSpec::thesis(mode, plant, seed).rmse_from_secs;
-    // Both UAVs tick at 100 Hz on their own clocks: pair each sample of UAV 1 with the
-    // nearest-in-time sample of UAV 2.
-    let (mut se, mut n) = (0.0, 0usize);
-    let mut j = 0;
-    for s in a.iter().filter(|s| s.t_secs >= from) {
-        while j + 1 < b.len()
-            && (b[j + 1].t_secs - s.t_secs).abs() <= (b[j].t_secs - s.t_secs).abs()
-        {
-            j += 1;
-        }
-        let Some(o) = b.get(j) else { break };
-        let d = ((s.state[0] - o.state[0]).powi(2) + (s.state[1] - o.state[1]).powi(2)).sqrt();
-        se += (d - 0.5).powi(2);
-        n += 1;
-    }
+    let errors = separation_errors(&flights[0].samples, &flights[1].samples, EXP2_SPACING_M);
     Ok(Exp2Result {
         uavs: flights.iter().map(|f| f.rmse).collect(),
-        separation_rmse: (se / n.max(1) as f64).sqrt(),
+        separation_rmse: separation_rmse(&errors, from),
         flights,
     })
 }
 
+pub mod report;
+pub mod separation;
 pub mod thesis;
