@@ -5,8 +5,10 @@
 //!
 //! The control logic lives in the pure, clock-free crate [`cloudpilot_core`], re-exported
 //! here as [`core`] (and its modules at the top level: [`model`], [`mpc`], [`ncs`],
-//! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
+//! [`sim`], [`discrepancy`], [`trajectory`], [`figure`]). This crate adds the parts with I/O:
 //!
+//! - [`bench`]: the benchmarks `cloudpilot bench` prints (the MPC next to a reference QP solver).
+//! - [`charts`]: the library's figures rendered as SVG.
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
 //! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
 //!   `rerun`, or nothing).
@@ -18,8 +20,10 @@
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
 pub use cloudpilot_core as core;
-pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
+pub use cloudpilot_core::{discrepancy, figure, model, mpc, ncs, sim, trajectory};
 
+pub mod bench;
+pub mod charts;
 pub mod cli;
 pub mod service;
 pub mod store;

@@ -1,30 +1,17 @@
 //! `cloudpilot learn`: fit the residual GP on the first 70 % of a logged flight and
-//! report, on the last 30 %, how much better nominal + GP predicts than nominal alone.
-//!
-//! The fit time is measured here (the core owns no clock).
+//! report, on the last 30 %, how much better nominal + GP predicts than nominal alone
+//! (`model::learn`). The fit is timed on this process's monotonic clock.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
 use cloudpilot_core::model::effects::ModelVersion;
-use cloudpilot_core::model::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
 use cloudpilot_core::model::gp::SparseMethod;
-use cloudpilot_core::model::gp::kernel::Hyperparameters;
-use cloudpilot_core::model::gp::training::{
-    ResidualGpSettings, TrainingData, fit_residual_gp, resample,
-};
-use cloudpilot_core::model::learned::{LearnedModel, LearnedModelSpec};
+use cloudpilot_core::model::gp::training::ResidualGpSettings;
+use cloudpilot_core::model::learn::{LearnReport, TRAIN_FRACTION, learn};
 use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::sim::flight_csv::Flight;
-use serde::Serialize;
-
-/// Fraction of the flight used for training; the rest is held out.
-pub const TRAIN_FRACTION: f64 = 0.7;
-
-/// Model step, seconds (the MPC's dt).
-pub const MODEL_DT_SECS: f64 = 0.1;
 
 /// Arguments of `cloudpilot learn`.
 #[derive(Debug, Clone, clap::Args)]
@@ -57,72 +44,6 @@ pub struct LearnArgs {
     pub save: Option<PathBuf>,
 }
 
-/// Hyperparameters of the four output GPs.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct OutputHyperparameters {
-    /// Position-x residual GP.
-    pub dx: Hyperparameters,
-    /// Position-y residual GP.
-    pub dy: Hyperparameters,
-    /// Velocity-x residual GP.
-    pub dvx: Hyperparameters,
-    /// Velocity-y residual GP.
-    pub dvy: Hyperparameters,
-}
-
-/// The report; serialises to the JSON shape of issue 3.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct LearnReport {
-    /// Held-out metrics of the base model (nominal, or the `--model` version; the
-    /// key stays `nominal` so the JSON shape does not depend on the base).
-    pub nominal: PredictionMetrics,
-    /// Held-out metrics of base + GP.
-    pub gp: PredictionMetrics,
-    /// Wall-clock time of the GP fit, seconds.
-    pub fit_secs: f64,
-    /// The learned hyperparameters.
-    pub hyperparameters: OutputHyperparameters,
-}
-
-/// Fits and evaluates on `flight`; returns the report and the learned model.
-pub fn learn(
-    flight: &Flight,
-    base: &ModelVersion,
-    settings: &ResidualGpSettings,
-) -> anyhow::Result<(LearnReport, LearnedModelSpec)> {
-    let nominal = base.build(MODEL_DT_SECS).context("the base model")?;
-    let series = resample(flight.points(), MODEL_DT_SECS)
-        .context("resampling the flight to the model step")?;
-    let (train, test) = series.split_at_fraction(TRAIN_FRACTION);
-    let data = TrainingData::from_series(&train, &nominal).context("building training data")?;
-    let started = Instant::now();
-    let fit = fit_residual_gp(&data, settings).context("fitting the residual GP")?;
-    let fit_secs = started.elapsed().as_secs_f64();
-    let [dx, dy, dvx, dvy] = fit.gp.hyperparameters();
-    let learned = LearnedModel::new(Arc::new(nominal.clone()), Some(fit.gp.clone()));
-    let ol = OpenLoopSettings::default();
-    let too_short = || {
-        anyhow::anyhow!(
-            "the held-out 30 % ({} samples at {MODEL_DT_SECS} s) is shorter than one {} s open-loop window",
-            test.len(),
-            ol.horizon_secs
-        )
-    };
-    let report = LearnReport {
-        nominal: prediction_metrics(&nominal, &test, &ol).ok_or_else(too_short)?,
-        gp: prediction_metrics(&learned, &test, &ol).ok_or_else(too_short)?,
-        fit_secs,
-        hyperparameters: OutputHyperparameters { dx, dy, dvx, dvy },
-    };
-    let spec = LearnedModelSpec {
-        nominal: base.nominal,
-        effects: base.effects.clone(),
-        dt_secs: MODEL_DT_SECS,
-        gp: Some(fit.gp),
-    };
-    Ok((report, spec))
-}
-
 /// Runs `cloudpilot learn`.
 pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
     let file = std::fs::File::open(&args.csv)
@@ -141,7 +62,10 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
             tau_y_secs: args.tau_y,
         }),
     };
-    let (report, spec) = learn(&flight, &base, &settings)?;
+    let started = Instant::now();
+    let (report, spec) = learn(&flight, &base, &settings, &mut || {
+        started.elapsed().as_secs_f64()
+    })?;
     if let Some(path) = &args.save {
         let json = serde_json::to_string(&spec).context("serialising the model")?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;

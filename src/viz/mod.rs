@@ -24,6 +24,7 @@
 //!
 //! Entity paths and timelines: see [`rerun_sink`] and `docs/rerun.md`.
 
+pub mod experiment_flight;
 mod frame;
 #[cfg(feature = "rerun")]
 mod logger;
