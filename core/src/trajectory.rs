@@ -5,6 +5,7 @@
 //! the limit. Sampling a validated trajectory never fails.
 
 use std::f64::consts::TAU;
+use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
@@ -300,6 +301,37 @@ fn sample_waypoints(points: &[[f64; 2]], speed_mps: f64, t_secs: f64) -> State {
     State::new(last[0], last[1], 0.0, 0.0)
 }
 
+/// In words, for report headers: e.g. `circle r = 0.5 m, T = 10 s about (0, 0)`.
+impl fmt::Display for Trajectory {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Trajectory::Hover { x_m, y_m } => write!(f, "hover at ({x_m}, {y_m})"),
+            Trajectory::Circle {
+                center_x_m,
+                center_y_m,
+                radius_m,
+                period_secs,
+                ..
+            } => write!(
+                f,
+                "circle r = {radius_m} m, T = {period_secs} s about ({center_x_m}, {center_y_m})"
+            ),
+            Trajectory::Lemniscate {
+                center_x_m,
+                center_y_m,
+                half_width_m,
+                period_secs,
+            } => write!(
+                f,
+                "lemniscate a = {half_width_m} m, T = {period_secs} s about ({center_x_m}, {center_y_m})"
+            ),
+            Trajectory::Waypoints { points, speed_mps } => {
+                write!(f, "{} waypoints at {speed_mps} m/s", points.len())
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -428,5 +460,26 @@ mod tests {
             r#"{"kind":"circle","center_x_m":0,"center_y_m":0,"radius_m":0.5,"period_secs":10}"#;
         let t: Trajectory = serde_json::from_str(json).unwrap();
         assert_eq!(t, Trajectory::thesis_circle());
+    }
+
+    #[test]
+    fn display_names_the_shape_and_its_size() {
+        assert_eq!(
+            Trajectory::thesis_circle().to_string(),
+            "circle r = 0.5 m, T = 10 s about (0, 0)"
+        );
+        let w = Trajectory::Waypoints {
+            points: vec![[0.0, 0.0], [1.0, 0.0]],
+            speed_mps: 0.3,
+        };
+        assert_eq!(w.to_string(), "2 waypoints at 0.3 m/s");
+        assert_eq!(
+            Trajectory::Hover {
+                x_m: 1.0,
+                y_m: -0.5
+            }
+            .to_string(),
+            "hover at (1, -0.5)"
+        );
     }
 }

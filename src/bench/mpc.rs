@@ -126,7 +126,7 @@ const FLIGHT_STEPS: usize = 100;
 
 /// One closed-loop flight of the scenario: the solve times, the iteration counts, and
 /// (if recorded) each step's problem and solution, to re-solve with the reference solver.
-struct Flight {
+struct SolvedFlight {
     times: Vec<Duration>,
     iterations: Vec<usize>,
     not_converged: usize,
@@ -151,14 +151,18 @@ impl RecordedStep {
     }
 }
 
-fn fly(model: &dyn Dynamics, settings: &MpcSettings, record: bool) -> Result<Flight, BenchError> {
+fn fly(
+    model: &dyn Dynamics,
+    settings: &MpcSettings,
+    record: bool,
+) -> Result<SolvedFlight, BenchError> {
     let mut solver = MpcSolver::new(settings.clone())?;
     let traj = Trajectory::thesis_circle();
     let mut reference = vec![State::zeros(); settings.horizon_steps];
     let mut prev: Vec<Input> = vec![Input::zeros(); settings.horizon_steps];
     let mut have_prev = false;
     let mut x = State::from(START);
-    let mut flight = Flight {
+    let mut flight = SolvedFlight {
         times: Vec::with_capacity(FLIGHT_STEPS),
         iterations: Vec::with_capacity(FLIGHT_STEPS),
         not_converged: 0,
@@ -192,6 +196,47 @@ fn fly(model: &dyn Dynamics, settings: &MpcSettings, record: bool) -> Result<Fli
         have_prev = true;
     }
     Ok(flight)
+}
+
+/// The solves of `flights` (at least one) timed flights, pooled.
+fn timed_flights(
+    model: &dyn Dynamics,
+    settings: &MpcSettings,
+    flights: usize,
+) -> Result<SolvedFlight, BenchError> {
+    let mut all = SolvedFlight {
+        times: Vec::new(),
+        iterations: Vec::new(),
+        not_converged: 0,
+        problems: Vec::new(),
+    };
+    for _ in 0..flights.max(1) {
+        let f = fly(model, settings, false)?;
+        all.times.extend(f.times);
+        all.iterations.extend(f.iterations);
+        all.not_converged += f.not_converged;
+    }
+    Ok(all)
+}
+
+impl SolvedFlight {
+    fn mean_iterations(&self) -> f64 {
+        self.iterations.iter().sum::<usize>() as f64 / self.iterations.len().max(1) as f64
+    }
+}
+
+/// The scenario in words (trajectory, start, MPC horizon, step and input bound).
+pub fn scenario() -> String {
+    let s = MpcSettings::default();
+    format!(
+        "{}, from rest at ({}, {}) m; H = {}, dt = {} s, |u| <= {} m/s",
+        Trajectory::thesis_circle(),
+        START[0],
+        START[1],
+        s.horizon_steps,
+        s.dt_secs,
+        s.u_max_mps[0]
+    )
 }
 
 fn percentile_us(times: &mut [Duration], q: f64) -> f64 {
@@ -261,19 +306,11 @@ pub fn measure(flights: usize) -> Result<(BenchReport, BenchDetails), BenchError
     let settings = MpcSettings::default();
     let nominal = NominalModel::new(NominalParams::default(), settings.dt_secs)?;
 
-    // Nominal: one untimed warm-up flight, then the timed ones.
+    // Nominal: one untimed warm-up flight (recorded for the reference), then the timed ones.
     let reference_flight = fly(&nominal, &settings, true)?;
-    let mut times = Vec::new();
-    let mut iterations = Vec::new();
-    let mut not_converged = 0;
-    for _ in 0..flights.max(1) {
-        let f = fly(&nominal, &settings, false)?;
-        times.extend(f.times);
-        iterations.extend(f.iterations);
-        not_converged += f.not_converged;
-    }
-    let solves_per_model = times.len();
-    let nominal_timing = timing(&mut times);
+    let mut nominal_runs = timed_flights(&nominal, &settings, flights)?;
+    let solves_per_model = nominal_runs.times.len();
+    let nominal_timing = timing(&mut nominal_runs.times);
 
     // Reference QP solver on the same problems (the states of the recorded flight).
     let mut ref_times = Vec::new();
@@ -297,16 +334,8 @@ pub fn measure(flights: usize) -> Result<(BenchReport, BenchDetails), BenchError
     // GP: fitted once (untimed), one untimed warm-up flight, then the timed ones.
     let learned = fit_gp_model(nominal)?;
     fly(&learned, &settings, false)?;
-    let mut gp_times = Vec::new();
-    let mut gp_iterations = Vec::new();
-    let mut gp_not_converged = 0;
-    for _ in 0..flights.max(1) {
-        let f = fly(&learned, &settings, false)?;
-        gp_times.extend(f.times);
-        gp_iterations.extend(f.iterations);
-        gp_not_converged += f.not_converged;
-    }
-    let gp_timing = timing(&mut gp_times);
+    let mut gp_runs = timed_flights(&learned, &settings, flights)?;
+    let gp_timing = timing(&mut gp_runs.times);
     let gp = GpTiming {
         median_us: Some(gp_timing.median_us),
         p99_us: Some(gp_timing.p99_us),
@@ -324,12 +353,10 @@ pub fn measure(flights: usize) -> Result<(BenchReport, BenchDetails), BenchError
         sessions_per_core_10hz: sessions,
     };
     let details = BenchDetails {
-        nominal_iterations_mean: iterations.iter().sum::<usize>() as f64
-            / iterations.len().max(1) as f64,
-        nominal_not_converged: not_converged,
-        gp_iterations_mean: gp_iterations.iter().sum::<usize>() as f64
-            / gp_iterations.len().max(1) as f64,
-        gp_not_converged,
+        nominal_iterations_mean: nominal_runs.mean_iterations(),
+        nominal_not_converged: nominal_runs.not_converged,
+        gp_iterations_mean: gp_runs.mean_iterations(),
+        gp_not_converged: gp_runs.not_converged,
         solves_per_model,
         reference_median_over_nominal: reference_timing.median_us / nominal_timing.median_us,
         nominal_sessions_per_core_10hz: 0.1 / (nominal_timing.median_us * 1e-6),

@@ -2,7 +2,9 @@
 //! ([`crate::bench::mpc`]), or with `--service` the live service
 //! ([`super::bench_service`]); prints a table or JSON.
 
-use crate::bench::mpc::{BenchDetails, BenchReport, GP_FLIGHT_SECS, GP_INDUCING, START, measure};
+use crate::bench::mpc::{
+    BenchDetails, BenchReport, GP_FLIGHT_SECS, GP_INDUCING, measure, scenario,
+};
 
 /// Options of `cloudpilot bench`.
 #[derive(Debug, Clone, clap::Args)]
@@ -40,10 +42,7 @@ pub fn run(options: &BenchArgs) -> anyhow::Result<()> {
 }
 
 fn print_table(report: &BenchReport, extras: &BenchDetails) {
-    println!(
-        "scenario: circle r = 0.5 m, T = 10 s, from rest at ({}, {}) m; H = 20, dt = 0.1 s, |u| <= 0.6 m/s",
-        START[0], START[1]
-    );
+    println!("scenario: {}", scenario());
     println!(
         "closed loop on the solved model, warm-started; {} timed solves per model",
         extras.solves_per_model
@@ -61,11 +60,11 @@ fn print_table(report: &BenchReport, extras: &BenchDetails) {
     );
     match (report.gp.median_us, report.gp.p99_us) {
         (Some(m), Some(p)) => println!(
-            "gp (M=50) median {m:8.2} us   p99 {p:8.2} us   (mean {:.2} iterations, {} not converged)",
+            "gp (M={GP_INDUCING}) median {m:8.2} us   p99 {p:8.2} us   (mean {:.2} iterations, {} not converged)",
             extras.gp_iterations_mean, extras.gp_not_converged
         ),
         _ => println!(
-            "gp (M=50) missing: {}",
+            "gp (M={GP_INDUCING}) missing: {}",
             report.gp.missing.as_deref().unwrap_or("unknown")
         ),
     }

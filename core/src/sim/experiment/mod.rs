@@ -437,8 +437,34 @@ pub struct Exp2Result {
     pub flights: Vec<FlightResult>,
 }
 
-/// Runs Experiment 2 with `mode` (None for "without"), planner and model from the
-/// factories (called once per UAV).
+/// Experiment 2's two flights: the thesis's setting (`FlightSpec::thesis`) with UAV
+/// `i`'s circle centred at `(i · EXP2_SPACING_M, 0)` and its links N(0.5, 0.1) s and
+/// N(0.3, 0.05) s.
+pub fn exp2_specs(mode: CompensationMode, plant: PlantSettings, seed: u64) -> Vec<FlightSpec> {
+    let delays = [(0.5, 0.1), (0.3, 0.05)];
+    delays
+        .into_iter()
+        .enumerate()
+        .map(|(i, (mean, std))| {
+            let mut spec =
+                FlightSpec::thesis(mode, plant, seed.wrapping_mul(31).wrapping_add(i as u64));
+            spec.uplink = LinkSettings::normal(mean, std);
+            spec.downlink = LinkSettings::normal(mean, std);
+            spec.trajectory = Trajectory::Circle {
+                center_x_m: EXP2_SPACING_M * i as f64,
+                center_y_m: 0.0,
+                radius_m: 0.5,
+                period_secs: 10.0,
+                phase_rad: 0.0,
+            };
+            spec.client.uav_id = format!("uav-{}", i + 1);
+            spec
+        })
+        .collect()
+}
+
+/// Runs Experiment 2 ([`exp2_specs`]) with `mode` (None for "without"), planner and
+/// model from the factories (called once per UAV).
 pub fn exp2(
     mode: CompensationMode,
     plant: PlantSettings,
@@ -447,21 +473,8 @@ pub fn exp2(
     model: &dyn Fn() -> Arc<dyn Dynamics>,
     planner: &dyn Fn() -> Box<dyn Planner>,
 ) -> Result<Exp2Result, ExperimentError> {
-    let delays = [(0.5, 0.1), (0.3, 0.05)];
     let mut flights = Vec::new();
-    for (i, (mean, std)) in delays.into_iter().enumerate() {
-        let mut spec =
-            FlightSpec::thesis(mode, plant, seed.wrapping_mul(31).wrapping_add(i as u64));
-        spec.uplink = LinkSettings::normal(mean, std);
-        spec.downlink = LinkSettings::normal(mean, std);
-        spec.trajectory = Trajectory::Circle {
-            center_x_m: EXP2_SPACING_M * i as f64,
-            center_y_m: 0.0,
-            radius_m: 0.5,
-            period_secs: 10.0,
-            phase_rad: 0.0,
-        };
-        spec.client.uav_id = format!("uav-{}", i + 1);
+    for spec in exp2_specs(mode, plant, seed) {
         flights.push(fly(&spec, nominal_params, model(), planner())?);
     }
     let from = FlightSpec::thesis(mode, plant, seed).rmse_from_secs;

@@ -18,7 +18,6 @@ use super::{EXP2_SPACING_M, Exp2Result, ExperimentError, FlightResult, FlightSpe
 use crate::figure::{Figure, Mark, Series};
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::Effects;
-use crate::trajectory::Trajectory;
 
 /// Flights one seed of Experiment 1 flies: the GP's training flight and cases (a)–(c).
 pub const EXP1_FLIGHTS_PER_SEED: usize = 4;
@@ -58,33 +57,6 @@ pub fn effects_label(e: &Effects) -> String {
         "none".to_string()
     } else {
         names.join(",")
-    }
-}
-
-/// A trajectory in words, e.g. `circle r = 0.5 m, T = 10 s about (0, 0)`.
-pub fn describe_trajectory(t: &Trajectory) -> String {
-    match t {
-        Trajectory::Hover { x_m, y_m } => format!("hover at ({x_m}, {y_m})"),
-        Trajectory::Circle {
-            center_x_m,
-            center_y_m,
-            radius_m,
-            period_secs,
-            ..
-        } => format!(
-            "circle r = {radius_m} m, T = {period_secs} s about ({center_x_m}, {center_y_m})"
-        ),
-        Trajectory::Lemniscate {
-            center_x_m,
-            center_y_m,
-            half_width_m,
-            period_secs,
-        } => format!(
-            "lemniscate a = {half_width_m} m, T = {period_secs} s about ({center_x_m}, {center_y_m})"
-        ),
-        Trajectory::Waypoints { points, speed_mps } => {
-            format!("{} waypoints at {speed_mps} m/s", points.len())
-        }
     }
 }
 
@@ -185,11 +157,48 @@ fn path_figure(name: String, title: String, flights: &[(&str, &FlightResult)]) -
     }
 }
 
+/// One outcome per seed, at least one.
+#[derive(Debug)]
+struct Seeded<'a, O>(&'a [(u64, O)]);
+
+impl<O> Clone for Seeded<'_, O> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<O> Copy for Seeded<'_, O> {}
+
+impl<'a, O> Seeded<'a, O> {
+    fn new(outcomes: &'a [(u64, O)]) -> Result<Self, ExperimentError> {
+        if outcomes.is_empty() {
+            return Err(ExperimentError::Spec("a report needs at least one seed"));
+        }
+        Ok(Self(outcomes))
+    }
+
+    fn seeds(&self) -> Vec<u64> {
+        self.0.iter().map(|(s, _)| *s).collect()
+    }
+
+    /// The first seed's, which the headers and figures show.
+    fn first(&self) -> &'a (u64, O) {
+        &self.0[0]
+    }
+
+    /// Sets `v["per_seed"]` to one `entry` per seed when there is more than one.
+    fn add_per_seed(&self, v: &mut Value, entry: impl Fn(u64, &O) -> Value) {
+        if self.0.len() > 1 {
+            v["per_seed"] = self.0.iter().map(|(seed, o)| entry(*seed, o)).collect();
+        }
+    }
+}
+
 /// Experiment 1 over one or more seeds.
 #[derive(Debug, Clone, Copy)]
 pub struct Exp1Report<'a> {
     settings: &'a ThesisSettings,
-    outcomes: &'a [(u64, Exp1Outcome)],
+    outcomes: Seeded<'a, Exp1Outcome>,
     means: [Rmse; 3],
 }
 
@@ -200,15 +209,13 @@ impl<'a> Exp1Report<'a> {
         settings: &'a ThesisSettings,
         outcomes: &'a [(u64, Exp1Outcome)],
     ) -> Result<Self, ExperimentError> {
-        if outcomes.is_empty() {
-            return Err(ExperimentError::Spec("a report needs at least one seed"));
-        }
+        let seeded = Seeded::new(outcomes)?;
         let case = |f: fn(&Exp1Outcome) -> &FlightResult| {
             mean_rmse(outcomes.iter().map(|(_, o)| f(o).rmse))
         };
         Ok(Self {
             settings,
-            outcomes,
+            outcomes: seeded,
             means: [case(|o| &o.a), case(|o| &o.b), case(|o| &o.c)],
         })
     }
@@ -220,25 +227,17 @@ impl<'a> Exp1Report<'a> {
 
     /// Flights flown, the GP's training flights included.
     pub fn flights(&self) -> usize {
-        EXP1_FLIGHTS_PER_SEED * self.outcomes.len()
-    }
-
-    fn seeds(&self) -> Vec<u64> {
-        self.outcomes.iter().map(|(s, _)| *s).collect()
-    }
-
-    fn first(&self) -> &'a (u64, Exp1Outcome) {
-        &self.outcomes[0]
+        EXP1_FLIGHTS_PER_SEED * self.outcomes.0.len()
     }
 
     /// The lines above the table: what was flown, with what, over which seeds.
     pub fn header(&self) -> String {
-        let spec = &self.first().1.a.spec;
+        let spec = &self.outcomes.first().1.a.spec;
         let mut s = String::new();
         let _ = writeln!(
             s,
             "Experiment 1 — {}, {} s; {}; {}",
-            describe_trajectory(&spec.trajectory),
+            spec.trajectory,
             spec.duration_secs,
             describe_links(spec),
             mpc_note(self.settings)
@@ -250,7 +249,7 @@ impl<'a> Exp1Report<'a> {
             self.settings.compensation,
             self.settings.training_seed_offset
         );
-        let _ = writeln!(s, "seeds: {:?} (mean)", self.seeds());
+        let _ = writeln!(s, "seeds: {:?} (mean)", self.outcomes.seeds());
         s
     }
 
@@ -270,7 +269,7 @@ impl<'a> Exp1Report<'a> {
                 name, m.x_rmse, m.y_rmse, m.xy_rmse, t.x_rmse, t.y_rmse, t.xy_rmse
             );
         }
-        let _ = writeln!(s, "(m) {}", window_note(&self.first().1.a.spec));
+        let _ = writeln!(s, "(m) {}", window_note(&self.outcomes.first().1.a.spec));
         let _ = writeln!(
             s,
             "(c)/(a) XY = {:.3} (thesis {:.3}); {} flights",
@@ -290,24 +289,17 @@ impl<'a> Exp1Report<'a> {
             "b": rmse_json(b),
             "c": rmse_json(c),
             "hidden_effects": effects_label(&self.settings.effects),
-            "seeds": self.seeds(),
+            "seeds": self.outcomes.seeds(),
         });
-        if self.outcomes.len() > 1 {
-            v["per_seed"] = self
-                .outcomes
-                .iter()
-                .map(|(seed, o)| {
-                    json!({"seed": seed, "a": rmse_json(&o.a.rmse), "b": rmse_json(&o.b.rmse), "c": rmse_json(&o.c.rmse)})
-                })
-                .collect();
-        }
+        self.outcomes
+            .add_per_seed(&mut v, |seed, o| json!({"seed": seed, "a": rmse_json(&o.a.rmse), "b": rmse_json(&o.b.rmse), "c": rmse_json(&o.c.rmse)}));
         v
     }
 
     /// The first seed's figures: each case's desired vs flown path (`exp1_path_a` …)
     /// and the three tracking errors over time (`exp1_error`).
     pub fn figures(&self) -> Vec<Figure> {
-        let (seed, o) = self.first();
+        let (seed, o) = self.outcomes.first();
         let cases = [&o.a, &o.b, &o.c];
         let mut out: Vec<Figure> = cases
             .iter()
@@ -343,7 +335,7 @@ impl<'a> Exp1Report<'a> {
 #[derive(Debug, Clone)]
 pub struct Exp2Report<'a> {
     settings: &'a ThesisSettings,
-    outcomes: &'a [(u64, Exp2Outcome)],
+    outcomes: Seeded<'a, Exp2Outcome>,
     /// Mean separation RMSE and per-UAV RMSE: without, with.
     means: [(f64, Vec<Rmse>); 2],
 }
@@ -355,9 +347,7 @@ impl<'a> Exp2Report<'a> {
         settings: &'a ThesisSettings,
         outcomes: &'a [(u64, Exp2Outcome)],
     ) -> Result<Self, ExperimentError> {
-        if outcomes.is_empty() {
-            return Err(ExperimentError::Spec("a report needs at least one seed"));
-        }
+        let seeded = Seeded::new(outcomes)?;
         let uavs = outcomes[0].1.without.uavs.len();
         let consistent = outcomes.iter().all(|(_, o)| {
             [&o.without, &o.with]
@@ -383,7 +373,7 @@ impl<'a> Exp2Report<'a> {
         };
         Ok(Self {
             settings,
-            outcomes,
+            outcomes: seeded,
             means: [summary(|o| &o.without), summary(|o| &o.with)],
         })
     }
@@ -397,22 +387,15 @@ impl<'a> Exp2Report<'a> {
     /// and without compensation.
     pub fn flights(&self) -> usize {
         self.outcomes
+            .0
             .iter()
             .map(|(_, o)| 1 + o.without.flights.len() + o.with.flights.len())
             .sum()
     }
 
-    fn seeds(&self) -> Vec<u64> {
-        self.outcomes.iter().map(|(s, _)| *s).collect()
-    }
-
-    fn first(&self) -> &'a (u64, Exp2Outcome) {
-        &self.outcomes[0]
-    }
-
     /// The lines above the table: what was flown, with what, over which seeds.
     pub fn header(&self) -> String {
-        let flights = &self.first().1.without.flights;
+        let flights = &self.outcomes.first().1.without.flights;
         let mut s = String::new();
         let duration = flights.first().map_or(0.0, |f| f.spec.duration_secs);
         let _ = writeln!(
@@ -426,7 +409,7 @@ impl<'a> Exp2Report<'a> {
                 s,
                 "  UAV {}: {}; {}",
                 i + 1,
-                describe_trajectory(&f.spec.trajectory),
+                f.spec.trajectory,
                 describe_links(&f.spec)
             );
         }
@@ -434,7 +417,7 @@ impl<'a> Exp2Report<'a> {
             s,
             "hidden effects: {}; seeds {:?} (mean)",
             effects_label(&self.settings.effects),
-            self.seeds()
+            self.outcomes.seeds()
         );
         s
     }
@@ -467,7 +450,7 @@ impl<'a> Exp2Report<'a> {
             with / without,
             self.flights()
         );
-        if let Some(f) = self.first().1.without.flights.first() {
+        if let Some(f) = self.outcomes.first().1.without.flights.first() {
             let _ = writeln!(s, "{}", window_note(&f.spec));
         }
         s
@@ -481,15 +464,12 @@ impl<'a> Exp2Report<'a> {
             "without": part(&self.means[0]),
             "with": part(&self.means[1]),
             "hidden_effects": effects_label(&self.settings.effects),
-            "seeds": self.seeds(),
+            "seeds": self.outcomes.seeds(),
         });
-        if self.outcomes.len() > 1 {
-            v["per_seed"] = self
-                .outcomes
-                .iter()
-                .map(|(seed, o)| json!({"seed": seed, "without": o.without, "with": o.with}))
-                .collect();
-        }
+        self.outcomes.add_per_seed(
+            &mut v,
+            |seed, o| json!({"seed": seed, "without": o.without, "with": o.with}),
+        );
         v
     }
 
@@ -497,7 +477,7 @@ impl<'a> Exp2Report<'a> {
     /// compensation (`exp2_path_without`, `exp2_path_with`) and the separation error
     /// over time (`exp2_separation`).
     pub fn figures(&self) -> Vec<Figure> {
-        let (seed, o) = self.first();
+        let (seed, o) = self.outcomes.first();
         let runs = [
             ("without", "without compensation", &o.without),
             ("with", "with compensation + GP", &o.with),
@@ -543,9 +523,10 @@ mod tests {
     use crate::model::nominal::{NominalModel, NominalParams};
     use crate::ncs::CompensationMode;
     use crate::ncs::planner::FeedbackPlanner;
-    use crate::sim::experiment::fly;
     use crate::sim::experiment::thesis::TrainingReport;
+    use crate::sim::experiment::{exp2_specs, fly};
     use crate::sim::plant::PlantSettings;
+    use crate::trajectory::Trajectory;
 
     /// A short real flight of `spec` (2 s, window from 1 s) with the feedback planner.
     fn flown(mut spec: FlightSpec) -> FlightResult {
@@ -674,23 +655,11 @@ mod tests {
     }
 
     fn exp2_result(seed: u64) -> Exp2Result {
-        let flights: Vec<FlightResult> = [(0.5, 0.1), (0.3, 0.05)]
-            .into_iter()
-            .enumerate()
-            .map(|(i, (mean, std))| {
-                let mut spec = thesis_spec(seed * 31 + i as u64);
-                spec.uplink = LinkSettings::normal(mean, std);
-                spec.downlink = LinkSettings::normal(mean, std);
-                spec.trajectory = Trajectory::Circle {
-                    center_x_m: EXP2_SPACING_M * i as f64,
-                    center_y_m: 0.0,
-                    radius_m: 0.5,
-                    period_secs: 10.0,
-                    phase_rad: 0.0,
-                };
-                flown(spec)
-            })
-            .collect();
+        let flights: Vec<FlightResult> =
+            exp2_specs(CompensationMode::Thesis, PlantSettings::default(), seed)
+                .into_iter()
+                .map(flown)
+                .collect();
         Exp2Result {
             uavs: flights.iter().map(|f| f.rmse).collect(),
             separation_rmse: 0.1 * seed as f64,
