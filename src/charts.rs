@@ -214,6 +214,21 @@ pub fn svg(figure: &Figure) -> String {
             escape(&series.name)
         );
     }
+    // The legend on a translucent box, so it stays legible over the data.
+    let longest = figure
+        .series
+        .iter()
+        .map(|x| x.name.chars().count())
+        .max()
+        .unwrap_or(0);
+    let _ = writeln!(
+        s,
+        r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="white" fill-opacity="0.8"/>"#,
+        LEFT + 4.0,
+        TOP + 4.0,
+        36.0 + 7.0 * longest as f64,
+        8.0 + 16.0 * figure.series.len() as f64
+    );
     s.push_str(&legend);
     s.push_str("</svg>\n");
     s
