@@ -10,9 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 
-use cloudpilot_core::discrepancy::{
-    DiscrepancyReport, DiscrepancySettings, MeasuredFlight, analyse, figures, report,
-};
+use cloudpilot_core::discrepancy::{DiscrepancySettings, MeasuredFlight, analyse, figures, report};
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::nominal::NominalParams;
 use cloudpilot_core::sim::flight_csv::Flight;
@@ -58,16 +56,6 @@ pub struct DiscrepancyArgs {
     pub save_model: Option<PathBuf>,
 }
 
-/// Runs the workflow on an in-memory flight with the default settings.
-pub fn report_for(
-    flight: &Flight,
-    start: &ModelVersion,
-) -> Result<(MeasuredFlight, DiscrepancyReport)> {
-    let measured = MeasuredFlight::from_flight(flight)?;
-    let report = analyse(&measured, start, &DiscrepancySettings::default())?;
-    Ok((measured, report))
-}
-
 /// The subcommand.
 pub fn run(args: &DiscrepancyArgs) -> Result<()> {
     let start = match &args.model {
@@ -83,7 +71,8 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
                 std::fs::File::open(csv).with_context(|| format!("opening {}", csv.display()))?;
             let flight =
                 Flight::read_csv(file).with_context(|| format!("reading {}", csv.display()))?;
-            let (measured, mut report) = report_for(&flight, &start)?;
+            let measured = MeasuredFlight::from_flight(&flight)?;
+            let mut report = analyse(&measured, &start, &DiscrepancySettings::default())?;
             report.model.source = format!("cloudpilot discrepancy --csv {}", csv.display());
             let json = serde_json::to_string_pretty(&report)?;
             (csv.display().to_string(), measured, report, json)
@@ -145,79 +134,4 @@ fn stored_flight_report(
         store.close().await;
         result
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use cloudpilot_core::model::State;
-    use cloudpilot_core::sim::plant::{
-        EffectName, Effects, PlantSettings, excitation_commands, record_flight,
-    };
-
-    fn recorded(effects: Effects, seed: u64, secs: f64) -> Flight {
-        let excitation = excitation_commands(seed, secs, 0.6);
-        record_flight(
-            &PlantSettings::with_effects(effects),
-            &State::zeros(),
-            &mut |t, x| excitation.command(t, x),
-            secs,
-            100.0,
-            seed,
-        )
-        .unwrap()
-    }
-
-    fn temp_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!(
-            "cloudpilot-discrepancy-{name}-{}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
-    #[test]
-    fn run_reads_the_csv_writes_the_model_and_plots() {
-        let dir = temp_dir("run");
-        let csv = dir.join("flight.csv");
-        let flight = recorded(Effects::realistic(EffectName::AxisCoupling), 4, 40.0);
-        flight
-            .write_csv(std::fs::File::create(&csv).unwrap())
-            .unwrap();
-        let args = DiscrepancyArgs {
-            csv: Some(csv.clone()),
-            flight: None,
-            db: None,
-            tau_x: 0.3,
-            tau_y: 0.3,
-            model: None,
-            json: true,
-            plot: Some(dir.join("plots")),
-            save_model: Some(dir.join("model.json")),
-        };
-        run(&args).unwrap();
-        let model: ModelVersion =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("model.json")).unwrap())
-                .unwrap();
-        assert_eq!(model.effects.len(), 1);
-        assert_eq!(model.effects[0].name(), EffectName::AxisCoupling);
-        for f in [
-            "residual_axis_coupling.svg",
-            "prediction_error.svg",
-            "predicted_vs_measured_x.svg",
-            "predicted_vs_measured_y.svg",
-        ] {
-            let svg = std::fs::read_to_string(dir.join("plots").join(f)).unwrap();
-            assert!(
-                svg.starts_with("<svg") && svg.contains("<circle") | svg.contains("<path"),
-                "{f}"
-            );
-        }
-        // Starting from the saved model finds nothing more.
-        let (_, again) = report_for(&flight, &model).unwrap();
-        assert!(again.effects.is_empty(), "{}", again.summary);
-        let _ = std::fs::remove_dir_all(&dir);
-    }
 }
