@@ -9,7 +9,7 @@
 //!
 //! Each series is one `<g class="series">` holding one `<path>` (lines; a break starts a
 //! new `M` sub-path) or one `<circle>` per point (dots). Colours come from a fixed
-//! palette in series order; [`Mark::Reference`] series are dashed black.
+//! palette in series order; [`Mark::Reference`] series are dashed, black then grey.
 
 use std::fmt::Write as _;
 
@@ -24,6 +24,9 @@ const LEFT: f64 = 70.0;
 const RIGHT: f64 = 20.0;
 const TOP: f64 = 40.0;
 const BOTTOM: f64 = 50.0;
+
+/// Shades of the reference series, in order.
+const REFERENCE_SHADES: [&str; 2] = ["#000000", "#8c8c8c"];
 
 /// Colours of the non-reference series, in order.
 const PALETTE: [&str; 8] = [
@@ -160,10 +163,14 @@ pub fn svg(figure: &Figure) -> String {
         escape(&figure.y_label)
     );
     let mut palette = PALETTE.iter().cycle();
+    let mut references = REFERENCE_SHADES.iter().cycle();
     let mut legend = String::new();
     for (i, series) in figure.series.iter().enumerate() {
         let (color, dash) = match series.mark {
-            Mark::Reference => ("#000000", r#" stroke-dasharray="6 4""#),
+            Mark::Reference => (
+                references.next().copied().unwrap_or("#000000"),
+                r#" stroke-dasharray="6 4""#,
+            ),
             Mark::Line | Mark::Dots => (palette.next().copied().unwrap_or("#000000"), ""),
         };
         let _ = write!(s, r#"<g class="series">"#);
@@ -226,7 +233,7 @@ pub fn svg(figure: &Figure) -> String {
         r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="white" fill-opacity="0.8"/>"#,
         LEFT + 4.0,
         TOP + 4.0,
-        36.0 + 7.0 * longest as f64,
+        40.0 + 7.5 * longest as f64,
         8.0 + 16.0 * figure.series.len() as f64
     );
     s.push_str(&legend);
