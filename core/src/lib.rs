@@ -18,9 +18,11 @@
 //! - [`flight`]: flight logs (the CSV format), uniform series and the resampler.
 //! - [`physics`]: the effect library: named effects, input pipeline, right-hand side,
 //!   RK4, used by the plant, the model versions and the discrepancy fitter.
+//! - [`figure`]: figures as plain data (title, axes, named series), rendered by the shell.
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
+pub mod figure;
 pub mod flight;
 pub mod model;
 pub mod mpc;

@@ -15,12 +15,16 @@
 //! 5. **Show**: the held-out gap ([`crate::model::evaluate::open_loop_gap`],
 //!    multi-step open-loop position RMSE) before and after with the same windows, and
 //!    the noise floor ([`noise`]).
+//!
+//! The report's text for people is [`report::text`], its figures [`figures::figures`].
 
 pub mod data;
 pub mod error;
+pub mod figures;
 pub mod find;
 pub mod fit;
 pub mod noise;
+pub mod report;
 pub mod select;
 pub mod workflow;
 

@@ -88,6 +88,34 @@ pub fn for_each_open_loop_error(
     }
 }
 
+/// One open-loop window: begun at the measured state of sample `start`, driven by the
+/// logged commands.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OpenLoopWindow {
+    /// The sample it starts from.
+    pub start: usize,
+    /// The predicted states at samples `start + 1 ..= start + horizon`.
+    pub predicted: Vec<State>,
+}
+
+/// The open-loop windows of `model` on `series`, `horizon` steps from each start in
+/// `starts`: the simulations [`open_loop_gap`] scores, kept for showing them.
+pub fn open_loop_windows(
+    model: &dyn Dynamics,
+    series: &UniformSeries,
+    starts: &[usize],
+    horizon: usize,
+) -> Vec<OpenLoopWindow> {
+    let states = series.states();
+    starts
+        .iter()
+        .map(|&start| OpenLoopWindow {
+            start,
+            predicted: model.simulate_logged(&states[start], series.inputs(), start, horizon),
+        })
+        .collect()
+}
+
 /// The open-loop gap of `model` on `series` over the windows of
 /// [`for_each_open_loop_error`].
 pub fn open_loop_gap(
