@@ -11,9 +11,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use cloudpilot_core::discrepancy::{DiscrepancySettings, analyse, figures, report};
+use cloudpilot_core::flight::{Flight, UniformSeries};
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::flight::{Flight, UniformSeries};
 
 use crate::service::discrepancy::{StoredFlightReport, analyse_stored_flight};
 use crate::store::Store;

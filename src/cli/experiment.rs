@@ -10,10 +10,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use crate::physics::EffectSet;
 use crate::sim::experiment::FlightResult;
 use crate::sim::experiment::report::{Exp1Report, Exp2Report};
 use crate::sim::experiment::thesis::{EXP1_STEPS, EXP2_STEPS, ThesisSettings, exp1, exp2};
-use crate::physics::EffectSet;
 use crate::viz::experiment_flight::log_flight;
 use crate::viz::{self, RerunTarget};
 

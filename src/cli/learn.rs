@@ -6,12 +6,12 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
+use cloudpilot_core::flight::Flight;
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::gp::SparseMethod;
 use cloudpilot_core::model::gp::training::ResidualGpSettings;
 use cloudpilot_core::model::learn::{LearnReport, TRAIN_FRACTION, learn};
 use cloudpilot_core::model::nominal::NominalParams;
-use cloudpilot_core::flight::Flight;
 
 /// Arguments of `cloudpilot learn`.
 #[derive(Debug, Clone, clap::Args)]

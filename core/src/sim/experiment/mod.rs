@@ -20,7 +20,7 @@ use crate::flight::Flight;
 use crate::model::nominal::NominalParams;
 use crate::model::{Dynamics, Input, State};
 use crate::ncs::CompensationMode;
-use crate::ncs::messages::{FailsafeStatus, to_json};
+use crate::ncs::messages::to_json;
 use crate::ncs::planner::Planner;
 use crate::ncs::session::{Session, SessionError, SessionSettings, SessionStats};
 use crate::ncs::uav_client::{UavClient, UavClientError, UavClientSettings};
@@ -29,6 +29,7 @@ use crate::sim::network::{Link, LinkSettings, LinkSettingsError};
 use crate::sim::plant::{Plant, PlantError, PlantSettings};
 use crate::trajectory::Trajectory;
 use crate::{Nanos, nanos_to_secs, secs_to_nanos};
+pub use sample::FlightSample;
 use separation::{separation_errors, separation_rmse};
 
 /// One networked flight.
@@ -94,25 +95,6 @@ pub struct Rmse {
     pub y_rmse: f64,
     /// `sqrt(x_rmse² + y_rmse²)`, m.
     pub xy_rmse: f64,
-}
-
-/// One inner-loop tick of a flight, true time.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct FlightSample {
-    /// True time, s.
-    pub t_secs: f64,
-    /// UAV clock time since its first tick, s (uniform 100 Hz: what the UAV would log).
-    pub t_uav_secs: f64,
-    /// True state.
-    pub state: [f64; 4],
-    /// Measured state (what the UAV sent), m, m/s.
-    pub measured: [f64; 4],
-    /// Desired state.
-    pub desired: [f64; 4],
-    /// Command applied from this tick on, m/s.
-    pub command: [f64; 2],
-    /// UAV failsafe state.
-    pub failsafe: FailsafeStatus,
 }
 
 /// The outcome of [`fly`].
@@ -489,5 +471,6 @@ pub fn exp2(
 }
 
 pub mod report;
+pub mod sample;
 pub mod separation;
 pub mod thesis;

@@ -16,8 +16,8 @@ use super::separation::separation_errors;
 use super::thesis::{Exp1Outcome, Exp2Outcome, THESIS_TABLE_5_1, ThesisSettings};
 use super::{EXP2_SPACING_M, Exp2Result, ExperimentError, FlightResult, FlightSpec, Rmse};
 use crate::figure::{Figure, Mark, Series};
-use crate::sim::network::LinkSettings;
 use crate::physics::EffectSet;
+use crate::sim::network::LinkSettings;
 
 /// Flights one seed of Experiment 1 flies: the GP's training flight and cases (a)–(c).
 pub const EXP1_FLIGHTS_PER_SEED: usize = 4;

@@ -2,7 +2,7 @@
 //! their nominal spacing. Both UAVs tick at 100 Hz on their own clocks, so each sample
 //! of the first is paired with the nearest-in-time sample of the second.
 
-use super::FlightSample;
+use super::sample::FlightSample;
 
 /// `(t_secs, | |p1 − p2| − spacing_m |)` at each sample of `a` (true time), paired with
 /// the nearest-in-time sample of `b` (the later one on a tie). Empty if `b` is.
