@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::StoreError;
+use super::error::StoreError;
 
 /// A flight to be recorded: one UAV session from connection to shutdown.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -12,7 +12,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 
-use super::{Event, Horizon, Sample, Store, StoreError};
+use super::db::Store;
+use super::error::StoreError;
+use super::records::{Event, Horizon, Sample};
 
 /// One record for the flight log.
 #[derive(Debug, Clone, PartialEq)]

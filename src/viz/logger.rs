@@ -10,8 +10,9 @@ use std::sync::atomic::Ordering;
 use std::sync::{Mutex, PoisonError};
 use std::thread::JoinHandle;
 
+use super::error::VizError;
+use super::frame::{DesiredPath, UavFrame};
 use super::queue::{self, DropSender};
-use super::{DesiredPath, UavFrame, VizError};
 
 /// What the logger thread does with the messages; the rerun one in production, a stalling
 /// one in tests.

@@ -27,8 +27,11 @@ use rerun::{
     RecordingStreamBuilder, Scalars,
 };
 
+use super::error::VizError;
+use super::frame::{DesiredPath, UavFrame};
 use super::logger::{Backend, LoggerThread, Msg};
-use super::{DesiredPath, RerunTarget, UavFrame, VizError, VizSink};
+use super::sink::VizSink;
+use super::target::RerunTarget;
 
 /// The name of the rerun timeline everything is logged on (a duration in seconds).
 pub const TIMELINE: &str = "flight_time";

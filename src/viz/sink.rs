@@ -2,7 +2,8 @@
 
 use std::sync::Mutex;
 
-use super::{DesiredPath, UavFrame, VizError};
+use super::error::VizError;
+use super::frame::{DesiredPath, UavFrame};
 
 /// Where visualisation data goes. Every method has a no-op default, so a sink only
 /// implements what it uses, and [`NoViz`] (or `()`) is the "visualisation off" sink.
