@@ -8,12 +8,13 @@
 //! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
 //!
 //! - `cli`: the subcommands' implementations, called by `main.rs`.
-//! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
-//!   `rerun`, or nothing).
 //! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
 //!   task per UAV) and its graceful shutdown.
 //! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
 //!   batching writer task, queries, CSV export and replay source.
+//! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
+//!   `rerun`, or nothing).
+//! - [`uav`]: the UAV side as a client of a real server (the simulated UAV).
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
@@ -23,4 +24,5 @@ pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 pub mod cli;
 pub mod service;
 pub mod store;
+pub mod uav;
 pub mod viz;

@@ -9,9 +9,9 @@ mod service_support;
 use std::sync::Arc;
 
 use cloudpilot::service::ServiceConfig;
-use cloudpilot::service::stub::StubFactory;
 use cloudpilot::trajectory::TrajectoryLimits;
 use futures_util::{SinkExt, StreamExt};
+use service_support::stub::StubFactory;
 use service_support::*;
 use tokio_tungstenite::tungstenite::Message;
 

@@ -8,11 +8,11 @@
 mod service_support;
 
 use cloudpilot::service::ServiceConfig;
-use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
 use cloudpilot::sim::network::LinkSettings;
 use cloudpilot::sim::plant::PlantSettings;
 use cloudpilot::store::{NewFlight, Sample};
 use cloudpilot::trajectory::Trajectory;
+use cloudpilot::uav::sim::{SimUavSettings, run_sim_uav};
 use service_support::*;
 use tokio_util::sync::CancellationToken;
 

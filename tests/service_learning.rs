@@ -12,11 +12,11 @@ mod service_support;
 use cloudpilot::ncs::learning::OnlineSettings;
 use cloudpilot::service::ServiceConfig;
 use cloudpilot::service::learning::{LearningConfig, RefitPool};
-use cloudpilot::service::sim_uav::{SimUavSettings, run_sim_uav};
 use cloudpilot::sim::experiment::thesis::thesis_effects;
 use cloudpilot::sim::network::LinkSettings;
 use cloudpilot::sim::plant::PlantSettings;
 use cloudpilot::trajectory::Trajectory;
+use cloudpilot::uav::sim::{SimUavSettings, run_sim_uav};
 use service_support::*;
 use tokio_util::sync::CancellationToken;
 

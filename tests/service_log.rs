@@ -10,8 +10,8 @@ mod service_support;
 use std::sync::Arc;
 
 use cloudpilot::service::ServiceConfig;
-use cloudpilot::service::stub::StubFactory;
 use cloudpilot::store::Store;
+use service_support::stub::StubFactory;
 use service_support::*;
 
 #[tokio::test]

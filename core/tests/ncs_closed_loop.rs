@@ -116,7 +116,7 @@ fn fly(sc: &Scenario) -> Outcome {
         // Advance the plant to `now` with the command held since the last UAV tick.
         match ev {
             Event::ServerTick => {
-                if let Some(h) = session.on_tick(now) {
+                for h in session.on_tick(now).to_uav {
                     let secs = now as f64 / 1e9;
                     let lost = sc
                         .uplink_outage_secs
@@ -130,7 +130,7 @@ fn fly(sc: &Scenario) -> Outcome {
             }
             Event::ToServer(text) => {
                 let before = session.stats().telemetry_received;
-                for reply in session.on_text(&text, now) {
+                for reply in session.on_text(&text, now).to_uav {
                     let at = now + (delay.sample(&mut rng).max(0.001) * 1e9) as Nanos;
                     push(&mut queue, at, Event::ToUav(to_json(&reply)));
                 }

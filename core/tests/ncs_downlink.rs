@@ -90,24 +90,17 @@ fn run(tau_u: Option<f64>, noise_pos_m: f64, noise_vel_mps: f64, seed: u64) -> E
             let offset = Input::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
             let t = now as f64 / 1e9;
             let inputs: Vec<Input> = (0..20).map(|i| base(t + 0.1 * i as f64) + offset).collect();
-            down.record_sent(SentHorizon {
+            let horizon = Horizon {
                 seq: k,
                 stamp_server_nanos: now,
                 dt_secs: 0.1,
-                inputs: inputs.clone(),
-            });
+                inputs: inputs.iter().map(|u| [u[0], u[1]]).collect(),
+                predicted: Vec::new(),
+                compensate_uplink: true,
+            };
+            down.record_sent(horizon.clone());
             let tau = tau_u.unwrap_or_else(|| delay.sample(&mut rng).max(0.05));
-            to_uav.push((
-                now + (tau * 1e9) as Nanos,
-                Horizon {
-                    seq: k,
-                    stamp_server_nanos: now,
-                    dt_secs: 0.1,
-                    inputs: inputs.iter().map(|u| [u[0], u[1]]).collect(),
-                    predicted: Vec::new(),
-                    compensate_uplink: true,
-                },
-            ));
+            to_uav.push((now + (tau * 1e9) as Nanos, horizon));
         }
         // UAV: take the horizons that have arrived, pick the input, report.
         to_uav.sort_by_key(|(at, _)| *at);
@@ -184,11 +177,13 @@ fn input_schedule_thesis_rule_is_first_input_of_each_sent_horizon() {
     let params = NominalParams::default();
     let mut down = DownlinkCompensator::new(DownlinkSettings::default(), params);
     for k in 0..5u64 {
-        down.record_sent(SentHorizon {
+        down.record_sent(Horizon {
             seq: k,
             stamp_server_nanos: k as Nanos * 100 * MS,
             dt_secs: 0.1,
-            inputs: (0..20).map(|i| Input::new(k as f64, i as f64)).collect(),
+            inputs: (0..20).map(|i| [k as f64, i as f64]).collect(),
+            predicted: Vec::new(),
+            compensate_uplink: true,
         });
     }
     let sample = DownlinkSample {

@@ -205,7 +205,7 @@ fn session_answers_bad_messages_with_errors_and_stays_alive() {
     t.clock_offset_nanos = Some(0);
     let t_json = to_json(&UavToServer::Telemetry(t.clone()));
     assert_eq!(
-        err_code(s.on_text(&t_json, 1)),
+        err_code(s.on_text(&t_json, 1).to_uav),
         ErrorCode::UnexpectedMessage
     );
     // Wrong id.
@@ -218,28 +218,28 @@ fn session_answers_bad_messages_with_errors_and_stays_alive() {
         })
     };
     assert_eq!(
-        err_code(s.on_text(&hello("uav-2"), 2)),
+        err_code(s.on_text(&hello("uav-2"), 2).to_uav),
         ErrorCode::Forbidden
     );
     assert!(matches!(
-        s.on_text(&hello("uav-1"), 3).as_slice(),
+        s.on_text(&hello("uav-1"), 3).to_uav.as_slice(),
         [ServerToUav::Welcome { .. }]
     ));
-    assert_eq!(err_code(s.on_text("{", 4)), ErrorCode::Malformed);
+    assert_eq!(err_code(s.on_text("{", 4).to_uav), ErrorCode::Malformed);
     assert_eq!(
-        err_code(s.on_text(&"x".repeat(1 << 20), 5)),
+        err_code(s.on_text(&"x".repeat(1 << 20), 5).to_uav),
         ErrorCode::TooLarge
     );
     let mut bad = t.clone();
     bad.command = [1e200, 0.0];
     assert_eq!(
-        err_code(s.on_text(&to_json(&UavToServer::Telemetry(bad)), 6)),
+        err_code(s.on_text(&to_json(&UavToServer::Telemetry(bad)), 6).to_uav),
         ErrorCode::InvalidNumber
     );
     // Still alive: good telemetry is taken and a horizon comes out.
-    assert!(s.on_text(&t_json, 1_600_000_000).is_empty());
+    assert!(s.on_text(&t_json, 1_600_000_000).to_uav.is_empty());
     assert!(matches!(
-        s.on_tick(1_600_000_000),
+        s.on_tick(1_600_000_000).to_uav.pop(),
         Some(ServerToUav::Horizon(_))
     ));
     let stats = s.stats();

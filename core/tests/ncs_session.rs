@@ -37,7 +37,7 @@ fn session(mode: CompensationMode) -> Session {
         telemetry_hz: 20.0,
     };
     assert!(matches!(
-        s.on_message(hello, 0).as_slice(),
+        s.on_message(hello, 0).to_uav.as_slice(),
         [ServerToUav::Welcome { .. }]
     ));
     s
@@ -80,7 +80,7 @@ fn clock_sync_requests_are_stamped_even_before_hello() {
         99,
     );
     assert_eq!(
-        out,
+        out.to_uav,
         vec![ServerToUav::ClockSyncReply {
             seq: 4,
             t0_uav_nanos: 17,
@@ -93,9 +93,16 @@ fn clock_sync_requests_are_stamped_even_before_hello() {
 #[test]
 fn horizons_carry_stamp_step_length_and_mode() {
     let mut s = session(CompensationMode::Exact);
-    assert!(s.on_tick(100 * MS).is_none(), "no horizon before telemetry");
-    assert!(s.on_message(on_track(0, 500 * MS), 1_000 * MS).is_empty());
-    let Some(ServerToUav::Horizon(h)) = s.on_tick(1_000 * MS) else {
+    assert!(
+        s.on_tick(100 * MS).to_uav.is_empty(),
+        "no horizon before telemetry"
+    );
+    assert!(
+        s.on_message(on_track(0, 500 * MS), 1_000 * MS)
+            .to_uav
+            .is_empty()
+    );
+    let Some(ServerToUav::Horizon(h)) = s.on_tick(1_000 * MS).to_uav.pop() else {
         panic!("no horizon")
     };
     assert_eq!(
@@ -104,18 +111,18 @@ fn horizons_carry_stamp_step_length_and_mode() {
     );
     assert_eq!((h.inputs.len(), h.predicted.len()), (20, 20));
     assert!(h.compensate_uplink);
-    let Some(ServerToUav::Horizon(h2)) = s.on_tick(1_100 * MS) else {
+    let Some(ServerToUav::Horizon(h2)) = s.on_tick(1_100 * MS).to_uav.pop() else {
         panic!("no horizon")
     };
     assert_eq!(h2.seq, 1);
     // Case (a): the UAV is told not to compensate.
     s.set_compensation(CompensationMode::None);
-    let Some(ServerToUav::Horizon(h3)) = s.on_tick(1_200 * MS) else {
+    let Some(ServerToUav::Horizon(h3)) = s.on_tick(1_200 * MS).to_uav.pop() else {
         panic!("no horizon")
     };
     assert!(!h3.compensate_uplink);
     // Telemetry older than max_extrapolation_secs (2 s): no more horizons.
-    assert!(s.on_tick(2_600 * MS).is_none());
+    assert!(s.on_tick(2_600 * MS).to_uav.is_empty());
 }
 
 #[test]
@@ -127,15 +134,15 @@ fn the_estimate_is_rolled_forward_by_tau_d_only_when_compensating() {
     let now = 1_000 * MS;
     let truth_now = Trajectory::thesis_circle().sample(1.0);
     let mut none = session(CompensationMode::None);
-    none.on_message(on_track(0, sample_t), now);
-    none.on_tick(now).unwrap();
+    let _ = none.on_message(on_track(0, sample_t), now);
+    none.on_tick(now).to_uav.pop().unwrap();
     let e_none = none.last_estimate().unwrap();
     assert!((e_none.age_secs - 0.5).abs() < 1e-9);
     let old = Trajectory::thesis_circle().sample(0.5);
     assert!((e_none.state - old).norm() < 1e-12);
     let mut thesis = session(CompensationMode::Thesis);
-    thesis.on_message(on_track(0, sample_t), now);
-    thesis.on_tick(now).unwrap();
+    let _ = thesis.on_message(on_track(0, sample_t), now);
+    thesis.on_tick(now).to_uav.pop().unwrap();
     let e = thesis.last_estimate().unwrap().state;
     // No horizon sent yet: the reported command (= the current velocity) is held for
     // 0.5 s, so the closed form is a straight line at that velocity.
@@ -153,7 +160,7 @@ fn the_estimate_is_rolled_forward_by_tau_d_only_when_compensating() {
 fn tracking_rmse_places_uav_stamps_on_the_server_clock() {
     let mut s = session(CompensationMode::Exact);
     for k in 0..50 {
-        s.on_message(
+        let _ = s.on_message(
             on_track(k, k as Nanos * 50 * MS),
             k as Nanos * 50 * MS + 400 * MS,
         );
@@ -187,20 +194,20 @@ fn split_ticks_match_on_tick_and_late_jobs_are_dropped() {
     let mut a = session(CompensationMode::Exact);
     let mut b = session(CompensationMode::Exact);
     for s in [&mut a, &mut b] {
-        s.on_message(on_track(0, 500 * MS), 1_000 * MS);
+        let _ = s.on_message(on_track(0, 500 * MS), 1_000 * MS);
     }
-    let ha = a.on_tick(1_000 * MS).unwrap();
+    let ha = a.on_tick(1_000 * MS).to_uav.pop().unwrap();
     let job = b.prepare_plan(1_000 * MS).unwrap();
     let mut own = FeedbackPlanner::default();
     let plan = job.solve(&mut own);
-    assert_eq!(b.finish_plan(&job, plan), Some(ha));
+    assert_eq!(b.finish_plan(&job, plan).to_uav.pop(), Some(ha));
     // A job prepared earlier but finished after a newer horizon went out is dropped.
     let old = b.prepare_plan(1_050 * MS).unwrap();
     let newer = b.prepare_plan(1_100 * MS).unwrap();
     let p_newer = newer.solve(&mut own);
-    assert!(b.finish_plan(&newer, p_newer).is_some());
+    assert!(b.finish_plan(&newer, p_newer).to_uav.pop().is_some());
     let p_old = old.solve(&mut own);
-    assert!(b.finish_plan(&old, p_old).is_none());
+    assert!(b.finish_plan(&old, p_old).to_uav.pop().is_none());
     let _ = own.name();
 }
 
@@ -218,8 +225,8 @@ fn the_mpc_plugs_in_as_a_planner() {
     use cloudpilot_core::ncs::planner::{MpcPlanner, PlanStatus};
     let mut s = session(CompensationMode::Exact);
     s.set_planner(Box::new(MpcPlanner::new(MpcSettings::default()).unwrap()));
-    s.on_message(on_track(0, 500 * MS), 1_000 * MS);
-    let Some(ServerToUav::Horizon(h)) = s.on_tick(1_000 * MS) else {
+    let _ = s.on_message(on_track(0, 500 * MS), 1_000 * MS);
+    let Some(ServerToUav::Horizon(h)) = s.on_tick(1_000 * MS).to_uav.pop() else {
         panic!("no horizon")
     };
     assert_eq!(h.inputs.len(), 20);
@@ -230,4 +237,121 @@ fn the_mpc_plugs_in_as_a_planner() {
     );
     assert_ne!(s.stats().last_plan_status, Some(PlanStatus::Failed));
     assert_eq!(s.stats().planner, "mpc");
+}
+
+#[test]
+fn each_newest_telemetry_is_logged_once_with_the_input_applied_until_the_next() {
+    use cloudpilot_core::ncs::session_events::{LogSample, SessionEvent};
+    let mut s = session(CompensationMode::Exact);
+    // Samples at 500, 550 and 600 ms (server clock), each read 400 ms later. The UAV
+    // switches command between the first two: 30 % into a 100 ms step at 550 ms, so
+    // the new command started at 520 ms — 20 ms of the old one, 30 ms of the new.
+    let telemetry = |seq: u64, t_ms: Nanos, command: [f64; 2], fraction: f64| {
+        let UavToServer::Telemetry(mut t) = on_track(seq, t_ms * MS) else {
+            unreachable!()
+        };
+        t.command = command;
+        t.applied = Some(AppliedInput {
+            horizon_seq: 0,
+            index: 0,
+            fraction,
+            active_since_uav_nanos: 0,
+        });
+        t
+    };
+    let samples = |events: &[SessionEvent]| -> Vec<LogSample> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                SessionEvent::Sample(s) => Some(*s),
+                _ => None,
+            })
+            .collect()
+    };
+    let first = telemetry(0, 500, [0.2, -0.1], 0.5);
+    let second = telemetry(1, 550, [0.4, 0.3], 0.3);
+    let third = telemetry(2, 600, [0.4, 0.3], 0.8);
+    let out = s.on_message(UavToServer::Telemetry(first.clone()), 900 * MS);
+    assert!(samples(&out.events).is_empty(), "waits for its successor");
+    let out = s.on_message(UavToServer::Telemetry(second.clone()), 950 * MS);
+    let logged = samples(&out.events);
+    assert_eq!(logged.len(), 1);
+    let l = logged[0];
+    assert_eq!(l.stamp_server_nanos, 500 * MS);
+    assert_eq!(l.stamp_uav_nanos, first.stamp_uav_nanos);
+    assert_eq!(l.state, first.state);
+    let want = [0.4 * 0.2 + 0.6 * 0.4, 0.4 * -0.1 + 0.6 * 0.3];
+    assert!(
+        (l.input[0] - want[0]).abs() < 1e-12 && (l.input[1] - want[1]).abs() < 1e-12,
+        "{:?} vs {want:?}",
+        l.input
+    );
+    let d = Trajectory::thesis_circle().sample(0.5);
+    assert_eq!(l.desired, [d[0], d[1]]);
+    assert!((l.tau_d_secs.unwrap() - 0.4).abs() < 1e-9);
+    // A duplicate and a reordered older sample are not logged.
+    let dup = s.on_message(UavToServer::Telemetry(second.clone()), 960 * MS);
+    assert!(samples(&dup.events).is_empty());
+    let old = telemetry(3, 525, [9.0, 9.0], 0.1);
+    let old = s.on_message(UavToServer::Telemetry(old), 970 * MS);
+    assert!(samples(&old.events).is_empty());
+    let out = s.on_message(UavToServer::Telemetry(third.clone()), 1_000 * MS);
+    let logged = samples(&out.events);
+    assert_eq!(logged.len(), 1);
+    assert_eq!(logged[0].stamp_server_nanos, 550 * MS);
+    assert_eq!(
+        logged[0].input,
+        [0.4, 0.3],
+        "an unchanged command is logged as is"
+    );
+    // The link drops: the last sample is logged with the command it reported.
+    let out = s.on_disconnect();
+    let logged = samples(&out.events);
+    assert_eq!(logged.len(), 1);
+    assert_eq!(
+        (logged[0].stamp_server_nanos, logged[0].input),
+        (600 * MS, third.command)
+    );
+    assert!(samples(&s.on_disconnect().events).is_empty());
+    assert_eq!(s.stats().telemetry_received, 5);
+}
+
+#[test]
+fn failsafe_changes_and_horizons_sent_are_events() {
+    use cloudpilot_core::ncs::session_events::SessionEvent;
+    let mut s = session(CompensationMode::Exact);
+    let with_failsafe = |seq: u64, t_ms: Nanos, f: FailsafeStatus, r: Option<FailsafeReason>| {
+        let UavToServer::Telemetry(mut t) = on_track(seq, t_ms * MS) else {
+            unreachable!()
+        };
+        t.failsafe = f;
+        t.failsafe_reason = r;
+        UavToServer::Telemetry(t)
+    };
+    let failsafes = |events: &[SessionEvent]| -> Vec<(Nanos, FailsafeStatus)> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                SessionEvent::Failsafe {
+                    stamp_server_nanos,
+                    status,
+                    ..
+                } => Some((*stamp_server_nanos, *status)),
+                _ => None,
+            })
+            .collect()
+    };
+    let hold = Some(FailsafeReason::NoHorizon);
+    let out = s.on_message(with_failsafe(0, 100, FailsafeStatus::Hold, hold), 200 * MS);
+    assert_eq!(failsafes(&out.events), [(100 * MS, FailsafeStatus::Hold)]);
+    let out = s.on_message(with_failsafe(1, 150, FailsafeStatus::Hold, hold), 250 * MS);
+    assert!(failsafes(&out.events).is_empty(), "unchanged");
+    let out = s.on_message(with_failsafe(2, 200, FailsafeStatus::Off, None), 300 * MS);
+    assert_eq!(failsafes(&out.events), [(200 * MS, FailsafeStatus::Off)]);
+    let out = s.on_tick(300 * MS);
+    let Some(ServerToUav::Horizon(sent)) = out.to_uav.first() else {
+        panic!("no horizon")
+    };
+    assert_eq!(out.events, [SessionEvent::HorizonSent(sent.clone())]);
+    assert_eq!(out.horizon(), Some(sent));
 }

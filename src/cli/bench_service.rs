@@ -18,7 +18,7 @@ use serde::Serialize;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 
-use crate::service::sim_uav::{SimUavSettings, run_sim_uav};
+use crate::uav::sim::{SimUavSettings, run_sim_uav};
 use crate::service::{self, AppState, ServiceConfig};
 use crate::sim::network::LinkSettings;
 use crate::store::{LogRecord, LogWriter, NewFlight, Sample, Store, WriterSettings};

@@ -2,7 +2,7 @@
 //! simulated UAV over a real WebSocket, and both together (the main job).
 //!
 //! Everything here is wiring: the service is [`crate::service`], the simulated UAV
-//! [`crate::service::sim_uav`], the control logic the pure core.
+//! [`crate::uav::sim`], the control logic the pure core.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -22,7 +22,7 @@ use crate::ncs::session::SessionSettings;
 use crate::service::auth::generate_token;
 use crate::service::learning::{LearningConfig, RefitPool};
 use crate::service::ncs_session::NcsFactory;
-use crate::service::sim_uav::{SimUavSettings, run_sim_uav};
+use crate::uav::sim::{SimUavSettings, run_sim_uav};
 use crate::service::{self, AppState, ServiceConfig};
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::{Effects, PlantSettings};

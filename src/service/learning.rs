@@ -21,11 +21,13 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::core::nanos_to_secs;
 use crate::model::Dynamics;
 use crate::model::gp::training::fit_residual_gp;
 use crate::model::learned::LearnedModel;
 use crate::model::{Input, State};
 use crate::ncs::learning::{OnlineData, OnlineSettings};
+use crate::ncs::session_events::LogSample;
 
 type Job = Box<dyn FnOnce() + Send>;
 
@@ -186,6 +188,16 @@ impl GpLearner {
         if self.data.push(t_secs, state, input).is_err() {
             self.rejected += 1;
         }
+    }
+
+    /// A session's log sample: its state and mean applied input, on the UAV's clock
+    /// (which, unlike the server-clock placement, does not move with the offset estimate).
+    pub fn on_sample(&mut self, sample: &LogSample) {
+        self.observe(
+            nanos_to_secs(sample.stamp_uav_nanos),
+            State::from(sample.state),
+            Input::from(sample.input),
+        );
     }
 
     /// Turns learning on or off. Off drops any refit in flight.

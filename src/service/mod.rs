@@ -3,16 +3,23 @@
 //! - [`app`] builds the router for an [`AppState`]; [`serve`] runs it on a listener
 //!   until a [`CancellationToken`] fires, then stops every session and connection
 //!   and flushes the flight log.
-//! - [`state`]: configuration, server clock, fleet registry ([`AppState`]).
-//! - [`session`]: the per-UAV session task and the [`ControlSession`] seam;
-//!   [`ncs_session`] the real session; [`learning`] its background GP refits.
-//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`].
-//! - [`operator`]: the operator stream's messages; [`openapi`]: the API document;
-//!   [`metrics`]: tick latency and log throughput (`GET /api/metrics`);
+//! - [`state`]: configuration and the fleet registry ([`AppState`]); `clock`: the
+//!   server [`Clock`].
+//! - [`control`]: the seam to a UAV's control logic ([`ControlSession`]);
+//!   [`ncs_session`]: the real one (the core's session); [`learning`]: its background
+//!   GP refits.
+//! - `session`: the per-UAV session task, which records its flight through narrow
+//!   handles (`recorder`: log writer, operator stream, viz sink; [`metrics`]).
+//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`];
+//!   [`status`]: what they show about a UAV.
+//! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
+//!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
 
 pub mod auth;
+mod clock;
+pub mod control;
 pub mod discrepancy;
 pub mod error;
 pub mod learning;
@@ -20,11 +27,12 @@ pub mod metrics;
 pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
+mod recorder;
 pub mod rest;
-pub mod session;
-pub mod sim_uav;
+mod schema;
+mod session;
 pub mod state;
-pub mod stub;
+pub mod status;
 pub mod viz_feed;
 pub mod ws;
 
@@ -37,13 +45,12 @@ use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 
+pub use clock::Clock;
+pub use control::{ControlSession, Refusal, SessionFactory, SessionOutput, UavCommand};
 pub use error::{ApiError, ErrorBody};
 pub use operator::OperatorMsg;
-pub use session::{
-    CompensationMode, ControlSession, SessionFactory, SessionOutput, SessionStatus, TickHorizon,
-    TickSample, UavCommand,
-};
-pub use state::{AppState, Clock, ServiceConfig, UavStatus};
+pub use state::{AppState, ServiceConfig};
+pub use status::{SessionStatus, UavStatus};
 
 /// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's static
 /// files (`ServiceConfig::web_dir`) at `/`.

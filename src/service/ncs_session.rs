@@ -1,26 +1,26 @@
 //! The real control session: the core's `ncs::Session` behind the service's
-//! [`ControlSession`] seam.
+//! [`ControlSession`] seam. The core decides what is sent, logged and shown
+//! ([`SessionEvent`]s); this adapter serialises the messages, feeds the GP learner the
+//! core's log samples and installs its refits between two ticks.
 
 use std::sync::Arc;
 
 use serde_json::json;
 
 use crate::core::Nanos;
-use crate::model::Dynamics;
-use crate::model::nominal::NominalParams;
-use crate::ncs::CompensationMode as NcsCompensation;
-use crate::ncs::learning::mean_applied_input;
-use crate::ncs::messages::Telemetry;
+use crate::model::effects::ModelVersion;
+use crate::model::nominal::{NominalModel, NominalParams};
+use crate::model::{Dynamics, ModelError};
+use crate::mpc::{MpcError, MpcSettings};
 use crate::ncs::messages::{self, ErrorCode, ServerToUav, UavCommand as WireCommand};
-use crate::ncs::planner::Planner;
+use crate::ncs::planner::{MpcPlanner, Planner};
 use crate::ncs::session::{Session, SessionSettings};
+use crate::ncs::session_events::{self as core_events, SessionEvent};
 use crate::trajectory::Trajectory;
 
+use super::control::{ControlSession, Refusal, SessionFactory, SessionOutput, UavCommand};
 use super::learning::{GpLearner, LearnerEvent, LearningConfig};
-use super::session::{
-    CompensationMode, ControlSession, SessionFactory, SessionOutput, SessionStatus, TickHorizon,
-    TickSample, UavCommand,
-};
+use super::status::SessionStatus;
 
 /// Makes a planner for a new session (each session owns its planner and warm start).
 pub type PlannerFactory = Arc<dyn Fn() -> Box<dyn Planner> + Send + Sync>;
@@ -41,8 +41,57 @@ pub struct NcsFactory {
     pub learning: Option<LearningConfig>,
 }
 
+/// Why [`NcsFactory::mpc`] could not build a factory.
+#[derive(Debug, thiserror::Error)]
+pub enum FactoryError {
+    /// The MPC settings are invalid.
+    #[error("MPC settings: {0}")]
+    Mpc(#[from] MpcError),
+    /// The model (version) does not build at the MPC step.
+    #[error("the model: {0}")]
+    Model(#[from] ModelError),
+}
+
+impl NcsFactory {
+    /// The factory every live session is made by: the thesis's MPC on the nominal model
+    /// (or on `model`, a nominal + effects version), exact delay compensation, hovering
+    /// at the origin until told otherwise, with live GP learning if `learning`.
+    pub fn mpc(
+        model: Option<&ModelVersion>,
+        learning: Option<LearningConfig>,
+    ) -> Result<Self, FactoryError> {
+        let settings = MpcSettings::default();
+        // Fail here, once, rather than in every session.
+        MpcPlanner::new(settings.clone())?;
+        let (nominal, model): (NominalParams, Arc<dyn Dynamics>) = match model {
+            Some(version) => {
+                let built = version.build(settings.dt_secs)?;
+                // The downlink compensator rolls the state forward with first-order
+                // steps: give it the model's own time constants.
+                (version.effective_time_constants(), Arc::new(built))
+            }
+            None => {
+                let nominal = NominalParams::default();
+                let model = NominalModel::new(nominal, settings.dt_secs)?;
+                (nominal, Arc::new(model))
+            }
+        };
+        Ok(Self {
+            settings: SessionSettings::default(),
+            nominal,
+            model,
+            planner: Arc::new(move || match MpcPlanner::new(settings.clone()) {
+                Ok(p) => Box::new(p) as Box<dyn Planner>,
+                Err(e) => unreachable!("settings were validated above: {e}"),
+            }),
+            initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+            learning,
+        })
+    }
+}
+
 impl SessionFactory for NcsFactory {
-    fn create(&self, uav_id: &str, now_nanos: Nanos) -> Box<dyn ControlSession> {
+    fn create(&self, uav_id: &str, now_nanos: Nanos) -> Result<Box<dyn ControlSession>, String> {
         let session = Session::new(
             uav_id,
             self.settings,
@@ -51,26 +100,24 @@ impl SessionFactory for NcsFactory {
             (self.planner)(),
             self.initial_trajectory.clone(),
             now_nanos,
-        );
-        let learner = self.learning.clone().map(|config| {
-            GpLearner::new(config, self.model.clone())
-                .unwrap_or_else(|e| panic!("invalid learning settings: {e}"))
-        });
-        match session {
-            Ok(s) => Box::new(NcsSession {
-                session: s,
-                last_logged_stamp: None,
-                learner,
-                pending_sample: None,
-            }),
-            // Settings are validated when the factory is built (`NcsFactory::check`),
-            // so this is unreachable in practice; fail loudly rather than fly wrong.
-            Err(e) => panic!("invalid session settings: {e}"),
-        }
+        )
+        .map_err(|e| e.to_string())?;
+        let learner = self
+            .learning
+            .clone()
+            .map(|config| GpLearner::new(config, self.model.clone()))
+            .transpose()
+            .map_err(|e| format!("invalid learning settings: {e}"))?;
+        Ok(Box::new(NcsSession { session, learner }))
     }
 
-    fn error_text(&self, code: &str, message: &str) -> String {
-        let code: ErrorCode = serde_json::from_value(json!(code)).unwrap_or(ErrorCode::Malformed);
+    fn error_text(&self, refusal: Refusal, message: &str) -> String {
+        let code = match refusal {
+            Refusal::TooLarge => ErrorCode::TooLarge,
+            // The protocol has no code of its own for a binary frame: it is not a message.
+            Refusal::BinaryFrame => ErrorCode::Malformed,
+            Refusal::SessionFailed => ErrorCode::Internal,
+        };
         messages::to_json(&ServerToUav::Error {
             code,
             message: message.to_owned(),
@@ -81,96 +128,44 @@ impl SessionFactory for NcsFactory {
 /// `ncs::Session` as a [`ControlSession`].
 pub struct NcsSession {
     session: Session,
-    last_logged_stamp: Option<Nanos>,
     learner: Option<GpLearner>,
-    /// The newest telemetry and its sample, waiting for the next telemetry.
-    pending_sample: Option<(Telemetry, TickSample)>,
 }
 
 impl NcsSession {
-    /// One sample per telemetry (20 Hz by default), logged when the next telemetry
-    /// arrives: the measured state at its stamp (placed on the server clock), the
-    /// desired position then, and as input the mean of what the UAV applied until the
-    /// next sample ([`mean_applied_input`]), so a stored flight's zero-order-hold
-    /// inputs line up with the state. The same pair feeds the GP learner. Duplicate and
-    /// stale telemetry (the session keeps the newest) log nothing.
-    fn on_new_telemetry(&mut self, now_nanos: Nanos) -> Option<TickSample> {
-        let t = self.session.last_telemetry()?;
-        if self.last_logged_stamp == Some(t.stamp_uav_nanos) {
-            return None;
-        }
-        self.last_logged_stamp = Some(t.stamp_uav_nanos);
-        let t = t.clone();
-        let stamp = t
-            .clock_offset_nanos
-            .map_or(now_nanos, |o| t.stamp_uav_nanos + o);
-        let (trajectory, start) = self.session.trajectory();
-        let d = trajectory.sample(crate::core::nanos_to_secs(stamp - start));
-        let downlink = self.session.downlink();
-        let sample = TickSample {
-            t_nanos: Some(stamp),
-            state: t.state,
-            input: t.command,
-            desired: [d[0], d[1]],
-            tau_u_secs: downlink.tau_u_secs(),
-            tau_d_secs: downlink.tau_d_secs(),
-        };
-        let step_secs = self.session.model().dt_secs();
-        let done = self.pending_sample.take().map(|(prev, mut sample)| {
-            sample.input = mean_applied_input(&prev, &t, step_secs);
-            if let Some(learner) = self.learner.as_mut() {
-                learner.observe(
-                    crate::core::nanos_to_secs(prev.stamp_uav_nanos),
-                    prev.state.into(),
-                    sample.input.into(),
-                );
-            }
-            sample
-        });
-        self.pending_sample = Some((t, sample));
-        done
-    }
-
-    /// Installs a finished refit (between two ticks) and starts the next when due.
-    fn poll_learner(&mut self, out: &mut SessionOutput) {
-        let Some(learner) = self.learner.as_mut() else {
-            return;
-        };
-        match learner.poll() {
-            Some(LearnerEvent::Installed { model, report }) => {
-                match self.session.set_model(model) {
-                    Ok(()) => out.events.push((
-                        "gp_refit".into(),
-                        json!({ "model": self.session.model().name(), "refits": learner.refits(), "report": report }),
-                    )),
-                    Err(e) => out
-                        .events
-                        .push(("gp_refit_failed".into(), json!({ "reason": e.to_string() }))),
+    /// The service's output for what the core produced: the messages as JSON text, the
+    /// events as they are, each log sample also fed to the GP learner.
+    fn relay(&mut self, out: core_events::SessionOutput, now_nanos: Nanos) -> SessionOutput {
+        if let Some(learner) = self.learner.as_mut() {
+            for event in &out.events {
+                if let SessionEvent::Sample(sample) = event {
+                    learner.on_sample(sample);
                 }
             }
-            Some(LearnerEvent::Failed { reason }) => {
-                tracing::warn!(uav = %self.session.uav_id(), %reason, "GP refit failed");
-                out.events
-                    .push(("gp_refit_failed".into(), json!({ "reason": reason })));
-            }
-            None => {}
+        }
+        SessionOutput {
+            to_uav: texts(out.to_uav, now_nanos),
+            events: out.events,
+            other_events: Vec::new(),
         }
     }
-}
 
-fn to_ncs(mode: CompensationMode) -> NcsCompensation {
-    match mode {
-        CompensationMode::None => NcsCompensation::None,
-        CompensationMode::Thesis => NcsCompensation::Thesis,
-        CompensationMode::Exact => NcsCompensation::Exact,
-    }
-}
-
-fn from_ncs(mode: NcsCompensation) -> CompensationMode {
-    match mode {
-        NcsCompensation::None => CompensationMode::None,
-        NcsCompensation::Thesis => CompensationMode::Thesis,
-        NcsCompensation::Exact => CompensationMode::Exact,
+    /// Installs a finished refit (between two ticks) and starts the next when due; the
+    /// event to log, if a refit finished.
+    fn poll_learner(&mut self) -> Option<(String, serde_json::Value)> {
+        let learner = self.learner.as_mut()?;
+        match learner.poll()? {
+            LearnerEvent::Installed { model, report } => match self.session.set_model(model) {
+                Ok(()) => Some((
+                    "gp_refit".into(),
+                    json!({ "model": self.session.model().name(), "refits": learner.refits(), "report": report }),
+                )),
+                Err(e) => Some(("gp_refit_failed".into(), json!({ "reason": e.to_string() }))),
+            },
+            LearnerEvent::Failed { reason } => {
+                tracing::warn!(uav = %self.session.uav_id(), %reason, "GP refit failed");
+                Some(("gp_refit_failed".into(), json!({ "reason": reason })))
+            }
+        }
     }
 }
 
@@ -203,36 +198,24 @@ impl ControlSession for NcsSession {
         now_nanos: Nanos,
         text: &str,
     ) -> SessionOutput {
-        let replies = self.session.on_text(text, received_nanos);
-        SessionOutput {
-            to_uav: texts(replies, now_nanos),
-            sample: self.on_new_telemetry(now_nanos),
-            ..SessionOutput::default()
-        }
+        let out = self.session.on_text(text, received_nanos);
+        self.relay(out, now_nanos)
     }
 
-    fn on_link(&mut self, _now_nanos: Nanos, connected: bool) -> SessionOutput {
-        let mut out = SessionOutput::default();
-        if !connected {
-            self.session.on_disconnect();
-            // The last sample has no successor: log it with the command it reported.
-            out.sample = self.pending_sample.take().map(|(_, s)| s);
+    fn on_link(&mut self, now_nanos: Nanos, connected: bool) -> SessionOutput {
+        if connected {
+            return SessionOutput::default();
         }
-        out
+        let out = self.session.on_disconnect();
+        self.relay(out, now_nanos)
     }
 
     fn on_tick(&mut self, now_nanos: Nanos) -> SessionOutput {
-        let mut out = SessionOutput::default();
-        self.poll_learner(&mut out);
-        let sent = self.session.on_tick(now_nanos);
-        if let Some(ServerToUav::Horizon(h)) = &sent {
-            out.horizon = Some(TickHorizon {
-                seq: h.seq as i64,
-                inputs: h.inputs.clone(),
-                predicted: h.predicted.clone(),
-            });
-        }
-        out.to_uav = sent.into_iter().map(|m| messages::to_json(&m)).collect();
+        // A finished refit goes in before this tick plans.
+        let refit = self.poll_learner();
+        let planned = self.session.on_tick(now_nanos);
+        let mut out = self.relay(planned, now_nanos);
+        out.other_events.extend(refit);
         out
     }
 
@@ -245,10 +228,10 @@ impl ControlSession for NcsSession {
         let mut out = SessionOutput::default();
         match command {
             UavCommand::Hover => {
-                let stats = self.session.stats();
-                let at = stats
-                    .last_estimate
-                    .or(stats.last_state)
+                let at = self
+                    .session
+                    .stats()
+                    .state()
                     .ok_or("the UAV has not reported a state yet; nothing to hover at")?;
                 self.session.set_trajectory(
                     Trajectory::Hover {
@@ -280,29 +263,17 @@ impl ControlSession for NcsSession {
                         .map_err(|e| format!("could not restore the base model: {e}"))?;
                 }
             }
-            UavCommand::Compensation { mode } => self.session.set_compensation(to_ncs(*mode)),
+            UavCommand::Compensation { mode } => self.session.set_compensation(*mode),
         }
         Ok(out)
     }
 
     fn status(&self) -> SessionStatus {
-        let s = self.session.stats();
-        let failsafe = serde_json::to_value(s.failsafe)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_owned))
-            .filter(|f| f != "off");
-        SessionStatus {
-            state: s.last_estimate.or(s.last_state),
-            tau_u_secs: s.tau_u_secs,
-            tau_d_secs: s.tau_d_secs,
-            clock_offset_secs: s.clock_offset_nanos.map(crate::core::nanos_to_secs),
-            failsafe,
-            tracking_rmse_m: s.tracking_rmse_xy_m,
-            model: s.model,
-            trajectory: Some(self.session.trajectory().0.clone()),
-            gp_learning: self.learner.as_ref().is_some_and(GpLearner::enabled),
-            compensation: from_ncs(s.compensation),
-        }
+        SessionStatus::from_core(
+            self.session.stats(),
+            self.session.trajectory().0,
+            self.learner.as_ref().is_some_and(GpLearner::enabled),
+        )
     }
 
     fn settings_json(&self) -> serde_json::Value {

@@ -3,13 +3,14 @@
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
+use super::control::UavCommand;
 use super::discrepancy::{AnalysedStretch, DiscrepancyRequest};
 use super::error::ErrorBody;
 use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
 use super::rest;
-use super::session::{CompensationMode, SessionStatus, UavCommand};
-use super::state::UavStatus;
+use super::schema;
+use super::status::{SessionStatus, UavStatus};
 use crate::store::{Event, Flight, Horizon, Sample};
 
 /// The API description.
@@ -33,7 +34,7 @@ use crate::store::{Event, Flight, Horizon, Sample};
         rest::post_discrepancy,
     ),
     components(schemas(
-        UavStatus, SessionStatus, UavCommand, CompensationMode, Flight, Sample, Horizon, Event,
+        UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
         ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, DiscrepancyRequest, AnalysedStretch, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
@@ -45,6 +46,11 @@ struct BearerAuth;
 impl Modify for BearerAuth {
     fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
         let components = openapi.components.get_or_insert_with(Default::default);
+        // The core's mode, listed once for clients that look it up by name.
+        components.schemas.insert(
+            "CompensationMode".into(),
+            schema::compensation_mode().into(),
+        );
         components.add_security_scheme(
             "bearer",
             SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),

@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 
 use crate::store::{Event, Horizon, Sample};
 
-use super::state::UavStatus;
+use super::status::UavStatus;
 
 /// One message of the operator stream. Tagged by `type`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -20,7 +20,7 @@ pub enum OperatorMsg {
         /// All registered UAVs.
         uavs: Vec<UavStatus>,
     },
-    /// A 10 Hz sample of one UAV (state, input, desired position, delays).
+    /// A flight-log sample of one UAV (state, input, desired position, delays).
     Sample {
         /// The UAV.
         uav_id: String,

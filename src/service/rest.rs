@@ -13,11 +13,13 @@ use crate::store::{Flight, Sample};
 use crate::trajectory::Trajectory;
 
 use super::auth::{generate_token, request_token};
+use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
 use super::metrics::MetricsSnapshot;
-use super::session::{SessionCmd, UavCommand};
-use super::state::{AppState, UavStatus};
+use super::session::SessionCmd;
+use super::state::AppState;
+use super::status::UavStatus;
 
 /// Proof that the request carries the operator token (an extractor).
 #[derive(Debug, Clone, Copy)]

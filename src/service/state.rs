@@ -1,26 +1,26 @@
-//! The service's shared state: configuration, the server clock, the token table,
-//! the fleet registry (UAV id → session task handle), the flight log and the
-//! operator fan-out.
+//! The service's shared state: configuration, the token table, the fleet registry
+//! (UAV id → session task handle), and what every session task gets a share of (the
+//! clock, the flight log, the operator fan-out, the viz sink, the metrics).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
-use std::time::Instant;
 
-use serde::{Deserialize, Serialize};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
-use utoipa::ToSchema;
 
-use crate::core::Nanos;
 use crate::store::{LogWriter, Store};
 use crate::trajectory::TrajectoryLimits;
 use crate::viz::{NoViz, VizSink};
 
 use super::auth::Tokens;
+use super::clock::Clock;
+use super::control::{Refusal, SessionFactory};
 use super::error::ApiError;
 use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::Operators;
-use super::session::{SessionFactory, SessionHandle, SessionStatus, spawn_session};
+use super::recorder::Outlets;
+use super::session::{SessionCmd, SessionHandle, TaskContext, spawn_session};
+use super::status::UavStatus;
 
 /// Service settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,61 +61,15 @@ impl Default for ServiceConfig {
     }
 }
 
-/// The server clock: monotonic nanoseconds since the server started. This is the
-/// clock every session and the clock-sync protocol use.
-#[derive(Debug, Clone, Copy)]
-pub struct Clock {
-    start: Instant,
-}
-
-impl Clock {
-    /// A clock starting now.
-    pub fn new() -> Self {
-        Self {
-            start: Instant::now(),
-        }
-    }
-    /// Nanoseconds since the clock started.
-    pub fn now_nanos(&self) -> Nanos {
-        self.start.elapsed().as_nanos() as Nanos
-    }
-}
-
-impl Default for Clock {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// A UAV's status as the REST API and the operator stream report it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct UavStatus {
-    /// UAV id.
-    pub id: String,
-    /// Whether a UAV connection is attached.
-    pub connected: bool,
-    /// Time since the last message from the UAV, s; `null` if never seen.
-    pub last_seen_secs_ago: Option<f64>,
-    /// The flight being recorded, if the UAV has connected.
-    pub flight_id: Option<i64>,
-    /// What the control session reports.
-    pub session: SessionStatus,
-}
-
 pub(crate) struct Shared {
     pub config: ServiceConfig,
-    pub clock: Clock,
-    pub store: Store,
-    pub log: LogWriter,
+    /// What each session task gets (the clock, store, outlets, metrics, shutdown).
+    pub tasks: TaskContext,
     pub tokens: RwLock<Tokens>,
     pub fleet: RwLock<BTreeMap<String, SessionHandle>>,
     pub factory: Arc<dyn SessionFactory>,
-    pub operators: Operators,
     pub tracker: TaskTracker,
-    pub cancel: CancellationToken,
     pub next_conn_id: std::sync::atomic::AtomicU64,
-    pub metrics: Metrics,
-    pub viz: Arc<dyn VizSink>,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -162,22 +116,28 @@ impl AppState {
         factory: Arc<dyn SessionFactory>,
         viz: Arc<dyn VizSink>,
     ) -> Self {
-        let operators = Operators::new(config.operator_buffer);
+        let tasks = TaskContext {
+            clock: Clock::new(),
+            store,
+            outlets: Outlets {
+                log,
+                operators: Operators::new(config.operator_buffer),
+                viz,
+            },
+            metrics: Arc::new(Metrics::default()),
+            tick_period_secs: config.tick_period_secs,
+            queue: config.session_queue,
+            cancel: CancellationToken::new(),
+        };
         Self {
             shared: Arc::new(Shared {
                 config,
-                clock: Clock::new(),
-                store,
-                log,
+                tasks,
                 tokens: RwLock::new(Tokens::new(operator_token)),
                 fleet: RwLock::new(BTreeMap::new()),
                 factory,
-                operators,
                 tracker: TaskTracker::new(),
-                cancel: CancellationToken::new(),
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
-                metrics: Metrics::default(),
-                viz,
             }),
         }
     }
@@ -191,27 +151,41 @@ impl AppState {
                 "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
             ));
         }
-        if self.shared.cancel.is_cancelled() {
+        if self.shared.tasks.cancel.is_cancelled() {
             return Err(ApiError::Unavailable("the service is shutting down".into()));
         }
-        self.shared
-            .tokens
-            .write()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .set_uav(uav_id, token);
+        // The session first: a factory that cannot make one leaves nothing behind.
         let mut fleet = self
             .shared
             .fleet
             .write()
             .map_err(|_| ApiError::Internal("fleet registry poisoned".into()))?;
         if !fleet.contains_key(uav_id) {
-            let session = self
-                .shared
+            let shared = &self.shared;
+            let session = shared
                 .factory
-                .create(uav_id, self.shared.clock.now_nanos());
-            let handle = spawn_session(self.shared.clone(), uav_id.to_owned(), session);
+                .create(uav_id, shared.tasks.clock.now_nanos())
+                .map_err(|e| {
+                    ApiError::Internal(format!("could not start the session of `{uav_id}`: {e}"))
+                })?;
+            let failed = shared
+                .factory
+                .error_text(Refusal::SessionFailed, "the control session failed");
+            let handle = spawn_session(
+                &shared.tasks,
+                &shared.tracker,
+                uav_id.to_owned(),
+                session,
+                failed,
+            );
             fleet.insert(uav_id.to_owned(), handle);
         }
+        drop(fleet);
+        self.shared
+            .tokens
+            .write()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+            .set_uav(uav_id, token);
         Ok(())
     }
 
@@ -228,7 +202,7 @@ impl AppState {
     pub fn uav_status(&self, uav_id: &str) -> Option<UavStatus> {
         let handle = self.handle(uav_id)?;
         let p = handle.published.borrow().clone();
-        let now = self.shared.clock.now_nanos();
+        let now = self.shared.tasks.clock.now_nanos();
         Some(UavStatus {
             id: uav_id.to_owned(),
             connected: p.connected,
@@ -266,7 +240,7 @@ impl AppState {
         let (done, wait) = tokio::sync::oneshot::channel();
         handle
             .tx
-            .send(super::session::SessionCmd::SetTrajectory { trajectory, done })
+            .send(SessionCmd::SetTrajectory { trajectory, done })
             .await
             .map_err(|_| stopped())?;
         wait.await.map_err(|_| stopped())
@@ -276,37 +250,42 @@ impl AppState {
         self.shared.fleet.read().ok()?.get(uav_id).cloned()
     }
 
-    /// The flight-log store.
+    /// Sessions, ticks, tick-to-horizon latency and the flight log's counters.
     pub fn metrics(&self) -> MetricsSnapshot {
-        let log = &self.shared.log;
+        let log = &self.shared.tasks.outlets.log;
         MetricsSnapshot {
             sessions: self.shared.fleet.read().map_or(0, |f| f.len()),
             log_written: log.written(),
             log_dropped: log.dropped(),
             log_failed: log.failed(),
-            ..self.shared.metrics.snapshot()
+            ..self.shared.tasks.metrics.snapshot()
         }
     }
 
     /// Forgets the tick latencies kept so far (the counters keep counting).
     pub fn clear_latencies(&self) {
-        self.shared.metrics.clear_latencies();
+        self.shared.tasks.metrics.clear_latencies();
     }
 
     /// The flight store.
     pub fn store(&self) -> &Store {
-        &self.shared.store
+        &self.shared.tasks.store
     }
 
     /// The flight-log writer (its `dropped()` count is the number of records lost
     /// to a full queue).
     pub fn log(&self) -> &LogWriter {
-        &self.shared.log
+        &self.shared.tasks.outlets.log
     }
 
     /// The server clock.
     pub fn clock(&self) -> Clock {
-        self.shared.clock
+        self.shared.tasks.clock
+    }
+
+    /// The live operator stream.
+    pub(crate) fn operators(&self) -> &Operators {
+        &self.shared.tasks.outlets.operators
     }
 
     /// The service configuration.
@@ -317,6 +296,6 @@ impl AppState {
     /// The token that stops every session and connection task. [`super::serve`]
     /// cancels it when its own shutdown token fires.
     pub fn shutdown_token(&self) -> CancellationToken {
-        self.shared.cancel.clone()
+        self.shared.tasks.cancel.clone()
     }
 }

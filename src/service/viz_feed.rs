@@ -3,10 +3,10 @@
 //! assigned trajectory. The sink never blocks (it drops and counts), so feeding it
 //! from the session task cannot delay a control tick.
 
+use crate::ncs::messages::FailsafeStatus;
+use crate::ncs::session_events::LogSample;
 use crate::trajectory::Trajectory;
 use crate::viz::{DesiredPath, UavFrame};
-
-use super::session::TickSample;
 
 /// Points of a trajectory's path for display: one period of a closed curve (its first
 /// point repeated at the end), a waypoint polyline as given, a hover point.
@@ -38,15 +38,9 @@ pub fn desired_path(uav_id: &str, t_secs: f64, trajectory: &Trajectory) -> Desir
     }
 }
 
-/// A frame from a logged sample (server time `t_secs`) and the newest predicted
-/// horizon's positions.
-pub fn frame(
-    uav_id: &str,
-    t_secs: f64,
-    sample: &TickSample,
-    horizon_xy: &[[f64; 2]],
-    failsafe: bool,
-) -> UavFrame {
+/// A frame from a logged sample (at server time `t_secs`, its stamp) and the newest
+/// predicted horizon's positions.
+pub fn frame(uav_id: &str, t_secs: f64, sample: &LogSample, horizon_xy: &[[f64; 2]]) -> UavFrame {
     let [x, y, ..] = sample.state;
     let [dx, dy] = sample.desired;
     UavFrame {
@@ -58,7 +52,7 @@ pub fn frame(
         tau_u_secs: sample.tau_u_secs,
         tau_d_secs: sample.tau_d_secs,
         tracking_error_m: (x - dx).hypot(y - dy),
-        failsafe,
+        failsafe: sample.failsafe != FailsafeStatus::Off,
     }
 }
 
@@ -90,15 +84,17 @@ mod tests {
 
     #[test]
     fn a_frame_carries_the_tracking_error() {
-        let s = TickSample {
-            t_nanos: None,
+        let s = LogSample {
+            stamp_server_nanos: 2_000_000_000,
+            stamp_uav_nanos: 0,
             state: [1.0, 1.0, 0.0, 0.0],
             input: [0.0, 0.0],
             desired: [1.3, 1.4],
             tau_u_secs: Some(0.5),
             tau_d_secs: None,
+            failsafe: FailsafeStatus::Off,
         };
-        let f = frame("u", 2.0, &s, &[[1.0, 1.0]], false);
+        let f = frame("u", 2.0, &s, &[[1.0, 1.0]]);
         assert!((f.tracking_error_m - 0.5).abs() < 1e-12);
         assert_eq!(f.position_xy, [1.0, 1.0]);
         assert_eq!(f.horizon_xy.len(), 1);

@@ -20,6 +20,7 @@ use tokio::sync::mpsc;
 use crate::store::{Flight, LogRecord};
 
 use super::auth::request_token;
+use super::control::Refusal;
 use super::error::ApiError;
 use super::operator::OperatorMsg;
 use super::rest::Operator;
@@ -52,7 +53,7 @@ pub async fn uav_ws(
         .map_err(|_| ApiError::Internal("token table poisoned".into()))?
         .require_uav(&id, token.as_deref())?;
     let ws = upgrade_or_400(ws)?;
-    if state.shared.cancel.is_cancelled() {
+    if state.shutdown_token().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
     }
     let config = state.config();
@@ -68,6 +69,8 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
         return;
     };
     let shared = &state.shared;
+    let cancel = state.shutdown_token();
+    let clock = state.clock();
     let conn_id = shared
         .next_conn_id
         .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -87,7 +90,7 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
     let max_bytes = shared.config.max_message_bytes;
     loop {
         tokio::select! {
-            _ = shared.cancel.cancelled() => {
+            _ = cancel.cancelled() => {
                 let _ = sink.send(Message::Close(Some(CloseFrame {
                     code: CLOSE_GOING_AWAY,
                     reason: "server shutting down".into(),
@@ -102,13 +105,13 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
                 }
             }
             frame = stream.next() => {
-                let received_nanos = shared.clock.now_nanos();
+                let received_nanos = clock.now_nanos();
                 match frame {
                     None | Some(Err(_)) => break,
                     Some(Ok(Message::Text(text))) => {
                         if text.len() > max_bytes {
                             let err = shared.factory.error_text(
-                                "too_large",
+                                Refusal::TooLarge,
                                 &format!("message of {} bytes exceeds the limit of {max_bytes} bytes", text.len()),
                             );
                             if sink.send(Message::Text(err.into())).await.is_err() {
@@ -127,7 +130,7 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
                     }
                     Some(Ok(Message::Binary(_))) => {
                         let err = shared.factory.error_text(
-                            "binary_frame",
+                            Refusal::BinaryFrame,
                             "binary frames are not part of the protocol; send JSON text frames",
                         );
                         if sink.send(Message::Text(err.into())).await.is_err() {
@@ -157,13 +160,13 @@ pub async fn operator_ws(
 }
 
 async fn operator_connection(state: AppState, socket: WebSocket) {
-    let shared = &state.shared;
-    let mut rx = shared.operators.subscribe();
+    let cancel = state.shutdown_token();
+    let mut rx = state.operators().subscribe();
     let (mut sink, mut stream) = socket.split();
     let mut fleet_every = tokio::time::interval(Duration::from_secs(1));
     loop {
         let msg = tokio::select! {
-            _ = shared.cancel.cancelled() => {
+            _ = cancel.cancelled() => {
                 let _ = sink.send(Message::Close(Some(CloseFrame {
                     code: CLOSE_GOING_AWAY,
                     reason: "server shutting down".into(),
@@ -254,6 +257,7 @@ async fn replay_connection(
     socket: WebSocket,
 ) {
     let (mut sink, mut stream) = socket.split();
+    let cancel = state.shutdown_token();
     let started = tokio::time::Instant::now();
     let t0 = records.first().map_or(0.0, record_t_secs);
     for record in &records {
@@ -263,7 +267,7 @@ async fn replay_connection(
         tokio::pin!(sleep);
         loop {
             tokio::select! {
-                _ = state.shared.cancel.cancelled() => {
+                _ = cancel.cancelled() => {
                     let _ = sink.send(Message::Close(Some(CloseFrame {
                         code: CLOSE_GOING_AWAY,
                         reason: "server shutting down".into(),

@@ -73,8 +73,9 @@ impl TryFrom<FlightRow> for Flight {
     }
 }
 
-/// One 10 Hz sample of a flight: the state the server used, the input applied, the
-/// link delays and the desired position.
+/// One sample of a flight (one per accepted telemetry message): the measured state, the
+/// input applied until the next sample, the link delays and the desired position. The
+/// row of the core's `ncs::session_events::LogSample`, placed on the flight's time axis.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, sqlx::FromRow, ToSchema)]
 pub struct Sample {
     /// Flight id.
@@ -103,7 +104,9 @@ pub struct Sample {
     pub desired_y: f64,
 }
 
-/// One control horizon the MPC sent.
+/// One control horizon the MPC sent, as a flight-log row. Not the wire type
+/// (`ncs::messages::Horizon`): a row belongs to a flight and is placed on its time axis,
+/// and this is the shape the API, the operator stream and the dashboard read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Horizon {
     /// Flight id.

@@ -19,7 +19,7 @@ use super::records::{Event, Horizon, Sample};
 /// One record for the flight log.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LogRecord {
-    /// A 10 Hz sample.
+    /// A sample.
     Sample(Sample),
     /// A horizon sent to a UAV.
     Horizon(Horizon),

@@ -1,7 +1,10 @@
 //! Shared fixtures for the service integration tests: a real server on
 //! 127.0.0.1:0 with a real SQLite file, a minimal HTTP/1.1 client and WebSocket
-//! helpers (tokio-tungstenite).
+//! helpers (tokio-tungstenite), the MPC session factory, and [`stub`], a stand-in
+//! session for tests of the plumbing.
 #![allow(dead_code, clippy::unwrap_used)] // test fixtures: a failed setup should panic
+
+pub mod stub;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -192,22 +195,7 @@ pub async fn next_of_type(ws: &mut Ws, ty: &str) -> serde_json::Value {
 pub fn mpc_factory(
     learning: Option<cloudpilot::service::learning::LearningConfig>,
 ) -> Arc<cloudpilot::service::ncs_session::NcsFactory> {
-    use cloudpilot::model::Dynamics;
-    use cloudpilot::model::nominal::{NominalModel, NominalParams};
-    use cloudpilot::ncs::planner::{MpcPlanner, Planner};
-    let nominal = NominalParams::default();
-    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
-    Arc::new(cloudpilot::service::ncs_session::NcsFactory {
-        settings: cloudpilot::ncs::session::SessionSettings::default(),
-        nominal,
-        model,
-        planner: Arc::new(|| {
-            Box::new(MpcPlanner::new(cloudpilot::mpc::MpcSettings::default()).unwrap())
-                as Box<dyn Planner>
-        }),
-        initial_trajectory: cloudpilot::trajectory::Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
-        learning,
-    })
+    Arc::new(cloudpilot::service::ncs_session::NcsFactory::mpc(None, learning).unwrap())
 }
 
 /// XY RMSE of stored positions (`GET /api/flights/{id}/samples` JSON) against the

@@ -38,7 +38,7 @@ use crate::model::nominal::{NominalModel, NominalParams};
 use crate::model::{Dynamics, Input, State};
 use crate::{NANOS_PER_SEC, Nanos, nanos_to_secs, secs_to_nanos};
 
-use super::messages::AppliedInput;
+use super::messages::{AppliedInput, Horizon};
 
 /// How the server turns delayed telemetry into the MPC's initial state (and how the UAV
 /// picks inputs: `None` also switches the UAV to "first input of the newest horizon").
@@ -52,6 +52,15 @@ pub enum CompensationMode {
     /// Replays the inputs the UAV reports it applied, with measured `τu`.
     #[default]
     Exact,
+}
+
+impl CompensationMode {
+    /// Every mode (for lists and schemas of the allowed values).
+    pub const ALL: [CompensationMode; 3] = [
+        CompensationMode::None,
+        CompensationMode::Thesis,
+        CompensationMode::Exact,
+    ];
 }
 
 /// Downlink compensator settings.
@@ -84,38 +93,20 @@ impl Default for DownlinkSettings {
     }
 }
 
-/// A horizon the server sent, kept for replay.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SentHorizon {
-    /// Its sequence number.
-    pub seq: u64,
-    /// When `u(k|k)` starts, server clock.
-    pub stamp_server_nanos: Nanos,
-    /// Step, s.
-    pub dt_secs: f64,
-    /// `u(k+i|k)`.
-    pub inputs: Vec<Input>,
+/// Step length of a sent horizon, ns (at least 1).
+fn dt_nanos(h: &Horizon) -> Nanos {
+    secs_to_nanos(h.dt_secs).max(1)
 }
 
-impl SentHorizon {
-    fn dt_nanos(&self) -> Nanos {
-        secs_to_nanos(self.dt_secs).max(1)
-    }
-
-    /// The input held at server time `t` and when it stops being held (the next step
-    /// boundary). Past the end: zero velocity (the UAV's failsafe holds position).
-    fn input_at(&self, t: Nanos) -> (Input, Nanos) {
-        let dt = self.dt_nanos();
-        let elapsed = (t - self.stamp_server_nanos).max(0);
-        let index = elapsed / dt;
-        let next = self.stamp_server_nanos + (index + 1) * dt;
-        let u = self
-            .inputs
-            .get(index as usize)
-            .copied()
-            .unwrap_or_else(Input::zeros);
-        (u, next.max(t + 1))
-    }
+/// The input a sent horizon holds at server time `t` and when it stops being held (the
+/// next step boundary). Past the end: zero velocity (the UAV's failsafe holds position).
+fn input_at(h: &Horizon, t: Nanos) -> (Input, Nanos) {
+    let dt = dt_nanos(h);
+    let elapsed = (t - h.stamp_server_nanos).max(0);
+    let index = elapsed / dt;
+    let next = h.stamp_server_nanos + (index + 1) * dt;
+    let u = h.input(index as usize).unwrap_or_else(Input::zeros);
+    (u, next.max(t + 1))
 }
 
 /// A telemetry sample on the server clock.
@@ -170,7 +161,8 @@ pub struct DownlinkEstimate {
 pub struct DownlinkCompensator {
     settings: DownlinkSettings,
     nominal_params: NominalParams,
-    sent: VecDeque<SentHorizon>,
+    /// The horizons sent, as sent (the wire type: what the UAV flies is what is replayed).
+    sent: VecDeque<Horizon>,
     latest: Option<DownlinkSample>,
     tau_u_secs: VecDeque<(u64, f64)>,
     tau_d_secs: VecDeque<f64>,
@@ -195,7 +187,7 @@ impl DownlinkCompensator {
     }
 
     /// Records a horizon as sent at its stamp.
-    pub fn record_sent(&mut self, horizon: SentHorizon) {
+    pub fn record_sent(&mut self, horizon: Horizon) {
         let keep_from = horizon.stamp_server_nanos - secs_to_nanos(self.settings.history_secs);
         self.sent.push_back(horizon);
         while self
@@ -208,11 +200,11 @@ impl DownlinkCompensator {
     }
 
     /// The horizons kept.
-    pub fn sent(&self) -> impl Iterator<Item = &SentHorizon> {
+    pub fn sent(&self) -> impl Iterator<Item = &Horizon> {
         self.sent.iter()
     }
 
-    fn find_sent(&self, seq: u64) -> Option<&SentHorizon> {
+    fn find_sent(&self, seq: u64) -> Option<&Horizon> {
         self.sent.iter().find(|h| h.seq == seq)
     }
 
@@ -286,7 +278,7 @@ impl DownlinkCompensator {
                 .unwrap_or(self.settings.initial_tau_u_secs),
         );
         let base = sample.applied.and_then(|a| self.find_sent(a.horizon_seq));
-        let switches: Vec<(Nanos, &SentHorizon)> = match mode {
+        let switches: Vec<(Nanos, &Horizon)> = match mode {
             CompensationMode::Thesis => self
                 .sent
                 .iter()
@@ -315,7 +307,7 @@ impl DownlinkCompensator {
             };
             let next_switch = switches.get(idx).map(|(at, _)| *at).unwrap_or(Nanos::MAX);
             let (input, step_end) = match current {
-                Some(h) => h.input_at(t),
+                Some(h) => input_at(h, t),
                 None => (sample.command, Nanos::MAX),
             };
             let end = step_end.min(next_switch).min(to_server_nanos);
@@ -356,7 +348,7 @@ impl DownlinkCompensator {
         let cdf = |d: Nanos| taus.partition_point(|t| *t <= d) as f64 / n;
         let base = sample.applied.and_then(|a| self.find_sent(a.horizon_seq));
         let max_tau = taus.last().copied().unwrap_or(0);
-        let candidates: Vec<&SentHorizon> = self
+        let candidates: Vec<&Horizon> = self
             .sent
             .iter()
             .filter(|h| match base {
@@ -374,7 +366,7 @@ impl DownlinkCompensator {
             .take_while(|t| *t < to)
             .collect();
         for h in candidates.iter().copied().chain(base) {
-            let dt = h.dt_nanos();
+            let dt = dt_nanos(h);
             let first = (from - h.stamp_server_nanos).max(0) / dt + 1;
             let mut b = h.stamp_server_nanos + first * dt;
             while b < to && b <= h.stamp_server_nanos + dt * h.inputs.len() as Nanos {
@@ -402,12 +394,12 @@ impl DownlinkCompensator {
                     0.0
                 };
                 if p > 0.0 {
-                    input += h.input_at(mid).0 * (remaining * p);
+                    input += input_at(h, mid).0 * (remaining * p);
                     remaining *= 1.0 - p;
                 }
             }
             let base_input = match base {
-                Some(h) => h.input_at(mid).0,
+                Some(h) => input_at(h, mid).0,
                 None => sample.command,
             };
             input += base_input * remaining;

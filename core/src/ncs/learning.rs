@@ -17,7 +17,6 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use super::messages::Telemetry;
 use crate::model::Dynamics;
 use crate::model::gp::training::{ResidualGpSettings, TrainingData};
 use crate::model::gp::{GpError, SparseMethod};
@@ -220,88 +219,9 @@ impl OnlineData {
     }
 }
 
-/// The mean of the command the UAV applied between two telemetry samples — what a
-/// zero-order-hold log (`input[k]` held over `[t_k, t_{k+1})`) should record.
-///
-/// The UAV holds each horizon step's input for one model step `step_secs` and its
-/// steps do not line up with the telemetry stamps: a command reported at `t_{k+1}`
-/// usually started part-way through `[t_k, t_{k+1})`. Telemetry says where: `fraction`
-/// of the step had passed at `t_{k+1}`, or the horizon itself only became active at
-/// `active_since`. Logging the reported command as if it started at `t_k` would make
-/// every input look late by half a sample on average — the data would show a faster
-/// velocity loop than the true one (found by running the discrepancy workflow on
-/// stored flights). In failsafe there is no step information and the command is
-/// taken to switch at `t_{k+1}`.
-pub fn mean_applied_input(prev: &Telemetry, next: &Telemetry, step_secs: f64) -> [f64; 2] {
-    let (t0, t1) = (prev.stamp_uav_nanos as f64, next.stamp_uav_nanos as f64);
-    if t1 <= t0 || prev.command == next.command {
-        return prev.command;
-    }
-    let switch = match next.applied {
-        Some(a) => {
-            (t1 - a.fraction.clamp(0.0, 1.0) * step_secs * 1e9).max(a.active_since_uav_nanos as f64)
-        }
-        None => t1,
-    }
-    .clamp(t0, t1);
-    let w = (switch - t0) / (t1 - t0);
-    [
-        w * prev.command[0] + (1.0 - w) * next.command[0],
-        w * prev.command[1] + (1.0 - w) * next.command[1],
-    ]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ncs::messages::{AppliedInput, FailsafeStatus};
-
-    fn telemetry(stamp_ms: i64, command: [f64; 2], applied: Option<(f64, i64)>) -> Telemetry {
-        Telemetry {
-            seq: 0,
-            stamp_uav_nanos: stamp_ms * 1_000_000,
-            state: [0.0; 4],
-            command,
-            applied: applied.map(|(fraction, since_ms)| AppliedInput {
-                horizon_seq: 1,
-                index: 0,
-                fraction,
-                active_since_uav_nanos: since_ms * 1_000_000,
-            }),
-            failsafe: FailsafeStatus::default(),
-            failsafe_reason: None,
-            clock_offset_nanos: None,
-            clock_rtt_nanos: None,
-        }
-    }
-
-    #[test]
-    fn the_mean_input_weights_each_command_by_how_long_it_was_applied() {
-        // Samples at 0 and 50 ms; the new command's 100 ms step was 30 % in at 50 ms,
-        // so it started at 20 ms: 20 ms of the old command, 30 ms of the new.
-        let a = telemetry(0, [1.0, 0.0], Some((0.5, -1000)));
-        let b = telemetry(50, [0.0, 1.0], Some((0.3, -1000)));
-        let m = mean_applied_input(&a, &b, 0.1);
-        assert!(
-            (m[0] - 0.4).abs() < 1e-12 && (m[1] - 0.6).abs() < 1e-12,
-            "{m:?}"
-        );
-        // A horizon that became active at 40 ms started the new command then.
-        let b = telemetry(50, [0.0, 1.0], Some((0.3, 40)));
-        let m = mean_applied_input(&a, &b, 0.1);
-        assert!((m[0] - 0.8).abs() < 1e-12, "{m:?}");
-        // A step that started before the previous sample: clamped, all new command...
-        let b = telemetry(50, [0.0, 1.0], Some((0.9, -1000)));
-        assert_eq!(mean_applied_input(&a, &b, 0.1), [0.0, 1.0]);
-        // ...in failsafe (no step information) the switch is taken at the new sample,
-        // and an unchanged command or out-of-order stamps keep the old one.
-        let b = telemetry(50, [0.0, 1.0], None);
-        assert_eq!(mean_applied_input(&a, &b, 0.1), [1.0, 0.0]);
-        let b = telemetry(50, [1.0, 0.0], Some((0.3, -1000)));
-        assert_eq!(mean_applied_input(&a, &b, 0.1), [1.0, 0.0]);
-        let b = telemetry(0, [0.0, 1.0], Some((0.3, -1000)));
-        assert_eq!(mean_applied_input(&a, &b, 0.1), [1.0, 0.0]);
-    }
     use crate::model::nominal::{NominalModel, NominalParams};
 
     fn base() -> NominalModel {

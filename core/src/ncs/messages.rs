@@ -126,6 +126,15 @@ pub enum FailsafeStatus {
     Landing,
 }
 
+impl FailsafeStatus {
+    /// Every state (for lists and schemas of the allowed values).
+    pub const ALL: [FailsafeStatus; 3] = [
+        FailsafeStatus::Off,
+        FailsafeStatus::Hold,
+        FailsafeStatus::Landing,
+    ];
+}
+
 /// Why the UAV is not flying a server horizon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -10,7 +10,8 @@
 //! - [`planner`]: the trait the session plans with, and a simple feedback planner.
 //! - [`learning`]: online GP learning's data window and refit schedule (the fit runs
 //!   wherever the caller puts it).
-//! - [`session`]: the server-side per-UAV state machine.
+//! - [`session`]: the server-side per-UAV state machine; [`session_events`]: what its
+//!   calls produce (messages, log samples, horizons sent, failsafe changes).
 //! - [`uav_client`]: the UAV-side state machine.
 //!
 //! Nothing here owns a clock: every call takes `now_nanos` of the caller's own clock.
@@ -21,6 +22,7 @@ pub mod learning;
 pub mod messages;
 pub mod planner;
 pub mod session;
+pub mod session_events;
 pub mod uav_client;
 pub mod uplink;
 

@@ -1,10 +1,13 @@
 //! The server side of one UAV's connection, as a pure state machine.
 //!
-//! Messages in ([`Session::on_text`] / [`Session::on_message`]), messages out, time as
-//! an argument (`now_server_nanos`, the server's clock). The caller (the virtual-time
-//! harness or the service's session task) calls [`Session::on_tick`] at the MPC rate
-//! (10 Hz in the thesis); each tick estimates the current state with the downlink
-//! compensator, plans over `H` steps and returns the [`Horizon`] to send.
+//! Messages in ([`Session::on_text`] / [`Session::on_message`]), time as an argument
+//! (`now_server_nanos`, the server's clock), and out of every call a [`SessionOutput`]:
+//! the messages for the UAV and the [`SessionEvent`]s a log or a viewer records (one
+//! [`LogSample`](super::session_events::LogSample) per accepted telemetry, each horizon
+//! sent, failsafe changes). The caller (the virtual-time harness or the service's session
+//! task) calls [`Session::on_tick`] at the MPC rate (10 Hz in the thesis); each tick
+//! estimates the current state with the downlink compensator, plans over `H` steps and
+//! sends the [`Horizon`].
 //!
 //! Clock sync on this side is only stamping: the reply carries the receive time `t1`
 //! and the send time `t2` (both `now` here; a live service that can stamp later should
@@ -22,7 +25,7 @@ use crate::{Nanos, nanos_to_secs, secs_to_nanos};
 
 use super::downlink::{
     CompensationMode, DownlinkCompensator, DownlinkEstimate, DownlinkSample, DownlinkSettings,
-    SentHorizon,
+    SampleOutcome,
 };
 use super::messages::{
     FailsafeReason, FailsafeStatus, Horizon, MessageLimits, PROTOCOL_VERSION, ProtocolError,
@@ -30,6 +33,7 @@ use super::messages::{
     parse_uav_message, state_from_wire, state_to_wire,
 };
 use super::planner::{Plan, PlanRequest, PlanStatus, Planner};
+use super::session_events::{LogSample, SamplePairing, SessionEvent, SessionOutput};
 
 /// Session settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -124,6 +128,19 @@ pub struct SessionStats {
     pub messages_refused: u64,
 }
 
+impl SessionStats {
+    /// The session's best knowledge of the current state: the compensated estimate
+    /// `x̂(k)` of the last tick, else the last reported state.
+    pub fn state(&self) -> Option<[f64; 4]> {
+        self.last_estimate.or(self.last_state)
+    }
+
+    /// The failsafe in force, `None` when it is off.
+    pub fn failsafe_on(&self) -> Option<FailsafeStatus> {
+        (self.failsafe != FailsafeStatus::Off).then_some(self.failsafe)
+    }
+}
+
 /// One planning problem taken out of a session by [`Session::prepare_plan`].
 #[derive(Clone)]
 pub struct PlanJob {
@@ -166,6 +183,8 @@ pub struct Session {
     last_estimate: Option<DownlinkEstimate>,
     last_horizon: Option<Horizon>,
     last_plan_status: Option<PlanStatus>,
+    /// Accepted telemetry waiting for its successor to become a log sample.
+    pairing: SamplePairing,
     tracking: VecDeque<(Nanos, f64, f64)>,
     horizons_sent: u64,
     telemetry_received: u64,
@@ -219,6 +238,7 @@ impl Session {
             last_estimate: None,
             last_horizon: None,
             last_plan_status: None,
+            pairing: SamplePairing::default(),
             tracking: VecDeque::new(),
             horizons_sent: 0,
             telemetry_received: 0,
@@ -238,67 +258,71 @@ impl Session {
 
     /// A text frame from the UAV: parsed, validated, handled. A bad message is answered
     /// with [`ServerToUav::Error`] and changes nothing else.
-    pub fn on_text(&mut self, text: &str, now_server_nanos: Nanos) -> Vec<ServerToUav> {
+    pub fn on_text(&mut self, text: &str, now_server_nanos: Nanos) -> SessionOutput {
         match parse_uav_message(text, &self.settings.limits) {
             Ok(msg) => self.on_message(msg, now_server_nanos),
-            Err(e) => {
-                self.messages_refused += 1;
-                vec![e.to_message()]
-            }
+            Err(e) => self.refuse(e.to_message()),
         }
+    }
+
+    fn refuse(&mut self, error: ServerToUav) -> SessionOutput {
+        self.messages_refused += 1;
+        SessionOutput::message(error)
     }
 
     /// A parsed message from the UAV (validated here again, cheaply, so callers that
     /// skip [`Session::on_text`] get the same guarantees).
-    pub fn on_message(&mut self, msg: UavToServer, now_server_nanos: Nanos) -> Vec<ServerToUav> {
+    pub fn on_message(&mut self, msg: UavToServer, now_server_nanos: Nanos) -> SessionOutput {
         if let Err(e) = msg.validate(&self.settings.limits) {
-            self.messages_refused += 1;
-            return vec![e.to_message()];
+            return self.refuse(e.to_message());
         }
         self.last_seen_server_nanos = Some(now_server_nanos);
         match msg {
             UavToServer::Hello { uav_id, .. } => {
                 if uav_id != self.uav_id {
-                    self.messages_refused += 1;
-                    return vec![ServerToUav::Error {
+                    let message =
+                        format!("this session is for UAV `{}`, not `{uav_id}`", self.uav_id);
+                    return self.refuse(ServerToUav::Error {
                         code: super::messages::ErrorCode::Forbidden,
-                        message: format!(
-                            "this session is for UAV `{}`, not `{uav_id}`",
-                            self.uav_id
-                        ),
-                    }];
+                        message,
+                    });
                 }
                 // A repeated hello is a reconnect: the session carries on.
                 self.connected = true;
-                vec![ServerToUav::Welcome {
+                SessionOutput::message(ServerToUav::Welcome {
                     uav_id,
                     protocol_version: PROTOCOL_VERSION,
                     mpc_dt_secs: self.model.dt_secs(),
                     server_nanos: now_server_nanos,
-                }]
+                })
             }
             UavToServer::ClockSyncRequest { seq, t0_uav_nanos } => {
                 // Answered even before `hello`: stamping is harmless and a reordering
                 // link may deliver the first request ahead of the hello.
-                vec![ServerToUav::ClockSyncReply {
+                SessionOutput::message(ServerToUav::ClockSyncReply {
                     seq,
                     t0_uav_nanos,
                     t1_server_nanos: now_server_nanos,
                     t2_server_nanos: now_server_nanos,
-                }]
+                })
             }
             UavToServer::Telemetry(t) => {
                 if !self.connected {
-                    self.messages_refused += 1;
-                    return vec![ProtocolError::Unexpected("telemetry before hello").to_message()];
+                    return self
+                        .refuse(ProtocolError::Unexpected("telemetry before hello").to_message());
                 }
-                self.on_telemetry(t, now_server_nanos);
-                Vec::new()
+                SessionOutput {
+                    to_uav: Vec::new(),
+                    events: self.on_telemetry(t, now_server_nanos),
+                }
             }
         }
     }
 
-    fn on_telemetry(&mut self, t: Telemetry, now_server_nanos: Nanos) {
+    /// Takes a telemetry sample into the tracking window and the downlink compensator;
+    /// the newest by stamp also becomes the next log sample (see
+    /// [`super::session_events`]).
+    fn on_telemetry(&mut self, t: Telemetry, now_server_nanos: Nanos) -> Vec<SessionEvent> {
         self.telemetry_received += 1;
         // Without a clock estimate the stamp cannot be placed; treat the sample as
         // fresh (no compensation is possible until the UAV has synced).
@@ -328,20 +352,50 @@ impl Session {
             applied: t.applied,
             active_since_server_nanos: active_since,
         };
-        if self.downlink.on_sample(sample, now_server_nanos)
-            == super::downlink::SampleOutcome::Newest
-        {
-            self.last_telemetry = Some(t);
+        let mut events = Vec::new();
+        if self.downlink.on_sample(sample, now_server_nanos) != SampleOutcome::Newest {
+            return events;
         }
+        let before = self
+            .last_telemetry
+            .as_ref()
+            .map_or((FailsafeStatus::Off, None), |p| {
+                (p.failsafe, p.failsafe_reason)
+            });
+        if (t.failsafe, t.failsafe_reason) != before {
+            events.push(SessionEvent::Failsafe {
+                stamp_server_nanos: stamp,
+                status: t.failsafe,
+                reason: t.failsafe_reason,
+            });
+        }
+        let logged = LogSample {
+            stamp_server_nanos: stamp,
+            stamp_uav_nanos: t.stamp_uav_nanos,
+            state: t.state,
+            input: t.command,
+            desired: [desired[0], desired[1]],
+            tau_u_secs: self.downlink.tau_u_secs(),
+            tau_d_secs: self.downlink.tau_d_secs(),
+            failsafe: t.failsafe,
+        };
+        self.last_telemetry = Some(t.clone());
+        if let Some(done) = self.pairing.push(t, logged, self.model.dt_secs()) {
+            events.push(SessionEvent::Sample(done));
+        }
+        events
     }
 
     /// The MPC step at `now_server_nanos`: estimate `x̂(k)`, plan with the session's
-    /// planner, return the horizon to send. `None` before the first telemetry, when the
-    /// newest telemetry is too old to roll forward (the UAV's failsafe then takes over),
-    /// or when planning failed. Equivalent to [`Session::prepare_plan`], solving the job
-    /// with the session's planner, and [`Session::finish_plan`].
-    pub fn on_tick(&mut self, now_server_nanos: Nanos) -> Option<ServerToUav> {
-        let job = self.prepare_plan(now_server_nanos)?;
+    /// planner, send the horizon (a [`ServerToUav::Horizon`] and its
+    /// [`SessionEvent::HorizonSent`]). Nothing before the first telemetry, when the newest
+    /// telemetry is too old to roll forward (the UAV's failsafe then takes over), or when
+    /// planning failed. Equivalent to [`Session::prepare_plan`], solving the job with the
+    /// session's planner, and [`Session::finish_plan`].
+    pub fn on_tick(&mut self, now_server_nanos: Nanos) -> SessionOutput {
+        let Some(job) = self.prepare_plan(now_server_nanos) else {
+            return SessionOutput::default();
+        };
         let plan = job.solve(self.planner.as_mut());
         self.finish_plan(&job, plan)
     }
@@ -369,10 +423,10 @@ impl Session {
         })
     }
 
-    /// The second half of a tick: records the plan as sent and returns the horizon.
-    /// `None` if the plan failed, is not finite, or is not newer than the last horizon
+    /// The second half of a tick: records the plan as sent and sends the horizon.
+    /// Nothing if the plan failed, is not finite, or is not newer than the last horizon
     /// sent (a late job must not go out after a newer one).
-    pub fn finish_plan(&mut self, job: &PlanJob, plan: Plan) -> Option<ServerToUav> {
+    pub fn finish_plan(&mut self, job: &PlanJob, plan: Plan) -> SessionOutput {
         self.last_plan_status = Some(plan.status);
         let finite = plan.inputs.iter().all(|u| u.iter().all(|v| v.is_finite()));
         let stale = self
@@ -380,17 +434,11 @@ impl Session {
             .as_ref()
             .is_some_and(|h| h.stamp_server_nanos >= job.stamp_server_nanos);
         if plan.status == PlanStatus::Failed || plan.inputs.is_empty() || !finite || stale {
-            return None;
+            return SessionOutput::default();
         }
         let dt = job.model.dt_secs();
         let seq = self.next_horizon_seq;
         self.next_horizon_seq += 1;
-        self.downlink.record_sent(SentHorizon {
-            seq,
-            stamp_server_nanos: job.stamp_server_nanos,
-            dt_secs: dt,
-            inputs: plan.inputs.clone(),
-        });
         let horizon = Horizon {
             seq,
             stamp_server_nanos: job.stamp_server_nanos,
@@ -404,8 +452,12 @@ impl Session {
             compensate_uplink: job.compensation != CompensationMode::None,
         };
         self.horizons_sent += 1;
+        self.downlink.record_sent(horizon.clone());
         self.last_horizon = Some(horizon.clone());
-        Some(ServerToUav::Horizon(horizon))
+        SessionOutput {
+            to_uav: vec![ServerToUav::Horizon(horizon.clone())],
+            events: vec![SessionEvent::HorizonSent(horizon)],
+        }
     }
 
     /// Assigns a new (validated) trajectory, starting at `now_server_nanos`.
@@ -454,8 +506,19 @@ impl Session {
     }
 
     /// The connection closed; the session (history, trajectory) stays for a reconnect.
-    pub fn on_disconnect(&mut self) {
+    /// The last log sample has no successor on this connection: it is emitted with the
+    /// command it reported.
+    pub fn on_disconnect(&mut self) -> SessionOutput {
         self.connected = false;
+        SessionOutput {
+            to_uav: Vec::new(),
+            events: self
+                .pairing
+                .flush()
+                .map(SessionEvent::Sample)
+                .into_iter()
+                .collect(),
+        }
     }
 
     /// The downlink compensator (delay estimates, sent horizons).
@@ -471,11 +534,6 @@ impl Session {
     /// The last compensated estimate.
     pub fn last_estimate(&self) -> Option<&DownlinkEstimate> {
         self.last_estimate.as_ref()
-    }
-
-    /// The newest telemetry (by stamp).
-    pub fn last_telemetry(&self) -> Option<&Telemetry> {
-        self.last_telemetry.as_ref()
     }
 
     /// Everything the API shows.

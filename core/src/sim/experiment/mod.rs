@@ -196,14 +196,14 @@ impl Party for ServerParty {
     }
 
     fn on_wakeup(&mut self, ctx: &mut Ctx<'_, String>) {
-        if let Some(h) = self.session.on_tick(ctx.local_nanos()) {
+        for h in self.session.on_tick(ctx.local_nanos()).to_uav {
             ctx.send(to_json(&h));
         }
         self.next_tick_local += self.tick_nanos;
     }
 
     fn on_message(&mut self, msg: String, ctx: &mut Ctx<'_, String>) {
-        for reply in self.session.on_text(&msg, ctx.local_nanos()) {
+        for reply in self.session.on_text(&msg, ctx.local_nanos()).to_uav {
             ctx.send(to_json(&reply));
         }
     }

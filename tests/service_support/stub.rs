@@ -1,5 +1,6 @@
 //! A stand-in control session with no controller, for tests of the service's
-//! plumbing (auth, REST, logging, streaming) independent of the control core.
+//! plumbing (auth, REST, logging, streaming) independent of the control core. It speaks
+//! a protocol of its own, so the tests see that the service only moves its bytes.
 //!
 //! Protocol (JSON text frames): the UAV sends `{"type":"state","state":[x,y,vx,vy]}`;
 //! the session answers `{"type":"ack","seq":n}`. Anything else gets
@@ -9,23 +10,29 @@
 
 use serde_json::{Value, json};
 
-use crate::core::{Nanos, nanos_to_secs};
-use crate::trajectory::Trajectory;
-
-use super::session::{
-    CompensationMode, ControlSession, SessionFactory, SessionOutput, SessionStatus, TickHorizon,
-    TickSample, UavCommand,
+use cloudpilot::core::{Nanos, nanos_to_secs};
+use cloudpilot::ncs::CompensationMode;
+use cloudpilot::ncs::messages::{FailsafeStatus, Horizon};
+use cloudpilot::ncs::session_events::{LogSample, SessionEvent};
+use cloudpilot::service::{
+    ControlSession, Refusal, SessionFactory, SessionOutput, SessionStatus, UavCommand,
 };
+use cloudpilot::trajectory::Trajectory;
 
 /// Makes [`StubSession`]s.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StubFactory;
 
 impl SessionFactory for StubFactory {
-    fn create(&self, _uav_id: &str, _now_nanos: Nanos) -> Box<dyn ControlSession> {
-        Box::new(StubSession::default())
+    fn create(&self, _uav_id: &str, _now_nanos: Nanos) -> Result<Box<dyn ControlSession>, String> {
+        Ok(Box::new(StubSession::default()))
     }
-    fn error_text(&self, code: &str, detail: &str) -> String {
+    fn error_text(&self, refusal: Refusal, detail: &str) -> String {
+        let code = match refusal {
+            Refusal::TooLarge => "too_large",
+            Refusal::BinaryFrame => "binary_frame",
+            Refusal::SessionFailed => "internal",
+        };
         error_text(code, detail)
     }
 }
@@ -39,7 +46,7 @@ fn error_text(code: &str, detail: &str) -> String {
 pub struct StubSession {
     state: Option<[f64; 4]>,
     acks: i64,
-    seq: i64,
+    seq: u64,
     trajectory: Option<(Trajectory, Nanos)>,
     gp_learning: bool,
     compensation: CompensationMode,
@@ -111,22 +118,30 @@ impl ControlSession for StubSession {
                 [d[0], d[1]]
             });
         self.seq += 1;
+        let sample = LogSample {
+            stamp_server_nanos: now_nanos,
+            stamp_uav_nanos: now_nanos,
+            state,
+            input: [0.0, 0.0],
+            desired,
+            tau_u_secs: None,
+            tau_d_secs: None,
+            failsafe: FailsafeStatus::Off,
+        };
+        let horizon = Horizon {
+            seq: self.seq,
+            stamp_server_nanos: now_nanos,
+            dt_secs: 0.1,
+            inputs: vec![[0.0, 0.0]; 2],
+            predicted: vec![state; 2],
+            compensate_uplink: true,
+        };
         SessionOutput {
-            to_uav: Vec::new(),
-            sample: Some(TickSample {
-                t_nanos: None,
-                state,
-                input: [0.0, 0.0],
-                desired,
-                tau_u_secs: None,
-                tau_d_secs: None,
-            }),
-            horizon: Some(TickHorizon {
-                seq: self.seq,
-                inputs: vec![[0.0, 0.0]; 2],
-                predicted: vec![state; 2],
-            }),
-            events: Vec::new(),
+            events: vec![
+                SessionEvent::Sample(sample),
+                SessionEvent::HorizonSent(horizon),
+            ],
+            ..SessionOutput::default()
         }
     }
 

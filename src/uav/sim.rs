@@ -1,7 +1,7 @@
 //! A simulated UAV flying over a real WebSocket: the core's `UavClient` and truth
 //! `Plant`, with an emulated network delay each way (the core's `sim::network::Link`
-//! driven by the real clock). Used by `cloudpilot uav`, `cloudpilot demo` and the
-//! integration tests.
+//! driven by the real clock). Used by `cloudpilot uav`, `cloudpilot demo`, the service
+//! benchmark and the integration tests.
 //!
 //! Clocks: "true" time is monotonic time since the runner started; the UAV's clock is
 //! true time plus `uav_clock_offset_secs`, so clock sync has real work to do. The

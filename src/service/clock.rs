@@ -1,0 +1,31 @@
+//! The server clock: monotonic nanoseconds since the server started, the clock every
+//! session and the clock-sync protocol use.
+
+use std::time::Instant;
+
+use crate::core::Nanos;
+
+/// The server clock (cheap to copy).
+#[derive(Debug, Clone, Copy)]
+pub struct Clock {
+    start: Instant,
+}
+
+impl Clock {
+    /// A clock starting now.
+    pub fn new() -> Self {
+        Self {
+            start: Instant::now(),
+        }
+    }
+    /// Nanoseconds since the clock started.
+    pub fn now_nanos(&self) -> Nanos {
+        self.start.elapsed().as_nanos() as Nanos
+    }
+}
+
+impl Default for Clock {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -1,0 +1,71 @@
+//! What the REST API and the operator stream show about a UAV and its session.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::ncs::CompensationMode;
+use crate::ncs::messages::FailsafeStatus;
+use crate::ncs::session::SessionStats;
+use crate::trajectory::Trajectory;
+
+/// What a session reports about itself, for `GET /api/uavs` and dashboards.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+pub struct SessionStatus {
+    /// The server's current estimate of the state `[x, y, vx, vy]` (m, m/s).
+    pub state: Option<[f64; 4]>,
+    /// Estimated uplink delay τu, s.
+    pub tau_u_secs: Option<f64>,
+    /// Estimated downlink delay τd, s.
+    pub tau_d_secs: Option<f64>,
+    /// Estimated UAV clock minus server clock, s.
+    pub clock_offset_secs: Option<f64>,
+    /// The failsafe in force, if any (`hold`, `landing`).
+    #[schema(schema_with = super::schema::failsafe_on)]
+    pub failsafe: Option<FailsafeStatus>,
+    /// Position tracking RMSE over the flight so far, m.
+    pub tracking_rmse_m: Option<f64>,
+    /// The model the MPC uses.
+    pub model: String,
+    /// The trajectory being tracked.
+    #[schema(value_type = Object)]
+    pub trajectory: Option<Trajectory>,
+    /// Whether GP learning is on.
+    pub gp_learning: bool,
+    /// The delay-compensation mode.
+    #[schema(schema_with = super::schema::compensation_mode)]
+    pub compensation: CompensationMode,
+}
+
+impl SessionStatus {
+    /// The status of a core session: its stats as the API words them, the trajectory it
+    /// flies, and whether the service's learner is on.
+    pub fn from_core(stats: SessionStats, trajectory: &Trajectory, gp_learning: bool) -> Self {
+        Self {
+            state: stats.state(),
+            tau_u_secs: stats.tau_u_secs,
+            tau_d_secs: stats.tau_d_secs,
+            clock_offset_secs: stats.clock_offset_nanos.map(crate::core::nanos_to_secs),
+            failsafe: stats.failsafe_on(),
+            tracking_rmse_m: stats.tracking_rmse_xy_m,
+            model: stats.model,
+            trajectory: Some(trajectory.clone()),
+            gp_learning,
+            compensation: stats.compensation,
+        }
+    }
+}
+
+/// A UAV's status as the REST API and the operator stream report it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct UavStatus {
+    /// UAV id.
+    pub id: String,
+    /// Whether a UAV connection is attached.
+    pub connected: bool,
+    /// Time since the last message from the UAV, s; `null` if never seen.
+    pub last_seen_secs_ago: Option<f64>,
+    /// The flight being recorded, if the UAV has connected.
+    pub flight_id: Option<i64>,
+    /// What the control session reports.
+    pub session: SessionStatus,
+}
