@@ -7,22 +7,28 @@
 //! here as [`core`] (and its modules at the top level: [`model`], [`mpc`], [`ncs`],
 //! [`sim`], [`discrepancy`], [`trajectory`]). This crate adds the parts with I/O:
 //!
-//! - `cli`: the subcommands' implementations, called by `main.rs`.
+//! - `cli`: the subcommands' arguments and printing, called by `main.rs`.
 //! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
-//!   task per UAV) and its graceful shutdown.
+//!   task per UAV), its graceful shutdown, and [`service::launch`]: a whole server from
+//!   its settings.
 //! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
 //!   batching writer task, queries, CSV export and replay source.
 //! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
 //!   `rerun`, or nothing).
 //! - [`uav`]: the UAV side as a client of a real server (the simulated UAV).
+//! - [`demo`]: the server with a fleet of simulated UAVs; [`bench`]: measurements of
+//!   the running system; [`shutdown`]: Ctrl-C or a duration.
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
 pub use cloudpilot_core as core;
 pub use cloudpilot_core::{discrepancy, model, mpc, ncs, sim, trajectory};
 
+pub mod bench;
 pub mod cli;
+pub mod demo;
 pub mod service;
+pub mod shutdown;
 pub mod store;
 pub mod uav;
 pub mod viz;

@@ -2,7 +2,8 @@
 //!
 //! - [`app`] builds the router for an [`AppState`]; [`serve`] runs it on a listener
 //!   until a [`CancellationToken`] fires, then stops every session and connection
-//!   and flushes the flight log.
+//!   and flushes the flight log. [`launch`]: a whole server from its settings (flight
+//!   log, the MPC session factory, viz sink, listener) and its orderly stop.
 //! - [`state`]: configuration and the fleet registry ([`AppState`]); `clock`: the
 //!   server [`Clock`].
 //! - [`control`]: the seam to a UAV's control logic ([`ControlSession`]);
@@ -22,6 +23,7 @@ mod clock;
 pub mod control;
 pub mod discrepancy;
 pub mod error;
+pub mod launch;
 pub mod learning;
 pub mod metrics;
 pub mod ncs_session;

@@ -142,6 +142,22 @@ async fn connect(settings: &SimUavSettings) -> Result<Option<Ws>, SimUavError> {
     }
 }
 
+/// Flies until `stop` completes (or the UAV cannot fly on: a refused connection, a
+/// plant failure); reconnects whenever the connection drops.
+pub async fn fly_until(
+    settings: SimUavSettings,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<SimUavReport, SimUavError> {
+    let cancel = CancellationToken::new();
+    let flying = run_sim_uav(settings, cancel.clone());
+    tokio::pin!(flying);
+    tokio::select! {
+        ended = &mut flying => return ended,
+        _ = stop => cancel.cancel(),
+    }
+    flying.await
+}
+
 /// Flies until `cancel` fires; reconnects whenever the connection drops.
 pub async fn run_sim_uav(
     settings: SimUavSettings,

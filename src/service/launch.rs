@@ -1,0 +1,210 @@
+//! A whole server from its settings, and its orderly stop: the flight log (SQLite file
+//! and writer task), the session factory (the thesis's MPC, [`NcsFactory::mpc`], with
+//! one background GP refit worker), the visualisation sink, the listener and the
+//! [`super::serve`] task. `cloudpilot serve`, `cloudpilot demo` and the service
+//! benchmark all start servers through here.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use tokio::net::TcpListener;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::model::effects::ModelVersion;
+use crate::ncs::learning::OnlineSettings;
+use crate::store::{LogWriter, Store, StoreError, WriterSettings};
+use crate::viz::{self, RerunTarget, VizError, VizSink};
+
+use super::auth::generate_token;
+use super::error::ApiError;
+use super::learning::{LearningConfig, RefitPool};
+use super::ncs_session::{FactoryError, NcsFactory};
+use super::state::{AppState, ServiceConfig};
+
+/// How to start a server.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServerSettings {
+    /// Address to listen on; port 0 picks a free one ([`RunningServer::addr`] says which).
+    pub addr: SocketAddr,
+    /// The SQLite flight log (created if missing; WAL mode).
+    pub db: PathBuf,
+    /// The operator token; `None`: a fresh one is generated.
+    pub token: Option<String>,
+    /// Directory of the dashboard served at `/`; `None`: nothing is served there.
+    pub web_dir: Option<PathBuf>,
+    /// Where every UAV's frames and paths are streamed (rerun), if anywhere.
+    pub rerun: Option<RerunTarget>,
+    /// The model version every session flies; `None`: the nominal model.
+    pub model: Option<ModelVersion>,
+    /// Whether sessions start with live GP learning on.
+    pub gp_learning: bool,
+    /// UAVs registered at start, `(id, token)`.
+    pub register: Vec<(String, String)>,
+}
+
+/// Why a server could not start or stop cleanly.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The operator token is empty.
+    #[error("the operator token must not be empty")]
+    EmptyToken,
+    /// The visualisation target could not be opened.
+    #[error("opening the visualisation stream: {0}")]
+    Viz(#[source] VizError),
+    /// The flight log could not be opened.
+    #[error("opening the flight log {path}: {source}")]
+    Store {
+        /// The database file.
+        path: PathBuf,
+        /// Why.
+        source: StoreError,
+    },
+    /// The session factory could not be built (MPC settings, model version).
+    #[error("the session factory: {0}")]
+    Factory(#[from] FactoryError),
+    /// The GP refit worker thread could not be started.
+    #[error("starting the GP refit worker: {0}")]
+    RefitPool(#[source] std::io::Error),
+    /// The address could not be bound.
+    #[error("binding {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A UAV given in the settings could not be registered.
+    #[error("registering UAV `{id}`: {source}")]
+    Register {
+        /// The UAV.
+        id: String,
+        /// Why.
+        source: ApiError,
+    },
+    /// Serving failed.
+    #[error("serving: {0}")]
+    Serve(#[source] std::io::Error),
+    /// The server task ended abnormally (panicked or was cancelled).
+    #[error("the server task failed: {0}")]
+    Task(#[from] tokio::task::JoinError),
+    /// The visualisation stream did not close cleanly.
+    #[error("closing the visualisation stream: {0}")]
+    VizShutdown(#[source] VizError),
+}
+
+/// A server running on its own task.
+pub struct RunningServer {
+    state: AppState,
+    addr: SocketAddr,
+    token: String,
+    shutdown: CancellationToken,
+    server: JoinHandle<std::io::Result<()>>,
+    viz: Arc<dyn VizSink>,
+}
+
+/// What stopping a server reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StopReport {
+    /// Visualisation frames and paths dropped because the sink could not keep up.
+    pub viz_dropped: u64,
+}
+
+impl RunningServer {
+    /// Opens the flight log, builds the MPC session factory, opens the viz sink, binds
+    /// the address, registers the UAVs given and starts serving. Must run inside a
+    /// multi-threaded tokio runtime.
+    pub async fn start(settings: &ServerSettings) -> Result<Self, LaunchError> {
+        let token = settings.token.clone().unwrap_or_else(generate_token);
+        if token.trim().is_empty() {
+            return Err(LaunchError::EmptyToken);
+        }
+        // Before the store is opened for nothing: a bad target fails the start.
+        let viz = viz::open(settings.rerun.as_ref()).map_err(LaunchError::Viz)?;
+        let learning = LearningConfig {
+            settings: OnlineSettings::default(),
+            pool: RefitPool::new(1, 64).map_err(LaunchError::RefitPool)?,
+            start_enabled: settings.gp_learning,
+        };
+        let factory = NcsFactory::mpc(settings.model.as_ref(), Some(learning))?;
+        let store = Store::open(&settings.db)
+            .await
+            .map_err(|source| LaunchError::Store {
+                path: settings.db.clone(),
+                source,
+            })?;
+        let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
+        let config = ServiceConfig {
+            web_dir: settings.web_dir.clone(),
+            ..ServiceConfig::default()
+        };
+        let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());
+        let listener =
+            TcpListener::bind(settings.addr)
+                .await
+                .map_err(|source| LaunchError::Bind {
+                    addr: settings.addr,
+                    source,
+                })?;
+        let addr = listener.local_addr().map_err(|source| LaunchError::Bind {
+            addr: settings.addr,
+            source,
+        })?;
+        let shutdown = CancellationToken::new();
+        let server = tokio::spawn(super::serve(listener, state.clone(), shutdown.clone()));
+        let running = Self {
+            state,
+            addr,
+            token,
+            shutdown,
+            server,
+            viz,
+        };
+        for (id, token) in &settings.register {
+            if let Err(source) = running.state.register_uav(id, token) {
+                let _ = running.stop().await;
+                return Err(LaunchError::Register {
+                    id: id.clone(),
+                    source,
+                });
+            }
+        }
+        Ok(running)
+    }
+
+    /// The service state (registry, store, metrics).
+    pub fn state(&self) -> &AppState {
+        &self.state
+    }
+
+    /// The address the server listens on.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The operator token.
+    pub fn token(&self) -> &str {
+        &self.token
+    }
+
+    /// The dashboard's URL, with the operator token.
+    pub fn dashboard_url(&self) -> String {
+        format!("http://{}/?token={}", self.addr, self.token)
+    }
+
+    /// Stops in order: every session and connection (their flights are ended), the
+    /// log is flushed, the store closed, the visualisation stream flushed and closed.
+    pub async fn stop(self) -> Result<StopReport, LaunchError> {
+        self.shutdown.cancel();
+        self.server.await?.map_err(LaunchError::Serve)?;
+        self.state.store().close().await;
+        // Flushing a file or a viewer connection may block: off the runtime's workers.
+        let viz = self.viz;
+        let viz_dropped = viz.dropped_messages();
+        tokio::task::spawn_blocking(move || viz.shutdown())
+            .await?
+            .map_err(LaunchError::VizShutdown)?;
+        Ok(StopReport { viz_dropped })
+    }
+}
