@@ -30,6 +30,14 @@ use super::state::AppState;
 /// WebSocket close code for "going away" (server shutdown).
 const CLOSE_GOING_AWAY: u16 = 1001;
 
+/// The Close frame every connection gets when the server shuts down.
+fn going_away() -> Message {
+    Message::Close(Some(CloseFrame {
+        code: CLOSE_GOING_AWAY,
+        reason: "server shutting down".into(),
+    }))
+}
+
 fn upgrade_or_400(
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<WebSocketUpgrade, ApiError> {
@@ -91,10 +99,7 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
     loop {
         tokio::select! {
             _ = cancel.cancelled() => {
-                let _ = sink.send(Message::Close(Some(CloseFrame {
-                    code: CLOSE_GOING_AWAY,
-                    reason: "server shutting down".into(),
-                }))).await;
+                let _ = sink.send(going_away()).await;
                 break;
             }
             out = out_rx.recv() => {
@@ -167,10 +172,7 @@ async fn operator_connection(state: AppState, socket: WebSocket) {
     loop {
         let msg = tokio::select! {
             _ = cancel.cancelled() => {
-                let _ = sink.send(Message::Close(Some(CloseFrame {
-                    code: CLOSE_GOING_AWAY,
-                    reason: "server shutting down".into(),
-                }))).await;
+                let _ = sink.send(going_away()).await;
                 break;
             }
             _ = fleet_every.tick() => OperatorMsg::Fleet { uavs: state.fleet_status() }.to_json(),
@@ -268,10 +270,7 @@ async fn replay_connection(
         loop {
             tokio::select! {
                 _ = cancel.cancelled() => {
-                    let _ = sink.send(Message::Close(Some(CloseFrame {
-                        code: CLOSE_GOING_AWAY,
-                        reason: "server shutting down".into(),
-                    }))).await;
+                    let _ = sink.send(going_away()).await;
                     return;
                 }
                 _ = &mut sleep => break,
