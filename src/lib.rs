@@ -7,15 +7,20 @@
 //! here as [`core`] (and its modules at the top level: [`model`], [`mpc`], [`ncs`],
 //! [`sim`], [`discrepancy`], [`trajectory`], [`figure`]). This crate adds the parts with I/O:
 //!
-//! - [`bench`]: the benchmarks `cloudpilot bench` prints (the MPC next to a reference QP solver).
+//! - [`bench`]: the benchmarks `cloudpilot bench` prints (the MPC next to a reference QP
+//!   solver; the sessions the running service serves at 10 Hz).
 //! - [`charts`]: the library's figures rendered as SVG.
-//! - `cli`: the subcommands' implementations, called by `main.rs`.
-//! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
-//!   `rerun`, or nothing).
+//! - `cli`: the subcommands' arguments and printing, called by `main.rs`.
 //! - [`service`]: the axum app (REST, WebSockets, auth, fleet registry, one session
-//!   task per UAV) and its graceful shutdown.
+//!   task per UAV), its graceful shutdown, and [`service::launch`]: a whole server from
+//!   its settings.
 //! - [`store`]: the SQLite flight log (flights, samples, horizons, events), its
 //!   batching writer task, queries, CSV export and replay source.
+//! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
+//!   `rerun`, or nothing).
+//! - [`uav`]: the UAV side as a client of a real server (the simulated UAV).
+//! - [`demo`]: the server with a fleet of simulated UAVs; [`shutdown`]: Ctrl-C or a
+//!   duration.
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
@@ -25,6 +30,9 @@ pub use cloudpilot_core::{discrepancy, figure, flight, model, mpc, ncs, physics,
 pub mod bench;
 pub mod charts;
 pub mod cli;
+pub mod demo;
 pub mod service;
+pub mod shutdown;
 pub mod store;
+pub mod uav;
 pub mod viz;

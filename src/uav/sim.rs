@@ -1,7 +1,7 @@
 //! A simulated UAV flying over a real WebSocket: the core's `UavClient` and truth
 //! `Plant`, with an emulated network delay each way (the core's `sim::network::Link`
-//! driven by the real clock). Used by `cloudpilot uav`, `cloudpilot demo` and the
-//! integration tests.
+//! driven by the real clock). Used by `cloudpilot uav`, `cloudpilot demo`, the service
+//! benchmark and the integration tests.
 //!
 //! Clocks: "true" time is monotonic time since the runner started; the UAV's clock is
 //! true time plus `uav_clock_offset_secs`, so clock sync has real work to do. The
@@ -140,6 +140,22 @@ async fn connect(settings: &SimUavSettings) -> Result<Option<Ws>, SimUavError> {
             Ok(None)
         }
     }
+}
+
+/// Flies until `stop` completes (or the UAV cannot fly on: a refused connection, a
+/// plant failure); reconnects whenever the connection drops.
+pub async fn fly_until(
+    settings: SimUavSettings,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<SimUavReport, SimUavError> {
+    let cancel = CancellationToken::new();
+    let flying = run_sim_uav(settings, cancel.clone());
+    tokio::pin!(flying);
+    tokio::select! {
+        ended = &mut flying => return ended,
+        _ = stop => cancel.cancel(),
+    }
+    flying.await
 }
 
 /// Flies until `cancel` fires; reconnects whenever the connection drops.
