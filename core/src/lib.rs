@@ -23,6 +23,7 @@ pub mod mpc;
 pub mod ncs;
 pub mod sim;
 pub mod trajectory;
+pub mod ulog;
 
 /// Nanoseconds on some party's clock. Which clock is always said by the name of the
 /// variable (`server_nanos`, `uav_nanos`, `true_nanos`).
