@@ -18,6 +18,7 @@
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
+pub mod import;
 pub mod model;
 pub mod mpc;
 pub mod ncs;
