@@ -111,43 +111,15 @@ fn flight_log(
         };
         logged.sp.push((T0_US + rel, sp.map(round32)));
         let nan = f32::NAN.to_bits();
-        sp_rows.push(if trajectory {
-            json!([
-                T0_US + rel,
-                nan,
-                nan,
-                nan,
-                f32_bits(sp[0]),
-                f32_bits(sp[1]),
-                f32_bits(0.0),
-                0,
-                0,
-                0,
-                nan,
-                nan,
-                nan,
-                nan,
-                nan
-            ])
-        } else {
-            json!([
-                T0_US + rel,
-                nan,
-                nan,
-                nan,
-                f32_bits(sp[0]),
-                f32_bits(sp[1]),
-                f32_bits(0.0),
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                nan,
-                nan
-            ])
-        });
+        // The same fields in both formats: 3 position, 3 velocity, 3 acceleration, then
+        // thrust[3] (setpoint) or jerk[3] (trajectory), yaw, yawspeed.
+        let mut row = vec![json!(T0_US + rel), json!(nan), json!(nan), json!(nan)];
+        row.extend([sp[0], sp[1], 0.0].map(|v| json!(f32_bits(v))));
+        row.extend((0..3).map(|_| json!(0)));
+        let tail = if trajectory { nan } else { 0 };
+        row.extend((0..3).map(|_| json!(tail)));
+        row.extend((0..2).map(|_| json!(nan)));
+        sp_rows.push(Value::Array(row));
     }
     let mut topics = vec![json!({
         "name": "vehicle_local_position", "multi_id": 0, "msg_id": 0,
@@ -288,10 +260,8 @@ fn stretches_follow_the_schedule_and_values_the_closed_form() {
         &[(60_000_001, 5)],
     );
     let dir = scratch("import-schedule");
-    let path = dir.join("flight.ulg");
-    pyulog_write(&spec, &path);
-    let ulog = Ulog::parse(&std::fs::read(&path).unwrap()).unwrap();
-    assert_same_as_pyulog(&ulog, &pyulog_dump(&path));
+    let ulog = written(&dir, "flight", &spec);
+    assert_same_as_pyulog(&ulog, &pyulog_dump(&dir.join("flight.ulg")));
 
     let import = extract_flights(&ulog, &Px4ImportSettings::default()).unwrap();
     let spans: Vec<LogSpan> = import.stretches.iter().map(|s| s.span).collect();
@@ -344,9 +314,7 @@ fn stretches_follow_the_schedule_and_values_the_closed_form() {
 fn trajectory_setpoint_is_the_fallback_and_a_missing_land_detector_is_a_warning() {
     let (spec, logged) = flight_log(30_000_000, |_| true, |_| true, |_| false, None, true, &[]);
     let dir = scratch("import-trajectory");
-    let path = dir.join("flight.ulg");
-    pyulog_write(&spec, &path);
-    let ulog = Ulog::parse(&std::fs::read(&path).unwrap()).unwrap();
+    let ulog = written(&dir, "flight", &spec);
     let import = extract_flights(&ulog, &Px4ImportSettings::default()).unwrap();
     assert_eq!(import.stretches.len(), 1);
     let stretch = &import.stretches[0];
@@ -358,6 +326,13 @@ fn trajectory_setpoint_is_the_fallback_and_a_missing_land_detector_is_a_warning(
         "{:?}",
         import.warnings
     );
+}
+
+/// The log pyulog's writer makes from `spec`, parsed.
+fn written(dir: &std::path::Path, name: &str, spec: &Value) -> Ulog {
+    let path = dir.join(format!("{name}.ulg"));
+    pyulog_write(spec, &path);
+    Ulog::parse(&std::fs::read(&path).unwrap()).unwrap()
 }
 
 #[test]
@@ -374,9 +349,7 @@ fn logs_without_what_is_needed_get_a_clear_error() {
         false,
         &[],
     );
-    let path = dir.join("nan.ulg");
-    pyulog_write(&spec, &path);
-    let ulog = Ulog::parse(&std::fs::read(&path).unwrap()).unwrap();
+    let ulog = written(&dir, "nan", &spec);
     let e = extract_flights(&ulog, &Px4ImportSettings::default()).unwrap_err();
     assert_eq!(
         e,
@@ -395,9 +368,7 @@ fn logs_without_what_is_needed_get_a_clear_error() {
         false,
         &[],
     );
-    let path = dir.join("short.ulg");
-    pyulog_write(&spec, &path);
-    let ulog = Ulog::parse(&std::fs::read(&path).unwrap()).unwrap();
+    let ulog = written(&dir, "short", &spec);
     let e = extract_flights(&ulog, &Px4ImportSettings::default()).unwrap_err();
     assert!(
         matches!(e, ImportError::NoStretch { longest_secs, .. } if (longest_secs - 6.0).abs() < 0.01),
@@ -412,9 +383,7 @@ fn logs_without_what_is_needed_get_a_clear_error() {
     // No setpoint topic at all.
     let mut spec_no_sp = spec.clone();
     spec_no_sp["topics"].as_array_mut().unwrap().remove(1);
-    let path = dir.join("nosp.ulg");
-    pyulog_write(&spec_no_sp, &path);
-    let ulog = Ulog::parse(&std::fs::read(&path).unwrap()).unwrap();
+    let ulog = written(&dir, "nosp", &spec_no_sp);
     assert_eq!(
         extract_flights(&ulog, &Px4ImportSettings::default()),
         Err(ImportError::NoSetpoint)
@@ -422,9 +391,7 @@ fn logs_without_what_is_needed_get_a_clear_error() {
     // No position estimate.
     let mut spec_no_pos = spec.clone();
     spec_no_pos["topics"].as_array_mut().unwrap().remove(0);
-    let path = dir.join("nopos.ulg");
-    pyulog_write(&spec_no_pos, &path);
-    let ulog = Ulog::parse(&std::fs::read(&path).unwrap()).unwrap();
+    let ulog = written(&dir, "nopos", &spec_no_pos);
     let e = extract_flights(&ulog, &Px4ImportSettings::default()).unwrap_err();
     assert_eq!(
         e.to_string(),

@@ -210,6 +210,15 @@ fn message(msg_type: u8, payload: &[u8]) -> Vec<u8> {
     m
 }
 
+/// The kitchen-sink log written by pyulog in `dir`, and the offsets of its data messages.
+fn kitchen_sink_log(dir: &std::path::Path) -> (Vec<u8>, Vec<usize>) {
+    let base = dir.join("base.ulg");
+    pyulog_write(&kitchen_sink_spec(), &base);
+    let bytes = std::fs::read(&base).unwrap();
+    let offsets = data_message_offsets(&bytes);
+    (bytes, offsets)
+}
+
 /// The kitchen-sink log cut 5 bytes into its 60th data message, as a crash would, with
 /// an appended section holding `appended` (and the flag bits saying so).
 fn cut_and_append(bytes: &[u8], offsets: &[usize], appended: &[u8]) -> (Vec<u8>, usize) {
@@ -245,10 +254,7 @@ fn appended_messages() -> Vec<u8> {
 #[test]
 fn data_appended_after_a_cut_message_reads_the_same() {
     let dir = scratch("appended");
-    let base = dir.join("base.ulg");
-    pyulog_write(&kitchen_sink_spec(), &base);
-    let bytes = std::fs::read(&base).unwrap();
-    let offsets = data_message_offsets(&bytes);
+    let (bytes, offsets) = kitchen_sink_log(&dir);
     let (log, cut) = cut_and_append(&bytes, &offsets, &appended_messages());
     let path = dir.join("appended.ulg");
     std::fs::write(&path, &log).unwrap();
@@ -274,10 +280,7 @@ fn data_appended_after_a_cut_message_reads_the_same() {
 #[test]
 fn appended_records_of_earlier_subscriptions_are_kept() {
     let dir = scratch("appended-old-ids");
-    let base = dir.join("base.ulg");
-    pyulog_write(&kitchen_sink_spec(), &base);
-    let bytes = std::fs::read(&base).unwrap();
-    let offsets = data_message_offsets(&bytes);
+    let (bytes, offsets) = kitchen_sink_log(&dir);
     let mut copies = Vec::new();
     for &o in &offsets[10..13] {
         let size = u16::from_le_bytes([bytes[o], bytes[o + 1]]) as usize;

@@ -451,7 +451,8 @@ fn stretch(
     let dt_secs = match (settings.dt_secs, median) {
         (Some(dt), _) => dt,
         (None, Some(m)) => m,
-        // Fewer than two estimates inside: the setpoint's spacing sets the grid.
+        // Fewer than two estimates inside (a stretch within one estimate interval):
+        // one step of the longest allowed gap.
         (None, None) => settings.max_gap_secs,
     };
     let mut warnings = Vec::new();

@@ -30,11 +30,11 @@
 //! The three ULog crates were read and run (truncations and bit flips of pyulog's
 //! `sample_appended_multiple.ulg`, and both of pyulog's small test logs):
 //! - `px4-ulog` 0.6.1 (PX4's own, MIT, only `byteorder`, maintained): the closest fit,
-//!   but it panics on corrupt input (6 of 300 bit-flipped files: an unchecked slice of
-//!   a parameter message's key length), its errors carry no offset, and its whole-log
+//!   but it panics on corrupt input (6 of 300 files with bits flipped: an unchecked
+//!   slice by a parameter message's key length), its errors carry no offset, and its whole-log
 //!   reader opens a path itself; only its callback parser takes bytes.
 //! - `ulog-rs` 0.0.4: fails on both of pyulog's test logs (refuses the appended-data flag,
-//!   misreads a `int16_t[8]` field), and its library depends on clap and dirs.
+//!   refuses an `int16_t[8]` field), and its library depends on clap and dirs.
 //! - `yule_log` 0.4.0: reads both logs, but depends on env_logger, regex and lazy_static,
 //!   prints to stdout while parsing, and does not use the appended-data offsets (a message
 //!   cut before appended data would derail it).
