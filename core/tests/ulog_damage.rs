@@ -86,13 +86,26 @@ fn unreadable_files_are_refused_with_offset_and_reason() {
     assert!(text.contains("'F' message cut off"), "{text}");
     // No data section at all.
     assert_eq!(err(&log[..91]).1, UlogErrorKind::NoDataSection);
-    // A malformed format.
+    // A malformed format loses its topic only, both reported with their offsets.
     let mut bad = log[..59].to_vec();
     bad.extend(message(b'F', b"t:uint64_t timestamp;float[x] y;"));
     bad.extend(message(b'A', b"\x00\x00\x00t"));
-    let (offset, _, text) = err(&bad);
-    assert_eq!(offset, 59);
-    assert!(text.contains("array length `x` is not a number"), "{text}");
+    let ulog = Ulog::parse(&bad).unwrap();
+    let issues: Vec<_> = ulog
+        .issues()
+        .iter()
+        .map(|i| (i.offset, i.to_string()))
+        .collect();
+    assert_eq!(issues.len(), 2, "{issues:?}");
+    assert_eq!(issues[0].0, 59);
+    assert!(issues[0].1.contains("malformed 'F' message: format `t`: field `float[x] y`: array length `x` is not a number"), "{issues:?}");
+    assert_eq!(issues[1].0, 94);
+    assert!(
+        issues[1]
+            .1
+            .contains("subscription of `t` (msg_id 0) ignored: type `t` is not defined"),
+        "{issues:?}"
+    );
     // An appended offset into the definitions section.
     let (_, kind, _) = err(&small_log(1, 20));
     assert!(

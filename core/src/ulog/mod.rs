@@ -16,14 +16,16 @@
 //! # Damage
 //!
 //! Nothing panics and memory stays proportional to the file. A file that cannot be a
-//! ULog (short or wrong header, unknown incompatibility flags, a broken or cut-off
-//! definitions section, bad appended offsets) is an [`UlogError`] naming the offset and
-//! the message. Damage in the data section does not lose the rest of the flight: it is
-//! stepped over and listed in [`Ulog::issues`] with its offset — a cut-off last message
-//! (the usual end of a log when power is lost), a data message of the wrong size or for
-//! an unknown msg_id (skipped), a subscription whose format cannot be flattened (its data
-//! skipped), and a corrupt message header, after which reading resumes behind the next
-//! sync message (the purpose the spec gives them).
+//! ULog (short or wrong header, unknown incompatibility flags, a flag-bits message out of
+//! place, a definitions section cut off or with no data section after it, appended
+//! offsets into the definitions or not increasing) is an [`UlogError`] naming the offset
+//! and the message. Other damage does not lose the rest of the flight: it is stepped over
+//! and listed in [`Ulog::issues`] with its offset — a malformed definition (what it
+//! defines is missing), a cut-off last message (the usual end of a log when power is
+//! lost) or missing appended data, a data message of the wrong size or for an unknown
+//! msg_id (skipped), a subscription whose format cannot be flattened (its data skipped),
+//! and a corrupt message header, after which reading resumes behind the next sync message
+//! (the purpose the spec gives them).
 //!
 //! # Why not a crate
 //!

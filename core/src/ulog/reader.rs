@@ -174,14 +174,19 @@ impl<'a> Reader<'a> {
                     }
                     self.flag_bits(&msg).map_err(at)?;
                 }
-                b'F' => {
-                    let text = std::str::from_utf8(msg.payload)
-                        .map_err(|_| at(malformed(b'F', "format text is not UTF-8")))?;
-                    let format =
-                        MessageFormat::parse(text).map_err(|reason| at(malformed(b'F', reason)))?;
-                    self.ulog.formats.insert(format.name.clone(), format);
+                // A malformed definition loses only what it defines (a topic whose
+                // format is missing is reported at its subscription); the framing holds.
+                b'F' => match format_message(msg.payload) {
+                    Ok(format) => {
+                        self.ulog.formats.insert(format.name.clone(), format);
+                    }
+                    Err(kind) => self.issue(pos, kind),
+                },
+                b'I' | b'M' | b'P' | b'Q' => {
+                    if let Err(kind) = self.shared_message(&msg) {
+                        self.issue(pos, kind);
+                    }
                 }
-                b'I' | b'M' | b'P' | b'Q' => self.shared_message(&msg).map_err(at)?,
                 // The spec: a parser must ignore unknown messages.
                 _ => {}
             }
@@ -460,6 +465,12 @@ impl<'a> Reader<'a> {
             }
         }
     }
+}
+
+fn format_message(payload: &[u8]) -> Result<MessageFormat, UlogErrorKind> {
+    let text =
+        std::str::from_utf8(payload).map_err(|_| malformed(b'F', "format text is not UTF-8"))?;
+    MessageFormat::parse(text).map_err(|reason| malformed(b'F', reason))
 }
 
 fn malformed(msg_type: u8, reason: impl Into<String>) -> UlogErrorKind {
