@@ -41,9 +41,19 @@ fn python(script: &str, args: &[&Path]) {
     );
 }
 
-/// What pyulog reads from `ulg`.
+/// What pyulog reads from `ulg` (its dump goes to the build's scratch space, never next
+/// to the log: the fixtures stay as shipped).
 pub fn pyulog_dump(ulg: &Path) -> Value {
-    let out = ulg.with_extension("pyulog.json");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ulog-pyulog-dumps");
+    std::fs::create_dir_all(&dir).unwrap();
+    // Named by the log's folder (one scratch folder per test) and name.
+    let folder = ulg.parent().and_then(Path::file_name).unwrap_or_default();
+    let stem = ulg.file_stem().unwrap_or_default();
+    let out = dir.join(format!(
+        "{}-{}.json",
+        folder.to_string_lossy(),
+        stem.to_string_lossy()
+    ));
     python("pyulog_dump.py", &[ulg, &out]);
     serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
 }
