@@ -24,12 +24,14 @@
 pub mod discrepancy;
 pub mod figure;
 pub mod flight;
+pub mod import;
 pub mod model;
 pub mod mpc;
 pub mod ncs;
 pub mod physics;
 pub mod sim;
 pub mod trajectory;
+pub mod ulog;
 
 /// Nanoseconds on some party's clock. Which clock is always said by the name of the
 /// variable (`server_nanos`, `uav_nanos`, `true_nanos`).
