@@ -15,12 +15,15 @@
 //!   their validation (finite, geofence, speed limit) and sampling as `x_d(t)`.
 //! - [`sim`]: the truth plant with named hidden effects, the emulated network link,
 //!   the discrete-event virtual-time harness, and the flight CSV format.
+//! - [`separation`]: keeping the fleet apart (assignment check, live check of the
+//!   predicted horizons, alarms, resolution).
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
 pub mod model;
 pub mod mpc;
 pub mod ncs;
+pub mod separation;
 pub mod sim;
 pub mod trajectory;
 

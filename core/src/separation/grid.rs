@@ -1,0 +1,116 @@
+//! A uniform grid over the plane for finding nearby pairs among many points.
+//!
+//! Points are binned into square cells and sorted by cell (column, then row), so the
+//! cells a point must look at are two contiguous runs of the sorted list: the rest of
+//! its own column from its cell to the row above, and the next column's three rows.
+//! That half-neighbourhood visits every pair in the same or adjacent cells exactly
+//! once. With a cell at least as large as the largest distance of interest, no pair
+//! closer than that is missed. Building is a sort (no hashing, buffers reused); at a
+//! bounded density the number of pairs visited grows linearly with the point count.
+
+/// A uniform grid; rebuilt for each set of points, its buffers reused.
+#[derive(Debug, Clone, Default)]
+pub struct UniformGrid {
+    /// `(column, row, point index)`, sorted.
+    cells: Vec<(i64, i64, usize)>,
+}
+
+impl UniformGrid {
+    /// An empty grid.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Bins `points` (finite, m) into cells of side `cell_m` (> 0); point `i` is the
+    /// `i`-th item.
+    pub fn rebuild(&mut self, points: impl IntoIterator<Item = [f64; 2]>, cell_m: f64) {
+        self.cells.clear();
+        self.cells
+            .extend(points.into_iter().enumerate().map(|(i, p)| {
+                // Saturating float-to-int casts: absurd coordinates share the edge cells.
+                (
+                    (p[0] / cell_m).floor() as i64,
+                    (p[1] / cell_m).floor() as i64,
+                    i,
+                )
+            }));
+        self.cells.sort_unstable();
+    }
+
+    /// Points binned.
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    /// No point binned.
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Calls `f(i, j)` once for every pair of points in the same or adjacent cells
+    /// (including diagonals), `i` and `j` in no particular order.
+    pub fn for_each_near_pair(&self, mut f: impl FnMut(usize, usize)) {
+        let cells = &self.cells;
+        let upper = |col: i64, row: i64| cells.partition_point(|c| (c.0, c.1) <= (col, row));
+        let lower = |col: i64, row: i64| cells.partition_point(|c| (c.0, c.1) < (col, row));
+        let mut k = 0;
+        while k < cells.len() {
+            let (col, row, _) = cells[k];
+            let cell_end = upper(col, row);
+            // Every point of this cell shares the same two runs to the row above and
+            // the next column.
+            let same_column_end = upper(col, row.saturating_add(1));
+            let next_column = lower(col.saturating_add(1), row.saturating_sub(1))
+                ..upper(col.saturating_add(1), row.saturating_add(1));
+            for a in k..cell_end {
+                let i = cells[a].2;
+                for c in &cells[a + 1..same_column_end] {
+                    f(i, c.2);
+                }
+                for c in &cells[next_column.clone()] {
+                    f(i, c.2);
+                }
+            }
+            k = cell_end;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use std::collections::BTreeSet;
+
+    #[test]
+    fn every_pair_within_a_cell_is_visited_exactly_once() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut grid = UniformGrid::new();
+        for (n, side, cell) in [(300, 20.0, 1.5), (50, 3.0, 2.0), (400, 60.0, 2.5)] {
+            let points: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(-side..side), rng.random_range(-side..side)])
+                .collect();
+            grid.rebuild(points.iter().copied(), cell);
+            let mut seen = Vec::new();
+            grid.for_each_near_pair(|i, j| seen.push((i.min(j), i.max(j))));
+            let unique: BTreeSet<_> = seen.iter().copied().collect();
+            assert_eq!(unique.len(), seen.len(), "a pair was visited twice");
+            for i in 0..n {
+                for j in i + 1..n {
+                    let (a, b) = (points[i], points[j]);
+                    if (a[0] - b[0]).hypot(a[1] - b[1]) < cell {
+                        assert!(unique.contains(&(i, j)), "missed ({i}, {j})");
+                    }
+                }
+            }
+            // Only pairs in adjacent cells are visited.
+            for &(i, j) in &unique {
+                let (a, b) = (points[i], points[j]);
+                let cell_of = |p: [f64; 2]| ((p[0] / cell).floor(), (p[1] / cell).floor());
+                let (ca, cb) = (cell_of(a), cell_of(b));
+                assert!((ca.0 - cb.0).abs() <= 1.0 && (ca.1 - cb.1).abs() <= 1.0);
+            }
+        }
+    }
+}

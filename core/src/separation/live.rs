@@ -1,0 +1,294 @@
+//! The live check: every tick, each UAV's predicted horizon against its neighbours'.
+//!
+//! A horizon is the positions `p(t0 + i·dt)`, `i = 0..=H` (server clock): `x̂(k)`
+//! followed by the MPC's `X(k)`. Between its points a UAV is taken to move linearly,
+//! so two horizons are compared exactly on the union of their sample times (a horizon
+//! with other stamps or another step is interpolated), from now to the end of the
+//! shorter one. Neighbours come from a [`UniformGrid`] over the horizons' first
+//! points whose cell is at least `2·reach + required + band`, `reach` the largest
+//! displacement within any horizon: a pair farther apart than one cell cannot come
+//! within `required + band` of each other, so only adjacent cells are compared.
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Nanos, nanos_to_secs};
+
+use super::approach::{linear_closest, linear_first_below};
+use super::grid::UniformGrid;
+use super::{SeparationError, SeparationSettings, after, check_margin, distance_m};
+
+/// One UAV's predicted horizon this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HorizonView<'a> {
+    /// The UAV.
+    pub uav_id: &'a str,
+    /// Server time of `positions_m[0]`.
+    pub t0_server_nanos: Nanos,
+    /// Time between positions, s (the MPC step).
+    pub dt_secs: f64,
+    /// Predicted positions `[x, y]` at `t0 + i·dt`, m (at least one).
+    pub positions_m: &'a [[f64; 2]],
+    /// Its tracking-error margin, m.
+    pub margin_m: f64,
+    /// Its priority: of two UAVs in conflict the lower one yields (resolution).
+    pub priority: i32,
+}
+
+impl HorizonView<'_> {
+    /// Server time of the last position.
+    pub fn end_server_nanos(&self) -> Nanos {
+        after(self.t0_server_nanos, self.span_secs())
+    }
+
+    fn span_secs(&self) -> f64 {
+        self.positions_m.len().saturating_sub(1) as f64 * self.dt_secs
+    }
+
+    /// The predicted position at `t_server_nanos`, interpolated linearly; before the
+    /// first or after the last position, that position.
+    pub fn position_at(&self, t_server_nanos: Nanos) -> [f64; 2] {
+        self.position_at_secs(nanos_to_secs(t_server_nanos - self.t0_server_nanos))
+    }
+
+    /// The position `t_secs` after `t0`.
+    fn position_at_secs(&self, t_secs: f64) -> [f64; 2] {
+        let p = self.positions_m;
+        let Some(last) = p.len().checked_sub(1) else {
+            return [f64::NAN; 2];
+        };
+        if last == 0 {
+            return p[0];
+        }
+        let u = (t_secs / self.dt_secs).clamp(0.0, last as f64);
+        let i = (u.floor() as usize).min(last - 1);
+        let f = u - i as f64;
+        let (a, b) = (p[i], p[i + 1]);
+        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+    }
+
+    /// The largest distance of any position from the first, m.
+    pub fn reach_m(&self) -> f64 {
+        let p0 = self.positions_m.first().copied().unwrap_or([0.0; 2]);
+        self.positions_m
+            .iter()
+            .map(|p| distance_m(*p, p0))
+            .fold(0.0, f64::max)
+    }
+
+    /// Checks the horizon is usable.
+    pub fn validate(&self) -> Result<(), SeparationError> {
+        let invalid = |field, reason| SeparationError::InvalidInput {
+            uav_id: self.uav_id.to_string(),
+            field,
+            reason,
+        };
+        if self.positions_m.is_empty() {
+            return Err(invalid("positions_m", "needs at least one position"));
+        }
+        if !self
+            .positions_m
+            .iter()
+            .all(|p| p[0].is_finite() && p[1].is_finite())
+        {
+            return Err(invalid("positions_m", "must be finite"));
+        }
+        if !(self.dt_secs.is_finite() && self.dt_secs > 0.0) {
+            return Err(invalid("dt_secs", "must be finite and > 0"));
+        }
+        check_margin(self.uav_id, self.margin_m)
+    }
+}
+
+/// How close two horizons come.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PredictedApproach {
+    /// When the distance first drops below `required_m`, server clock; `None` if it
+    /// stays above (a near pair within the hysteresis band, not a loss).
+    pub first_loss_server_nanos: Option<Nanos>,
+    /// Time of the closest approach, server clock.
+    pub closest_server_nanos: Nanos,
+    /// The smallest predicted distance, m.
+    pub min_distance_m: f64,
+    /// The separation the pair needs, `d_min + both margins`, m.
+    pub required_m: f64,
+    /// Where the first UAV is at the closest approach, m.
+    pub a_at_m: [f64; 2],
+    /// Where the second UAV is at the closest approach, m.
+    pub b_at_m: [f64; 2],
+}
+
+impl PredictedApproach {
+    /// A predicted loss of separation.
+    pub fn is_loss(&self) -> bool {
+        self.first_loss_server_nanos.is_some()
+    }
+
+    /// The same approach seen from the other UAV.
+    pub fn swapped(self) -> Self {
+        Self {
+            a_at_m: self.b_at_m,
+            b_at_m: self.a_at_m,
+            ..self
+        }
+    }
+}
+
+/// A near pair: views `a < b` (indices into the tick's views) and how close they come.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairPrediction {
+    /// Index of the first UAV's view.
+    pub a: usize,
+    /// Index of the second UAV's view.
+    pub b: usize,
+    /// How close they come.
+    pub approach: PredictedApproach,
+}
+
+/// The outcome of one tick's check.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LiveReport {
+    /// Every pair predicted closer than `required + near_band`, by `(a, b)`.
+    pub pairs: Vec<PairPrediction>,
+    /// Views left out because they are unusable (index, why); the rest were checked.
+    pub skipped: Vec<(usize, SeparationError)>,
+    /// Pairs whose horizons were compared (after the grid and a distance bound).
+    pub compared: usize,
+}
+
+impl LiveReport {
+    /// The predicted losses of separation.
+    pub fn losses(&self) -> impl Iterator<Item = &PairPrediction> {
+        self.pairs.iter().filter(|p| p.approach.is_loss())
+    }
+}
+
+/// How close `a` and `b` come from `from_server_nanos` to the end of the shorter
+/// horizon, compared on the union of their sample times with linear motion between;
+/// `None` if they stay at least `required + near_band` apart or do not overlap in time.
+/// Both views must be valid.
+pub fn predict_pair(
+    a: &HorizonView<'_>,
+    b: &HorizonView<'_>,
+    from_server_nanos: Nanos,
+    settings: &SeparationSettings,
+) -> Option<PredictedApproach> {
+    let required_m = settings.required_m(a.margin_m, b.margin_m);
+    let start = from_server_nanos
+        .max(a.t0_server_nanos)
+        .max(b.t0_server_nanos);
+    // Times below are seconds after `start`; `off` is each horizon's t0 (≤ 0).
+    let off_a = nanos_to_secs(a.t0_server_nanos - start);
+    let off_b = nanos_to_secs(b.t0_server_nanos - start);
+    let end = (off_a + a.span_secs()).min(off_b + b.span_secs());
+    if end < 0.0 {
+        return None;
+    }
+    let relative = |t: f64| {
+        let (pa, pb) = (a.position_at_secs(t - off_a), b.position_at_secs(t - off_b));
+        [pa[0] - pb[0], pa[1] - pb[1]]
+    };
+    // The first sample time of a horizon strictly after `t`.
+    let next_sample =
+        |off: f64, dt: f64, t: f64| off + (((t - off) / dt + 1e-6).floor() + 1.0) * dt;
+    let mut t = 0.0;
+    let mut r = relative(0.0);
+    let (mut best_t, mut best_d) = (0.0, r[0].hypot(r[1]));
+    let mut first_loss = (best_d < required_m).then_some(0.0);
+    while t < end {
+        let next = next_sample(off_a, a.dt_secs, t)
+            .min(next_sample(off_b, b.dt_secs, t))
+            .min(end);
+        let r_next = relative(next);
+        let (s, d) = linear_closest(r, r_next);
+        if d < best_d {
+            (best_t, best_d) = (t + s * (next - t), d);
+        }
+        if first_loss.is_none() {
+            first_loss = linear_first_below(r, r_next, required_m).map(|s| t + s * (next - t));
+        }
+        (t, r) = (next, r_next);
+    }
+    if best_d >= required_m + settings.near_band_m {
+        return None;
+    }
+    Some(PredictedApproach {
+        first_loss_server_nanos: first_loss.map(|t| after(start, t)),
+        closest_server_nanos: after(start, best_t),
+        min_distance_m: best_d,
+        required_m,
+        a_at_m: a.position_at_secs(best_t - off_a),
+        b_at_m: b.position_at_secs(best_t - off_b),
+    })
+}
+
+/// The live check. Keeps its buffers between ticks, so a tick allocates only its report.
+#[derive(Debug, Clone)]
+pub struct LiveChecker {
+    settings: SeparationSettings,
+    grid: UniformGrid,
+    valid: Vec<usize>,
+    reach_m: Vec<f64>,
+}
+
+impl LiveChecker {
+    /// A checker with `settings`.
+    pub fn new(settings: SeparationSettings) -> Result<Self, SeparationError> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            grid: UniformGrid::new(),
+            valid: Vec::new(),
+            reach_m: Vec::new(),
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &SeparationSettings {
+        &self.settings
+    }
+
+    /// Checks every pair of `views` that could come within `required + near_band` from
+    /// `now_server_nanos` on. Unusable views are skipped and named in the report.
+    pub fn check(&mut self, now_server_nanos: Nanos, views: &[HorizonView<'_>]) -> LiveReport {
+        let mut report = LiveReport::default();
+        self.valid.clear();
+        self.reach_m.clear();
+        let (mut max_reach, mut max_margin) = (0.0_f64, 0.0_f64);
+        for (i, v) in views.iter().enumerate() {
+            match v.validate() {
+                Ok(()) => {
+                    let reach = v.reach_m();
+                    max_reach = max_reach.max(reach);
+                    max_margin = max_margin.max(v.margin_m);
+                    self.valid.push(i);
+                    self.reach_m.push(reach);
+                }
+                Err(e) => report.skipped.push((i, e)),
+            }
+        }
+        let s = &self.settings;
+        let cell_m = 2.0 * max_reach + s.required_m(max_margin, max_margin) + s.near_band_m;
+        self.grid
+            .rebuild(self.valid.iter().map(|&i| views[i].positions_m[0]), cell_m);
+        let (valid, reach) = (&self.valid, &self.reach_m);
+        self.grid.for_each_near_pair(|p, q| {
+            let (p, q) = (p.min(q), p.max(q));
+            let (va, vb) = (&views[valid[p]], &views[valid[q]]);
+            let bound =
+                reach[p] + reach[q] + s.required_m(va.margin_m, vb.margin_m) + s.near_band_m;
+            if distance_m(va.positions_m[0], vb.positions_m[0]) >= bound {
+                return;
+            }
+            report.compared += 1;
+            if let Some(approach) = predict_pair(va, vb, now_server_nanos, s) {
+                report.pairs.push(PairPrediction {
+                    a: valid[p],
+                    b: valid[q],
+                    approach,
+                });
+            }
+        });
+        report.pairs.sort_by_key(|p| (p.a, p.b));
+        report
+    }
+}
