@@ -173,6 +173,12 @@ fn crossing_time(d: impl Fn(f64) -> f64, level: f64, mut above: f64, mut below: 
 /// `r1`. Returns the fraction `s ∈ [0, 1]` of the step where they are closest and the
 /// distance there.
 pub fn linear_closest(r0: [f64; 2], r1: [f64; 2]) -> (f64, f64) {
+    let (s, d2) = linear_closest_sq(r0, r1);
+    (s, d2.sqrt())
+}
+
+/// [`linear_closest`] with the squared distance, m².
+pub fn linear_closest_sq(r0: [f64; 2], r1: [f64; 2]) -> (f64, f64) {
     let d = [r1[0] - r0[0], r1[1] - r0[1]];
     let dd = d[0] * d[0] + d[1] * d[1];
     let s = if dd > 0.0 {
@@ -180,7 +186,8 @@ pub fn linear_closest(r0: [f64; 2], r1: [f64; 2]) -> (f64, f64) {
     } else {
         0.0
     };
-    (s, (r0[0] + s * d[0]).hypot(r0[1] + s * d[1]))
+    let (x, y) = (r0[0] + s * d[0], r0[1] + s * d[1]);
+    (s, x * x + y * y)
 }
 
 /// The first fraction `s ∈ [0, 1]` of a linear step (relative position `r0 → r1`) at

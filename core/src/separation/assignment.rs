@@ -12,8 +12,8 @@ use crate::trajectory::{Trajectory, TrajectoryLimits};
 use crate::{Nanos, nanos_to_secs};
 
 use super::approach::{Sampling, first_encounter};
-use super::lookahead::{Motion, bounding_box, box_gap_m, pair_lookahead_secs, speed_bound_mps};
-use super::{SeparationError, SeparationSettings, after, check_margin};
+use super::lookahead::{Motion, bounding_box, pair_lookahead_secs, speed_bound_mps};
+use super::{SeparationError, SeparationSettings, after, box_gap_m2, check_margin};
 
 /// One UAV's assignment as the check sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,7 +70,9 @@ pub enum AssignmentError {
 
 /// Checks `new` against every UAV in `others` (an entry with `new`'s id is its old
 /// assignment, being replaced, and is skipped) over each pair's look-ahead from
-/// `now_server_nanos`.
+/// `now_server_nanos`. `new` and every margin are validated; another UAV's trajectory
+/// (validated when it was assigned) is validated again when its bounding box comes
+/// within the required separation of `new`'s, which a non-finite one always does.
 pub fn check_assignment(
     new: &Assigned<'_>,
     others: &[Assigned<'_>],
@@ -79,14 +81,18 @@ pub fn check_assignment(
 ) -> Result<(), AssignmentError> {
     settings.validate()?;
     validate(new)?;
-    for other in others {
+    let new_box = bounding_box(new.trajectory);
+    let mut conflicts = Vec::new();
+    for other in others.iter().filter(|o| o.uav_id != new.uav_id) {
+        check_margin(other.uav_id, other.margin_m)?;
+        let required_m = settings.required_m(new.margin_m, other.margin_m);
+        // Paths whose bounding boxes are that far apart never come closer.
+        if box_gap_m2(&new_box, &bounding_box(other.trajectory)) >= required_m * required_m {
+            continue;
+        }
         validate(other)?;
+        conflicts.extend(first_conflict(new, other, now_server_nanos, settings));
     }
-    let mut conflicts: Vec<Conflict> = others
-        .iter()
-        .filter(|o| o.uav_id != new.uav_id)
-        .filter_map(|o| pair_conflict(new, o, now_server_nanos, settings))
-        .collect();
     if conflicts.is_empty() {
         return Ok(());
     }
@@ -110,23 +116,15 @@ fn validate(a: &Assigned<'_>) -> Result<(), SeparationError> {
         })
 }
 
-/// The first loss of separation between `new` and `other` within their look-ahead from
-/// `now_server_nanos`, or `None`. Both must be valid (see [`check_assignment`]).
-pub fn pair_conflict(
+/// The first loss of separation between `new` and `other` (both valid) within their
+/// look-ahead from `now_server_nanos`, or `None`.
+fn first_conflict(
     new: &Assigned<'_>,
     other: &Assigned<'_>,
     now_server_nanos: Nanos,
     settings: &SeparationSettings,
 ) -> Option<Conflict> {
     let required_m = settings.required_m(new.margin_m, other.margin_m);
-    // Paths whose bounding boxes are that far apart can never come closer.
-    if box_gap_m(
-        &bounding_box(new.trajectory),
-        &bounding_box(other.trajectory),
-    ) >= required_m
-    {
-        return None;
-    }
     let elapsed_new = nanos_to_secs(now_server_nanos - new.start_server_nanos);
     let elapsed_other = nanos_to_secs(now_server_nanos - other.start_server_nanos);
     let sampling = Sampling {

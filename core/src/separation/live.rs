@@ -13,9 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Nanos, nanos_to_secs};
 
-use super::approach::{linear_closest, linear_first_below};
+use super::approach::{linear_closest_sq, linear_first_below};
 use super::grid::UniformGrid;
-use super::{SeparationError, SeparationSettings, after, check_margin, distance_m};
+use super::{SeparationError, SeparationSettings, after, box_gap_m2, check_margin};
 
 /// One UAV's predicted horizon this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,34 +45,28 @@ impl HorizonView<'_> {
     }
 
     /// The predicted position at `t_server_nanos`, interpolated linearly; before the
-    /// first or after the last position, that position.
+    /// first or after the last position, that position. The view must be valid.
     pub fn position_at(&self, t_server_nanos: Nanos) -> [f64; 2] {
-        self.position_at_secs(nanos_to_secs(t_server_nanos - self.t0_server_nanos))
-    }
-
-    /// The position `t_secs` after `t0`.
-    fn position_at_secs(&self, t_secs: f64) -> [f64; 2] {
-        let p = self.positions_m;
-        let Some(last) = p.len().checked_sub(1) else {
-            return [f64::NAN; 2];
-        };
-        if last == 0 {
-            return p[0];
-        }
-        let u = (t_secs / self.dt_secs).clamp(0.0, last as f64);
-        let i = (u.floor() as usize).min(last - 1);
-        let f = u - i as f64;
-        let (a, b) = (p[i], p[i + 1]);
-        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+        Track::new(self, self.t0_server_nanos)
+            .at(nanos_to_secs(t_server_nanos - self.t0_server_nanos))
     }
 
     /// The largest distance of any position from the first, m.
     pub fn reach_m(&self) -> f64 {
+        self.extent().0
+    }
+
+    /// The reach and the bounding box `[min, max]` of the positions.
+    fn extent(&self) -> (f64, [[f64; 2]; 2]) {
         let p0 = self.positions_m.first().copied().unwrap_or([0.0; 2]);
-        self.positions_m
-            .iter()
-            .map(|p| distance_m(*p, p0))
-            .fold(0.0, f64::max)
+        let (mut reach_m2, mut lo, mut hi) = (0.0_f64, p0, p0);
+        for p in self.positions_m {
+            let (dx, dy) = (p[0] - p0[0], p[1] - p0[1]);
+            reach_m2 = reach_m2.max(dx * dx + dy * dy);
+            lo = [lo[0].min(p[0]), lo[1].min(p[1])];
+            hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+        }
+        (reach_m2.sqrt(), [lo, hi])
     }
 
     /// Checks the horizon is usable.
@@ -151,7 +145,7 @@ pub struct LiveReport {
     pub pairs: Vec<PairPrediction>,
     /// Views left out because they are unusable (index, why); the rest were checked.
     pub skipped: Vec<(usize, SeparationError)>,
-    /// Pairs whose horizons were compared (after the grid and a distance bound).
+    /// Pairs whose horizons were compared (after the grid and their bounding boxes).
     pub compared: usize,
 }
 
@@ -159,6 +153,53 @@ impl LiveReport {
     /// The predicted losses of separation.
     pub fn losses(&self) -> impl Iterator<Item = &PairPrediction> {
         self.pairs.iter().filter(|p| p.approach.is_loss())
+    }
+}
+
+/// A horizon on the time axis of one comparison: `t` is seconds after its start.
+struct Track<'a> {
+    positions: &'a [[f64; 2]],
+    /// The horizon's `t0` on that axis, s.
+    off: f64,
+    dt: f64,
+    inv_dt: f64,
+    last: usize,
+}
+
+impl<'a> Track<'a> {
+    /// `view` (valid) on the axis starting at `start`.
+    fn new(view: &HorizonView<'a>, start: Nanos) -> Self {
+        Self {
+            positions: view.positions_m,
+            off: nanos_to_secs(view.t0_server_nanos - start),
+            dt: view.dt_secs,
+            inv_dt: 1.0 / view.dt_secs,
+            last: view.positions_m.len().saturating_sub(1),
+        }
+    }
+
+    fn end(&self) -> f64 {
+        self.off + self.last as f64 * self.dt
+    }
+
+    /// The position at `t`, clamped to the horizon's span.
+    fn at(&self, t: f64) -> [f64; 2] {
+        let p = self.positions;
+        if self.last == 0 {
+            return p.first().copied().unwrap_or([f64::NAN; 2]);
+        }
+        let u = ((t - self.off) * self.inv_dt).clamp(0.0, self.last as f64);
+        // `u ≥ 0`, so truncation is the floor.
+        let i = (u as usize).min(self.last - 1);
+        let f = u - i as f64;
+        let (a, b) = (p[i], p[i + 1]);
+        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+    }
+
+    /// The first sample time strictly after `t ≥ off`.
+    fn next_after(&self, t: f64) -> f64 {
+        let k = ((t - self.off) * self.inv_dt + 1e-6) as usize + 1;
+        self.off + k as f64 * self.dt
     }
 }
 
@@ -176,38 +217,33 @@ pub fn predict_pair(
     let start = from_server_nanos
         .max(a.t0_server_nanos)
         .max(b.t0_server_nanos);
-    // Times below are seconds after `start`; `off` is each horizon's t0 (≤ 0).
-    let off_a = nanos_to_secs(a.t0_server_nanos - start);
-    let off_b = nanos_to_secs(b.t0_server_nanos - start);
-    let end = (off_a + a.span_secs()).min(off_b + b.span_secs());
+    let (ta, tb) = (Track::new(a, start), Track::new(b, start));
+    let end = ta.end().min(tb.end());
     if end < 0.0 {
         return None;
     }
     let relative = |t: f64| {
-        let (pa, pb) = (a.position_at_secs(t - off_a), b.position_at_secs(t - off_b));
+        let (pa, pb) = (ta.at(t), tb.at(t));
         [pa[0] - pb[0], pa[1] - pb[1]]
     };
-    // The first sample time of a horizon strictly after `t`.
-    let next_sample =
-        |off: f64, dt: f64, t: f64| off + (((t - off) / dt + 1e-6).floor() + 1.0) * dt;
     let mut t = 0.0;
     let mut r = relative(0.0);
-    let (mut best_t, mut best_d) = (0.0, r[0].hypot(r[1]));
-    let mut first_loss = (best_d < required_m).then_some(0.0);
+    // Squared distances in the loop; one square root at the end.
+    let (mut best_t, mut best_d2) = (0.0, r[0] * r[0] + r[1] * r[1]);
+    let mut first_loss = (best_d2 < required_m * required_m).then_some(0.0);
     while t < end {
-        let next = next_sample(off_a, a.dt_secs, t)
-            .min(next_sample(off_b, b.dt_secs, t))
-            .min(end);
+        let next = ta.next_after(t).min(tb.next_after(t)).min(end);
         let r_next = relative(next);
-        let (s, d) = linear_closest(r, r_next);
-        if d < best_d {
-            (best_t, best_d) = (t + s * (next - t), d);
+        let (s, d2) = linear_closest_sq(r, r_next);
+        if d2 < best_d2 {
+            (best_t, best_d2) = (t + s * (next - t), d2);
         }
         if first_loss.is_none() {
             first_loss = linear_first_below(r, r_next, required_m).map(|s| t + s * (next - t));
         }
         (t, r) = (next, r_next);
     }
+    let best_d = best_d2.sqrt();
     if best_d >= required_m + settings.near_band_m {
         return None;
     }
@@ -216,8 +252,8 @@ pub fn predict_pair(
         closest_server_nanos: after(start, best_t),
         min_distance_m: best_d,
         required_m,
-        a_at_m: a.position_at_secs(best_t - off_a),
-        b_at_m: b.position_at_secs(best_t - off_b),
+        a_at_m: ta.at(best_t),
+        b_at_m: tb.at(best_t),
     })
 }
 
@@ -227,7 +263,7 @@ pub struct LiveChecker {
     settings: SeparationSettings,
     grid: UniformGrid,
     valid: Vec<usize>,
-    reach_m: Vec<f64>,
+    boxes: Vec<[[f64; 2]; 2]>,
 }
 
 impl LiveChecker {
@@ -238,7 +274,7 @@ impl LiveChecker {
             settings,
             grid: UniformGrid::new(),
             valid: Vec::new(),
-            reach_m: Vec::new(),
+            boxes: Vec::new(),
         })
     }
 
@@ -252,16 +288,16 @@ impl LiveChecker {
     pub fn check(&mut self, now_server_nanos: Nanos, views: &[HorizonView<'_>]) -> LiveReport {
         let mut report = LiveReport::default();
         self.valid.clear();
-        self.reach_m.clear();
+        self.boxes.clear();
         let (mut max_reach, mut max_margin) = (0.0_f64, 0.0_f64);
         for (i, v) in views.iter().enumerate() {
             match v.validate() {
                 Ok(()) => {
-                    let reach = v.reach_m();
+                    let (reach, bounds) = v.extent();
                     max_reach = max_reach.max(reach);
                     max_margin = max_margin.max(v.margin_m);
                     self.valid.push(i);
-                    self.reach_m.push(reach);
+                    self.boxes.push(bounds);
                 }
                 Err(e) => report.skipped.push((i, e)),
             }
@@ -270,13 +306,13 @@ impl LiveChecker {
         let cell_m = 2.0 * max_reach + s.required_m(max_margin, max_margin) + s.near_band_m;
         self.grid
             .rebuild(self.valid.iter().map(|&i| views[i].positions_m[0]), cell_m);
-        let (valid, reach) = (&self.valid, &self.reach_m);
+        let (valid, boxes) = (&self.valid, &self.boxes);
         self.grid.for_each_near_pair(|p, q| {
             let (p, q) = (p.min(q), p.max(q));
             let (va, vb) = (&views[valid[p]], &views[valid[q]]);
-            let bound =
-                reach[p] + reach[q] + s.required_m(va.margin_m, vb.margin_m) + s.near_band_m;
-            if distance_m(va.positions_m[0], vb.positions_m[0]) >= bound {
+            // Every position of a horizon, interpolated or not, is inside its box.
+            let within = s.required_m(va.margin_m, vb.margin_m) + s.near_band_m;
+            if box_gap_m2(&boxes[p], &boxes[q]) >= within * within {
                 return;
             }
             report.compared += 1;

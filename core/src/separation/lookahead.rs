@@ -140,12 +140,6 @@ pub fn bounding_box(trajectory: &Trajectory) -> [[f64; 2]; 2] {
     }
 }
 
-/// The smallest distance between two axis-aligned boxes, m (0 if they overlap).
-pub fn box_gap_m(a: &[[f64; 2]; 2], b: &[[f64; 2]; 2]) -> f64 {
-    let gap = |k: usize| (a[0][k] - b[1][k]).max(b[0][k] - a[1][k]).max(0.0);
-    gap(0).hypot(gap(1))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,13 +220,5 @@ mod tests {
             }
             assert!(fastest <= v + 1e-12 && fastest >= v - 1e-9, "{t:?}");
         }
-    }
-
-    #[test]
-    fn box_gaps_are_euclidean() {
-        let a = [[0.0, 0.0], [1.0, 1.0]];
-        assert_eq!(box_gap_m(&a, &[[0.5, 0.5], [2.0, 2.0]]), 0.0);
-        assert!((box_gap_m(&a, &[[4.0, 5.0], [6.0, 6.0]]) - 5.0).abs() < 1e-12);
-        assert!((box_gap_m(&a, &[[-3.0, 0.2], [-2.0, 0.3]]) - 2.0).abs() < 1e-12);
     }
 }

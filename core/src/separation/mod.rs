@@ -185,6 +185,14 @@ fn distance_m(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// The squared distance between two axis-aligned boxes `[min, max]`, m² (0 if they
+/// overlap).
+fn box_gap_m2(a: &[[f64; 2]; 2], b: &[[f64; 2]; 2]) -> f64 {
+    let gap = |k: usize| (a[0][k] - b[1][k]).max(b[0][k] - a[1][k]).max(0.0);
+    let (x, y) = (gap(0), gap(1));
+    x * x + y * y
+}
+
 /// `from + secs`, rounded to the nanosecond.
 fn after(from: Nanos, secs: f64) -> Nanos {
     from + crate::secs_to_nanos(secs)
@@ -219,6 +227,14 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn box_gaps_are_euclidean() {
+        let a = [[0.0, 0.0], [1.0, 1.0]];
+        assert_eq!(box_gap_m2(&a, &[[0.5, 0.5], [2.0, 2.0]]), 0.0);
+        assert!((box_gap_m2(&a, &[[4.0, 5.0], [6.0, 6.0]]) - 25.0).abs() < 1e-12);
+        assert!((box_gap_m2(&a, &[[-3.0, 0.2], [-2.0, 0.3]]) - 4.0).abs() < 1e-12);
     }
 
     #[test]
