@@ -11,8 +11,21 @@
 /// A uniform grid; rebuilt for each set of points, its buffers reused.
 #[derive(Debug, Clone, Default)]
 pub struct UniformGrid {
-    /// `(column, row, point index)`, sorted.
-    cells: Vec<(i64, i64, usize)>,
+    /// `(cell key, point index)`, sorted.
+    cells: Vec<(u64, usize)>,
+}
+
+/// An order-preserving key of cell `(column, row)`: sorting keys sorts by column, then
+/// row. Coordinates beyond ±2³¹ cells saturate (absurd positions share the edge cells).
+fn cell_key(col: i32, row: i32) -> u64 {
+    let biased = |v: i32| u64::from(v.cast_unsigned() ^ 0x8000_0000);
+    (biased(col) << 32) | biased(row)
+}
+
+/// The cell `(column, row)` a key was made from.
+fn cell_of(key: u64) -> (i32, i32) {
+    let unbiased = |v: u64| ((v as u32) ^ 0x8000_0000).cast_signed();
+    (unbiased(key >> 32), unbiased(key))
 }
 
 impl UniformGrid {
@@ -24,15 +37,14 @@ impl UniformGrid {
     /// Bins `points` (finite, m) into cells of side `cell_m` (> 0); point `i` is the
     /// `i`-th item.
     pub fn rebuild(&mut self, points: impl IntoIterator<Item = [f64; 2]>, cell_m: f64) {
+        let inv_cell = 1.0 / cell_m;
         self.cells.clear();
         self.cells
             .extend(points.into_iter().enumerate().map(|(i, p)| {
-                // Saturating float-to-int casts: absurd coordinates share the edge cells.
-                (
-                    (p[0] / cell_m).floor() as i64,
-                    (p[1] / cell_m).floor() as i64,
-                    i,
-                )
+                // Float-to-int casts saturate.
+                let col = (p[0] * inv_cell).floor() as i32;
+                let row = (p[1] * inv_cell).floor() as i32;
+                (cell_key(col, row), i)
             }));
         self.cells.sort_unstable();
     }
@@ -51,24 +63,30 @@ impl UniformGrid {
     /// (including diagonals), `i` and `j` in no particular order.
     pub fn for_each_near_pair(&self, mut f: impl FnMut(usize, usize)) {
         let cells = &self.cells;
-        let upper = |col: i64, row: i64| cells.partition_point(|c| (c.0, c.1) <= (col, row));
-        let lower = |col: i64, row: i64| cells.partition_point(|c| (c.0, c.1) < (col, row));
+        let upper = |key: u64| cells.partition_point(|c| c.0 <= key);
+        let lower = |key: u64| cells.partition_point(|c| c.0 < key);
         let mut k = 0;
         while k < cells.len() {
-            let (col, row, _) = cells[k];
-            let cell_end = upper(col, row);
-            // Every point of this cell shares the same two runs to the row above and
-            // the next column.
-            let same_column_end = upper(col, row.saturating_add(1));
-            let next_column = lower(col.saturating_add(1), row.saturating_sub(1))
-                ..upper(col.saturating_add(1), row.saturating_add(1));
+            let key = cells[k].0;
+            let (col, row) = cell_of(key);
+            let cell_end = upper(key);
+            // Every point of this cell shares the same two runs: up to the row above in
+            // its own column, and the next column's three rows.
+            let same_column_end = upper(cell_key(col, row.saturating_add(1)));
+            let next = col.saturating_add(1);
+            let next_column = if next == col {
+                0..0
+            } else {
+                lower(cell_key(next, row.saturating_sub(1)))
+                    ..upper(cell_key(next, row.saturating_add(1)))
+            };
             for a in k..cell_end {
-                let i = cells[a].2;
+                let i = cells[a].1;
                 for c in &cells[a + 1..same_column_end] {
-                    f(i, c.2);
+                    f(i, c.1);
                 }
                 for c in &cells[next_column.clone()] {
-                    f(i, c.2);
+                    f(i, c.1);
                 }
             }
             k = cell_end;
@@ -82,6 +100,29 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use std::collections::BTreeSet;
+
+    #[test]
+    fn cell_keys_sort_by_column_then_row_and_round_trip() {
+        let cells = [
+            (i32::MIN, 0),
+            (-3, i32::MAX),
+            (-3, -1),
+            (-1, 5),
+            (0, i32::MIN),
+            (0, -1),
+            (0, 0),
+            (2, -7),
+            (i32::MAX, i32::MAX),
+        ];
+        let mut sorted = cells;
+        sorted.sort();
+        let mut by_key = cells;
+        by_key.sort_by_key(|&(c, r)| cell_key(c, r));
+        assert_eq!(by_key, sorted);
+        for (c, r) in cells {
+            assert_eq!(cell_of(cell_key(c, r)), (c, r));
+        }
+    }
 
     #[test]
     fn every_pair_within_a_cell_is_visited_exactly_once() {

@@ -60,11 +60,21 @@ impl HorizonView<'_> {
     fn extent(&self) -> (f64, [[f64; 2]; 2]) {
         let p0 = self.positions_m.first().copied().unwrap_or([0.0; 2]);
         let (mut reach_m2, mut lo, mut hi) = (0.0_f64, p0, p0);
+        // Plain comparisons: the positions are finite (`f64::min` pays for NaN).
         for p in self.positions_m {
             let (dx, dy) = (p[0] - p0[0], p[1] - p0[1]);
-            reach_m2 = reach_m2.max(dx * dx + dy * dy);
-            lo = [lo[0].min(p[0]), lo[1].min(p[1])];
-            hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+            let r2 = dx * dx + dy * dy;
+            if r2 > reach_m2 {
+                reach_m2 = r2;
+            }
+            for k in 0..2 {
+                if p[k] < lo[k] {
+                    lo[k] = p[k];
+                }
+                if p[k] > hi[k] {
+                    hi[k] = p[k];
+                }
+            }
         }
         (reach_m2.sqrt(), [lo, hi])
     }
@@ -196,10 +206,53 @@ impl<'a> Track<'a> {
         [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
     }
 
-    /// The first sample time strictly after `t ≥ off`.
-    fn next_after(&self, t: f64) -> f64 {
-        let k = ((t - self.off) * self.inv_dt + 1e-6) as usize + 1;
-        self.off + k as f64 * self.dt
+    /// Time of sample `k`; after the last sample, never.
+    fn sample_time(&self, k: usize) -> f64 {
+        if k > self.last {
+            f64::INFINITY
+        } else {
+            self.off + k as f64 * self.dt
+        }
+    }
+}
+
+/// Walks a [`Track`] forward in time without float-to-int conversions: `next` is the
+/// first sample strictly after the current time.
+struct Cursor<'t, 'a> {
+    track: &'t Track<'a>,
+    next: usize,
+}
+
+/// Two times this close are one, s.
+const SAME_TIME_SECS: f64 = 1e-9;
+
+impl<'t, 'a> Cursor<'t, 'a> {
+    /// At time 0 (≥ the track's `off`).
+    fn new(track: &'t Track<'a>) -> Self {
+        let mut next = (-track.off * track.inv_dt) as usize;
+        while track.sample_time(next) <= SAME_TIME_SECS {
+            next += 1;
+        }
+        Self { track, next }
+    }
+
+    /// The position at `t`, which is at most the next sample's time; on that sample,
+    /// steps past it.
+    fn advance_to(&mut self, t: f64) -> [f64; 2] {
+        let tr = self.track;
+        let p = tr.positions;
+        if t >= tr.sample_time(self.next) - SAME_TIME_SECS {
+            let at = p[self.next.min(tr.last)];
+            self.next += 1;
+            return at;
+        }
+        if self.next == 0 || self.next > tr.last {
+            return p[self.next.min(tr.last)];
+        }
+        let i = self.next - 1;
+        let f = ((t - tr.sample_time(i)) * tr.inv_dt).clamp(0.0, 1.0);
+        let (a, b) = (p[i], p[i + 1]);
+        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
     }
 }
 
@@ -222,23 +275,25 @@ pub fn predict_pair(
     if end < 0.0 {
         return None;
     }
-    let relative = |t: f64| {
-        let (pa, pb) = (ta.at(t), tb.at(t));
-        [pa[0] - pb[0], pa[1] - pb[1]]
-    };
+    let (mut ca, mut cb) = (Cursor::new(&ta), Cursor::new(&tb));
+    let relative = |pa: [f64; 2], pb: [f64; 2]| [pa[0] - pb[0], pa[1] - pb[1]];
     let mut t = 0.0;
-    let mut r = relative(0.0);
+    let mut r = relative(ca.advance_to(0.0), cb.advance_to(0.0));
     // Squared distances in the loop; one square root at the end.
     let (mut best_t, mut best_d2) = (0.0, r[0] * r[0] + r[1] * r[1]);
     let mut first_loss = (best_d2 < required_m * required_m).then_some(0.0);
     while t < end {
-        let next = ta.next_after(t).min(tb.next_after(t)).min(end);
-        let r_next = relative(next);
+        let next = ta
+            .sample_time(ca.next)
+            .min(tb.sample_time(cb.next))
+            .min(end);
+        let r_next = relative(ca.advance_to(next), cb.advance_to(next));
         let (s, d2) = linear_closest_sq(r, r_next);
         if d2 < best_d2 {
             (best_t, best_d2) = (t + s * (next - t), d2);
         }
-        if first_loss.is_none() {
+        // The step's closest point is below the required distance: it crosses it here.
+        if first_loss.is_none() && d2 < required_m * required_m {
             first_loss = linear_first_below(r, r_next, required_m).map(|s| t + s * (next - t));
         }
         (t, r) = (next, r_next);
