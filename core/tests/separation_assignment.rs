@@ -50,6 +50,22 @@ fn conflicts(
     }
 }
 
+/// The conflicts of a new trajectory (UAV "new") with one other ("other"), both
+/// starting now, with those margins.
+fn two(
+    new: &Trajectory,
+    new_margin_m: f64,
+    other: &Trajectory,
+    other_margin_m: f64,
+    settings: &SeparationSettings,
+) -> Vec<Conflict> {
+    conflicts(
+        assigned("new", new, NOW, new_margin_m),
+        &[assigned("other", other, NOW, other_margin_m)],
+        settings,
+    )
+}
+
 #[test]
 fn crossing_circles_conflict_at_the_closed_form_time() {
     // Two unit circles centred 1 m apart, same period, B a sixth of a lap ahead: both
@@ -173,11 +189,7 @@ fn identical_circles_phase_shifted_stay_two_r_sin_half_the_shift_apart() {
     ] {
         let a = circle(0.0, 0.0, r, 10.0, 0.0);
         let b = circle(0.0, 0.0, r, 10.0, shift);
-        let found = conflicts(
-            assigned("a", &a, NOW, margins),
-            &[assigned("b", &b, NOW, margins)],
-            &settings,
-        );
+        let found = two(&a, margins, &b, margins, &settings);
         assert_eq!(
             !found.is_empty(),
             conflict,
@@ -203,11 +215,7 @@ fn the_lookahead_covers_a_finished_path_and_one_more_lap() {
     };
     let b = circle(0.0, 0.0, 1.0, 10.0, -0.6 * std::f64::consts::PI);
     let settings = SeparationSettings::default();
-    let found = conflicts(
-        assigned("a", &a, NOW, 0.0),
-        &[assigned("b", &b, NOW, 0.0)],
-        &settings,
-    );
+    let found = two(&a, 0.0, &b, 0.0, &settings);
     assert_eq!(found.len(), 1);
     assert!((found[0].closest_in_secs - 13.0).abs() < 1e-4, "{found:?}");
     assert!(found[0].distance_m < 1e-6);
@@ -216,14 +224,7 @@ fn the_lookahead_covers_a_finished_path_and_one_more_lap() {
         lookahead_limit_secs: 12.0,
         ..settings
     };
-    assert!(
-        conflicts(
-            assigned("a", &a, NOW, 0.0),
-            &[assigned("b", &b, NOW, 0.0)],
-            &short
-        )
-        .is_empty()
-    );
+    assert!(two(&a, 0.0, &b, 0.0, &short).is_empty());
 }
 
 /// The first stretch below `required` of `|a(t) − b(t)|` sampled every millisecond:
@@ -265,11 +266,7 @@ fn circles_of_different_periods_are_checked_over_their_common_period() {
         first > 15.0,
         "the scenario needs its conflict after both periods"
     );
-    let found = conflicts(
-        assigned("a", &a, NOW, 0.0),
-        &[assigned("b", &b, NOW, 0.0)],
-        &settings,
-    );
+    let found = two(&a, 0.0, &b, 0.0, &settings);
     assert_eq!(found.len(), 1);
     let c = &found[0];
     assert!((c.closest_in_secs - t_ref).abs() < 2e-3, "{c:?} vs {t_ref}");
@@ -280,21 +277,10 @@ fn circles_of_different_periods_are_checked_over_their_common_period() {
             lookahead_limit_secs: limit,
             ..settings
         };
-        assert!(
-            conflicts(
-                assigned("a", &a, NOW, 0.0),
-                &[assigned("b", &b, NOW, 0.0)],
-                &short
-            )
-            .is_empty()
-        );
+        assert!(two(&a, 0.0, &b, 0.0, &short).is_empty());
     }
     // Same answer whichever of the two is the new one.
-    let swapped = conflicts(
-        assigned("b", &b, NOW, 0.0),
-        &[assigned("a", &a, NOW, 0.0)],
-        &settings,
-    );
+    let swapped = two(&b, 0.0, &a, 0.0, &settings);
     assert!((swapped[0].closest_in_secs - c.closest_in_secs).abs() < 1e-6);
     assert_eq!(swapped[0].new_at_m, c.other_at_m);
 }
@@ -304,30 +290,15 @@ fn hovers_and_far_paths_pass_and_the_uavs_own_old_assignment_is_ignored() {
     let settings = SeparationSettings::default();
     let new = circle(0.0, 0.0, 0.5, 10.0, FRAC_PI_2);
     let apart = Trajectory::Hover { x_m: 1.2, y_m: 0.0 };
-    assert!(
-        conflicts(
-            assigned("a", &new, NOW, 0.1),
-            &[assigned("b", &apart, NOW, 0.05)],
-            &settings
-        )
-        .is_empty()
-    );
+    assert!(two(&new, 0.1, &apart, 0.05, &settings).is_empty());
     // 1.2 − 0.5 = 0.7 m apart at the closest: a conflict once margins need 0.75 m.
-    let c = conflicts(
-        assigned("a", &new, NOW, 0.15),
-        &[assigned("b", &apart, NOW, 0.1)],
-        &settings,
-    );
+    let c = two(&new, 0.15, &apart, 0.1, &settings);
     assert!((c[0].distance_m - 0.7).abs() < 1e-9);
     // Its own current trajectory (the one being replaced) is no conflict.
-    assert!(
-        conflicts(
-            assigned("a", &new, NOW, 0.0),
-            &[assigned("a", &new, NOW, 0.0)],
-            &settings
-        )
-        .is_empty()
-    );
+    let own = [assigned("a", &new, NOW, 0.0)];
+    assert!(conflicts(assigned("a", &new, NOW, 0.0), &own, &settings).is_empty());
+    // The same trajectory for another UAV is a conflict all along.
+    assert_eq!(two(&new, 0.0, &new, 0.0, &settings)[0].distance_m, 0.0);
 }
 
 #[test]

@@ -243,7 +243,11 @@ fn compared_pairs_grow_linearly_with_the_fleet_at_a_fixed_density() {
     let large = per_uav(4000, &mut rng, &mut checker);
     eprintln!("compared pairs per UAV: {small:.2} at 250, {large:.2} at 4000");
     // O(N²) would be 16× more per UAV; edge effects make the small fleet sparser.
-    assert!(large < 1.5 * small.max(1.0), "{small} vs {large}");
+    assert!(
+        small > 0.05,
+        "the small fleet must have near pairs: {small}"
+    );
+    assert!(large < 1.5 * small, "{small} vs {large}");
 }
 
 /// Two hovering UAVs `d` apart (stationary horizons), stamped at `t0`.

@@ -77,6 +77,13 @@ pub enum AlarmEvent {
     },
 }
 
+fn cleared(pair: &PairKey, alarm: &ActiveAlarm) -> AlarmEvent {
+    AlarmEvent::Cleared {
+        pair: pair.clone(),
+        raised_server_nanos: alarm.raised_server_nanos,
+    }
+}
+
 /// The alarms of a fleet.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AlarmBook {
@@ -152,10 +159,7 @@ impl AlarmBook {
             if now_server_nanos - since < clear_after {
                 return true;
             }
-            events.push(AlarmEvent::Cleared {
-                pair: pair.clone(),
-                raised_server_nanos: alarm.raised_server_nanos,
-            });
+            events.push(cleared(pair, alarm));
             false
         });
         events
@@ -168,10 +172,7 @@ impl AlarmBook {
             if !pair.contains(uav_id) {
                 return true;
             }
-            events.push(AlarmEvent::Cleared {
-                pair: pair.clone(),
-                raised_server_nanos: alarm.raised_server_nanos,
-            });
+            events.push(cleared(pair, alarm));
             false
         });
         events
