@@ -19,6 +19,10 @@
 //! - [`physics`]: the effect library: named effects, input pipeline, right-hand side,
 //!   RK4, used by the plant, the model versions and the discrepancy fitter.
 //! - [`figure`]: figures as plain data (title, axes, named series), rendered by the shell.
+//! - [`separation`]: keeping the fleet apart (assignment check, live check of the
+//!   predicted horizons, alarms, resolution).
+//! - [`ulog`], [`import`]: PX4 ULog files read from bytes, and flight stretches taken
+//!   from them.
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
 
 pub mod discrepancy;
@@ -29,6 +33,7 @@ pub mod model;
 pub mod mpc;
 pub mod ncs;
 pub mod physics;
+pub mod separation;
 pub mod sim;
 pub mod trajectory;
 pub mod ulog;
