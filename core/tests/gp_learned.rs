@@ -125,7 +125,7 @@ fn a_spec_with_effects_builds_on_the_effects_model() {
 }
 
 #[test]
-fn resampling_interpolates_states_and_holds_inputs() {
+fn resampling_interpolates_states_and_averages_inputs_over_each_step() {
     // 100 Hz samples of a linear-in-time state; u changes at t = 0.15 s.
     let samples: Vec<(f64, State, Input)> = (0..=50)
         .map(|i| {
@@ -144,7 +144,9 @@ fn resampling_interpolates_states_and_holds_inputs() {
         let t = k as f64 * 0.1;
         assert!((x - State::new(t, 2.0 * t, 1.0, -1.0)).amax() < 1e-12);
     }
-    assert_eq!(series.inputs()[1], Input::new(0.1, 0.0)); // t = 0.1 < 0.15
+    // [0.1, 0.2) holds u = (0.1, 0) for 0.05 s and (0.5, −0.5) for 0.05 s: the model
+    // step sees their time-weighted mean, what a zero-order hold over the step applied.
+    assert!((series.inputs()[1] - Input::new(0.3, -0.25)).amax() < 1e-12);
     assert_eq!(series.inputs()[2], Input::new(0.5, -0.5)); // t = 0.2
     // Off-grid (irregular 30 ms) samples are interpolated too.
     let irregular: Vec<(f64, State, Input)> = (0..20)

@@ -17,8 +17,8 @@ mod ulog_support;
 
 use std::path::PathBuf;
 
-use cloudpilot_core::import::px4::{Px4ImportSettings, extract_flights};
 use cloudpilot_core::flight::Flight;
+use cloudpilot_core::import::px4::{Px4ImportSettings, extract_flights};
 use cloudpilot_core::ulog::Ulog;
 use ulog_support::{assert_same_as_pyulog, pyulog_dump, scratch};
 

@@ -9,10 +9,10 @@ use anyhow::Context;
 
 use crate::demo::Demo;
 use crate::model::effects::ModelVersion;
+use crate::physics::EffectSet;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
 use crate::shutdown::ctrl_c_or_after;
 use crate::sim::network::LinkSettings;
-use crate::physics::EffectSet;
 use crate::sim::plant::PlantSettings;
 use crate::uav::sim::{SimUavSettings, fly_until};
 use crate::viz::RerunTarget;

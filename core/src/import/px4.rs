@@ -37,8 +37,8 @@
 //! held setpoint) onto a grid starting at its start, with the step the log's own median
 //! spacing of estimates in the stretch unless one is given; its time starts at 0.
 
-use crate::model::{Input, State};
 use crate::flight::{Flight, FlightSample, ResampleError, resample_zoh};
+use crate::model::{Input, State};
 use crate::ulog::{Dataset, Ulog};
 
 /// The position-estimate topic.

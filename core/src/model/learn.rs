@@ -116,7 +116,7 @@ pub fn learn(
     };
     let spec = LearnedModelSpec {
         nominal: base.nominal,
-        effects: base.effects.clone(),
+        effects: base.effects,
         dt_secs: MODEL_DT_SECS,
         gp: Some(fit.gp),
     };
