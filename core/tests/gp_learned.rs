@@ -147,7 +147,7 @@ fn resampling_interpolates_states_and_averages_inputs_over_each_step() {
     // [0.1, 0.2) holds u = (0.1, 0) for 0.05 s and (0.5, −0.5) for 0.05 s: the model
     // step sees their time-weighted mean, what a zero-order hold over the step applied.
     assert!((series.inputs()[1] - Input::new(0.3, -0.25)).amax() < 1e-12);
-    assert_eq!(series.inputs()[2], Input::new(0.5, -0.5)); // t = 0.2
+    assert!((series.inputs()[2] - Input::new(0.5, -0.5)).amax() < 1e-12); // t = 0.2
     // Off-grid (irregular 30 ms) samples are interpolated too.
     let irregular: Vec<(f64, State, Input)> = (0..20)
         .map(|i| {

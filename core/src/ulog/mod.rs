@@ -102,11 +102,6 @@ pub struct Ulog {
 }
 
 impl Ulog {
-    /// Parses a whole file (see the module docs for what is an error and what an issue).
-    pub fn parse(bytes: &[u8]) -> Result<Ulog, UlogError> {
-        reader::parse(bytes)
-    }
-
     /// Every subscription (topic instance), sorted by name and `multi_id`; some may hold
     /// no records.
     pub fn datasets(&self) -> &[Dataset] {

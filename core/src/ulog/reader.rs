@@ -10,6 +10,13 @@ use super::records::{
 };
 use super::{MAX_ISSUES, Ulog};
 
+impl Ulog {
+    /// Parses a whole file (see the module docs for what is an error and what an issue).
+    pub fn parse(bytes: &[u8]) -> Result<Ulog, UlogError> {
+        parse(bytes)
+    }
+}
+
 const MAGIC: [u8; 7] = [0x55, 0x4c, 0x6f, 0x67, 0x01, 0x12, 0x35];
 const SYNC_MAGIC: [u8; 8] = [0x2f, 0x73, 0x13, 0x20, 0x25, 0x0c, 0xbb, 0x12];
 const HEADER_BYTES: usize = 16;
