@@ -21,6 +21,8 @@
 //! - [`figure`]: figures as plain data (title, axes, named series), rendered by the shell.
 //! - [`separation`]: keeping the fleet apart (assignment check, live check of the
 //!   predicted horizons, alarms, resolution).
+//! - [`stats`]: distribution tails, descriptive statistics, the whiteness test and the
+//!   paired adoption gate.
 //! - [`ulog`], [`import`]: PX4 ULog files read from bytes, and flight stretches taken
 //!   from them.
 //! - `mpc`, `ncs`, `discrepancy`: see `ARCHITECTURE.md` for what each holds.
@@ -35,6 +37,7 @@ pub mod ncs;
 pub mod physics;
 pub mod separation;
 pub mod sim;
+pub mod stats;
 pub mod trajectory;
 pub mod ulog;
 

@@ -22,6 +22,7 @@ use crate::model::{Dynamics, Input};
 use crate::physics::{Effect, EffectName};
 
 use crate::model::evaluate::{Gap, open_loop_gap, window_starts};
+use crate::stats::{LjungBox, correlation, ljung_box, mean};
 
 /// Settings of the diagnostics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -64,17 +65,6 @@ pub struct ResidualSample {
     pub command: [f64; 2],
     /// Measured mean acceleration over the window, m/s².
     pub accel: [f64; 2],
-}
-
-/// Whiteness test of one residual component.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct LjungBox {
-    /// `Q = n(n+2) Σ ρ_k²/(n−k)`.
-    pub q: f64,
-    /// Number of lags (degrees of freedom).
-    pub lags: usize,
-    /// Approximate p-value (Wilson–Hilferty χ² approximation); small = not white.
-    pub p_value: f64,
 }
 
 /// Correlation of the residual with one candidate regressor.
@@ -289,75 +279,6 @@ pub struct Findings {
     pub series: Vec<ResidualSample>,
 }
 
-fn mean(xs: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 { 0.0 } else { s / n as f64 }
-}
-
-/// Pearson correlation of two equally long series (0 if either is constant).
-pub fn correlation(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    if n < 3 {
-        return 0.0;
-    }
-    let ma = mean(a[..n].iter().copied());
-    let mb = mean(b[..n].iter().copied());
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for i in 0..n {
-        let (da, db) = (a[i] - ma, b[i] - mb);
-        sab += da * db;
-        saa += da * da;
-        sbb += db * db;
-    }
-    if saa <= 0.0 || sbb <= 0.0 {
-        0.0
-    } else {
-        sab / (saa * sbb).sqrt()
-    }
-}
-
-/// Standard normal upper tail `P(Z > z)` (Abramowitz–Stegun 7.1.26 erfc, |error| < 1.5e-7).
-fn normal_upper_tail(z: f64) -> f64 {
-    let x = z.abs() / std::f64::consts::SQRT_2;
-    let t = 1.0 / (1.0 + 0.327_591_1 * x);
-    let poly = t
-        * (0.254_829_592
-            + t * (-0.284_496_736
-                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
-    let erfc = poly * (-x * x).exp();
-    if z >= 0.0 {
-        0.5 * erfc
-    } else {
-        1.0 - 0.5 * erfc
-    }
-}
-
-/// Ljung–Box test of `series` with `lags` lags.
-pub fn ljung_box(series: &[f64], lags: usize) -> LjungBox {
-    let n = series.len();
-    let lags = lags.min(n.saturating_sub(2)).max(1);
-    let m = mean(series.iter().copied());
-    let c0: f64 = series.iter().map(|x| (x - m) * (x - m)).sum();
-    let mut q = 0.0;
-    if c0 > 0.0 && n > lags + 1 {
-        for k in 1..=lags {
-            let ck: f64 = (k..n).map(|i| (series[i] - m) * (series[i - k] - m)).sum();
-            let rho = ck / c0;
-            q += rho * rho / (n - k) as f64;
-        }
-        q *= (n * (n + 2)) as f64;
-    }
-    // Wilson–Hilferty: (Q/k)^(1/3) is close to normal with mean 1 − 2/(9k).
-    let k = lags as f64;
-    let s = (2.0 / (9.0 * k)).sqrt();
-    let z = ((q / k).cbrt() - (1.0 - 2.0 / (9.0 * k))) / s;
-    LjungBox {
-        q,
-        lags,
-        p_value: normal_upper_tail(z),
-    }
-}
-
 /// The residual series of `model`: windows of `h` steps, non-overlapping, inside `range`.
 pub fn residual_series(
     model: &EffectsModel,
@@ -551,31 +472,6 @@ pub fn find(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
-    use rand_distr::{Distribution, Normal};
-
-    #[test]
-    fn ljung_box_accepts_white_noise_and_rejects_an_ar1() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let normal = Normal::new(0.0, 1.0).unwrap();
-        let white: Vec<f64> = (0..2000).map(|_| normal.sample(&mut rng)).collect();
-        let lb = ljung_box(&white, 10);
-        assert!(lb.p_value > 0.01, "{lb:?}");
-        let mut ar = vec![0.0; 2000];
-        for i in 1..ar.len() {
-            ar[i] = 0.5 * ar[i - 1] + white[i];
-        }
-        let lb = ljung_box(&ar, 10);
-        assert!(lb.p_value < 1e-6 && lb.q > 300.0, "{lb:?}");
-    }
-
-    #[test]
-    fn normal_tail_matches_tabulated_values() {
-        assert!((normal_upper_tail(0.0) - 0.5).abs() < 1e-7);
-        assert!((normal_upper_tail(1.959_964) - 0.025).abs() < 1e-6);
-        assert!((normal_upper_tail(-1.644_854) - 0.95).abs() < 1e-6);
-    }
 
     #[test]
     fn regressors_follow_their_definitions() {
@@ -619,12 +515,5 @@ mod tests {
                 r
             );
         }
-    }
-
-    #[test]
-    fn correlation_of_a_line_is_one() {
-        let a: Vec<f64> = (0..10).map(f64::from).collect();
-        let b: Vec<f64> = a.iter().map(|x| 3.0 - 2.0 * x).collect();
-        assert!((correlation(&a, &b) + 1.0).abs() < 1e-12);
     }
 }
