@@ -40,6 +40,7 @@ pub mod sim;
 pub mod stats;
 pub mod trajectory;
 pub mod ulog;
+pub mod vehicle;
 
 /// Nanoseconds on some party's clock. Which clock is always said by the name of the
 /// variable (`server_nanos`, `uav_nanos`, `true_nanos`).

@@ -12,16 +12,7 @@ pub mod learn;
 pub mod learned;
 pub mod nominal;
 
-use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector4};
-
-/// `[x, y, vx, vy]` in m and m/s.
-pub type State = Vector4<f64>;
-/// `[ux, uy]`, desired velocity in m/s.
-pub type Input = Vector2<f64>;
-/// `∂f/∂x`.
-pub type StateJacobian = Matrix4<f64>;
-/// `∂f/∂u`.
-pub type InputJacobian = Matrix4x2<f64>;
+pub use crate::vehicle::{Input, InputJacobian, State, StateJacobian};
 
 /// One discrete step of a model together with its Jacobians at the linearisation point.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -17,25 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Dynamics, Input, InputJacobian, Linearization, ModelError, State, StateJacobian};
-
-/// Time constants of the velocity loop.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct NominalParams {
-    /// Time constant of the x velocity loop, seconds (typical 0.2–0.5 for a micro quad).
-    pub tau_x_secs: f64,
-    /// Time constant of the y velocity loop, seconds.
-    pub tau_y_secs: f64,
-}
-
-impl Default for NominalParams {
-    /// 0.3 s on both axes: a Crazyflie-class velocity loop.
-    fn default() -> Self {
-        Self {
-            tau_x_secs: 0.3,
-            tau_y_secs: 0.3,
-        }
-    }
-}
+pub use crate::vehicle::NominalParams;
 
 /// The exact-ZOH discretisation of the first-order velocity model at a fixed step.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
