@@ -5,7 +5,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{Plant, PlantError, PlantSettings};
+use super::truth::{Plant, PlantError, PlantSettings};
 use crate::flight::{Flight, FlightSample};
 use crate::model::{Input, State};
 
