@@ -12,7 +12,7 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
         secs,
         ..ServiceBenchSettings::default()
     };
-    let report = super::serve::runtime()?
+    let report = super::runtime()?
         .block_on(run_bench(&settings, |row| {
             if !json {
                 eprintln!(

@@ -59,7 +59,7 @@ pub struct DiscrepancyArgs {
 /// The subcommand.
 pub fn run(args: &DiscrepancyArgs) -> Result<()> {
     let start = match &args.model {
-        Some(path) => super::serve::read_model_version(path)?,
+        Some(path) => super::read_model_version(path)?,
         None => ModelVersion::nominal_only(NominalParams {
             tau_x_secs: args.tau_x,
             tau_y_secs: args.tau_y,

@@ -56,7 +56,7 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
         ..ResidualGpSettings::default()
     };
     let base = match &args.model {
-        Some(path) => super::serve::read_model_version(path)?,
+        Some(path) => super::read_model_version(path)?,
         None => ModelVersion::nominal_only(NominalParams {
             tau_x_secs: args.tau_x,
             tau_y_secs: args.tau_y,

@@ -7,8 +7,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use super::{read_model_version, runtime};
 use crate::demo::Demo;
-use crate::model::effects::ModelVersion;
 use crate::physics::EffectSet;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
 use crate::shutdown::ctrl_c_or_after;
@@ -124,30 +124,6 @@ impl ServerArgs {
             register,
         })
     }
-}
-
-/// The runtime the subcommands run the library's async functions on.
-pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("starting tokio")
-}
-
-/// Reads a model version (`cloudpilot discrepancy --save-model` output).
-pub(crate) fn read_model_version(path: &std::path::Path) -> anyhow::Result<ModelVersion> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let version: ModelVersion = serde_json::from_str(&text)
-        .with_context(|| format!("parsing the model version {}", path.display()))?;
-    anyhow::ensure!(
-        version.kind == ModelVersion::KIND,
-        "{} is not a model version (kind `{}`, expected `{}`)",
-        path.display(),
-        version.kind,
-        ModelVersion::KIND
-    );
-    Ok(version)
 }
 
 fn print_stop(report: StopReport) {
