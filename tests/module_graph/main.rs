@@ -1,7 +1,8 @@
 //! The shape of the source tree, checked from the sources themselves:
 //! - no import circles between the files of `src/` or of `core/src/` (`graph` says what
 //!   counts as an import); in the core, no circle between its top-level modules and no
-//!   arrow from `model` up to `sim`.
+//!   arrow from `model` up to `sim`;
+//! - ARCHITECTURE.md's crate map lists every module that exists and only those (`map`).
 //!
 //! A circle means two files cannot be understood, tested or moved one without the other.
 
@@ -9,6 +10,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod graph;
+mod map;
 mod parse;
 mod source;
 
@@ -206,5 +208,92 @@ fn no_import_circles_between_the_files_of_src() {
         circles.is_empty(),
         "import circles between files of src/ (each group imports itself):\n{}",
         circles.join("\n\n")
+    );
+}
+
+#[test]
+fn the_map_reader_finds_rows_children_and_what_is_missing() {
+    let markdown = "# x\n## Crate map\n### `a` (`src`)\n| module | holds |\n|---|---|\n\
+        | `m` | one `Type`, `kid` (a child), `gone` (no file), `f` (a child too), `g`: a word |\n\
+        | `n::deep`, `main.rs` | pipes \\| escaped, `x` (a child of n::deep) |\n\
+        ## Other\n| `outside` | not in the map |\n";
+    let tables = map::tables(markdown);
+    assert_eq!(tables.keys().collect::<Vec<_>>(), ["src"]);
+    let table = &tables["src"];
+    assert_eq!(table.rows.len(), 2, "{:?}", table.rows);
+    assert_eq!(table.rows[1].0, ["n::deep", "main.rs"]);
+    assert!(
+        table.rows[1].1.contains("pipes | escaped"),
+        "{:?}",
+        table.rows[1]
+    );
+    assert_eq!(map::listed_children(&table.rows[0].1), ["kid", "gone", "f"]);
+    let modules: Vec<ModPath> = [
+        "",
+        "m",
+        "m::kid",
+        "m::f",
+        "n",
+        "n::deep",
+        "n::deep::x",
+        "n::other",
+        "p",
+    ]
+    .iter()
+    .map(|p| m(p))
+    .collect();
+    let (unlisted, missing) = map::mismatches(table, &modules);
+    assert_eq!(unlisted, [m("n::other"), m("p")]);
+    assert_eq!(missing, ["`gone` in the row of `m`"]);
+    let (_, missing) = map::mismatches(table, &[m("m")]);
+    assert!(
+        missing.contains(&"row `n::deep`".to_string()),
+        "{missing:?}"
+    );
+}
+
+#[test]
+fn the_crate_map_lists_every_module_and_only_modules_that_exist() {
+    let root = repo_root();
+    let markdown = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    let tables = map::tables(&markdown);
+    let mut problems = Vec::new();
+    for dir in ["core/src", "src"] {
+        let Some(table) = tables.get(dir) else {
+            problems.push(format!("no crate-map table for `{dir}`"));
+            continue;
+        };
+        let tree = root.join(dir);
+        let modules: Vec<ModPath> = library_files(&tree).into_iter().map(|f| f.module).collect();
+        // Sanity: the reader found the rows (an empty table would list nothing).
+        assert!(
+            table.rows.len() > 10,
+            "{dir}: only {} rows read",
+            table.rows.len()
+        );
+        let (unlisted, missing) = map::mismatches(table, &modules);
+        for module in unlisted {
+            problems.push(format!(
+                "{dir}: module `{}` is not in the map",
+                module.join("::")
+            ));
+        }
+        for name in missing {
+            problems.push(format!("{dir}: {name} does not exist"));
+        }
+        let names: Vec<&String> = table.rows.iter().flat_map(|(names, _)| names).collect();
+        for name in names.iter().filter(|n| map::row_module(n).is_none()) {
+            if !tree.join(name).exists() && !root.join(name).exists() {
+                problems.push(format!("{dir}: `{name}` does not exist"));
+            }
+        }
+        if tree.join("main.rs").exists() && !names.iter().any(|n| *n == "main.rs") {
+            problems.push(format!("{dir}: `main.rs` is not in the map"));
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "ARCHITECTURE.md's crate map:\n{}",
+        problems.join("\n")
     );
 }
