@@ -8,9 +8,11 @@
 //!
 //! # Layout
 //!
+//! - [`vehicle`]: the state and input types and the nominal time constants, below
+//!   everything else.
 //! - [`model`]: the dynamics trait, the nominal first-order velocity model with exact
-//!   zero-order-hold discretisation, and (as they land) the sparse GP residual model
-//!   and the learned model `f = f_n + effects + g`.
+//!   zero-order-hold discretisation, the effects model, the sparse GP residual and the
+//!   learned model `f = f_n + effects + g`, and their evaluation against a flight.
 //! - [`trajectory`]: desired trajectories (hover, circle, lemniscate, waypoints),
 //!   their validation (finite, geofence, speed limit) and sampling as `x_d(t)`.
 //! - [`sim`]: the truth plant with named hidden effects, the emulated network link,

@@ -11,7 +11,7 @@ import {
 
 const TOKEN_KEY = 'cloudpilot.operatorToken';
 const COLORS = ['#2563eb', '#dc2626', '#059669', '#d97706', '#7c3aed', '#0891b2', '#db2777', '#4d7c0f'];
-const TRAIL_SAMPLES = 1200; // 60 s of 20 Hz telemetry samples
+const TRAIL_SAMPLES = 1200; // one sample per telemetry: 60 s at the default 20 Hz
 const PLOT_WINDOW_SECS = 30;
 const FRAME_MS = 66; // ~15 frames/s: smooth enough, light on shared CPUs
 
@@ -143,8 +143,8 @@ function onFleet(statuses) {
   for (const s of statuses) {
     const u = uavView(s.id);
     u.status = s;
-    // Positions come from the 10 Hz samples; the 1 Hz status is the fallback when
-    // no sample arrived lately (stream just opened, or samples being dropped).
+    // Positions come from the samples (one per telemetry); the 1 Hz status is the
+    // fallback when no sample arrived lately (stream just opened, or samples dropped).
     const stale = !u.lastSampleAt || performance.now() - u.lastSampleAt > 1500;
     if (stale && s.position) { u.position = s.position; u.velocity = s.velocity; }
   }
