@@ -10,7 +10,7 @@
 //!   `u(t − L) − u(t)`, whose peak points at an input delay of `L`).
 //!
 //! The residual series is the velocity error of short open-loop windows
-//! (`residual_horizon` steps, non-overlapping) rather than a single step: at 100 Hz one
+//! (`residual_horizon_secs` long, non-overlapping) rather than a single step: at 100 Hz one
 //! step's model error is far below the noise, and non-overlapping windows keep the
 //! series close to independent under the true model.
 
