@@ -169,6 +169,27 @@ impl Trajectory {
         }
     }
 
+    /// The largest speed the trajectory asks for, m/s: what [`Trajectory::validate`]
+    /// holds against the speed limit, and a bound the separation check prunes with.
+    /// Attained: by the circle everywhere, by the lemniscate at `t = 0`.
+    pub fn max_speed_mps(&self) -> f64 {
+        match self {
+            Trajectory::Hover { .. } => 0.0,
+            Trajectory::Circle {
+                radius_m,
+                period_secs,
+                ..
+            } => radius_m * TAU / period_secs,
+            // |v|² = a²ω²(cos²(ωt) + cos²(2ωt)) ≤ 2a²ω².
+            Trajectory::Lemniscate {
+                half_width_m,
+                period_secs,
+                ..
+            } => half_width_m * TAU / period_secs * std::f64::consts::SQRT_2,
+            Trajectory::Waypoints { speed_mps, .. } => *speed_mps,
+        }
+    }
+
     /// Checks finiteness, ranges, the geofence and the speed limit.
     pub fn validate(&self, limits: &TrajectoryLimits) -> Result<(), TrajectoryError> {
         let finite = |field: &'static str, v: f64| {
@@ -190,11 +211,10 @@ impl Trajectory {
                 })
             }
         };
-        let max_speed = match self {
+        match self {
             Trajectory::Hover { x_m, y_m } => {
                 finite("x_m", *x_m)?;
                 finite("y_m", *y_m)?;
-                0.0
             }
             Trajectory::Circle {
                 center_x_m,
@@ -208,7 +228,6 @@ impl Trajectory {
                 finite("phase_rad", *phase_rad)?;
                 positive("radius_m", *radius_m)?;
                 positive("period_secs", *period_secs)?;
-                radius_m * TAU / period_secs
             }
             Trajectory::Lemniscate {
                 center_x_m,
@@ -220,8 +239,6 @@ impl Trajectory {
                 finite("center_y_m", *center_y_m)?;
                 positive("half_width_m", *half_width_m)?;
                 positive("period_secs", *period_secs)?;
-                // |v|² = a²ω²(cos² + cos²(2ωt)) ≤ 2a²ω², attained at t = 0.
-                half_width_m * TAU / period_secs * std::f64::consts::SQRT_2
             }
             Trajectory::Waypoints { points, speed_mps } => {
                 if points.is_empty() {
@@ -235,9 +252,10 @@ impl Trajectory {
                     finite("points", p[0])?;
                     finite("points", p[1])?;
                 }
-                positive("speed_mps", *speed_mps)?
+                positive("speed_mps", *speed_mps)?;
             }
-        };
+        }
+        let max_speed = self.max_speed_mps();
         if max_speed > limits.max_speed_mps {
             return Err(TrajectoryError::TooFast {
                 speed_mps: max_speed,

@@ -12,7 +12,7 @@ use crate::trajectory::{Trajectory, TrajectoryLimits};
 use crate::{Nanos, nanos_to_secs};
 
 use super::approach::{Sampling, first_encounter};
-use super::lookahead::{Motion, bounding_box, pair_lookahead_secs, speed_bound_mps};
+use super::lookahead::{Motion, bounding_box, pair_lookahead_secs};
 use super::{SeparationError, SeparationSettings, after, box_gap_m2, check_margin};
 
 /// One UAV's assignment as the check sees it.
@@ -134,8 +134,7 @@ fn first_conflict(
             settings.lookahead_limit_secs,
         ),
         step_secs: settings.sample_step_secs,
-        relative_speed_bound_mps: speed_bound_mps(new.trajectory)
-            + speed_bound_mps(other.trajectory),
+        relative_speed_bound_mps: new.trajectory.max_speed_mps() + other.trajectory.max_speed_mps(),
     };
     let e = first_encounter(
         |t| position_m(new.trajectory, elapsed_new + t),

@@ -9,8 +9,6 @@
 //! (incommensurate, or commensurate only beyond it) have no common period within the
 //! limit; the look-ahead is then the limit, and the check covers only that much.
 
-use std::f64::consts::{SQRT_2, TAU};
-
 use crate::trajectory::Trajectory;
 
 /// A trajectory's motion from a given time on.
@@ -85,26 +83,6 @@ pub fn common_period_secs(a_secs: f64, b_secs: f64, limit_secs: f64) -> Option<f
     None
 }
 
-/// The largest speed `trajectory` asks for, m/s (the same bounds its validation
-/// applies against the speed limit).
-pub fn speed_bound_mps(trajectory: &Trajectory) -> f64 {
-    match trajectory {
-        Trajectory::Hover { .. } => 0.0,
-        Trajectory::Circle {
-            radius_m,
-            period_secs,
-            ..
-        } => radius_m * TAU / period_secs,
-        // |v|² = a²ω²(cos²(ωt) + cos²(2ωt)) ≤ 2a²ω².
-        Trajectory::Lemniscate {
-            half_width_m,
-            period_secs,
-            ..
-        } => half_width_m * TAU / period_secs * SQRT_2,
-        Trajectory::Waypoints { speed_mps, .. } => *speed_mps,
-    }
-}
-
 /// An axis-aligned box `[min, max]` containing every point of `trajectory`, m.
 pub fn bounding_box(trajectory: &Trajectory) -> [[f64; 2]; 2] {
     match trajectory {
@@ -142,6 +120,8 @@ pub fn bounding_box(trajectory: &Trajectory) -> [[f64; 2]; 2] {
 
 #[cfg(test)]
 mod tests {
+    use std::f64::consts::SQRT_2;
+
     use super::*;
 
     fn circle(period_secs: f64) -> Trajectory {
@@ -210,7 +190,7 @@ mod tests {
         ];
         for t in &trajectories {
             let [lo, hi] = bounding_box(t);
-            let v = speed_bound_mps(t);
+            let v = t.max_speed_mps();
             let mut fastest: f64 = 0.0;
             for i in 0..=2400 {
                 let s = t.sample(i as f64 * 0.005);
