@@ -7,7 +7,7 @@
 //! here as [`core`] (and its modules at the top level: [`model`], [`mpc`], [`ncs`],
 //! [`sim`], [`discrepancy`], [`trajectory`], [`figure`]). This crate adds the parts with I/O:
 //!
-//! - [`bench`]: the benchmarks `cloudpilot bench` prints (the MPC next to a reference QP
+//! - [`bench`](mod@bench): the benchmarks `cloudpilot bench` prints (the MPC next to a reference QP
 //!   solver; the sessions the running service serves at 10 Hz).
 //! - [`charts`]: the library's figures rendered as SVG.
 //! - `cli`: the subcommands' arguments and printing, called by `main.rs`.

@@ -3,7 +3,7 @@
 //! Each iteration linearises the model along the current trajectory (Gauss–Newton: no
 //! second derivatives of the dynamics), runs a Riccati backward pass in which every
 //! stage's input step is the solution of a 2-D box QP on `Q_uu`, `Q_u` (projected
-//! Newton, [`super::box_qp`]), with feedback gains on the free input coordinates only
+//! Newton, `box_qp`), with feedback gains on the free input coordinates only
 //! (clamped coordinates get zero gain, so the forward pass does not push them off the
 //! bound), and then a backtracking line search on the forward pass
 //! `u = clamp(ū + α k + K (x − x̄))`. A Levenberg–Marquardt term μ on `Q_uu` grows

@@ -26,7 +26,7 @@
 //! - [`problem`]: [`MpcProblem`] (one solve's data), [`MpcSolution`], [`MpcStatus`], [`MpcError`].
 //! - [`ilqr`]: [`MpcSolver`], the box-DDP solver with its preallocated workspace.
 //! - `box_qp`: the per-stage 2-D box QP (projected Newton).
-//! - [`reference`]: building `x_d(k+1..k+H)` from a trajectory, shifting horizons.
+//! - [`reference`](mod@reference): building `x_d(k+1..k+H)` from a trajectory, shifting horizons.
 //! - [`condensed`]: the same problem on an affine model as one dense QP in `U`
 //!   (`X = Φ x(k) + Γ U`), the reference form for QP solvers and the KKT check.
 //!

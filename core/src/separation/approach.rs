@@ -50,7 +50,7 @@ const TIME_TOLERANCE_SECS: f64 = 1e-6;
 /// `d_i`, `d_{i+1}` that are `h` apart it cannot drop below `(d_i + d_{i+1} − v·h)/2`:
 /// only intervals where that bound is below `required_m` are refined (golden section
 /// on the interval), and none is skipped that could hide a dip. The times are exact to
-/// [`TIME_TOLERANCE_SECS`] where the distance is unimodal within one step.
+/// `TIME_TOLERANCE_SECS` where the distance is unimodal within one step.
 pub fn first_encounter(
     a: impl Fn(f64) -> [f64; 2],
     b: impl Fn(f64) -> [f64; 2],

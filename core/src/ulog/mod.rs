@@ -9,7 +9,7 @@
 //! value for value (`core/tests/ulog_pyulog.rs` checks every field of every topic):
 //! - formats are flattened to pyulog's field names (`output[3]`, `current.vx`), nested
 //!   types and arrays of them included; `_padding…` fields are not shown, and a record
-//!   may omit trailing padding ([`format`]);
+//!   may omit trailing padding ([`format`](mod@format));
 //! - a parameter change and a dropout are dated by the newest data timestamp before it;
 //! - a message cut off by an appended-data offset or by the end of the file is discarded.
 //!

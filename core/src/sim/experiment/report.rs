@@ -1,6 +1,6 @@
 //! The thesis's Experiments 1 and 2 as reports: a table beside the thesis's numbers,
 //! JSON, and figures (desired vs flown paths, errors over time), from the outcomes of
-//! [`thesis::exp1`] / [`thesis::exp2`] over one or more seeds.
+//! [`super::thesis::exp1`] / [`super::thesis::exp2`] over one or more seeds.
 //!
 //! Every setting a header names is read from what was flown (each flight's
 //! [`FlightSpec`]: trajectory, duration, links, RMSE window) or from the
