@@ -1,5 +1,5 @@
-//! `cloudpilot <subcommand>`: the command-line entry point. Argument parsing only; the
-//! work is in `cloudpilot::cli`.
+//! `cloudpilot <subcommand>`: the command-line entry point. It lists the subcommands (clap)
+//! and dispatches to `cloudpilot::cli`, where each one's arguments and printing are.
 
 use clap::{Parser, Subcommand};
 
