@@ -53,6 +53,20 @@ fn clamped_set(
     [0, 1].map(|j| (d[j] == lower[j] && grad[j] > 0.0) || (d[j] == upper[j] && grad[j] < 0.0))
 }
 
+/// The determinant of the symmetric 2×2 `h` if it is positive definite, else `None`:
+/// Sylvester's criterion, with a relative threshold that rejects blocks that are
+/// positive definite only by round-off.
+#[inline(always)]
+fn positive_definite_det(h: &Matrix2<f64>) -> Option<f64> {
+    let det = h[(0, 0)] * h[(1, 1)] - h[(0, 1)] * h[(1, 0)];
+    let scale = h[(0, 0)].abs().max(h[(1, 1)].abs());
+    if h[(0, 0)] <= 0.0 || det <= 1e-14 * scale * scale {
+        None
+    } else {
+        Some(det)
+    }
+}
+
 /// Solves `H_ff s_f = r_f` on the free coordinates, `None` if `H_ff` is not positive
 /// definite (the caller then raises the regularisation).
 #[inline(always)]
@@ -63,13 +77,7 @@ pub(crate) fn solve_free(
 ) -> Option<Vector2<f64>> {
     match free {
         [true, true] => {
-            let det = h[(0, 0)] * h[(1, 1)] - h[(0, 1)] * h[(1, 0)];
-            // Sylvester's criterion for the symmetric 2×2 block; the relative threshold
-            // rejects blocks that are positive definite only by round-off.
-            let scale = h[(0, 0)].abs().max(h[(1, 1)].abs());
-            if h[(0, 0)] <= 0.0 || det <= 1e-14 * scale * scale {
-                return None;
-            }
+            let det = positive_definite_det(h)?;
             Some(Vector2::new(
                 (h[(1, 1)] * r[0] - h[(0, 1)] * r[1]) / det,
                 (h[(0, 0)] * r[1] - h[(1, 0)] * r[0]) / det,
@@ -89,11 +97,7 @@ pub(crate) fn solve_free(
 pub(crate) fn free_inverse(h: &Matrix2<f64>, free: [bool; 2]) -> Option<Matrix2<f64>> {
     match free {
         [true, true] => {
-            let det = h[(0, 0)] * h[(1, 1)] - h[(0, 1)] * h[(1, 0)];
-            let scale = h[(0, 0)].abs().max(h[(1, 1)].abs());
-            if h[(0, 0)] <= 0.0 || det <= 1e-14 * scale * scale {
-                return None;
-            }
+            let det = positive_definite_det(h)?;
             Some(Matrix2::new(h[(1, 1)], -h[(0, 1)], -h[(1, 0)], h[(0, 0)]) / det)
         }
         [true, false] => (h[(0, 0)] > 0.0).then(|| Matrix2::new(1.0 / h[(0, 0)], 0.0, 0.0, 0.0)),
