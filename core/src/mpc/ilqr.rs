@@ -386,10 +386,7 @@ impl MpcSolver {
             self.b[i] = lin.b;
         }
         cost += self.terminal_cost(&self.x[horizon], reference);
-        let finite = cost.is_finite()
-            && self.a.iter().all(|a| a.iter().all(|v| v.is_finite()))
-            && self.b.iter().all(|b| b.iter().all(|v| v.is_finite()));
-        finite.then_some(cost)
+        finite_cost(cost, &self.a, &self.b)
     }
 
     /// The forward pass at step size `alpha` into the candidate buffers; returns its
@@ -416,11 +413,7 @@ impl MpcSolver {
             self.b_new[i] = lin.b;
         }
         cost += self.terminal_cost(&self.x_new[horizon], reference);
-        // A NaN anywhere in the states or Jacobians reaches the cost or is caught here.
-        let finite = cost.is_finite()
-            && self.a_new.iter().all(|a| a.iter().all(|v| v.is_finite()))
-            && self.b_new.iter().all(|b| b.iter().all(|v| v.is_finite()));
-        finite.then_some(cost)
+        finite_cost(cost, &self.a_new, &self.b_new)
     }
 
     /// The Riccati backward pass with per-stage box QPs at regularisation `mu`.
@@ -563,6 +556,16 @@ impl MpcSolver {
 
 /// A symmetric 4×4 matrix as columns (`m[c][r]`, equal to `m[r][c]`).
 type Sym4 = [[f64; 4]; 4];
+
+/// `cost` if it and every Jacobian along the trajectory are finite, else `None`: a NaN
+/// anywhere in the states or Jacobians reaches the cost or is caught here.
+#[inline(always)]
+fn finite_cost(cost: f64, a: &[StateJacobian], b: &[InputJacobian]) -> Option<f64> {
+    let finite = cost.is_finite()
+        && a.iter().all(|a| a.iter().all(|v| v.is_finite()))
+        && b.iter().all(|b| b.iter().all(|v| v.is_finite()));
+    finite.then_some(cost)
+}
 
 #[inline(always)]
 fn dot4(a: &[f64; 4], b: &[f64; 4]) -> f64 {
