@@ -31,7 +31,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::nominal::NominalParams;
-use super::{Dynamics, Input, Linearization, ModelError, State};
+use super::{Dynamics, Input, Linearization, ModelError, State, logged_steps};
 use crate::physics::{
     ContinuousDynamics, Effect, EffectSet, EffectsError, InputShaping, LoggedDelay, rk4,
 };
@@ -233,12 +233,9 @@ impl Dynamics for EffectsModel {
         steps: usize,
     ) -> Vec<State> {
         let mut out = Vec::with_capacity(steps);
-        if inputs.is_empty() {
-            return out;
-        }
         let split = self.delay.split_secs();
         let mut x = *x0;
-        for k in start..(start + steps).min(inputs.len()) {
+        for k in logged_steps(inputs.len(), start, steps) {
             let (before, after) = self.delay.commands(inputs, k);
             x = if split > 0.0 {
                 self.step_split(&x, &before, &after, split)

@@ -56,9 +56,16 @@ pub trait Dynamics: Send + Sync {
         start: usize,
         steps: usize,
     ) -> Vec<State> {
-        let end = (start + steps).min(inputs.len());
-        step_through(self, x0, &inputs[start.min(end)..end])
+        step_through(self, x0, &inputs[logged_steps(inputs.len(), start, steps)])
     }
+}
+
+/// The indices of a logged input sequence of length `len` that a rollout of `steps`
+/// steps from sample `start` reads: `start..start + steps`, cut at the end of the log
+/// (empty if `start` is past it).
+pub(crate) fn logged_steps(len: usize, start: usize, steps: usize) -> std::ops::Range<usize> {
+    let end = start.saturating_add(steps).min(len);
+    start.min(end)..end
 }
 
 /// `x(1)..=x(n)` of `model` from `x0` under `inputs`, one step each.
