@@ -23,8 +23,9 @@
 //! - [`rk4`]: the one RK4 stepper, with and without sensitivities.
 //! - [`error`]: the one error type, [`EffectsError`].
 //!
-//! The library uses only the state and input types of [`crate::model`] and the nominal
-//! time constants ([`crate::model::nominal::NominalParams`]) from the rest of the crate.
+//! The library uses only the state and input types and the nominal time constants
+//! ([`crate::vehicle`], also reachable as `model::State`, `model::nominal::NominalParams`)
+//! from the rest of the crate.
 
 pub mod dynamics;
 pub mod effect;
