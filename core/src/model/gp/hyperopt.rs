@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
+use super::INPUT_DIM;
 use super::sparse::{log_marginal_likelihood, log_marginal_likelihood_with_gradient};
 use super::{GpError, GpInput, SparseMethod};
 
@@ -192,9 +193,86 @@ pub struct HyperoptSettings {
     /// evenly subsampled for the optimisation (the final posterior uses all points).
     /// Bounds the fit time: the likelihood costs `O(N M²)`.
     pub max_points: usize,
-    /// Box on every log hyperparameter, `[-log_bound, log_bound]`; outside it the
-    /// objective is treated as undefined. Guards against σ_n² → 0 or ℓ → ∞ runaways.
-    pub log_bound: f64,
+    /// Where each hyperparameter may go, relative to the data's scale.
+    pub bounds: HyperBounds,
+}
+
+/// Per-hyperparameter bounds in units of the data's scale, so that the evidence is
+/// maximised as if inputs and targets were normalised: a length scale `ℓ_d` in
+/// `length_scale_sd × sd(x̃_d)`, `σ_s²` in `signal_variance_rel × s_z²` and `σ_n²` in
+/// `noise_variance_rel × s_z²`, with `s_z² = mean(z²)` (the targets' second moment, so a
+/// constant residual stays representable by the zero-mean GP). The SE kernel is
+/// stationary, so this is exactly the normalised problem in raw units.
+///
+/// Without them the evidence of closed-loop flight data has degenerate optima (length
+/// scales of hundreds of input SDs with a huge signal variance: a near-linear trend that
+/// a 20-step rollout integrates). The lower bound of `σ_n²` is the noise floor: the GP
+/// never claims to explain more than `1 − noise_variance_rel[0]` of the targets' power.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HyperBounds {
+    /// `[lo, hi]` of `ℓ_d / sd(x̃_d)`. Default `[0.3, 10]`.
+    pub length_scale_sd: [f64; 2],
+    /// `[lo, hi]` of `σ_s² / s_z²`. Default `[0.01, 10]`.
+    pub signal_variance_rel: [f64; 2],
+    /// `[lo, hi]` of `σ_n² / s_z²`; `lo` is the noise floor. Default `[1e-3, 2]`.
+    pub noise_variance_rel: [f64; 2],
+}
+
+impl Default for HyperBounds {
+    fn default() -> Self {
+        Self {
+            length_scale_sd: [0.3, 10.0],
+            signal_variance_rel: [0.01, 10.0],
+            noise_variance_rel: [1e-3, 2.0],
+        }
+    }
+}
+
+impl HyperBounds {
+    /// Checks that every interval is finite, positive and not empty.
+    pub fn validate(&self) -> Result<(), GpError> {
+        for (name, [lo, hi]) in [
+            ("bounds.length_scale_sd", self.length_scale_sd),
+            ("bounds.signal_variance_rel", self.signal_variance_rel),
+            ("bounds.noise_variance_rel", self.noise_variance_rel),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
+                return Err(GpError::InvalidSetting {
+                    name,
+                    reason: "must be finite with 0 < lo < hi",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The box `[lo, hi]` of the log hyperparameters `θ` for these inputs and targets.
+    pub fn log_box(&self, inputs: &[GpInput], targets: &[f64]) -> (LogHyper, LogHyper) {
+        let n = targets.len().max(1) as f64;
+        let scale2 = (targets.iter().map(|z| z * z).sum::<f64>() / n).max(1e-300);
+        let sds = input_sds(inputs);
+        let mut lo = LogHyper::zeros();
+        let mut hi = LogHyper::zeros();
+        lo[0] = (self.signal_variance_rel[0] * scale2).ln();
+        hi[0] = (self.signal_variance_rel[1] * scale2).ln();
+        for d in 0..INPUT_DIM {
+            lo[1 + d] = (self.length_scale_sd[0] * sds[d]).ln();
+            hi[1 + d] = (self.length_scale_sd[1] * sds[d]).ln();
+        }
+        lo[N_HYPER - 1] = (self.noise_variance_rel[0] * scale2).ln();
+        hi[N_HYPER - 1] = (self.noise_variance_rel[1] * scale2).ln();
+        (lo, hi)
+    }
+}
+
+/// Standard deviation of each input dimension; 1 where the input barely varies.
+fn input_sds(inputs: &[GpInput]) -> [f64; INPUT_DIM] {
+    let n = inputs.len().max(1) as f64;
+    std::array::from_fn(|d| {
+        let m = inputs.iter().map(|x| x[d]).sum::<f64>() / n;
+        let sd = (inputs.iter().map(|x| (x[d] - m).powi(2)).sum::<f64>() / n).sqrt();
+        if sd > 1e-6 { sd } else { 1.0 }
+    })
 }
 
 impl Default for HyperoptSettings {
@@ -208,7 +286,7 @@ impl Default for HyperoptSettings {
             optimised_starts: 1,
             restart_spread: 1.0,
             max_points: 300,
-            log_bound: 25.0,
+            bounds: HyperBounds::default(),
         }
     }
 }
@@ -232,17 +310,9 @@ pub fn initial_hyperparameters(inputs: &[GpInput], targets: &[f64]) -> Hyperpara
     let n = targets.len().max(1) as f64;
     let mean = targets.iter().sum::<f64>() / n;
     let var = (targets.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / n).max(1e-12);
-    let mut length_scales = [1.0; 4];
-    for (d, l) in length_scales.iter_mut().enumerate() {
-        let m = inputs.iter().map(|x| x[d]).sum::<f64>() / n;
-        let sd = (inputs.iter().map(|x| (x[d] - m).powi(2)).sum::<f64>() / n).sqrt();
-        if sd > 1e-6 {
-            *l = sd;
-        }
-    }
     Hyperparameters {
         signal_variance: var,
-        length_scales,
+        length_scales: input_sds(inputs),
         noise_variance: 0.1 * var,
     }
 }
@@ -265,8 +335,13 @@ pub(crate) fn subsample<'a>(
 }
 
 /// Maximises the approximate log marginal likelihood over the hyperparameters of one
-/// output (inducing inputs fixed): `init` and `settings.restarts` perturbed starts are
-/// screened, the best `settings.optimised_starts` optimised.
+/// output (inducing inputs fixed) inside the box of `settings.bounds`: `init` (moved
+/// into the box) and `settings.restarts` perturbed starts are screened, the best
+/// `settings.optimised_starts` optimised.
+///
+/// The box is enforced by construction: L-BFGS runs on `φ` with
+/// `θ = lo + (hi − lo)·sigmoid(φ)`, so every trial point is admissible and an optimum on a
+/// bound is approached smoothly instead of stalling the line search at a wall.
 pub fn optimise_hyperparameters(
     inputs: &[GpInput],
     targets: &[f64],
@@ -277,40 +352,51 @@ pub fn optimise_hyperparameters(
     rng: &mut ChaCha8Rng,
 ) -> Result<HyperoptOutcome, GpError> {
     init.validate()?;
+    settings.bounds.validate()?;
     super::sparse::check_data(inputs, targets, 1)?;
+    let (lo, hi) = settings.bounds.log_box(inputs, targets);
     let (xs, zs) = subsample(inputs, targets, settings.max_points);
-    let bound = settings.log_bound;
-    let objective = |theta: &DVector<f64>| -> Option<(f64, DVector<f64>)> {
-        if theta.iter().any(|t| t.abs() > bound) {
-            return None;
-        }
-        let t = LogHyper::from_iterator(theta.iter().copied());
-        let hyper = Hyperparameters::from_log(&t);
+    let width = hi - lo;
+    let to_theta = |phi: &DVector<f64>| -> LogHyper {
+        LogHyper::from_fn(|i, _| lo[i] + width[i] * sigmoid(phi[i]))
+    };
+    // Starts stay a thousandth of the width inside the box, where φ is finite.
+    let to_phi = |theta: &LogHyper| -> DVector<f64> {
+        DVector::from_fn(N_HYPER, |i, _| {
+            let r = ((theta[i] - lo[i]) / width[i]).clamp(1e-3, 1.0 - 1e-3);
+            (r / (1.0 - r)).ln()
+        })
+    };
+    let objective = |phi: &DVector<f64>| -> Option<(f64, DVector<f64>)> {
+        let hyper = Hyperparameters::from_log(&to_theta(phi));
         let (lml, grad) =
             log_marginal_likelihood_with_gradient(&xs, &zs, inducing, &hyper, method).ok()?;
         Some((
             -lml,
-            DVector::from_iterator(N_HYPER, grad.iter().map(|g| -g)),
+            DVector::from_fn(N_HYPER, |i, _| {
+                let s = sigmoid(phi[i]);
+                -grad[i] * width[i] * s * (1.0 - s)
+            }),
         ))
     };
-    let theta0 = DVector::from_iterator(N_HYPER, init.to_log().iter().copied());
+    let theta0 = init.to_log();
     let mut starts: Vec<(f64, DVector<f64>)> = Vec::with_capacity(settings.restarts + 1);
     let mut evaluations = 0;
     for start in 0..=settings.restarts {
-        let mut x0 = theta0.clone();
+        let mut theta = theta0;
         if start > 0 {
-            for v in x0.iter_mut() {
+            for v in theta.iter_mut() {
                 *v += rng.random_range(-settings.restart_spread..=settings.restart_spread);
             }
         }
+        let phi = to_phi(&theta);
         evaluations += 1;
-        let t = LogHyper::from_iterator(x0.iter().copied());
-        let score =
-            log_marginal_likelihood(&xs, &zs, inducing, &Hyperparameters::from_log(&t), method)
-                .ok()
-                .filter(|v| v.is_finite() && x0.iter().all(|t| t.abs() <= bound))
-                .map_or(f64::INFINITY, |lml| -lml);
-        starts.push((score, x0));
+        let hyper = Hyperparameters::from_log(&to_theta(&phi));
+        let score = log_marginal_likelihood(&xs, &zs, inducing, &hyper, method)
+            .ok()
+            .filter(|v| v.is_finite())
+            .map_or(f64::INFINITY, |lml| -lml);
+        starts.push((score, phi));
     }
     // Best (lowest negative likelihood) first; the initial guess wins ties.
     starts.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -326,11 +412,15 @@ pub fn optimise_hyperparameters(
     if best.status == LbfgsStatus::InitialPointInvalid {
         return Err(GpError::NotPositiveDefinite);
     }
-    let hyper = Hyperparameters::from_log(&LogHyper::from_iterator(best.x.iter().copied()));
+    let hyper = Hyperparameters::from_log(&to_theta(&best.x));
     Ok(HyperoptOutcome {
         hyper,
         log_marginal_likelihood: -best.f,
         status: best.status,
         evaluations,
     })
+}
+
+fn sigmoid(v: f64) -> f64 {
+    1.0 / (1.0 + (-v).exp())
 }
