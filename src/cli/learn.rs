@@ -1,6 +1,8 @@
 //! `cloudpilot learn`: fit the residual GP on the first 70 % of a logged flight and
-//! report, on the last 30 %, how much better nominal + GP predicts than nominal alone
-//! (`model::learn`). The fit is timed on this process's monotonic clock.
+//! report, on the last 30 %, how much better nominal + GP predicts than nominal alone,
+//! and which of the two is adopted (`model::learn`, `model::adoption`). `--save` writes
+//! the adopted model only (without the GP when it was refused). The fit is timed on this process's monotonic
+//! clock.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -10,7 +12,7 @@ use cloudpilot_core::flight::Flight;
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::gp::SparseMethod;
 use cloudpilot_core::model::gp::training::ResidualGpSettings;
-use cloudpilot_core::model::learn::{LearnReport, TRAIN_FRACTION, learn};
+use cloudpilot_core::model::learn::{AdoptedModel, LearnOutcome, TRAIN_FRACTION, learn};
 use cloudpilot_core::model::nominal::NominalParams;
 
 /// Arguments of `cloudpilot learn`.
@@ -39,7 +41,9 @@ pub struct LearnArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Write the learned model (nominal parameters + GP) as JSON to this path.
+    /// Write the adopted model as JSON to this path: nominal parameters (+ effects) + GP
+    /// if the GP is adopted (predicts the held-out part better than its base by more
+    /// than the noise can explain), else the base alone, with the reason on stderr.
     #[arg(long)]
     pub save: Option<PathBuf>,
 }
@@ -63,22 +67,32 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
         }),
     };
     let started = Instant::now();
-    let (report, spec) = learn(&flight, &base, &settings, &mut || {
+    let outcome = learn(&flight, &base, &settings, &mut || {
         started.elapsed().as_secs_f64()
     })?;
     if let Some(path) = &args.save {
-        let json = serde_json::to_string(&spec).context("serialising the model")?;
+        // Only the adopted model is written: without the GP when it was refused.
+        let json =
+            serde_json::to_string(&outcome.adopted_spec()).context("serialising the model")?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+        if outcome.adopted == AdoptedModel::Nominal {
+            eprintln!(
+                "{}: the GP was not adopted ({}); written without it",
+                path.display(),
+                outcome.adoption.reason
+            );
+        }
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        println!("{}", serde_json::to_string_pretty(&outcome)?);
     } else {
-        print_human(&report, args);
+        print_human(&outcome, args);
     }
     Ok(())
 }
 
-fn print_human(r: &LearnReport, args: &LearnArgs) {
+fn print_human(outcome: &LearnOutcome, args: &LearnArgs) {
+    let r = &outcome.report;
     let pct = |a: f64, b: f64| 100.0 * (1.0 - b / a);
     println!(
         "learned {} GP, M = {} (fit {:.3} s)",
@@ -109,7 +123,16 @@ fn print_human(r: &LearnReport, args: &LearnArgs) {
             p.noise_variance
         );
     }
+    let a = &outcome.adoption;
+    match outcome.adopted {
+        AdoptedModel::Gp => println!("adopted: nominal+gp ({})", a.reason),
+        AdoptedModel::Nominal => println!("adopted: nominal, the GP is refused ({})", a.reason),
+    }
     if let Some(path) = &args.save {
-        println!("model written to {}", path.display());
+        let what = match outcome.adopted {
+            AdoptedModel::Gp => "nominal+gp",
+            AdoptedModel::Nominal => "the base model without the GP",
+        };
+        println!("adopted model ({what}) written to {}", path.display());
     }
 }

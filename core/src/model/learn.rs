@@ -1,7 +1,9 @@
 //! Learning the residual GP from one logged flight and saying how much it helps: the
 //! flight is resampled to the model step, the GP is fitted on its first
 //! [`TRAIN_FRACTION`] on top of a base model (nominal, or nominal + named effects), and
-//! the base model and base + GP are scored on the rest ([`super::evaluate`]).
+//! the base model and base + GP are scored on the rest ([`super::evaluate`]). The GP is
+//! adopted only if it predicts the held-out windows better than its base by more than
+//! the noise can explain ([`super::adoption`]); otherwise the base stays the model.
 //!
 //! The core owns no clock: the caller passes one, read just before and after the fit,
 //! and the report carries the difference as `fit_secs`.
@@ -11,6 +13,7 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use super::ModelError;
+use super::adoption::{Adoption, AdoptionSettings, compare_on_held_out};
 use super::effects::ModelVersion;
 use super::evaluate::{OpenLoopSettings, PredictionMetrics, prediction_metrics};
 use super::gp::GpError;
@@ -53,6 +56,61 @@ pub struct LearnReport {
     pub hyperparameters: OutputHyperparameters,
 }
 
+/// Which model [`learn`] adopted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AdoptedModel {
+    /// The base model (nominal, or the model version learned on); the GP was refused.
+    Nominal,
+    /// Base + GP.
+    Gp,
+}
+
+/// The adoption decision as `cloudpilot learn --json` reports it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LearnAdoption {
+    /// The adopted model.
+    pub adopted: AdoptedModel,
+    /// Why.
+    pub reason: String,
+    /// One-sided p-value of "base + GP predicts the held-out windows better".
+    pub p_value: f64,
+    /// Held-out windows compared.
+    pub windows: usize,
+    /// Relative reduction of the mean window loss by the GP (negative: worse).
+    pub gain: f64,
+}
+
+/// What [`learn`] returns: the report, the adoption decision and the learned model.
+/// Serialises to `cloudpilot learn --json`: the report's keys, `adopted` and `adoption`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LearnOutcome {
+    /// Held-out metrics of base and base + GP.
+    #[serde(flatten)]
+    pub report: LearnReport,
+    /// `"nominal"` or `"gp"` (the same as `adoption.adopted`).
+    pub adopted: AdoptedModel,
+    /// The decision and its evidence.
+    pub adoption: LearnAdoption,
+    /// Base + the fitted GP, whether adopted or not (`cloudpilot learn --save` writes
+    /// [`LearnOutcome::adopted_spec`]).
+    #[serde(skip)]
+    pub spec: LearnedModelSpec,
+}
+
+impl LearnOutcome {
+    /// The adopted model: base + GP if the GP was adopted, else the base alone (no GP).
+    pub fn adopted_spec(&self) -> LearnedModelSpec {
+        match self.adopted {
+            AdoptedModel::Gp => self.spec.clone(),
+            AdoptedModel::Nominal => LearnedModelSpec {
+                gp: None,
+                ..self.spec.clone()
+            },
+        }
+    }
+}
+
 /// Why [`learn`] could not learn.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnError {
@@ -83,14 +141,14 @@ pub enum LearnError {
 }
 
 /// Fits the residual GP on the first [`TRAIN_FRACTION`] of `flight` on top of `base`
-/// and scores base and base + GP on the rest. `now_secs` is the caller's clock, read
-/// just before and just after the fit. Returns the report and the learned model.
+/// and scores base and base + GP on the rest, where the adoption gate decides between
+/// them. `now_secs` is the caller's clock, read just before and just after the fit.
 pub fn learn(
     flight: &Flight,
     base: &ModelVersion,
     settings: &ResidualGpSettings,
     now_secs: &mut dyn FnMut() -> f64,
-) -> Result<(LearnReport, LearnedModelSpec), LearnError> {
+) -> Result<LearnOutcome, LearnError> {
     let base_model = base.build(MODEL_DT_SECS).map_err(LearnError::BaseModel)?;
     let series = flight
         .resampled(MODEL_DT_SECS)
@@ -114,11 +172,43 @@ pub fn learn(
         fit_secs,
         hyperparameters: OutputHyperparameters { dx, dy, dvx, dvy },
     };
+    let Adoption {
+        adopt,
+        reason,
+        p_value,
+        windows,
+        gain,
+        ..
+    } = compare_on_held_out(
+        &base_model,
+        &learned,
+        std::slice::from_ref(&test),
+        &AdoptionSettings {
+            windows: ol,
+            ..AdoptionSettings::default()
+        },
+    );
+    let adopted = if adopt {
+        AdoptedModel::Gp
+    } else {
+        AdoptedModel::Nominal
+    };
     let spec = LearnedModelSpec {
         nominal: base.nominal,
         effects: base.effects,
         dt_secs: MODEL_DT_SECS,
         gp: Some(fit.gp),
     };
-    Ok((report, spec))
+    Ok(LearnOutcome {
+        report,
+        adopted,
+        adoption: LearnAdoption {
+            adopted,
+            reason,
+            p_value,
+            windows,
+            gain,
+        },
+        spec,
+    })
 }

@@ -5,6 +5,7 @@
 //! discrete map at a fixed step `dt_secs` and implements [`Dynamics`], so the MPC, the
 //! delay compensators and the experiments work with any of them.
 
+pub mod adoption;
 pub mod effects;
 pub mod evaluate;
 pub mod gp;

@@ -9,8 +9,8 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
 use super::INPUT_DIM;
+use super::kernel::{Hyperparameters, LogHyper, N_HYPER};
 use super::sparse::{log_marginal_likelihood, log_marginal_likelihood_with_gradient};
 use super::{GpError, GpInput, SparseMethod};
 
