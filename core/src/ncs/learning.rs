@@ -12,13 +12,23 @@
 //! resampled onto the model step (inputs as time-weighted means,
 //! [`crate::flight::resample`]) and gives `x(k+1) − f_base(x(k), u(k))` pairs, so a
 //! gap never becomes one long interpolated "transition".
+//!
+//! A refit must predict better than the model flying before it is swapped in: the
+//! newest [`OnlineSettings::holdout_secs`] of the window are the held-out block
+//! ([`OnlineData::held_out_split`]); the refit procedure, run on the window without
+//! that block, is compared with the current model on it by the adoption gate
+//! ([`crate::model::adoption`], settings [`OnlineSettings::adoption`]). The current
+//! model was fitted one refit period ago, so neither has seen the block while
+//! `holdout_secs ≤ refit_every_secs`.
 
 use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::flight::resample_zoh;
+use crate::flight::{UniformSeries, resample_zoh};
 use crate::model::Dynamics;
+use crate::model::adoption::AdoptionSettings;
+use crate::model::evaluate::OpenLoopSettings;
 use crate::model::gp::training::{ResidualGpSettings, TrainingData};
 use crate::model::gp::{GpError, SparseMethod};
 use crate::model::{Input, State};
@@ -34,6 +44,11 @@ pub struct OnlineSettings {
     pub refit_every_secs: f64,
     /// Two samples further apart than this are not interpolated across, s. Default 0.25.
     pub max_gap_secs: f64,
+    /// The newest seconds of the window a refit is judged on, not fitted on. Default 6.
+    pub holdout_secs: f64,
+    /// The gate a refit must pass on the held-out block. Default: 1 s open-loop windows
+    /// every 0.2 s (a 6 s block gives 25), one-sided α = 0.05, ≥ 5 % lower loss.
+    pub adoption: AdoptionSettings,
     /// The fit itself. Default VFE with M = 30.
     pub gp: ResidualGpSettings,
 }
@@ -45,6 +60,14 @@ impl Default for OnlineSettings {
             min_secs: 15.0,
             refit_every_secs: 10.0,
             max_gap_secs: 0.25,
+            holdout_secs: 6.0,
+            adoption: AdoptionSettings {
+                windows: OpenLoopSettings {
+                    horizon_secs: 1.0,
+                    start_every_secs: 0.2,
+                },
+                ..AdoptionSettings::default()
+            },
             gp: ResidualGpSettings {
                 method: SparseMethod::Vfe,
                 inducing: 30,
@@ -71,6 +94,21 @@ impl OnlineSettings {
         positive("min_secs", self.min_secs)?;
         positive("refit_every_secs", self.refit_every_secs)?;
         positive("max_gap_secs", self.max_gap_secs)?;
+        positive("holdout_secs", self.holdout_secs)?;
+        positive(
+            "adoption.windows.horizon_secs",
+            self.adoption.windows.horizon_secs,
+        )?;
+        positive(
+            "adoption.windows.start_every_secs",
+            self.adoption.windows.start_every_secs,
+        )?;
+        if self.holdout_secs >= self.min_secs {
+            return Err(GpError::InvalidSetting {
+                name: "holdout_secs",
+                reason: "must be less than min_secs (a refit needs data to fit on)",
+            });
+        }
         if self.min_secs > self.window_secs {
             return Err(GpError::InvalidSetting {
                 name: "min_secs",
@@ -193,20 +231,44 @@ impl OnlineData {
     /// Residual training pairs of the window against `base`, run by run (see the
     /// module docs). Runs shorter than two model steps contribute nothing.
     pub fn training_data(&self, base: &dyn Dynamics) -> Result<TrainingData, GpError> {
-        let mut data = TrainingData::default();
+        pairs_of(
+            &self.runs(base.dt_secs(), f64::NEG_INFINITY, f64::INFINITY)?,
+            base,
+        )
+    }
+
+    /// The window split for judging a refit: the residual pairs of everything older than
+    /// the newest [`OnlineSettings::holdout_secs`], and that newest block as runs at the
+    /// model step (the held-out telemetry).
+    pub fn held_out_split(
+        &self,
+        base: &dyn Dynamics,
+    ) -> Result<(TrainingData, Vec<UniformSeries>), GpError> {
+        let Some(&(newest, _, _)) = self.samples.back() else {
+            return Ok((TrainingData::default(), Vec::new()));
+        };
+        let cut = newest - self.settings.holdout_secs;
+        let dt = base.dt_secs();
+        let fit = pairs_of(&self.runs(dt, f64::NEG_INFINITY, cut)?, base)?;
+        Ok((fit, self.runs(dt, cut, f64::INFINITY)?))
+    }
+
+    /// The samples with `from ≤ t < to`, cut at gaps and each run resampled onto `dt`;
+    /// runs shorter than two samples are left out.
+    fn runs(&self, dt_secs: f64, from: f64, to: f64) -> Result<Vec<UniformSeries>, GpError> {
+        let mut out = Vec::new();
         let mut run: Vec<(f64, State, Input)> = Vec::new();
         let mut flush = |run: &mut Vec<(f64, State, Input)>| -> Result<(), GpError> {
             if run.len() >= 2 {
-                let series = resample_zoh(run, base.dt_secs())
-                    .map_err(|_| GpError::Malformed("telemetry could not be resampled"))?;
-                let part = TrainingData::from_series(&series, base)?;
-                data.inputs.extend(part.inputs);
-                data.targets.extend(part.targets);
+                out.push(
+                    resample_zoh(run, dt_secs)
+                        .map_err(|_| GpError::Malformed("telemetry could not be resampled"))?,
+                );
             }
             run.clear();
             Ok(())
         };
-        for &s in &self.samples {
+        for &s in self.samples.iter().filter(|s| from <= s.0 && s.0 < to) {
             if let Some(&(last, _, _)) = run.last()
                 && s.0 - last > self.settings.max_gap_secs
             {
@@ -215,8 +277,19 @@ impl OnlineData {
             run.push(s);
         }
         flush(&mut run)?;
-        Ok(data)
+        Ok(out)
     }
+}
+
+/// The residual pairs of every run against `base`, in order.
+fn pairs_of(runs: &[UniformSeries], base: &dyn Dynamics) -> Result<TrainingData, GpError> {
+    let mut data = TrainingData::default();
+    for series in runs {
+        let part = TrainingData::from_series(series, base)?;
+        data.inputs.extend(part.inputs);
+        data.targets.extend(part.targets);
+    }
+    Ok(data)
 }
 
 #[cfg(test)]
@@ -286,6 +359,25 @@ mod tests {
     }
 
     #[test]
+    fn the_held_out_block_is_the_newest_holdout_secs_and_not_in_the_fit_pairs() {
+        let mut d = OnlineData::new(OnlineSettings::default()).unwrap();
+        for (t, x, u) in exact_flight(0.0, 20.0) {
+            d.push(t, x, u).unwrap();
+        }
+        let (fit, held_out) = d.held_out_split(&base()).unwrap();
+        // Newest sample at 19.95 s: the block is [13.95, 19.95], the fit part before it.
+        assert_eq!(held_out.len(), 1);
+        let block = &held_out[0];
+        assert_eq!(block.len(), 60, "6 s at the 0.1 s step");
+        let fit_secs = fit.len() as f64 * 0.1;
+        assert!((fit_secs - 13.9).abs() < 0.15, "fit part {fit_secs} s");
+        // The block's first state is the flight's at 13.95 s, after the fit part's end.
+        let all = d.training_data(&base()).unwrap();
+        assert_eq!(all.len(), 199);
+        assert!(fit.len() + block.len() <= all.len() + 1);
+    }
+
+    #[test]
     fn rejects_bad_samples_and_keeps_the_window() {
         let mut d = OnlineData::new(OnlineSettings::default()).unwrap();
         let x = State::zeros();
@@ -336,6 +428,11 @@ mod tests {
         assert!(OnlineData::new(bad).is_err());
         let bad = OnlineSettings {
             refit_every_secs: f64::NAN,
+            ..OnlineSettings::default()
+        };
+        assert!(OnlineData::new(bad).is_err());
+        let bad = OnlineSettings {
+            holdout_secs: 15.0,
             ..OnlineSettings::default()
         };
         assert!(OnlineData::new(bad).is_err());
