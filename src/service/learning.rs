@@ -11,6 +11,13 @@
 //! whole model (the swap is atomic with respect to planning). A full pool means the
 //! refit is skipped and retried when next due; nothing waits.
 //!
+//! A refit is swapped in only if it predicts better than the model flying: the refit
+//! procedure is first run on the window without its newest block and compared with
+//! the current model on that block by the adoption gate (`ncs::learning`,
+//! `model::adoption`); only if it passes is the GP refitted on the whole window and
+//! installed. A refit that fails is reported as rejected, with the reason, and the
+//! session keeps its model.
+//!
 //! Turning learning off drops the refit in flight (its result is ignored) and flies
 //! the base model again; turning it on refits as soon as the window holds
 //! `min_secs` of data (the window is filled whether or not learning is on).
@@ -23,6 +30,7 @@ use serde::Serialize;
 
 use crate::core::nanos_to_secs;
 use crate::model::Dynamics;
+use crate::model::adoption::{Adoption, compare_on_held_out};
 use crate::model::gp::training::fit_residual_gp;
 use crate::model::learned::LearnedModel;
 use crate::model::{Input, State};
@@ -94,9 +102,14 @@ pub struct LearningConfig {
 }
 
 /// What the last refit did, for events and status.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RefitReport {
-    /// Training pairs (model steps) the fit used.
+    /// Whether the refit was swapped in.
+    pub adopted: bool,
+    /// The gate's decision on the held-out block.
+    pub adoption: Adoption,
+    /// Training pairs (model steps) the fit used: the whole window if adopted, the
+    /// window without the held-out block if rejected.
     pub pairs: usize,
     /// Inducing inputs.
     pub inducing: usize,
@@ -115,6 +128,12 @@ pub enum LearnerEvent {
         /// How the fit went.
         report: RefitReport,
     },
+    /// A refit did not predict the held-out block better than the model flying; that
+    /// model stays.
+    Rejected {
+        /// The gate's numbers and reason.
+        report: RefitReport,
+    },
     /// A refit failed; the model in use stays.
     Failed {
         /// Why.
@@ -122,17 +141,21 @@ pub enum LearnerEvent {
     },
 }
 
-type FitResult = Result<(LearnedModel, RefitReport), String>;
+/// A finished refit: the model to install (if adopted) and its report.
+type FitResult = Result<(Option<LearnedModel>, RefitReport), String>;
 
 /// One session's learner (see the module docs).
 pub struct GpLearner {
     config: LearningConfig,
     base: Arc<dyn Dynamics>,
+    /// The model flying, the one a refit must beat.
+    current: Arc<dyn Dynamics>,
     data: OnlineData,
     enabled: bool,
     pending: Option<Receiver<FitResult>>,
     last: Option<RefitReport>,
     refits: u64,
+    refits_rejected: u64,
     rejected: u64,
 }
 
@@ -143,11 +166,13 @@ impl GpLearner {
         Ok(Self {
             enabled: config.start_enabled,
             config,
+            current: Arc::clone(&base),
             base,
             data,
             pending: None,
             last: None,
             refits: 0,
+            refits_rejected: 0,
             rejected: 0,
         })
     }
@@ -167,12 +192,17 @@ impl GpLearner {
         &self.base
     }
 
-    /// The last successful refit.
-    pub fn last_refit(&self) -> Option<RefitReport> {
-        self.last
+    /// The last refit that finished, adopted or rejected.
+    pub fn last_refit(&self) -> Option<&RefitReport> {
+        self.last.as_ref()
     }
 
-    /// Successful refits so far.
+    /// Refits that were rejected by the gate so far.
+    pub fn refits_rejected(&self) -> u64 {
+        self.refits_rejected
+    }
+
+    /// Adopted (installed) refits so far.
     pub fn refits(&self) -> u64 {
         self.refits
     }
@@ -208,6 +238,10 @@ impl GpLearner {
         if !enabled {
             self.pending = None;
         }
+        if enabled != self.enabled {
+            // Either way the base flies now (the caller restores it when turning off).
+            self.current = Arc::clone(&self.base);
+        }
         self.enabled = enabled;
     }
 
@@ -215,14 +249,19 @@ impl GpLearner {
     /// tick; never blocks.
     pub fn poll(&mut self) -> Option<LearnerEvent> {
         let event = match self.pending.as_ref().map(Receiver::try_recv) {
-            Some(Ok(Ok((model, report)))) => {
+            Some(Ok(Ok((Some(model), report)))) => {
                 self.pending = None;
-                self.last = Some(report);
+                self.last = Some(report.clone());
                 self.refits += 1;
-                Some(LearnerEvent::Installed {
-                    model: Arc::new(model),
-                    report,
-                })
+                let model: Arc<dyn Dynamics> = Arc::new(model);
+                self.current = Arc::clone(&model);
+                Some(LearnerEvent::Installed { model, report })
+            }
+            Some(Ok(Ok((None, report)))) => {
+                self.pending = None;
+                self.last = Some(report.clone());
+                self.refits_rejected += 1;
+                Some(LearnerEvent::Rejected { report })
             }
             Some(Ok(Err(reason))) => {
                 self.pending = None;
@@ -243,7 +282,11 @@ impl GpLearner {
     }
 
     fn start(&mut self) {
-        let data = match self.data.training_data(self.base.as_ref()) {
+        let split = self
+            .data
+            .held_out_split(self.base.as_ref())
+            .and_then(|split| Ok((split, self.data.training_data(self.base.as_ref())?)));
+        let ((fit_part, held_out), all) = match split {
             Ok(d) => d,
             Err(e) => {
                 tracing::warn!(error = %e, "could not build GP training data");
@@ -251,23 +294,36 @@ impl GpLearner {
                 return;
             }
         };
-        let settings = self.config.settings.gp;
+        let settings = self.config.settings;
         let base = Arc::clone(&self.base);
+        let current = Arc::clone(&self.current);
         let span_secs = self.data.span_secs();
         let (tx, rx) = sync_channel(1);
         let job: Job = Box::new(move || {
             let started = Instant::now();
-            let result = fit_residual_gp(&data, &settings)
-                .map(|fit| {
-                    let report = RefitReport {
-                        pairs: data.len(),
-                        inducing: settings.inducing.min(data.len()),
-                        fit_secs: started.elapsed().as_secs_f64(),
-                        span_secs,
-                    };
-                    (LearnedModel::new(base, Some(fit.gp)), report)
-                })
-                .map_err(|e| e.to_string());
+            let result = (|| -> Result<(Option<LearnedModel>, RefitReport), String> {
+                let gp = |data| fit_residual_gp(data, &settings.gp).map_err(|e| e.to_string());
+                let check = LearnedModel::new(Arc::clone(&base), Some(gp(&fit_part)?.gp));
+                let adoption =
+                    compare_on_held_out(current.as_ref(), &check, &held_out, &settings.adoption);
+                let report = |adoption, pairs: usize| RefitReport {
+                    adopted: false,
+                    adoption,
+                    pairs,
+                    inducing: settings.gp.inducing.min(pairs),
+                    fit_secs: started.elapsed().as_secs_f64(),
+                    span_secs,
+                };
+                if !adoption.adopt {
+                    return Ok((None, report(adoption, fit_part.len())));
+                }
+                // The procedure passed on data it had not seen: install it fitted on
+                // the whole window, the newest block included.
+                let model = LearnedModel::new(base, Some(gp(&all)?.gp));
+                let mut report = report(adoption, all.len());
+                report.adopted = true;
+                Ok((Some(model), report))
+            })();
             // The session may have turned learning off meanwhile: nobody listens.
             let _ = tx.send(result);
         });
@@ -314,6 +370,60 @@ mod tests {
             l.observe(t, x, u);
             x = truth.step(&x, &u);
         }
+    }
+
+    /// 20 Hz samples from `from_secs` for `secs` of a plant with time constant `tau`
+    /// from state `x`; returns the state reached.
+    fn feed_plant(l: &mut GpLearner, from_secs: f64, secs: f64, tau: f64, mut x: State) -> State {
+        let truth = NominalModel::new(
+            NominalParams {
+                tau_x_secs: tau,
+                tau_y_secs: tau,
+            },
+            0.05,
+        )
+        .unwrap();
+        for k in 0..(secs * 20.0).round() as usize {
+            let t = from_secs + k as f64 * 0.05;
+            let u = Input::new(0.5 * (0.7 * t).sin(), 0.4 * (0.45 * t).cos());
+            l.observe(t, x, u);
+            x = truth.step(&x, &u);
+        }
+        x
+    }
+
+    #[test]
+    fn a_refit_the_newest_telemetry_contradicts_is_rejected_and_the_model_stays() {
+        let mut l = learner(true);
+        // 20 s of a slower plant, then the plant becomes the base model exactly: a GP of
+        // the old regime predicts the newest block worse than the base flying now.
+        let x = feed_plant(&mut l, 0.0, 20.0, 0.4, State::zeros());
+        feed_plant(&mut l, 20.0, 6.5, 0.3, x);
+        let LearnerEvent::Rejected { report } = wait_for_event(&mut l) else {
+            panic!("a refit of the old regime was adopted");
+        };
+        assert!(!report.adopted && !report.adoption.adopt, "{report:?}");
+        assert!(report.adoption.gain < 0.0, "{:?}", report.adoption);
+        assert!(
+            report.adoption.reason.starts_with("no better"),
+            "{}",
+            report.adoption.reason
+        );
+        assert!(report.adoption.windows >= 20, "{:?}", report.adoption);
+        assert_eq!((l.refits(), l.refits_rejected()), (0, 1));
+        assert_eq!(l.last_refit(), Some(&report));
+
+        // The same flight without the change: the refit is adopted.
+        let mut l = learner(true);
+        feed_plant(&mut l, 0.0, 26.5, 0.4, State::zeros());
+        let LearnerEvent::Installed { report, .. } = wait_for_event(&mut l) else {
+            panic!("the refit was not installed");
+        };
+        assert!(
+            report.adopted && report.adoption.p_value < 0.05,
+            "{report:?}"
+        );
+        assert_eq!((l.refits(), l.refits_rejected()), (1, 0));
     }
 
     fn wait_for_event(l: &mut GpLearner) -> LearnerEvent {

@@ -20,7 +20,7 @@ use crate::trajectory::Trajectory;
 
 use super::control::{ControlSession, Refusal, SessionFactory, SessionOutput, UavCommand};
 use super::learning::{GpLearner, LearnerEvent, LearningConfig};
-use super::status::SessionStatus;
+use super::status::{RefitOutcome, SessionStatus};
 
 /// Makes a planner for a new session (each session owns its planner and warm start).
 pub type PlannerFactory = Arc<dyn Fn() -> Box<dyn Planner> + Send + Sync>;
@@ -157,10 +157,35 @@ impl NcsSession {
             LearnerEvent::Installed { model, report } => match self.session.set_model(model) {
                 Ok(()) => Some((
                     "gp_refit".into(),
-                    json!({ "model": self.session.model().name(), "refits": learner.refits(), "report": report }),
+                    json!({
+                        "model": self.session.model().name(),
+                        "adopted": true,
+                        "reason": report.adoption.reason,
+                        "refits": learner.refits(),
+                        "rejected": learner.refits_rejected(),
+                        "report": report,
+                    }),
                 )),
                 Err(e) => Some(("gp_refit_failed".into(), json!({ "reason": e.to_string() }))),
             },
+            LearnerEvent::Rejected { report } => {
+                tracing::info!(
+                    uav = %self.session.uav_id(),
+                    reason = %report.adoption.reason,
+                    "GP refit rejected; the session keeps its model"
+                );
+                Some((
+                    "gp_refit".into(),
+                    json!({
+                        "model": self.session.model().name(),
+                        "adopted": false,
+                        "reason": report.adoption.reason,
+                        "refits": learner.refits(),
+                        "rejected": learner.refits_rejected(),
+                        "report": report,
+                    }),
+                ))
+            }
             LearnerEvent::Failed { reason } => {
                 tracing::warn!(uav = %self.session.uav_id(), %reason, "GP refit failed");
                 Some(("gp_refit_failed".into(), json!({ "reason": reason })))
@@ -273,6 +298,17 @@ impl ControlSession for NcsSession {
             self.session.stats(),
             self.session.trajectory().0,
             self.learner.as_ref().is_some_and(GpLearner::enabled),
+            self.learner.as_ref().and_then(|l| {
+                l.last_refit().map(|r| RefitOutcome {
+                    adopted: r.adopted,
+                    reason: r.adoption.reason.clone(),
+                    p_value: r.adoption.p_value,
+                    gain: r.adoption.gain,
+                    windows: r.adoption.windows,
+                    refits_adopted: l.refits(),
+                    refits_rejected: l.refits_rejected(),
+                })
+            }),
         )
     }
 

@@ -31,15 +31,43 @@ pub struct SessionStatus {
     pub trajectory: Option<Trajectory>,
     /// Whether GP learning is on.
     pub gp_learning: bool,
+    /// How the last live GP refit went (adopted or rejected, and why); `null` before
+    /// the first one finishes.
+    #[serde(default)]
+    pub last_refit: Option<RefitOutcome>,
     /// The delay-compensation mode.
     #[schema(schema_with = super::schema::compensation_mode)]
     pub compensation: CompensationMode,
 }
 
+/// The outcome of the last live GP refit, as the status reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RefitOutcome {
+    /// Whether the refit was swapped in (else the session kept its model).
+    pub adopted: bool,
+    /// Why, in one sentence.
+    pub reason: String,
+    /// One-sided p-value of "the refit predicts the held-out telemetry better".
+    pub p_value: f64,
+    /// Relative reduction of the held-out window loss (negative: worse).
+    pub gain: f64,
+    /// Held-out windows compared.
+    pub windows: usize,
+    /// Refits adopted so far in this session.
+    pub refits_adopted: u64,
+    /// Refits rejected so far in this session.
+    pub refits_rejected: u64,
+}
+
 impl SessionStatus {
     /// The status of a core session: its stats as the API words them, the trajectory it
-    /// flies, and whether the service's learner is on.
-    pub fn from_core(stats: SessionStats, trajectory: &Trajectory, gp_learning: bool) -> Self {
+    /// flies, whether the service's learner is on and how its last refit went.
+    pub fn from_core(
+        stats: SessionStats,
+        trajectory: &Trajectory,
+        gp_learning: bool,
+        last_refit: Option<RefitOutcome>,
+    ) -> Self {
         Self {
             state: stats.state(),
             tau_u_secs: stats.tau_u_secs,
@@ -50,6 +78,7 @@ impl SessionStatus {
             model: stats.model,
             trajectory: Some(trajectory.clone()),
             gp_learning,
+            last_refit,
             compensation: stats.compensation,
         }
     }

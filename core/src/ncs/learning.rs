@@ -103,12 +103,6 @@ impl OnlineSettings {
             "adoption.windows.start_every_secs",
             self.adoption.windows.start_every_secs,
         )?;
-        if self.holdout_secs >= self.min_secs {
-            return Err(GpError::InvalidSetting {
-                name: "holdout_secs",
-                reason: "must be less than min_secs (a refit needs data to fit on)",
-            });
-        }
         if self.min_secs > self.window_secs {
             return Err(GpError::InvalidSetting {
                 name: "min_secs",
@@ -432,7 +426,7 @@ mod tests {
         };
         assert!(OnlineData::new(bad).is_err());
         let bad = OnlineSettings {
-            holdout_secs: 15.0,
+            holdout_secs: 0.0,
             ..OnlineSettings::default()
         };
         assert!(OnlineData::new(bad).is_err());
