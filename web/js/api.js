@@ -8,7 +8,7 @@
 //        UavStatus = {id, connected, last_seen_secs_ago, flight_id,
 //                     session: {state:[x,y,vx,vy]|null, tau_u_secs, tau_d_secs,
 //                               clock_offset_secs, failsafe, tracking_rmse_m,
-//                               model, trajectory, gp_learning, compensation}}
+//                               model, trajectory, gp_learning, last_refit, compensation}}
 //   PUT  /api/uavs/{id}/trajectory  body = Trajectory -> 204 | 422 ErrorBody
 //   POST /api/uavs/{id}/command     body = {"command":"hover"|"land"|"resume"} |
 //                                    {"command":"gp_learning","enabled":b} |
@@ -104,6 +104,12 @@ export function parseStatus(u) {
     model: s.model ?? '',
     trajectory: parseTrajectory(s.trajectory),
     gpLearning: Boolean(s.gp_learning),
+    lastRefit: s.last_refit ? {
+      adopted: Boolean(s.last_refit.adopted),
+      reason: String(s.last_refit.reason ?? ''),
+      refitsAdopted: s.last_refit.refits_adopted ?? 0,
+      refitsRejected: s.last_refit.refits_rejected ?? 0,
+    } : null,
     compensation: s.compensation ?? null,
   };
 }

@@ -193,6 +193,10 @@ function onLiveMessage(m) {
 function describeDetail(d) {
   if (d === null || d === undefined) return '';
   if (typeof d !== 'object') return String(d);
+  // A live GP refit: adopted or rejected by the gate, and why.
+  if (typeof d.adopted === 'boolean' && typeof d.reason === 'string') {
+    return `${d.adopted ? 'adopted' : 'rejected, model kept'}: ${d.reason}`;
+  }
   const t = parseTrajectory(d) || (d.trajectory && parseTrajectory(d.trajectory));
   if (t) return describeTrajectory(t);
   return Object.entries(d)
@@ -288,7 +292,15 @@ function updateFleetRows() {
     const traj = cell('traj');
     traj.textContent = s ? describeTrajectory(s.trajectory) : '—';
     traj.dataset.kind = s && s.trajectory ? s.trajectory.kind : '';
-    cell('gp').innerHTML = s && s.gpLearning ? '<span class="pill pill-ok pill-none">on</span>' : '<span class="pill pill-muted pill-none">off</span>';
+    const gp = cell('gp');
+    gp.innerHTML = s && s.gpLearning ? '<span class="pill pill-ok pill-none">on</span>' : '<span class="pill pill-muted pill-none">off</span>';
+    // The last live refit: adopted (flying) or rejected (the model stayed), and why.
+    const refit = s && s.lastRefit;
+    if (refit) {
+      const [cls, word] = refit.adopted ? ['pill-ok', 'adopted'] : ['pill-muted', 'rejected'];
+      gp.insertAdjacentHTML('beforeend', ` <span class="pill ${cls} refit">refit ${word}</span>`);
+      gp.title = `last refit ${word}: ${refit.reason} (${refit.refitsAdopted} adopted, ${refit.refitsRejected} rejected)`;
+    } else gp.title = '';
   }
   $('fleet-count').textContent = `${app.uavs.size} UAV${app.uavs.size === 1 ? '' : 's'} · ${linked} linked`;
   const sel = app.uavs.get(app.selected);

@@ -51,6 +51,19 @@ test('a UavStatus maps onto the fleet-table fields, nulls staying null', () => {
   assert.equal(s.flightId, 7);
 });
 
+test('the last live refit is read with its outcome and reason', () => {
+  const s = parseStatus({
+    id: 'u', connected: true, last_seen_secs_ago: 0.1, flight_id: 1,
+    session: {
+      state: null, model: 'nominal+gp', gp_learning: true,
+      last_refit: { adopted: false, reason: 'no better on 25 held-out windows: loss +40 %', p_value: 1, gain: -0.4, windows: 25, refits_adopted: 1, refits_rejected: 2 },
+    },
+  });
+  assert.deepEqual(s.lastRefit, { adopted: false, reason: 'no better on 25 held-out windows: loss +40 %', refitsAdopted: 1, refitsRejected: 2 });
+  const none = parseStatus({ id: 'u', connected: false, session: { state: null, model: 'nominal', gp_learning: false } });
+  assert.equal(none.lastRefit, null);
+});
+
 test('a UAV that never sent a state has no position', () => {
   const s = parseStatus({ id: 'u', connected: false, last_seen_secs_ago: null, flight_id: null, session: { state: null, model: 'nominal', gp_learning: false } });
   assert.equal(s.position, null);
