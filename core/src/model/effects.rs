@@ -23,10 +23,11 @@
 //!   picking the delayed commands from the log (what the prediction metrics and the
 //!   discrepancy workflow use).
 //!
-//! An MPC that uses this model through [`Dynamics`] therefore plans without the delay;
-//! it should compensate a fitted delay the way it compensates the network's uplink delay
-//! (plan from the state predicted `delay_secs` ahead, see [`EffectsModel::delay_secs`]).
-//! A state-augmented delayed model for MPC is not written.
+//! - [`Dynamics::input_delay_secs`] reports it, and a live session plans from the state
+//!   predicted `delay_secs` ahead over the commands already applied
+//!   (`ncs::downlink::DownlinkCompensator::estimate`), so the first planned input meets
+//!   the state it will act on. That is exact for a delay up to the uplink delay plus
+//!   the telemetry's age; no state-augmented delayed model is needed for the MPC.
 
 use serde::{Deserialize, Serialize};
 
@@ -205,6 +206,10 @@ impl Dynamics for EffectsModel {
     /// One step with every effect except `input_delay` (see the module docs).
     fn step(&self, x: &State, u: &Input) -> State {
         self.integrate(x, u, self.dt_secs)
+    }
+
+    fn input_delay_secs(&self) -> f64 {
+        self.delay_secs()
     }
 
     fn linearize(&self, x: &State, u: &Input) -> Linearization {

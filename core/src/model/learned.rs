@@ -78,6 +78,10 @@ impl Dynamics for LearnedModel {
         lin
     }
 
+    fn input_delay_secs(&self) -> f64 {
+        self.base.input_delay_secs()
+    }
+
     fn name(&self) -> String {
         match self.gp {
             Some(_) => format!("{}+gp", self.base.name()),

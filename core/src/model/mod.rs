@@ -54,6 +54,14 @@ pub trait Dynamics: Send + Sync {
     /// Short human-readable name ("nominal", "nominal+gp", ...), for logs and the API.
     fn name(&self) -> String;
 
+    /// The input delay the model predicts through, s: the command applied at `t` acts
+    /// on the dynamics from `t + input_delay_secs()`. [`Dynamics::step`] does not apply
+    /// it (a memoryless map cannot); a live session plans from the state the delay
+    /// carries it to over the inputs already in flight (`ncs::downlink`). 0 by default.
+    fn input_delay_secs(&self) -> f64 {
+        0.0
+    }
+
     /// Rolls the model for `steps` steps from `x0` at sample `start` of a logged input
     /// sequence (`inputs[k]` held over `[k·dt, (k+1)·dt)`), returning
     /// `x(start+1)..=x(start+steps)`, shorter if the log ends first. A model with an
