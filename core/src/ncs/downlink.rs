@@ -148,7 +148,7 @@ pub struct InputSegment {
 /// The compensated state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DownlinkEstimate {
-    /// `x̂(now)`.
+    /// `x̂(now)`, or `x̂(now + d)` for a model with an input delay `d`.
     pub state: State,
     /// The sample it was rolled forward from, server clock.
     pub sample_stamp_server_nanos: Nanos,
@@ -412,8 +412,13 @@ impl DownlinkCompensator {
         out
     }
 
-    /// `x̂(now)` by the mode's rule with `model`; `None` without a sample or when the
-    /// newest sample is older than `max_extrapolation_secs`.
+    /// `x̂(now + d)` by the mode's rule with `model`, `d` = [`Dynamics::input_delay_secs`]
+    /// (0 for most models): the state a command sent now will meet when it acts. Under
+    /// an input delay the dynamics at `t` are driven by the command applied at `t − d`,
+    /// so the roll-forward from the sample at `t_s` uses the mode's input signal over
+    /// `[t_s − d, now)`, shifted by `d` (commands before the sample are taken as the
+    /// horizon in use at it). `None` without a sample or when the newest sample is older
+    /// than `max_extrapolation_secs`; mode `None` predicts nothing, delay or not.
     pub fn estimate(
         &self,
         mode: CompensationMode,
@@ -425,7 +430,21 @@ impl DownlinkCompensator {
         if age_secs > self.settings.max_extrapolation_secs {
             return None;
         }
-        let segments = self.input_schedule(mode, sample, now_server_nanos);
+        let delay = secs_to_nanos(model.input_delay_secs().max(0.0));
+        let segments = if delay > 0 {
+            let earlier = DownlinkSample {
+                stamp_server_nanos: sample.stamp_server_nanos - delay,
+                ..*sample
+            };
+            let mut segments = self.input_schedule(mode, &earlier, now_server_nanos);
+            for seg in &mut segments {
+                seg.start_server_nanos += delay;
+                seg.end_server_nanos += delay;
+            }
+            segments
+        } else {
+            self.input_schedule(mode, sample, now_server_nanos)
+        };
         let state = propagate(model, &self.nominal_params, &sample.state, &segments);
         Some(DownlinkEstimate {
             state,

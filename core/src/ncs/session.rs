@@ -410,7 +410,14 @@ impl Session {
             .estimate(mode, self.model.as_ref(), now_server_nanos)?;
         self.last_estimate = Some(estimate);
         let dt = self.model.dt_secs();
-        let t0_secs = nanos_to_secs(now_server_nanos - self.trajectory_start_server_nanos);
+        // A model with an input delay plans from the state the first input will meet,
+        // `d` later (the estimate above), so the reference starts there too.
+        let ahead_secs = match mode {
+            CompensationMode::None => 0.0,
+            _ => self.model.input_delay_secs().max(0.0),
+        };
+        let t0_secs =
+            nanos_to_secs(now_server_nanos - self.trajectory_start_server_nanos) + ahead_secs;
         let reference: Vec<State> = (0..=self.settings.horizon_len)
             .map(|i| self.trajectory.sample(t0_secs + i as f64 * dt))
             .collect();
