@@ -16,22 +16,14 @@ use super::evaluate::{OpenLoopSettings, for_each_open_loop_error, window_starts}
 use crate::flight::UniformSeries;
 use crate::stats::{GateSettings, paired_gate};
 
-/// The held-out windows and the gate.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The held-out windows and the gate (default: 2 s windows every 0.5 s, the gate's
+/// defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct AdoptionSettings {
     /// The open-loop windows each model predicts.
     pub windows: OpenLoopSettings,
     /// The paired test and its minimum gain.
     pub gate: GateSettings,
-}
-
-impl Default for AdoptionSettings {
-    fn default() -> Self {
-        Self {
-            windows: OpenLoopSettings::default(),
-            gate: GateSettings::default(),
-        }
-    }
 }
 
 /// The outcome of [`compare_on_held_out`].
