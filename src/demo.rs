@@ -155,7 +155,7 @@ impl Demo {
         };
         let token = generate_token();
         let state = self.server.state();
-        state.register_uav(&uav.id, &token).map_err(setup)?;
+        state.register_uav(&uav.id, &token).await.map_err(setup)?;
         state
             .assign_trajectory(&uav.id, uav.trajectory.clone())
             .await

@@ -17,8 +17,8 @@ use tokio_tungstenite::tungstenite::Message;
 
 async fn server_with(config: ServiceConfig) -> Server {
     let s = Server::start(config, Arc::new(StubFactory)).await;
-    s.state.register_uav("a", "token-a").unwrap();
-    s.state.register_uav("b", "token-b").unwrap();
+    s.state.register_uav("a", "token-a").await.unwrap();
+    s.state.register_uav("b", "token-b").await.unwrap();
     s
 }
 

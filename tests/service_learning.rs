@@ -63,7 +63,7 @@ async fn live_gp_learning_tracks_like_experiment_1_case_c() {
     let mut runs = Vec::new();
     for (i, id) in uavs.iter().enumerate() {
         let token = format!("token-{id}");
-        s.state.register_uav(id, &token).unwrap();
+        s.state.register_uav(id, &token).await.unwrap();
         let cx = -1.0 + 2.0 * i as f64;
         let circle = Trajectory::Circle {
             center_x_m: cx,

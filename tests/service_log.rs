@@ -25,7 +25,7 @@ async fn stored_flight_matches_what_was_flown_in_samples_export_and_replay() {
         Arc::new(StubFactory),
     )
     .await;
-    s.state.register_uav("a", "token-a").unwrap();
+    s.state.register_uav("a", "token-a").await.unwrap();
     let mut operator = ws_connect(&s.ws_url("/ws/operator"), Some(OPERATOR))
         .await
         .unwrap();

@@ -153,7 +153,7 @@ async fn fleet_row(
     for n in 0..uavs {
         let id = format!("bench-{n}");
         let token = format!("bench-token-{n}");
-        state.register_uav(&id, &token)?;
+        state.register_uav(&id, &token).await?;
         let phase = n as f64 * 0.37;
         let circle = Trajectory::Circle {
             center_x_m: 0.0,

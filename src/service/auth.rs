@@ -1,5 +1,7 @@
 //! Tokens: one operator token and one token per UAV, kept only as salted SHA-256
-//! hashes and compared in constant time.
+//! hashes and compared in constant time. Each UAV token has a salt of its own, so its
+//! [`StoredToken`] (salt + hash) can be kept in the database and still match after a
+//! restart, without the token itself ever being stored.
 //!
 //! Who may do what: the operator token opens every REST and operator endpoint; a UAV
 //! token opens only `/ws/uav/{that UAV}`. A token we do not know (or none) is 401;
@@ -44,6 +46,46 @@ pub fn generate_token() -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// A UAV token as it is kept (in memory and in the UAV registry): its salt and the
+/// salted SHA-256 hash. The token itself cannot be recovered from it.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct StoredToken {
+    /// Random salt drawn when the token was set.
+    pub salt: [u8; 16],
+    /// SHA-256 of salt followed by the token.
+    pub hash: [u8; 32],
+}
+
+impl std::fmt::Debug for StoredToken {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("StoredToken(..)")
+    }
+}
+
+impl StoredToken {
+    /// Salts and hashes `token` with a fresh random salt.
+    pub fn new(token: &str) -> Self {
+        let mut salt = [0u8; 16];
+        rand::fill(&mut salt);
+        Self {
+            salt,
+            hash: salted_hash(&salt, token).0,
+        }
+    }
+
+    /// Whether `token` is the one this was made from (constant time in the hash).
+    fn matches(&self, token: &str) -> bool {
+        salted_hash(&self.salt, token).ct_eq(&TokenHash(self.hash))
+    }
+}
+
+fn salted_hash(salt: &[u8; 16], token: &str) -> TokenHash {
+    let mut h = Sha256::new();
+    h.update(salt);
+    h.update(token.as_bytes());
+    TokenHash(h.finalize().into())
+}
+
 /// Who a request's token says it is.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Caller {
@@ -53,13 +95,13 @@ pub enum Caller {
     Uav(String),
 }
 
-/// The token table. The salt is drawn per server instance: tokens live in memory
-/// only, so there is nothing to keep comparable across restarts.
+/// The token table. The operator token's salt is drawn per server instance (the
+/// operator token is given at start, never stored); each UAV token has its own salt.
 #[derive(Debug)]
 pub struct Tokens {
     salt: [u8; 16],
     operator: TokenHash,
-    uavs: HashMap<String, TokenHash>,
+    uavs: HashMap<String, StoredToken>,
 }
 
 impl Tokens {
@@ -77,16 +119,19 @@ impl Tokens {
     }
 
     fn hash(&self, token: &str) -> TokenHash {
-        let mut h = Sha256::new();
-        h.update(self.salt);
-        h.update(token.as_bytes());
-        TokenHash(h.finalize().into())
+        salted_hash(&self.salt, token)
     }
 
-    /// Sets (or replaces) a UAV's token.
-    pub fn set_uav(&mut self, uav_id: &str, token: &str) {
-        let hash = self.hash(token);
-        self.uavs.insert(uav_id.to_owned(), hash);
+    /// Sets (or replaces) a UAV's token; returns what is kept of it.
+    pub fn set_uav(&mut self, uav_id: &str, token: &str) -> StoredToken {
+        let stored = StoredToken::new(token);
+        self.uavs.insert(uav_id.to_owned(), stored);
+        stored
+    }
+
+    /// Sets (or replaces) a UAV's token from its stored form (the UAV registry).
+    pub fn set_uav_stored(&mut self, uav_id: &str, stored: StoredToken) {
+        self.uavs.insert(uav_id.to_owned(), stored);
     }
 
     /// Whether a UAV has a token.
@@ -99,8 +144,8 @@ impl Tokens {
     pub fn identify(&self, token: &str) -> Option<Caller> {
         let hash = self.hash(token);
         let mut found = self.operator.ct_eq(&hash).then_some(Caller::Operator);
-        for (id, h) in &self.uavs {
-            if h.ct_eq(&hash) && found.is_none() {
+        for (id, stored) in &self.uavs {
+            if stored.matches(token) && found.is_none() {
                 found = Some(Caller::Uav(id.clone()));
             }
         }
@@ -218,6 +263,12 @@ mod tests {
         assert_eq!(t.identify("op"), Some(Caller::Operator));
         assert_eq!(t.identify("ta"), Some(Caller::Uav("a".into())));
         assert_eq!(t.identify("tb "), None);
+        // The stored form alone (as the registry keeps it) recognises the token.
+        let stored = t.set_uav("c", "tc");
+        let mut fresh = Tokens::new("op2");
+        fresh.set_uav_stored("c", stored);
+        assert_eq!(fresh.identify("tc"), Some(Caller::Uav("c".into())));
+        assert_eq!(fresh.identify("ta"), None);
         assert!(t.require_uav("a", Some("ta")).is_ok());
         assert!(matches!(
             t.require_uav("a", Some("tb")),

@@ -40,7 +40,8 @@ pub struct ServerSettings {
     pub model: Option<ModelVersion>,
     /// Whether sessions start with live GP learning on.
     pub gp_learning: bool,
-    /// UAVs registered at start, `(id, token)`.
+    /// UAVs registered at start, `(id, token)`, after those the flight log's registry
+    /// already holds (a known id gets the new token).
     pub register: Vec<(String, String)>,
 }
 
@@ -75,6 +76,9 @@ pub enum LaunchError {
         /// Why.
         source: std::io::Error,
     },
+    /// The UAV registry stored in the flight log could not be restored.
+    #[error("restoring the UAV registry: {0}")]
+    Restore(#[source] ApiError),
     /// A UAV given in the settings could not be registered.
     #[error("registering UAV `{id}`: {source}")]
     Register {
@@ -140,6 +144,10 @@ impl RunningServer {
             ..ServiceConfig::default()
         };
         let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());
+        state
+            .restore_registry()
+            .await
+            .map_err(LaunchError::Restore)?;
         let listener =
             TcpListener::bind(settings.addr)
                 .await
@@ -162,7 +170,7 @@ impl RunningServer {
             viz,
         };
         for (id, token) in &settings.register {
-            if let Err(source) = running.state.register_uav(id, token) {
+            if let Err(source) = running.state.register_uav(id, token).await {
                 let _ = running.stop().await;
                 return Err(LaunchError::Register {
                     id: id.clone(),

@@ -4,8 +4,9 @@
 //!   until a [`CancellationToken`] fires, then stops every session and connection
 //!   and flushes the flight log. [`launch`]: a whole server from its settings (flight
 //!   log, the MPC session factory, viz sink, listener) and its orderly stop.
-//! - [`state`]: configuration and the fleet registry ([`AppState`]); `clock`: the
-//!   server [`Clock`].
+//! - [`state`]: configuration and the fleet registry ([`AppState`]); `registry`: its
+//!   lifecycle (registration, commands and assignments recorded in the database, the
+//!   fleet restored at start); `clock`: the server [`Clock`].
 //! - [`control`]: the seam to a UAV's control logic ([`ControlSession`]);
 //!   [`ncs_session`]: the real one (the core's session); [`learning`]: its background
 //!   GP refits.
@@ -30,6 +31,7 @@ pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
 mod recorder;
+mod registry;
 pub mod rest;
 mod schema;
 mod session;

@@ -6,7 +6,6 @@ use axum::http::header::CONTENT_TYPE;
 use axum::http::request::Parts;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
-use tokio::sync::oneshot;
 use utoipa::{IntoParams, ToSchema};
 
 use crate::store::{Flight, Sample};
@@ -17,7 +16,6 @@ use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
 use super::metrics::MetricsSnapshot;
-use super::session::SessionCmd;
 use super::state::AppState;
 use super::status::UavStatus;
 
@@ -133,7 +131,7 @@ pub async fn register_uav(
     if token.is_empty() {
         return Err(ApiError::BadRequest("the token must not be empty".into()));
     }
-    state.register_uav(&body.id, &token)?;
+    state.register_uav(&body.id, &token).await?;
     Ok((
         axum::http::StatusCode::CREATED,
         Json(RegisteredUav { id: body.id, token }),
@@ -169,16 +167,7 @@ pub async fn post_command(
     Path(id): Path<String>,
     ApiJson(command): ApiJson<UavCommand>,
 ) -> Result<axum::http::StatusCode, ApiError> {
-    let handle = state.handle(&id).ok_or_else(|| not_found_uav(&id))?;
-    let (done, wait) = oneshot::channel();
-    handle
-        .tx
-        .send(SessionCmd::Command { command, done })
-        .await
-        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
-    wait.await
-        .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?
-        .map_err(ApiError::Unprocessable)?;
+    state.command_uav(&id, command).await?;
     Ok(axum::http::StatusCode::NO_CONTENT)
 }
 

@@ -262,7 +262,18 @@ impl Task {
 
     async fn start_flight(&mut self, flight: NewFlight) {
         let id = match self.ctx.store.create_flight(&flight).await {
-            Ok(id) => id,
+            Ok(id) => {
+                // The registry names the UAV's newest flight (what a fail-over continues).
+                if let Err(e) = self
+                    .ctx
+                    .store
+                    .set_uav_flight(&self.uav_id, id, &flight.model)
+                    .await
+                {
+                    tracing::warn!(uav = %self.uav_id, error = %e, "could not record the flight in the UAV registry");
+                }
+                id
+            }
             Err(e) => {
                 // Flying matters more than logging: fly with flight id 0 (its
                 // rows fail their foreign key and are counted as failed).

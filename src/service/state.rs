@@ -14,12 +14,12 @@ use crate::viz::{NoViz, VizSink};
 
 use super::auth::Tokens;
 use super::clock::Clock;
-use super::control::{Refusal, SessionFactory};
+use super::control::SessionFactory;
 use super::error::ApiError;
 use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::Operators;
 use super::recorder::Outlets;
-use super::session::{SessionCmd, SessionHandle, TaskContext, spawn_session};
+use super::session::{SessionCmd, SessionHandle, TaskContext};
 use super::status::UavStatus;
 
 /// Service settings.
@@ -85,7 +85,7 @@ impl std::fmt::Debug for AppState {
 }
 
 /// UAV ids are path segments and log keys: keep them short and plain.
-fn valid_uav_id(id: &str) -> bool {
+pub(crate) fn valid_uav_id(id: &str) -> bool {
     !id.is_empty()
         && id.len() <= 64
         && id
@@ -142,53 +142,6 @@ impl AppState {
         }
     }
 
-    /// Registers a UAV with its token and starts its session task (so a trajectory
-    /// can be assigned before it connects). Must be called inside a tokio runtime.
-    /// Registering a known id again replaces its token and keeps its session.
-    pub fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
-        if !valid_uav_id(uav_id) {
-            return Err(ApiError::BadRequest(
-                "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
-            ));
-        }
-        if self.shared.tasks.cancel.is_cancelled() {
-            return Err(ApiError::Unavailable("the service is shutting down".into()));
-        }
-        // The session first: a factory that cannot make one leaves nothing behind.
-        let mut fleet = self
-            .shared
-            .fleet
-            .write()
-            .map_err(|_| ApiError::Internal("fleet registry poisoned".into()))?;
-        if !fleet.contains_key(uav_id) {
-            let shared = &self.shared;
-            let session = shared
-                .factory
-                .create(uav_id, shared.tasks.clock.now_nanos())
-                .map_err(|e| {
-                    ApiError::Internal(format!("could not start the session of `{uav_id}`: {e}"))
-                })?;
-            let failed = shared
-                .factory
-                .error_text(Refusal::SessionFailed, "the control session failed");
-            let handle = spawn_session(
-                &shared.tasks,
-                &shared.tracker,
-                uav_id.to_owned(),
-                session,
-                failed,
-            );
-            fleet.insert(uav_id.to_owned(), handle);
-        }
-        drop(fleet);
-        self.shared
-            .tokens
-            .write()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .set_uav(uav_id, token);
-        Ok(())
-    }
-
     /// The ids of the registered UAVs, sorted.
     pub fn uav_ids(&self) -> Vec<String> {
         self.shared
@@ -236,6 +189,17 @@ impl AppState {
         trajectory
             .validate(&self.config().limits)
             .map_err(|e| ApiError::Unprocessable(e.to_string()))?;
+        // Kept first: an assignment the registry could not record is not made.
+        self.store().set_uav_trajectory(uav_id, &trajectory).await?;
+        self.hand_trajectory(&handle, trajectory).await
+    }
+
+    /// Hands a trajectory to a session; returns once the session has taken it.
+    pub(crate) async fn hand_trajectory(
+        &self,
+        handle: &SessionHandle,
+        trajectory: crate::trajectory::Trajectory,
+    ) -> Result<(), ApiError> {
         let stopped = || ApiError::Unavailable("the UAV's session has stopped".into());
         let (done, wait) = tokio::sync::oneshot::channel();
         handle

@@ -18,4 +18,10 @@ pub enum StoreError {
         /// The parse error.
         source: serde_json::Error,
     },
+    /// A binary column held a value of the wrong length (a corrupted row).
+    #[error("corrupt value in column `{column}`")]
+    CorruptBlob {
+        /// The column.
+        column: &'static str,
+    },
 }

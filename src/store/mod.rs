@@ -5,7 +5,12 @@
 //!   (flights, samples in a time window, horizons, events, CSV export).
 //! - [`writer`]: the single writer task that batches inserts in transactions, fed by
 //!   a bounded channel whose [`LogWriter::log`] never blocks (drops are counted).
+//! - [`registry`]: the UAV registry (ids, hashed tokens, assignments, newest
+//!   flight), read at start so registrations survive a restart.
 //! - [`records`]: the row types; [`StoreError`]: the one error type.
+//!
+//! [`Store`] is the one surface the service talks to (flights, samples, registry):
+//! another database would go behind the same methods.
 //!
 //! Queries are runtime-checked (`sqlx::query_as` + `FromRow`), so building needs no
 //! `DATABASE_URL`.
@@ -13,9 +18,11 @@
 mod db;
 mod error;
 pub mod records;
+pub mod registry;
 pub mod writer;
 
 pub use db::Store;
 pub use error::StoreError;
 pub use records::{Event, Flight, Horizon, NewFlight, Sample};
+pub use registry::UavRecord;
 pub use writer::{LogRecord, LogWriter, WriterSettings};

@@ -43,9 +43,22 @@ impl Server {
     ) -> Server {
         let dir = tempfile::tempdir().unwrap();
         let db_path = dir.path().join("flights.db");
+        Self::start_on(dir, db_path, config, factory, viz).await
+    }
+
+    /// A server on an existing (or new) database file, with the UAV registry it holds
+    /// restored, as a restarted server would.
+    pub async fn start_on(
+        dir: tempfile::TempDir,
+        db_path: std::path::PathBuf,
+        config: ServiceConfig,
+        factory: Arc<dyn SessionFactory>,
+        viz: Arc<dyn cloudpilot::viz::VizSink>,
+    ) -> Server {
         let store = Store::open(&db_path).await.unwrap();
         let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
         let state = AppState::with_viz(config, store, log, OPERATOR, factory, viz);
+        state.restore_registry().await.unwrap();
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let shutdown = CancellationToken::new();

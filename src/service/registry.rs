@@ -1,0 +1,158 @@
+//! The fleet registry's lifecycle: registering a UAV (recorded in the database, then
+//! its session task started), operator commands that change what a UAV flies (recorded
+//! too), and restoring the whole registry when a server starts on an existing
+//! database, so `GET /api/uavs` lists the fleet after a restart and a UAV that
+//! reconnects flies its trajectory with its compensation mode and GP setting.
+//!
+//! A UAV that reconnects after a restart starts a **new flight**: an orderly stop ends
+//! every flight (its end time is recorded), and the new server's clock is not the old
+//! one's. The registry row names the UAV's newest flight (`last_flight_id`); a fail-over
+//! that must continue the same flight starts from there.
+
+use tokio::sync::oneshot;
+
+use crate::store::{StoreError, UavRecord};
+
+use super::auth::StoredToken;
+use super::control::{Refusal, UavCommand};
+use super::error::ApiError;
+use super::session::{SessionCmd, SessionHandle, spawn_session, unix_ms};
+use super::state::{AppState, valid_uav_id};
+
+impl AppState {
+    /// Registers a UAV with its token (or replaces the token of a registered one) and
+    /// starts its session task, so a trajectory can be assigned before it connects.
+    /// The registration is recorded in the database first: one the database refused
+    /// is not made. Must be called inside a tokio runtime.
+    pub async fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
+        if !valid_uav_id(uav_id) {
+            return Err(ApiError::BadRequest(
+                "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
+            ));
+        }
+        if self.shared.tasks.cancel.is_cancelled() {
+            return Err(ApiError::Unavailable("the service is shutting down".into()));
+        }
+        let stored = StoredToken::new(token);
+        self.store()
+            .register_uav(uav_id, &stored.salt, &stored.hash, unix_ms())
+            .await?;
+        self.start_session(uav_id)?;
+        self.set_token(uav_id, stored)
+    }
+
+    /// Loads every UAV the database knows (with its token, trajectory, compensation
+    /// mode and GP setting) and starts its session. Call once, right after building
+    /// the state on an existing database; returns how many UAVs were restored.
+    pub async fn restore_registry(&self) -> Result<usize, ApiError> {
+        let records = self.store().registered_uavs().await?;
+        for record in &records {
+            self.restore(record).await?;
+        }
+        Ok(records.len())
+    }
+
+    async fn restore(&self, record: &UavRecord) -> Result<(), ApiError> {
+        let handle = self.start_session(&record.id)?;
+        self.set_token(
+            &record.id,
+            StoredToken {
+                salt: record.token_salt,
+                hash: record.token_hash,
+            },
+        )?;
+        if let Some(trajectory) = record.trajectory.clone() {
+            self.hand_trajectory(&handle, trajectory).await?;
+        }
+        let mut commands = Vec::new();
+        commands.extend(record.compensation.map(|mode| UavCommand::Compensation { mode }));
+        commands.extend(
+            record
+                .gp_learning
+                .map(|enabled| UavCommand::GpLearning { enabled }),
+        );
+        for command in commands {
+            // A setting this server cannot honour (e.g. GP learning on a server without
+            // a learner) is reported and skipped: the UAV still flies.
+            if let Err(e) = self.hand_command(&handle, command.clone()).await {
+                tracing::warn!(uav = %record.id, ?command, error = %e, "a stored UAV setting was not restored");
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies an operator command to a UAV's session; a GP-learning or compensation
+    /// change it accepted is recorded in the registry.
+    pub async fn command_uav(&self, uav_id: &str, command: UavCommand) -> Result<(), ApiError> {
+        let handle = self
+            .handle(uav_id)
+            .ok_or_else(|| ApiError::NotFound(format!("no UAV `{uav_id}` is registered")))?;
+        self.hand_command(&handle, command.clone()).await?;
+        let recorded: Result<(), StoreError> = match command {
+            UavCommand::GpLearning { enabled } => {
+                self.store().set_uav_gp_learning(uav_id, enabled).await
+            }
+            UavCommand::Compensation { mode } => {
+                self.store().set_uav_compensation(uav_id, mode).await
+            }
+            UavCommand::Hover | UavCommand::Land | UavCommand::Resume => Ok(()),
+        };
+        Ok(recorded?)
+    }
+
+    async fn hand_command(
+        &self,
+        handle: &SessionHandle,
+        command: UavCommand,
+    ) -> Result<(), ApiError> {
+        let stopped = || ApiError::Unavailable("the UAV's session has stopped".into());
+        let (done, wait) = oneshot::channel();
+        handle
+            .tx
+            .send(SessionCmd::Command { command, done })
+            .await
+            .map_err(|_| stopped())?;
+        wait.await
+            .map_err(|_| stopped())?
+            .map_err(ApiError::Unprocessable)
+    }
+
+    /// The UAV's session handle, starting its task if it has none.
+    fn start_session(&self, uav_id: &str) -> Result<SessionHandle, ApiError> {
+        let shared = &self.shared;
+        let mut fleet = shared
+            .fleet
+            .write()
+            .map_err(|_| ApiError::Internal("fleet registry poisoned".into()))?;
+        if let Some(handle) = fleet.get(uav_id) {
+            return Ok(handle.clone());
+        }
+        let session = shared
+            .factory
+            .create(uav_id, shared.tasks.clock.now_nanos())
+            .map_err(|e| {
+                ApiError::Internal(format!("could not start the session of `{uav_id}`: {e}"))
+            })?;
+        let failed = shared
+            .factory
+            .error_text(Refusal::SessionFailed, "the control session failed");
+        let handle = spawn_session(
+            &shared.tasks,
+            &shared.tracker,
+            uav_id.to_owned(),
+            session,
+            failed,
+        );
+        fleet.insert(uav_id.to_owned(), handle.clone());
+        Ok(handle)
+    }
+
+    fn set_token(&self, uav_id: &str, stored: StoredToken) -> Result<(), ApiError> {
+        self.shared
+            .tokens
+            .write()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+            .set_uav_stored(uav_id, stored);
+        Ok(())
+    }
+}

@@ -1,0 +1,182 @@
+//! The UAV registry survives a restart: a server started on the database of a stopped
+//! one lists the same UAVs, accepts their old tokens and flies each UAV the trajectory
+//! and compensation mode it was given before the restart (in a new flight).
+
+#![allow(clippy::unwrap_used)] // test helpers below unwrap like the tests do
+
+mod service_support;
+
+use std::sync::Arc;
+
+use cloudpilot::model::Dynamics;
+use cloudpilot::model::nominal::{NominalModel, NominalParams};
+use cloudpilot::ncs::planner::FeedbackPlanner;
+use cloudpilot::ncs::session::SessionSettings;
+use cloudpilot::service::ServiceConfig;
+use cloudpilot::service::ncs_session::NcsFactory;
+use cloudpilot::trajectory::Trajectory;
+use cloudpilot::uav::sim::{SimUavReport, SimUavSettings, run_sim_uav};
+use service_support::*;
+use tokio_util::sync::CancellationToken;
+
+fn factory() -> Arc<NcsFactory> {
+    let nominal = NominalParams::default();
+    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
+    Arc::new(NcsFactory {
+        settings: SessionSettings::default(),
+        nominal,
+        model,
+        planner: Arc::new(|| Box::new(FeedbackPlanner::default())),
+        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning: None,
+    })
+}
+
+fn config() -> ServiceConfig {
+    ServiceConfig {
+        web_dir: None,
+        ..ServiceConfig::default()
+    }
+}
+
+const CIRCLE: Trajectory = Trajectory::Circle {
+    center_x_m: 1.0,
+    center_y_m: -0.5,
+    radius_m: 0.5,
+    period_secs: 10.0,
+    phase_rad: 0.0,
+};
+
+async fn fly(s: &Server, token: &str, secs: f64) -> SimUavReport {
+    let cancel = CancellationToken::new();
+    let run = tokio::spawn(run_sim_uav(
+        SimUavSettings {
+            server_url: format!("ws://{}", s.addr),
+            uav_id: "r1".into(),
+            token: token.into(),
+            initial_state: [1.5, -0.5, 0.0, 0.0],
+            ..SimUavSettings::default()
+        },
+        cancel.clone(),
+    ));
+    tokio::time::sleep(std::time::Duration::from_secs_f64(secs)).await;
+    cancel.cancel();
+    run.await.unwrap().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn registrations_assignments_and_tokens_survive_a_restart() {
+    let s = Server::start(config(), factory()).await;
+    let reg = http(
+        s.addr,
+        "POST",
+        "/api/uavs",
+        Some(OPERATOR),
+        Some(r#"{"id":"r1"}"#),
+    )
+    .await;
+    assert_eq!(reg.status, 201);
+    let token = reg.json()["token"].as_str().unwrap().to_owned();
+    let reg2 = http(
+        s.addr,
+        "POST",
+        "/api/uavs",
+        Some(OPERATOR),
+        Some(r#"{"id":"r2","token":"token-r2"}"#),
+    )
+    .await;
+    assert_eq!(reg2.status, 201);
+    let put = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/r1/trajectory",
+        Some(OPERATOR),
+        Some(&serde_json::to_string(&CIRCLE).unwrap()),
+    )
+    .await;
+    assert_eq!(put.status, 204);
+    let cmd = http(
+        s.addr,
+        "POST",
+        "/api/uavs/r1/command",
+        Some(OPERATOR),
+        Some(r#"{"command":"compensation","mode":"none"}"#),
+    )
+    .await;
+    assert_eq!(cmd.status, 204);
+    let before = fly(&s, &token, 2.0).await;
+    assert!(before.horizons_received > 5, "{before:?}");
+    let (store, dir, db_path) = s.stop().await;
+    store.close().await;
+
+    let s = Server::start_on(
+        dir,
+        db_path,
+        config(),
+        factory(),
+        Arc::new(cloudpilot::viz::NoViz),
+    )
+    .await;
+    let uavs = http(s.addr, "GET", "/api/uavs", Some(OPERATOR), None)
+        .await
+        .json();
+    let ids: Vec<&str> = uavs
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|u| u["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["r1", "r2"]);
+    let r1 = &uavs[0];
+    assert_eq!(r1["session"]["compensation"], "none");
+    assert_eq!(
+        r1["session"]["trajectory"],
+        serde_json::to_value(&CIRCLE).unwrap()
+    );
+    assert_eq!(r1["connected"], false);
+    assert!(r1["flight_id"].is_null(), "{r1}");
+
+    // The old tokens still open the UAVs' sockets, and only their own.
+    let url = s.ws_url("/ws/uav/r2");
+    assert_eq!(ws_connect(&url, Some(&token)).await.err(), Some(403));
+    assert!(ws_connect(&url, Some("token-r2")).await.is_ok());
+
+    let after = fly(&s, &token, 3.0).await;
+    assert!(after.horizons_received > 10, "{after:?}");
+    s.state.log().flush().await.unwrap();
+    let flights = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None)
+        .await
+        .json();
+    let r1_flights: Vec<i64> = flights
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["uav_id"] == "r1")
+        .map(|f| f["id"].as_i64().unwrap())
+        .collect();
+    // A new flight after the restart; the registry names it as the newest.
+    assert_eq!(r1_flights.len(), 2, "{flights}");
+    let newest = *r1_flights.iter().max().unwrap();
+    let records = s.state.store().registered_uavs().await.unwrap();
+    assert_eq!(records[0].last_flight_id, Some(newest));
+    let samples = http(
+        s.addr,
+        "GET",
+        &format!("/api/flights/{newest}/samples"),
+        Some(OPERATOR),
+        None,
+    )
+    .await
+    .json();
+    let rows = samples.as_array().unwrap();
+    assert!(rows.len() > 10, "{} samples", rows.len());
+    // Every desired position of the new flight lies on the circle assigned before
+    // the restart (the session did not fall back to the factory's hover).
+    for row in rows {
+        let dx = row["desired_x"].as_f64().unwrap() - 1.0;
+        let dy = row["desired_y"].as_f64().unwrap() + 0.5;
+        let r = (dx * dx + dy * dy).sqrt();
+        assert!((r - 0.5).abs() < 1e-9, "desired point off the circle: {row}");
+    }
+    s.stop().await;
+}
