@@ -19,7 +19,8 @@
 //! - `viz`: live visualisation behind the `viz::VizSink` trait (rerun with the feature
 //!   `rerun`, or nothing).
 //! - [`uav`]: the UAV side as a client of a real server (the simulated UAV).
-//! - [`demo`]: the server with a fleet of simulated UAVs; [`shutdown`]: Ctrl-C or a
+//! - [`logging`]: the process's `tracing` subscriber (`RUST_LOG`, text or JSON lines).
+//! - [`demo`]: the server with a fleet of simulated UAVs; [`shutdown`]: Ctrl-C, SIGTERM or a
 //!   duration.
 //!
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
@@ -31,6 +32,7 @@ pub mod bench;
 pub mod charts;
 pub mod cli;
 pub mod demo;
+pub mod logging;
 pub mod service;
 pub mod shutdown;
 pub mod store;

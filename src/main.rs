@@ -7,6 +7,9 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "cloudpilot", version, about)]
 struct Cli {
+    /// Log lines on stderr as `text` or `json` (filtered by `RUST_LOG`, default `info`).
+    #[arg(long, global = true, value_enum, default_value_t = cloudpilot::logging::LogFormat::Text)]
+    log_format: cloudpilot::logging::LogFormat,
     #[command(subcommand)]
     command: Command,
 }
@@ -35,6 +38,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    cloudpilot::logging::init(cli.log_format)?;
     match cli.command {
         Command::Demo(args) => cloudpilot::cli::serve::demo(&args),
         Command::Serve(args) => cloudpilot::cli::serve::serve(&args),

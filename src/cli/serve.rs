@@ -11,7 +11,7 @@ use crate::demo::Demo;
 use crate::model::effects::ModelVersion;
 use crate::physics::EffectSet;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
-use crate::shutdown::ctrl_c_or_after;
+use crate::shutdown::stop_signal_or_after;
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::PlantSettings;
 use crate::uav::sim::{SimUavSettings, fly_until};
@@ -84,7 +84,7 @@ pub struct UavArgs {
     /// Hidden effects of the simulated UAV (same spec as `record`).
     #[arg(long, default_value = "none")]
     pub effects: EffectSet,
-    /// Stop after this many seconds (default: run until Ctrl-C).
+    /// Stop after this many seconds (default: run until Ctrl-C or SIGTERM).
     #[arg(long)]
     pub duration: Option<f64>,
     /// Seed of the emulated links and the measurement noise.
@@ -100,7 +100,7 @@ pub struct DemoArgs {
     /// Number of simulated UAVs.
     #[arg(long, default_value_t = 3)]
     pub uavs: usize,
-    /// Stop after this many seconds (default: run until Ctrl-C).
+    /// Stop after this many seconds (default: run until Ctrl-C or SIGTERM).
     #[arg(long)]
     pub duration: Option<f64>,
 }
@@ -178,7 +178,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             .context("starting the server")?;
         println!("serving on http://{}", server.addr());
         println!("dashboard: {}", server.dashboard_url());
-        ctrl_c_or_after(None).await;
+        stop_signal_or_after(None).await;
         print_stop(server.stop().await.context("stopping the server")?);
         Ok(())
     })
@@ -198,7 +198,7 @@ pub fn uav(args: &UavArgs) -> anyhow::Result<()> {
         ..SimUavSettings::default()
     };
     let report = runtime()?
-        .block_on(fly_until(settings, ctrl_c_or_after(args.duration)))
+        .block_on(fly_until(settings, stop_signal_or_after(args.duration)))
         .context("flying")?;
     println!(
         "flew {} inner-loop steps over {} connection(s), {} horizons received",
@@ -221,7 +221,7 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<()> {
             );
         }
         println!("dashboard: {}", demo.server().dashboard_url());
-        ctrl_c_or_after(args.duration).await;
+        stop_signal_or_after(args.duration).await;
         print_stop(demo.stop().await.context("stopping the demo")?);
         println!("stopped; flights are in {}", args.server.db.display());
         Ok(())

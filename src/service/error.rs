@@ -1,6 +1,8 @@
 //! The one error type of the HTTP API, mapped to status codes and a JSON body
 //! `{"error": "<code>", "message": "<what to do>"}`. Internal errors are logged
 //! here and answered with a generic message: database details never reach clients.
+//! Each one gets a fresh request id that both the log line and the answer carry, so
+//! "see the server log" leads to the line.
 
 use axum::Json;
 use axum::http::StatusCode;
@@ -48,6 +50,16 @@ pub struct ErrorBody {
     pub error: String,
     /// What went wrong, for a human.
     pub message: String,
+    /// For `internal`: the id the server log's line about this failure carries.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub request_id: Option<String>,
+}
+
+/// A fresh id for one failed request: 16 random hex digits.
+fn new_request_id() -> String {
+    let mut bytes = [0u8; 8];
+    rand::fill(&mut bytes);
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 impl ApiError {
@@ -75,16 +87,21 @@ impl From<StoreError> for ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.status();
-        let message = match &self {
+        let (message, request_id) = match &self {
             ApiError::Internal(detail) => {
-                tracing::error!(%detail, "internal error answering a request");
-                "internal error; see the server log".to_owned()
+                let request_id = new_request_id();
+                tracing::error!(%request_id, %detail, "internal error answering a request");
+                (
+                    format!("internal error; see the server log (request id {request_id})"),
+                    Some(request_id),
+                )
             }
-            other => other.to_string(),
+            other => (other.to_string(), None),
         };
         let body = ErrorBody {
             error: code.to_owned(),
             message,
+            request_id,
         };
         (status, Json(body)).into_response()
     }

@@ -55,8 +55,20 @@ impl Server {
         factory: Arc<dyn SessionFactory>,
         viz: Arc<dyn cloudpilot::viz::VizSink>,
     ) -> Server {
+        Self::start_custom(dir, db_path, config, factory, viz, WriterSettings::default()).await
+    }
+
+    /// Like [`Server::start_on`], with the log writer's settings.
+    pub async fn start_custom(
+        dir: tempfile::TempDir,
+        db_path: std::path::PathBuf,
+        config: ServiceConfig,
+        factory: Arc<dyn SessionFactory>,
+        viz: Arc<dyn cloudpilot::viz::VizSink>,
+        writer: WriterSettings,
+    ) -> Server {
         let store = Store::open(&db_path).await.unwrap();
-        let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
+        let (log, _writer) = LogWriter::spawn(store.clone(), writer);
         let state = AppState::with_viz(config, store, log, OPERATOR, factory, viz);
         state.restore_registry().await.unwrap();
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -230,4 +242,12 @@ pub fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
         })
         .sum();
     ((sum / rows.len() as f64).sqrt(), rows.len())
+}
+
+/// Wall-clock now, Unix ms (to compare with the flight log's start and end times).
+pub fn unix_ms_now() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
 }
