@@ -128,8 +128,7 @@ async fn sigterm_ends_every_flight_closes_uavs_with_1001_and_loses_no_queued_sam
     let flight = flights.iter().find(|f| f.uav_id == "sim").unwrap();
     let samples = store.samples(flight.id, None, None).await.unwrap();
     assert!(samples.len() > 20, "{} samples", samples.len());
-    let last_unix_ms =
-        flight.started_at_unix_ms as f64 + samples.last().unwrap().t_secs * 1000.0;
+    let last_unix_ms = flight.started_at_unix_ms as f64 + samples.last().unwrap().t_secs * 1000.0;
     // The simulated UAV sends telemetry at 20 Hz and each one is logged: the last
     // sample in the file is at most a few telemetry periods (50 ms each, plus the
     // loopback) before the signal, so nothing queued at the signal was lost.

@@ -8,31 +8,13 @@ mod service_support;
 
 use std::sync::Arc;
 
-use cloudpilot::model::Dynamics;
-use cloudpilot::model::nominal::{NominalModel, NominalParams};
-use cloudpilot::ncs::planner::FeedbackPlanner;
-use cloudpilot::ncs::session::SessionSettings;
 use cloudpilot::service::ServiceConfig;
-use cloudpilot::service::ncs_session::NcsFactory;
 use cloudpilot::sim::network::LinkSettings;
 use cloudpilot::trajectory::Trajectory;
 use cloudpilot::uav::sim::{SimUavSettings, run_sim_uav};
 use cloudpilot::viz::{MemoryViz, VizSink};
 use service_support::*;
 use tokio_util::sync::CancellationToken;
-
-fn factory() -> Arc<NcsFactory> {
-    let nominal = NominalParams::default();
-    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
-    Arc::new(NcsFactory {
-        settings: SessionSettings::default(),
-        nominal,
-        model,
-        planner: Arc::new(|| Box::new(FeedbackPlanner::default())),
-        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
-        learning: None,
-    })
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
@@ -43,7 +25,7 @@ async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
             web_dir: None,
             ..ServiceConfig::default()
         },
-        factory(),
+        feedback_factory(),
         viz.clone(),
     )
     .await;

@@ -66,7 +66,10 @@ async fn a_500_answer_carries_the_request_id_of_its_error_log_line() {
     assert_eq!(line["level"], "ERROR");
     // The log line has what the answer leaves out: the database's own words.
     assert!(
-        line["fields"]["detail"].as_str().unwrap().contains("closed"),
+        line["fields"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("closed"),
         "{line}"
     );
     s.shutdown.cancel();

@@ -8,29 +8,11 @@ mod service_support;
 
 use std::sync::Arc;
 
-use cloudpilot::model::Dynamics;
-use cloudpilot::model::nominal::{NominalModel, NominalParams};
-use cloudpilot::ncs::planner::FeedbackPlanner;
-use cloudpilot::ncs::session::SessionSettings;
 use cloudpilot::service::ServiceConfig;
-use cloudpilot::service::ncs_session::NcsFactory;
 use cloudpilot::trajectory::Trajectory;
 use cloudpilot::uav::sim::{SimUavReport, SimUavSettings, run_sim_uav};
 use service_support::*;
 use tokio_util::sync::CancellationToken;
-
-fn factory() -> Arc<NcsFactory> {
-    let nominal = NominalParams::default();
-    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
-    Arc::new(NcsFactory {
-        settings: SessionSettings::default(),
-        nominal,
-        model,
-        planner: Arc::new(|| Box::new(FeedbackPlanner::default())),
-        initial_trajectory: Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
-        learning: None,
-    })
-}
 
 fn config() -> ServiceConfig {
     ServiceConfig {
@@ -66,7 +48,7 @@ async fn fly(s: &Server, token: &str, secs: f64) -> SimUavReport {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn registrations_assignments_and_tokens_survive_a_restart() {
-    let s = Server::start(config(), factory()).await;
+    let s = Server::start(config(), feedback_factory()).await;
     let reg = http(
         s.addr,
         "POST",
@@ -113,7 +95,7 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
         dir,
         db_path,
         config(),
-        factory(),
+        feedback_factory(),
         Arc::new(cloudpilot::viz::NoViz),
     )
     .await;
@@ -176,7 +158,10 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
         let dx = row["desired_x"].as_f64().unwrap() - 1.0;
         let dy = row["desired_y"].as_f64().unwrap() + 0.5;
         let r = (dx * dx + dy * dy).sqrt();
-        assert!((r - 0.5).abs() < 1e-9, "desired point off the circle: {row}");
+        assert!(
+            (r - 0.5).abs() < 1e-9,
+            "desired point off the circle: {row}"
+        );
     }
     s.stop().await;
 }

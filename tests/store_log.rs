@@ -49,6 +49,7 @@ async fn flights_round_trip_through_a_file() {
         WriterSettings {
             queue_capacity: 1000,
             max_batch: 7,
+            ..WriterSettings::default()
         },
     );
     let samples: Vec<Sample> = (0..50).map(|i| sample(f1, i)).collect();
@@ -152,6 +153,7 @@ async fn a_full_queue_drops_and_counts_instead_of_blocking() {
     let (log, queue) = LogWriter::channel(WriterSettings {
         queue_capacity: 4,
         max_batch: 512,
+        ..WriterSettings::default()
     });
     let accepted: Vec<bool> = (0..10)
         .map(|i| log.log(LogRecord::Sample(sample(flight, i))))

@@ -1,5 +1,6 @@
 //! The server clock: monotonic nanoseconds since the server started, the clock every
-//! session and the clock-sync protocol use.
+//! session and the clock-sync protocol use; and wall-clock Unix ms for the records
+//! that need a date (flight start and end, registrations, faults).
 
 use std::time::Instant;
 
@@ -28,4 +29,12 @@ impl Default for Clock {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// Wall-clock now, Unix ms (for dated records only; control uses the monotonic
+/// [`Clock`]).
+pub(crate) fn unix_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
 }

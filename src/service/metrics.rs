@@ -13,6 +13,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::faults::Fault;
+
 /// Latencies kept for the percentiles.
 pub const LATENCY_WINDOW: usize = 20_000;
 
@@ -57,6 +59,10 @@ pub struct MetricsSnapshot {
     pub log_dropped: u64,
     /// Flight-log records whose write failed.
     pub log_failed: u64,
+    /// Faults raised since start (log writer failing or dropping, session panics).
+    pub faults: u64,
+    /// The most recent faults, oldest first.
+    pub recent_faults: Vec<Fault>,
 }
 
 impl Metrics {

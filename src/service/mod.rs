@@ -24,6 +24,7 @@ mod clock;
 pub mod control;
 pub mod discrepancy;
 pub mod error;
+pub mod faults;
 pub mod launch;
 pub mod learning;
 pub mod metrics;
@@ -114,12 +115,19 @@ pub async fn serve(
             }
         })
     };
+    let watch = tokio::spawn(faults::watch_log_writer(
+        state.log().clone(),
+        state.faults().clone(),
+        std::time::Duration::from_secs(1),
+        cancel.clone(),
+    ));
     let result = axum::serve(listener, app(state.clone()))
         .with_graceful_shutdown(cancel.clone().cancelled_owned())
         .await;
     // If the server failed, still stop the sessions cleanly.
     cancel.cancel();
     let _ = forward.await;
+    let _ = watch.await;
     let tracker = &state.shared.tracker;
     tracker.close();
     tracker.wait().await;

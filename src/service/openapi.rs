@@ -6,6 +6,7 @@ use utoipa::{Modify, OpenApi};
 use super::control::UavCommand;
 use super::discrepancy::{AnalysedStretch, DiscrepancyRequest};
 use super::error::ErrorBody;
+use super::faults::{Fault, FaultKind};
 use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
 use super::rest;
@@ -35,7 +36,7 @@ use crate::store::{Event, Flight, Horizon, Sample};
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, DiscrepancyRequest, AnalysedStretch, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
 )]

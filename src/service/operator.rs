@@ -9,6 +9,7 @@ use utoipa::ToSchema;
 
 use crate::store::{Event, Horizon, Sample};
 
+use super::faults::Fault;
 use super::status::UavStatus;
 
 /// One message of the operator stream. Tagged by `type`.
@@ -40,6 +41,11 @@ pub enum OperatorMsg {
         uav_id: String,
         /// The event.
         event: Event,
+    },
+    /// Something failed inside the service (the flight log, a session task).
+    Fault {
+        /// What failed.
+        fault: Fault,
     },
     /// Replay only: the stored flight has been sent completely.
     ReplayEnd {

@@ -14,9 +14,10 @@ use tokio::sync::oneshot;
 use crate::store::{StoreError, UavRecord};
 
 use super::auth::StoredToken;
+use super::clock::unix_ms;
 use super::control::{Refusal, UavCommand};
 use super::error::ApiError;
-use super::session::{SessionCmd, SessionHandle, spawn_session, unix_ms};
+use super::session::{SessionCmd, SessionHandle, spawn_session};
 use super::state::{AppState, valid_uav_id};
 
 impl AppState {
@@ -65,7 +66,11 @@ impl AppState {
             self.hand_trajectory(&handle, trajectory).await?;
         }
         let mut commands = Vec::new();
-        commands.extend(record.compensation.map(|mode| UavCommand::Compensation { mode }));
+        commands.extend(
+            record
+                .compensation
+                .map(|mode| UavCommand::Compensation { mode }),
+        );
         commands.extend(
             record
                 .gp_learning

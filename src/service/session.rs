@@ -8,12 +8,19 @@
 //! tens of ms, and the WebSocket reader/writer tasks and every other session keep
 //! running meanwhile; messages that arrive during a solve wait in the channel.
 //! A UAV that reconnects attaches its new connection to the same task: the session,
-//! its estimates and its flight continue.
+//! its estimates and its flight continue. A session whose UAV has had no connection
+//! for `idle_after_secs` stops ticking until the UAV returns.
 //!
-//! The task gets narrow handles ([`TaskContext`]): the clock, the store (to create and
-//! end its flight), the outlets its flight is recorded through (log writer, operator
+//! A panic of the control logic (a tick, a message, a command) stays in this task: it
+//! raises a `session_panicked` fault, the UAV gets the protocol's error and its
+//! connection is dropped, and a fresh session from the factory takes over the same
+//! flight with the trajectory and settings the old one had; the UAV reconnects to it.
+//!
+//! The task gets narrow handles ([`TaskContext`]): the clock, the store (its flight's
+//! id), the outlets its flight is recorded through (log writer, operator
 //! stream, viz sink, see [`super::recorder`]) and the metrics; not the service state.
 
+use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -27,22 +34,35 @@ use crate::store::{NewFlight, Store};
 use crate::trajectory::Trajectory;
 
 use super::clock::Clock;
-use super::control::{ControlSession, SessionOutput, UavCommand};
+use super::clock::unix_ms;
+use super::control::{ControlSession, SessionFactory, SessionOutput, UavCommand};
+use super::faults::{FaultKind, Faults};
 use super::metrics::Metrics;
 use super::recorder::{FlightRecorder, Outlets};
 use super::status::SessionStatus;
+
+/// Runs one call of the control logic, catching a panic.
+fn guarded<T>(call: impl FnOnce() -> T) -> Result<T, Panicked> {
+    std::panic::catch_unwind(AssertUnwindSafe(call)).map_err(|_| Panicked)
+}
 
 /// What a session task may use (each handle cheap to clone).
 #[derive(Clone)]
 pub(crate) struct TaskContext {
     /// The server clock.
     pub clock: Clock,
-    /// The flight store (creating and ending the task's flight).
+    /// The flight store (the task's flight id).
     pub store: Store,
     /// Where the flight is recorded.
     pub outlets: Outlets,
     /// Tick and latency counters.
     pub metrics: Arc<Metrics>,
+    /// Where a panicking session is reported.
+    pub faults: Faults,
+    /// Makes the fresh session that replaces a panicked one.
+    pub factory: Arc<dyn SessionFactory>,
+    /// No connection for this long stops the tick, s.
+    pub idle_after_secs: f64,
     /// Control period, s.
     pub tick_period_secs: f64,
     /// Commands queued per session before senders wait.
@@ -112,7 +132,10 @@ pub(crate) fn spawn_session(
         conn: None,
         published,
         last_seen_nanos: None,
+        detached_nanos: None,
         failed_text,
+        trajectory: None,
+        settings: Vec::new(),
     };
     tracker.spawn(task.run(session, rx));
     SessionHandle {
@@ -128,8 +151,17 @@ struct Task {
     recorder: FlightRecorder,
     published: watch::Sender<Published>,
     last_seen_nanos: Option<Nanos>,
+    /// When the UAV's connection went away (`None` while connected).
+    detached_nanos: Option<Nanos>,
     failed_text: String,
+    /// What a replacement session must be given again: the trajectory and the last
+    /// compensation / GP-learning commands.
+    trajectory: Option<Trajectory>,
+    settings: Vec<UavCommand>,
 }
+
+/// The control logic panicked.
+struct Panicked;
 
 impl Task {
     async fn run(mut self, session: Box<dyn ControlSession>, mut rx: mpsc::Receiver<SessionCmd>) {
@@ -142,18 +174,17 @@ impl Task {
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let cancel = self.ctx.cancel.clone();
         loop {
+            let ticking = self.ticking();
             tokio::select! {
                 _ = cancel.cancelled() => break,
                 cmd = rx.recv() => {
                     let Some(cmd) = cmd else { break };
                     let Some(s) = session.as_mut() else { break };
-                    self.handle(s.as_mut(), cmd).await;
-                }
-                _ = interval.tick() => {
-                    // Nothing to control before the UAV's first connection.
-                    if self.recorder.flight_id().is_none() {
-                        continue;
+                    if self.handle(s.as_mut(), cmd).is_err() {
+                        session = self.replace_session("handling a message or command");
                     }
+                }
+                _ = interval.tick(), if ticking => {
                     let Some(mut s) = session.take() else { break };
                     let now = self.ctx.clock.now_nanos();
                     let joined = tokio::task::spawn_blocking(move || {
@@ -175,30 +206,101 @@ impl Task {
                             self.publish(s.as_ref());
                             session = Some(s);
                         }
-                        Err(e) => {
-                            // The session panicked: it is gone. Keep the socket open
-                            // so the UAV sees the error, and end the task.
-                            tracing::error!(uav = %self.uav_id, error = %e, "session tick panicked");
-                            if let Some((_, out)) = &self.conn {
-                                let _ = out.try_send(self.failed_text.clone());
-                            }
-                            break;
+                        Err(e) if e.is_panic() => {
+                            // The session panicked on the blocking pool: it is gone.
+                            session = self.replace_session("a control tick");
                         }
+                        // The runtime is shutting down.
+                        Err(_) => break,
                     }
                 }
             }
         }
+        // Through the writer, after the flight's last records; the service flushes the
+        // writer once every session task has ended.
         if let Some(flight_id) = self.recorder.flight_id()
-            && let Err(e) = self.ctx.store.end_flight(flight_id, unix_ms()).await
+            && !self.ctx.outlets.log.end_flight(flight_id, unix_ms())
         {
-            tracing::warn!(uav = %self.uav_id, error = %e, "could not record the end of the flight");
+            tracing::warn!(uav = %self.uav_id, flight_id, "could not record the end of the flight: the log writer has stopped");
         }
         let mut p = self.published.borrow().clone();
         p.connected = false;
         self.published.send_replace(p);
     }
 
-    async fn handle(&mut self, s: &mut dyn ControlSession, cmd: SessionCmd) {
+    /// Whether the control tick runs: after the UAV's first connection, while it is
+    /// connected and for `idle_after_secs` after it went away.
+    fn ticking(&self) -> bool {
+        if self.recorder.flight_id().is_none() {
+            return false;
+        }
+        match self.detached_nanos {
+            None => true,
+            Some(t) => {
+                let idle_secs = crate::core::nanos_to_secs(self.ctx.clock.now_nanos() - t);
+                idle_secs < self.ctx.idle_after_secs
+            }
+        }
+    }
+
+    /// After a panic: reports it, sends the UAV the error and drops its connection
+    /// (the socket's writer ends with its sender), and makes a fresh session for the
+    /// same flight with the old one's trajectory and settings. `None` (the task ends)
+    /// if the factory cannot make one.
+    fn replace_session(&mut self, during: &str) -> Option<Box<dyn ControlSession>> {
+        let now = self.ctx.clock.now_nanos();
+        self.ctx.faults.raise(
+            FaultKind::SessionPanicked,
+            Some(&self.uav_id),
+            format!("the control session panicked during {during}; a fresh session takes over"),
+        );
+        if let Some((_, out)) = self.conn.take() {
+            let _ = out.try_send(self.failed_text.clone());
+            self.detached_nanos = Some(now);
+        }
+        self.recorder.event(
+            now,
+            "session_restarted",
+            serde_json::json!({ "during": during }),
+        );
+        let mut fresh = match self.ctx.factory.create(&self.uav_id, now) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::error!(uav = %self.uav_id, error = %e, "no session could replace the panicked one");
+                return None;
+            }
+        };
+        let trajectory = self.trajectory.clone();
+        let settings = self.settings.clone();
+        let restored = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            let mut outs = Vec::new();
+            if let Some(t) = trajectory {
+                outs.push(fresh.set_trajectory(now, t));
+            }
+            for command in &settings {
+                if let Ok(out) = fresh.command(now, command) {
+                    outs.push(out);
+                }
+            }
+            outs
+        }));
+        match restored {
+            Ok(outs) => {
+                for out in outs {
+                    self.emit(now, out);
+                }
+                self.publish(fresh.as_ref());
+                Some(fresh)
+            }
+            Err(_) => {
+                tracing::error!(uav = %self.uav_id, "the replacement session panicked too; the session ends");
+                None
+            }
+        }
+    }
+
+    /// Handles one command; `Err` if the control logic panicked on it.
+    fn handle(&mut self, s: &mut dyn ControlSession, cmd: SessionCmd) -> Result<(), Panicked> {
         let now = self.ctx.clock.now_nanos();
         match cmd {
             SessionCmd::Attach { conn_id, out } => {
@@ -209,13 +311,14 @@ impl Task {
                         model: s.status().model,
                         settings: s.settings_json(),
                     };
-                    self.start_flight(flight).await;
+                    self.start_flight(flight);
                 }
                 // A newer connection replaces an older one (the old socket's
                 // writer ends when its sender is dropped).
                 self.conn = Some((conn_id, out));
+                self.detached_nanos = None;
                 self.last_seen_nanos = Some(now);
-                let out = s.on_link(now, true);
+                let out = guarded(|| s.on_link(now, true))?;
                 self.emit(now, out);
                 self.recorder
                     .event(now, "link", serde_json::json!({ "connected": true }));
@@ -223,7 +326,8 @@ impl Task {
             SessionCmd::Detach { conn_id } => {
                 if self.conn.as_ref().is_some_and(|(id, _)| *id == conn_id) {
                     self.conn = None;
-                    let out = s.on_link(now, false);
+                    self.detached_nanos = Some(now);
+                    let out = guarded(|| s.on_link(now, false))?;
                     self.emit(now, out);
                     self.recorder
                         .event(now, "link", serde_json::json!({ "connected": false }));
@@ -236,51 +340,57 @@ impl Task {
             } => {
                 if self.conn.as_ref().is_some_and(|(id, _)| *id == conn_id) {
                     self.last_seen_nanos = Some(received_nanos);
-                    let out = s.on_uav_text(received_nanos, now, &text);
+                    let out = guarded(|| s.on_uav_text(received_nanos, now, &text))?;
                     self.emit(now, out);
                 }
             }
             SessionCmd::SetTrajectory { trajectory, done } => {
                 let detail = serde_json::to_value(&trajectory).unwrap_or_default();
                 self.recorder.desired_path(now, &trajectory);
-                let out = s.set_trajectory(now, trajectory);
+                self.trajectory = Some(trajectory.clone());
+                let out = guarded(|| s.set_trajectory(now, trajectory))?;
                 self.emit(now, out);
                 self.recorder.event(now, "trajectory", detail);
                 let _ = done.send(());
             }
             SessionCmd::Command { command, done } => {
-                let result = s.command(now, &command).map(|out| {
+                let result = guarded(|| s.command(now, &command))?.map(|out| {
                     self.emit(now, out);
                     let detail = serde_json::to_value(&command).unwrap_or_default();
                     self.recorder.event(now, "command", detail);
                 });
+                if result.is_ok() {
+                    self.remember_setting(command);
+                }
                 let _ = done.send(result);
             }
         }
         self.publish(s);
+        Ok(())
     }
 
-    async fn start_flight(&mut self, flight: NewFlight) {
-        let id = match self.ctx.store.create_flight(&flight).await {
-            Ok(id) => {
-                // The registry names the UAV's newest flight (what a fail-over continues).
-                if let Err(e) = self
-                    .ctx
-                    .store
-                    .set_uav_flight(&self.uav_id, id, &flight.model)
-                    .await
-                {
-                    tracing::warn!(uav = %self.uav_id, error = %e, "could not record the flight in the UAV registry");
-                }
-                id
-            }
-            Err(e) => {
-                // Flying matters more than logging: fly with flight id 0 (its
-                // rows fail their foreign key and are counted as failed).
-                tracing::error!(uav = %self.uav_id, error = %e, "could not record a new flight");
-                0
-            }
-        };
+    /// Keeps the last compensation and GP-learning command (a replacement session
+    /// gets them again).
+    fn remember_setting(&mut self, command: UavCommand) {
+        let same_kind =
+            |c: &UavCommand| std::mem::discriminant(c) == std::mem::discriminant(&command);
+        if matches!(
+            command,
+            UavCommand::Compensation { .. } | UavCommand::GpLearning { .. }
+        ) {
+            self.settings.retain(|c| !same_kind(c));
+            self.settings.push(command);
+        }
+    }
+
+    /// Starts recording a new flight now: its id is allocated at once and its row
+    /// follows through the log writer, so a slow database neither delays control nor
+    /// loses the flight's first records.
+    fn start_flight(&mut self, flight: NewFlight) {
+        let id = self.ctx.store.allocate_flight_id();
+        if !self.ctx.outlets.log.start_flight(id, flight) {
+            tracing::error!(uav = %self.uav_id, flight_id = id, "could not record a new flight: the log writer has stopped");
+        }
         self.recorder.start(id, self.ctx.clock.now_nanos());
     }
 
@@ -310,12 +420,4 @@ impl Task {
             flight_id: self.recorder.flight_id(),
         });
     }
-}
-
-/// Wall-clock now, Unix ms (for flight start/end only; control uses the monotonic
-/// server clock).
-pub(crate) fn unix_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
 }

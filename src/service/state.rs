@@ -16,8 +16,9 @@ use super::auth::Tokens;
 use super::clock::Clock;
 use super::control::SessionFactory;
 use super::error::ApiError;
+use super::faults::Faults;
 use super::metrics::{Metrics, MetricsSnapshot};
-use super::operator::Operators;
+use super::operator::{OperatorMsg, Operators};
 use super::recorder::Outlets;
 use super::session::{SessionCmd, SessionHandle, TaskContext};
 use super::status::UavStatus;
@@ -44,6 +45,9 @@ pub struct ServiceConfig {
     pub operator_buffer: usize,
     /// Directory served at `/` (the dashboard). `None`: nothing is served there.
     pub web_dir: Option<std::path::PathBuf>,
+    /// A session whose UAV has had no connection for this long stops ticking until
+    /// the UAV returns, s. Default 10.
+    pub idle_after_secs: f64,
 }
 
 impl Default for ServiceConfig {
@@ -57,6 +61,7 @@ impl Default for ServiceConfig {
             uav_send_queue: 64,
             operator_buffer: 4096,
             web_dir: Some("web".into()),
+            idle_after_secs: 10.0,
         }
     }
 }
@@ -116,14 +121,26 @@ impl AppState {
         factory: Arc<dyn SessionFactory>,
         viz: Arc<dyn VizSink>,
     ) -> Self {
+        let operators = Operators::new(config.operator_buffer);
+        let faults = {
+            let operators = operators.clone();
+            Faults::new(move |fault| {
+                operators.send(&OperatorMsg::Fault {
+                    fault: fault.clone(),
+                })
+            })
+        };
         let tasks = TaskContext {
             clock: Clock::new(),
             store,
             outlets: Outlets {
                 log,
-                operators: Operators::new(config.operator_buffer),
+                operators,
                 viz,
             },
+            faults,
+            factory: factory.clone(),
+            idle_after_secs: config.idle_after_secs,
             metrics: Arc::new(Metrics::default()),
             tick_period_secs: config.tick_period_secs,
             queue: config.session_queue,
@@ -217,11 +234,14 @@ impl AppState {
     /// Sessions, ticks, tick-to-horizon latency and the flight log's counters.
     pub fn metrics(&self) -> MetricsSnapshot {
         let log = &self.shared.tasks.outlets.log;
+        let (faults, recent_faults) = self.shared.tasks.faults.snapshot();
         MetricsSnapshot {
             sessions: self.shared.fleet.read().map_or(0, |f| f.len()),
             log_written: log.written(),
             log_dropped: log.dropped(),
             log_failed: log.failed(),
+            faults,
+            recent_faults,
             ..self.shared.tasks.metrics.snapshot()
         }
     }
@@ -229,6 +249,11 @@ impl AppState {
     /// Forgets the tick latencies kept so far (the counters keep counting).
     pub fn clear_latencies(&self) {
         self.shared.tasks.metrics.clear_latencies();
+    }
+
+    /// The service's faults (raised by the log-writer watch and the session tasks).
+    pub fn faults(&self) -> &Faults {
+        &self.shared.tasks.faults
     }
 
     /// The flight store.

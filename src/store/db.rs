@@ -3,6 +3,8 @@
 
 use std::path::Path;
 use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::Duration;
 
 use sqlx::sqlite::{
@@ -12,10 +14,12 @@ use sqlx::sqlite::{
 use super::error::StoreError;
 use super::records::{self, Event, Flight, Horizon, NewFlight, Sample};
 
-/// A handle to the flight-log database. Cheap to clone (it wraps a connection pool).
+/// A handle to the flight-log database. Cheap to clone (it wraps a connection pool
+/// and the flight-id counter every clone shares).
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: SqlitePool,
+    next_flight_id: Arc<AtomicI64>,
 }
 
 /// How long a connection waits for SQLite's write lock before failing, s. Writes
@@ -49,8 +53,7 @@ impl Store {
             .max_lifetime(None)
             .connect_with(options)
             .await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Self { pool })
+        Self::ready(pool).await
     }
 
     async fn connect(options: SqliteConnectOptions) -> Result<Self, StoreError> {
@@ -58,8 +61,7 @@ impl Store {
             .max_connections(4)
             .connect_with(options)
             .await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Self { pool })
+        Self::ready(pool).await
     }
 
     /// The SQLite journal mode in force (`"wal"` for a file database).
@@ -70,24 +72,36 @@ impl Store {
         Ok(mode)
     }
 
+    /// Applies the migrations and reads where the flight ids continue.
+    async fn ready(pool: SqlitePool) -> Result<Self, StoreError> {
+        sqlx::migrate!("./migrations").run(&pool).await?;
+        let (last,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(id), 0) FROM flights")
+            .fetch_one(&pool)
+            .await?;
+        Ok(Self {
+            pool,
+            next_flight_id: Arc::new(AtomicI64::new(last + 1)),
+        })
+    }
+
     /// Closes the pool, waiting for connections to be returned.
     pub async fn close(&self) {
         self.pool.close().await;
     }
 
-    /// Records the start of a flight and returns its id.
+    /// A new flight id, without touching the database: a session starts recording at
+    /// once and its flight row follows through the log writer
+    /// ([`super::LogWriter::start_flight`]), so a slow database never delays control
+    /// nor leaves a flight without an id. Ids are unique within this store; the store
+    /// is the database's only writer.
+    pub fn allocate_flight_id(&self) -> i64 {
+        self.next_flight_id.fetch_add(1, Ordering::Relaxed)
+    }
+
+    /// Records the start of a flight now and returns its id.
     pub async fn create_flight(&self, flight: &NewFlight) -> Result<i64, StoreError> {
-        let settings = flight.settings.to_string();
-        let (id,): (i64,) = sqlx::query_as(
-            "INSERT INTO flights (uav_id, started_at_unix_ms, model, settings)
-             VALUES (?1, ?2, ?3, ?4) RETURNING id",
-        )
-        .bind(&flight.uav_id)
-        .bind(flight.started_at_unix_ms)
-        .bind(&flight.model)
-        .bind(settings)
-        .fetch_one(&self.pool)
-        .await?;
+        let id = self.allocate_flight_id();
+        insert_flight(&self.pool, id, flight).await?;
         Ok(id)
     }
 
@@ -184,6 +198,29 @@ impl Store {
     pub(crate) fn pool(&self) -> &SqlitePool {
         &self.pool
     }
+}
+
+/// Inserts the row of flight `id` (on the pool or inside the writer's transaction).
+pub(crate) async fn insert_flight<'e, E>(
+    executor: E,
+    id: i64,
+    flight: &NewFlight,
+) -> Result<(), StoreError>
+where
+    E: sqlx::Executor<'e, Database = sqlx::Sqlite>,
+{
+    sqlx::query(
+        "INSERT INTO flights (id, uav_id, started_at_unix_ms, model, settings)
+         VALUES (?1, ?2, ?3, ?4, ?5)",
+    )
+    .bind(id)
+    .bind(&flight.uav_id)
+    .bind(flight.started_at_unix_ms)
+    .bind(&flight.model)
+    .bind(flight.settings.to_string())
+    .execute(executor)
+    .await?;
+    Ok(())
 }
 
 const FLIGHT_SELECT_ORDERED: &str =

@@ -25,3 +25,17 @@ pub enum StoreError {
         column: &'static str,
     },
 }
+
+impl StoreError {
+    /// Whether the database refused because another connection holds its lock
+    /// (SQLite's `BUSY` or `LOCKED`, any extended code): worth retrying.
+    pub fn is_busy(&self) -> bool {
+        match self {
+            StoreError::Database(sqlx::Error::Database(e)) => e
+                .code()
+                .and_then(|c| c.parse::<i64>().ok())
+                .is_some_and(|c| matches!(c & 0xff, 5 | 6)),
+            _ => false,
+        }
+    }
+}

@@ -1,7 +1,8 @@
 //! The UAV registry's rows: who is registered (with the salted hash of the token),
 //! what each UAV was assigned (trajectory, compensation mode, GP learning) and its
 //! newest flight, so a restarted server knows its fleet. The service writes here on
-//! registration, on assignments and commands, and when a flight is created; it reads
+//! registration, on assignments and commands (the log writer names a UAV's newest flight
+//! when it writes the flight's row); it reads
 //! everything once at start.
 
 use serde::{Deserialize, Serialize};
@@ -52,8 +53,10 @@ fn json_column<T: serde::de::DeserializeOwned>(
     column: &'static str,
     text: Option<&str>,
 ) -> Result<Option<T>, StoreError> {
-    text.map(|t| serde_json::from_str(t).map_err(|source| StoreError::CorruptJson { column, source }))
-        .transpose()
+    text.map(|t| {
+        serde_json::from_str(t).map_err(|source| StoreError::CorruptJson { column, source })
+    })
+    .transpose()
 }
 
 fn to_json<T: Serialize>(column: &'static str, value: &T) -> Result<String, StoreError> {
@@ -154,22 +157,6 @@ impl Store {
     pub async fn set_uav_gp_learning(&self, id: &str, enabled: bool) -> Result<(), StoreError> {
         sqlx::query("UPDATE uavs SET gp_learning = ?1 WHERE id = ?2")
             .bind(enabled)
-            .bind(id)
-            .execute(self.pool())
-            .await?;
-        Ok(())
-    }
-
-    /// Records a UAV's newest flight and the model it flies.
-    pub async fn set_uav_flight(
-        &self,
-        id: &str,
-        flight_id: i64,
-        model: &str,
-    ) -> Result<(), StoreError> {
-        sqlx::query("UPDATE uavs SET last_flight_id = ?1, model = ?2 WHERE id = ?3")
-            .bind(flight_id)
-            .bind(model)
             .bind(id)
             .execute(self.pool())
             .await?;

@@ -5,6 +5,15 @@
 //! (instead of one per row) is what makes 10 Hz × N UAVs cheap. Why `try_send`: the
 //! callers are control loops, and a slow disk must never delay a control tick, so a
 //! full queue drops the record and counts it ([`LogWriter::dropped`]).
+//!
+//! Flights start and end through the writer too ([`LogWriter::start_flight`],
+//! [`LogWriter::end_flight`]), on a channel of their own that is never full (at most
+//! a start and an end per session): a flight's id is allocated up front
+//! ([`Store::allocate_flight_id`]), its row is written in the first transaction that
+//! holds any of its records, ahead of them, so a slow or locked database delays the
+//! flight's rows but loses none of them. A batch the database refuses because it is
+//! busy or locked (another connection holding the write lock) is retried for up to
+//! [`WriterSettings::retry_secs`].
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -12,9 +21,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 
-use super::db::Store;
+use super::db::{Store, insert_flight};
 use super::error::StoreError;
-use super::records::{Event, Horizon, Sample};
+use super::records::{Event, Horizon, NewFlight, Sample};
 
 /// One record for the flight log.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,13 +37,15 @@ pub enum LogRecord {
 }
 
 /// Sizes of the writer's queue and batches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WriterSettings {
     /// Records the queue holds before `log` starts dropping. Default 8192: about
     /// 80 s of samples+horizons for 5 UAVs if the disk stalls completely.
     pub queue_capacity: usize,
     /// Largest number of records written in one transaction. Default 512.
     pub max_batch: usize,
+    /// How long a batch refused with "database busy/locked" is retried, s. Default 60.
+    pub retry_secs: f64,
 }
 
 impl Default for WriterSettings {
@@ -42,6 +53,7 @@ impl Default for WriterSettings {
         Self {
             queue_capacity: 8192,
             max_batch: 512,
+            retry_secs: 60.0,
         }
     }
 }
@@ -51,11 +63,19 @@ enum WriterMsg {
     Flush(oneshot::Sender<()>),
 }
 
+/// A flight's start or end, for the writer's own channel.
+#[derive(Debug, Clone, PartialEq)]
+enum FlightChange {
+    Start { id: i64, flight: NewFlight },
+    End { id: i64, ended_at_unix_ms: i64 },
+}
+
 #[derive(Debug, Default)]
 struct Counters {
     dropped: AtomicU64,
     written: AtomicU64,
     failed: AtomicU64,
+    last_error: std::sync::Mutex<Option<String>>,
 }
 
 /// The sending side of the flight log. Cheap to clone; the writer task ends when the
@@ -63,14 +83,17 @@ struct Counters {
 #[derive(Debug, Clone)]
 pub struct LogWriter {
     tx: mpsc::Sender<WriterMsg>,
+    flights: mpsc::UnboundedSender<FlightChange>,
     counters: Arc<Counters>,
 }
 
 /// The receiving side, handed to [`run_writer`].
 pub struct WriterQueue {
     rx: mpsc::Receiver<WriterMsg>,
+    flights: mpsc::UnboundedReceiver<FlightChange>,
     counters: Arc<Counters>,
     max_batch: usize,
+    retry: std::time::Duration,
 }
 
 /// The writer task has stopped (its queue is closed).
@@ -83,16 +106,25 @@ impl LogWriter {
     /// fill the queue before anything drains it).
     pub fn channel(settings: WriterSettings) -> (LogWriter, WriterQueue) {
         let (tx, rx) = mpsc::channel(settings.queue_capacity.max(1));
+        let (flights_tx, flights_rx) = mpsc::unbounded_channel();
         let counters = Arc::new(Counters::default());
+        let retry_secs = if settings.retry_secs.is_finite() {
+            settings.retry_secs.clamp(0.0, 86_400.0)
+        } else {
+            0.0
+        };
         (
             LogWriter {
                 tx,
+                flights: flights_tx,
                 counters: counters.clone(),
             },
             WriterQueue {
                 rx,
+                flights: flights_rx,
                 counters,
                 max_batch: settings.max_batch.max(1),
+                retry: std::time::Duration::from_secs_f64(retry_secs),
             },
         )
     }
@@ -124,6 +156,27 @@ impl LogWriter {
         }
     }
 
+    /// Queues the start of flight `id` (from [`Store::allocate_flight_id`]); its row is
+    /// written ahead of the flight's first records, and the UAV registry's row names
+    /// it as the UAV's newest flight. Never waits and never drops; `false` if the
+    /// writer has stopped.
+    pub fn start_flight(&self, id: i64, flight: NewFlight) -> bool {
+        self.flights
+            .send(FlightChange::Start { id, flight })
+            .is_ok()
+    }
+
+    /// Queues the end of flight `id`. Never waits and never drops; `false` if the
+    /// writer has stopped.
+    pub fn end_flight(&self, id: i64, ended_at_unix_ms: i64) -> bool {
+        self.flights
+            .send(FlightChange::End {
+                id,
+                ended_at_unix_ms,
+            })
+            .is_ok()
+    }
+
     /// Waits until everything queued before this call has been written (or failed).
     /// Waits for queue space, so call it from shutdown paths, not control loops.
     pub async fn flush(&self) -> Result<(), WriterStopped> {
@@ -145,6 +198,11 @@ impl LogWriter {
         self.counters.written.load(Ordering::Relaxed)
     }
 
+    /// Why the last failed batch failed (the database's words), if one did.
+    pub fn last_error(&self) -> Option<String> {
+        self.counters.last_error.lock().ok().and_then(|e| e.clone())
+    }
+
     /// Records lost because their batch's transaction failed, or refused because a
     /// sample held a non-finite number.
     pub fn failed(&self) -> u64 {
@@ -157,11 +215,24 @@ impl LogWriter {
 pub async fn run_writer(store: Store, mut queue: WriterQueue) {
     let mut batch: Vec<LogRecord> = Vec::with_capacity(queue.max_batch);
     let mut flushes: Vec<oneshot::Sender<()>> = Vec::new();
+    let mut changes: Vec<FlightChange> = Vec::new();
     loop {
-        let Some(first) = queue.rx.recv().await else {
-            break;
-        };
-        push(first, &mut batch, &mut flushes);
+        tokio::select! {
+            msg = queue.rx.recv() => match msg {
+                Some(msg) => push(msg, &mut batch, &mut flushes),
+                None => {
+                    // Every handle is gone: write the last starts and ends, then stop.
+                    while let Ok(change) = queue.flights.try_recv() {
+                        changes.push(change);
+                    }
+                    if !changes.is_empty() {
+                        write_with_retry(&store, &queue, &changes, &[]).await;
+                    }
+                    break;
+                }
+            },
+            Some(change) = queue.flights.recv() => changes.push(change),
+        }
         // Take whatever else is already queued, up to the batch size.
         while batch.len() < queue.max_batch {
             match queue.rx.try_recv() {
@@ -169,16 +240,20 @@ pub async fn run_writer(store: Store, mut queue: WriterQueue) {
                 Err(_) => break,
             }
         }
-        if !batch.is_empty() {
+        // After the records: a record's flight start was queued before the record,
+        // so it is taken now at the latest and written ahead of it.
+        while let Ok(change) = queue.flights.try_recv() {
+            changes.push(change);
+        }
+        if !batch.is_empty() || !changes.is_empty() {
             let n = batch.len() as u64;
-            match write_batch(&store, &batch).await {
-                Ok(()) => queue.counters.written.fetch_add(n, Ordering::Relaxed),
-                Err(e) => {
-                    tracing::warn!(error = %e, records = n, "flight-log batch failed");
-                    queue.counters.failed.fetch_add(n, Ordering::Relaxed)
-                }
-            };
+            if write_with_retry(&store, &queue, &changes, &batch).await {
+                queue.counters.written.fetch_add(n, Ordering::Relaxed);
+            } else {
+                queue.counters.failed.fetch_add(n, Ordering::Relaxed);
+            }
             batch.clear();
+            changes.clear();
         }
         for done in flushes.drain(..) {
             // The flusher may have given up waiting; nothing to do then.
@@ -212,8 +287,64 @@ fn push(msg: WriterMsg, batch: &mut Vec<LogRecord>, flushes: &mut Vec<oneshot::S
     }
 }
 
-async fn write_batch(store: &Store, batch: &[LogRecord]) -> Result<(), StoreError> {
+/// Writes one batch, retrying while the database is busy or locked, up to the queue's
+/// retry time; `false` if it failed (logged).
+async fn write_with_retry(
+    store: &Store,
+    queue: &WriterQueue,
+    changes: &[FlightChange],
+    batch: &[LogRecord],
+) -> bool {
+    let deadline = tokio::time::Instant::now() + queue.retry;
+    let mut wait = std::time::Duration::from_millis(50);
+    loop {
+        match write_batch(store, changes, batch).await {
+            Ok(()) => return true,
+            Err(e) if e.is_busy() && tokio::time::Instant::now() + wait < deadline => {
+                tracing::warn!(error = %e, records = batch.len(), "flight-log batch waits: the database is busy");
+                tokio::time::sleep(wait).await;
+                wait = (wait * 2).min(std::time::Duration::from_secs(1));
+            }
+            Err(e) => {
+                tracing::error!(error = %e, records = batch.len(), flights = changes.len(), "flight-log batch failed");
+                if let Ok(mut last) = queue.counters.last_error.lock() {
+                    *last = Some(e.to_string());
+                }
+                return false;
+            }
+        }
+    }
+}
+
+async fn write_batch(
+    store: &Store,
+    changes: &[FlightChange],
+    batch: &[LogRecord],
+) -> Result<(), StoreError> {
     let mut tx = store.pool().begin().await?;
+    for change in changes {
+        match change {
+            FlightChange::Start { id, flight } => {
+                insert_flight(&mut *tx, *id, flight).await?;
+                sqlx::query("UPDATE uavs SET last_flight_id = ?1, model = ?2 WHERE id = ?3")
+                    .bind(id)
+                    .bind(&flight.model)
+                    .bind(&flight.uav_id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            FlightChange::End {
+                id,
+                ended_at_unix_ms,
+            } => {
+                sqlx::query("UPDATE flights SET ended_at_unix_ms = ?1 WHERE id = ?2")
+                    .bind(ended_at_unix_ms)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+        }
+    }
     for record in batch {
         match record {
             LogRecord::Sample(s) => {

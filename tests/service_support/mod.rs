@@ -55,7 +55,15 @@ impl Server {
         factory: Arc<dyn SessionFactory>,
         viz: Arc<dyn cloudpilot::viz::VizSink>,
     ) -> Server {
-        Self::start_custom(dir, db_path, config, factory, viz, WriterSettings::default()).await
+        Self::start_custom(
+            dir,
+            db_path,
+            config,
+            factory,
+            viz,
+            WriterSettings::default(),
+        )
+        .await
     }
 
     /// Like [`Server::start_on`], with the log writer's settings.
@@ -213,6 +221,24 @@ pub async fn next_of_type(ws: &mut Ws, ty: &str) -> serde_json::Value {
             return v;
         }
     }
+}
+
+/// A factory of real sessions with a cheap feedback planner instead of the MPC (the
+/// core's session, clock sync and compensation as in service), hovering at the origin
+/// until told otherwise.
+pub fn feedback_factory() -> Arc<cloudpilot::service::ncs_session::NcsFactory> {
+    use cloudpilot::model::Dynamics;
+    use cloudpilot::model::nominal::{NominalModel, NominalParams};
+    let nominal = NominalParams::default();
+    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
+    Arc::new(cloudpilot::service::ncs_session::NcsFactory {
+        settings: cloudpilot::ncs::session::SessionSettings::default(),
+        nominal,
+        model,
+        planner: Arc::new(|| Box::new(cloudpilot::ncs::planner::FeedbackPlanner::default())),
+        initial_trajectory: cloudpilot::trajectory::Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning: None,
+    })
 }
 
 /// A factory of real sessions: the thesis's MPC on the nominal model, hovering at the

@@ -6,7 +6,9 @@
 //! the session answers `{"type":"ack","seq":n}`. Anything else gets
 //! `{"type":"error","code":"malformed"|"invalid_number"|"unknown_type","message":...}`.
 //! Each tick after the first state logs a sample (input 0, desired = trajectory)
-//! and a two-step horizon that holds the state.
+//! and a two-step horizon that holds the state. `{"type":"panic"}` panics right away,
+//! `{"type":"panic","in":"tick"}` is acknowledged and panics at the next tick (tests
+//! of fault containment).
 
 use serde_json::{Value, json};
 
@@ -51,6 +53,7 @@ pub struct StubSession {
     gp_learning: bool,
     compensation: CompensationMode,
     connected: bool,
+    panic_on_tick: bool,
 }
 
 impl StubSession {
@@ -87,6 +90,17 @@ impl ControlSession for StubSession {
         _now_nanos: Nanos,
         text: &str,
     ) -> SessionOutput {
+        if let Ok(v) = serde_json::from_str::<Value>(text)
+            && v["type"] == "panic"
+        {
+            assert!(v["in"] == "tick", "stub session: asked to panic");
+            self.panic_on_tick = true;
+            self.acks += 1;
+            return SessionOutput {
+                to_uav: vec![json!({ "type": "ack", "seq": self.acks }).to_string()],
+                ..SessionOutput::default()
+            };
+        }
         let reply = match Self::parse(text) {
             Ok(s) => {
                 self.state = Some(s);
@@ -107,6 +121,10 @@ impl ControlSession for StubSession {
     }
 
     fn on_tick(&mut self, now_nanos: Nanos) -> SessionOutput {
+        assert!(
+            !self.panic_on_tick,
+            "stub session: asked to panic at a tick"
+        );
         let Some(state) = self.state else {
             return SessionOutput::default();
         };

@@ -22,7 +22,9 @@
 //        text frames tagged by "type": fleet {uavs}, sample {uav_id, sample},
 //        horizon {uav_id, horizon:{t_secs, seq, inputs, predicted:[[x,y,vx,vy]]}},
 //        event {uav_id, event:{t_secs, kind, detail}}, replay_end {flight_id},
-//        lagged {skipped}
+//        lagged {skipped},
+//        fault {fault:{kind:"log_write_failed"|"log_dropped"|"session_panicked",
+//                      uav_id|null, detail, at_unix_ms}}
 //   ErrorBody = {error: code, message}
 
 /** An error answer of the API, with the server's own message. */
@@ -137,6 +139,11 @@ export function parseMessage(m) {
       return { type: 'replay_end', flightId: m.flight_id };
     case 'lagged':
       return { type: 'lagged', skipped: m.skipped };
+    case 'fault':
+      return {
+        type: 'fault', kind: String(m.fault.kind), uavId: m.fault.uav_id === null ? null : String(m.fault.uav_id),
+        detail: String(m.fault.detail), atUnixMs: m.fault.at_unix_ms,
+      };
     default:
       return null;
   }

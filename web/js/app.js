@@ -26,6 +26,7 @@ const app = {
   replay: null,
   flights: [],
   events: [],
+  faults: 0,
   previewOn: false,
   t0: performance.now() / 1000,
 };
@@ -184,9 +185,22 @@ function onLiveMessage(m) {
     case 'lagged':
       addEvent({ uavId: '—', t: null, kind: 'lagged', detail: `skipped ${m.skipped} messages` });
       break;
+    case 'fault':
+      onFault(m);
+      break;
     default:
       break;
   }
+}
+
+/** A fault inside the service: counted in the header, listed with the events. */
+function onFault(f) {
+  app.faults += 1;
+  const el = $('fault-status');
+  el.hidden = false;
+  el.textContent = `${app.faults} fault${app.faults === 1 ? '' : 's'}`;
+  el.title = `${f.kind}: ${f.detail}`;
+  addEvent({ uavId: f.uavId ?? '—', t: null, kind: `fault ${f.kind}`, detail: f.detail });
 }
 
 /** An event's detail in a few words: a trajectory described, an object as k=v pairs. */

@@ -73,6 +73,11 @@ test('operator-stream messages are read by their type tag', () => {
   assert.deepEqual(horizon, { type: 'horizon', uavId: 'a', t: 3, seq: 9, predicted: [[1, 2], [3, 4]] });
   assert.deepEqual(parseMessage({ type: 'replay_end', flight_id: 4 }), { type: 'replay_end', flightId: 4 });
   assert.deepEqual(parseMessage({ type: 'lagged', skipped: 12 }), { type: 'lagged', skipped: 12 });
+  assert.deepEqual(
+    parseMessage({ type: 'fault', fault: { kind: 'log_write_failed', uav_id: null, detail: 'database is locked', at_unix_ms: 5 } }),
+    { type: 'fault', kind: 'log_write_failed', uavId: null, detail: 'database is locked', atUnixMs: 5 },
+  );
+  assert.equal(parseMessage({ type: 'fault', fault: { kind: 'session_panicked', uav_id: 'a', detail: 'x', at_unix_ms: 1 } }).uavId, 'a');
   assert.equal(parseMessage({ type: 'fleet', uavs: [] }).uavs.length, 0);
   assert.equal(parseMessage({ type: 'something_new' }), null);
 });
