@@ -315,6 +315,18 @@ describe('operator dashboard', { timeout: 240000 }, () => {
     }
   });
 
+  // The fake raises a fault on request; the real server raises them only when its
+  // database or a session fails (tests/service_faults.rs covers those on the stream).
+  test('shows a fault of the service in the header and the event list', { skip: process.env.FAKE !== '1' && 'needs FAKE=1' }, async () => {
+    assert.equal(await visible('fault-status'), false);
+    const raised = await api('POST', '/api/__test/fault', { kind: 'log_write_failed', detail: '12 flight-log records not written: database is locked' });
+    assert.equal(raised.status, 204);
+    await poll(10000, 'the fault count in the header', async () =>
+      (await visible('fault-status')) && (await text('fault-status')).trim() === '1 fault');
+    const events = await text('events');
+    assert.ok(events.includes('fault log_write_failed') && events.includes('database is locked'), events);
+  });
+
   test('raised no script errors', () => {
     assert.deepEqual(page.errors.map((e) => e.message), []);
   });

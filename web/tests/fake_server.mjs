@@ -274,6 +274,13 @@ const server = http.createServer(async (req, res) => {
     if (!authorized(req, url)) return err(res, 401, 'unauthorized', 'the operator token is missing or wrong');
     let m;
     if (req.method === 'GET' && p === '/api/uavs') return send(res, 200, uavs.map(status));
+    // Test hook (not in the real API): raise a service fault on the operator stream,
+    // shaped as the real server's `fault` message.
+    if (req.method === 'POST' && p === '/api/__test/fault') {
+      const body = await readJson(req);
+      broadcast({ type: 'fault', fault: { kind: body.kind, uav_id: body.uav_id ?? null, detail: body.detail, at_unix_ms: Date.now() } });
+      return send(res, 204);
+    }
     if ((m = p.match(/^\/api\/uavs\/([^/]+)(\/trajectory|\/command)?$/))) {
       const u = uavs.find((v) => v.id === decodeURIComponent(m[1]));
       if (!u) return err(res, 404, 'not_found', `no UAV \`${m[1]}\` is registered`);
