@@ -4,8 +4,9 @@
 //!   until a [`CancellationToken`] fires, then stops every session and connection
 //!   and flushes the flight log. [`launch`]: a whole server from its settings (flight
 //!   log, the MPC session factory, viz sink, listener) and its orderly stop.
-//! - [`state`]: configuration and the fleet registry ([`AppState`]); `clock`: the
-//!   server [`Clock`].
+//! - [`state`]: configuration and the fleet registry ([`AppState`]); `registry`: its
+//!   lifecycle (registration, commands and assignments recorded in the database, the
+//!   fleet restored at start); `clock`: the server [`Clock`].
 //! - [`control`]: the seam to a UAV's control logic ([`ControlSession`]);
 //!   [`ncs_session`]: the real one (the core's session); [`learning`]: its background
 //!   GP refits.
@@ -23,6 +24,7 @@ mod clock;
 pub mod control;
 pub mod discrepancy;
 pub mod error;
+pub mod faults;
 pub mod launch;
 pub mod learning;
 pub mod metrics;
@@ -30,6 +32,7 @@ pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
 mod recorder;
+mod registry;
 pub mod rest;
 mod schema;
 mod session;
@@ -112,12 +115,19 @@ pub async fn serve(
             }
         })
     };
+    let watch = tokio::spawn(faults::watch_log_writer(
+        state.log().clone(),
+        state.faults().clone(),
+        std::time::Duration::from_secs(1),
+        cancel.clone(),
+    ));
     let result = axum::serve(listener, app(state.clone()))
         .with_graceful_shutdown(cancel.clone().cancelled_owned())
         .await;
     // If the server failed, still stop the sessions cleanly.
     cancel.cancel();
     let _ = forward.await;
+    let _ = watch.await;
     let tracker = &state.shared.tracker;
     tracker.close();
     tracker.wait().await;

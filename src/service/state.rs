@@ -14,12 +14,13 @@ use crate::viz::{NoViz, VizSink};
 
 use super::auth::Tokens;
 use super::clock::Clock;
-use super::control::{Refusal, SessionFactory};
+use super::control::SessionFactory;
 use super::error::ApiError;
+use super::faults::Faults;
 use super::metrics::{Metrics, MetricsSnapshot};
-use super::operator::Operators;
+use super::operator::{OperatorMsg, Operators};
 use super::recorder::Outlets;
-use super::session::{SessionCmd, SessionHandle, TaskContext, spawn_session};
+use super::session::{SessionCmd, SessionHandle, TaskContext};
 use super::status::UavStatus;
 
 /// Service settings.
@@ -44,6 +45,9 @@ pub struct ServiceConfig {
     pub operator_buffer: usize,
     /// Directory served at `/` (the dashboard). `None`: nothing is served there.
     pub web_dir: Option<std::path::PathBuf>,
+    /// A session whose UAV has had no connection for this long stops ticking until
+    /// the UAV returns, s. Default 10.
+    pub idle_after_secs: f64,
 }
 
 impl Default for ServiceConfig {
@@ -57,6 +61,7 @@ impl Default for ServiceConfig {
             uav_send_queue: 64,
             operator_buffer: 4096,
             web_dir: Some("web".into()),
+            idle_after_secs: 10.0,
         }
     }
 }
@@ -85,7 +90,7 @@ impl std::fmt::Debug for AppState {
 }
 
 /// UAV ids are path segments and log keys: keep them short and plain.
-fn valid_uav_id(id: &str) -> bool {
+pub(crate) fn valid_uav_id(id: &str) -> bool {
     !id.is_empty()
         && id.len() <= 64
         && id
@@ -116,14 +121,26 @@ impl AppState {
         factory: Arc<dyn SessionFactory>,
         viz: Arc<dyn VizSink>,
     ) -> Self {
+        let operators = Operators::new(config.operator_buffer);
+        let faults = {
+            let operators = operators.clone();
+            Faults::new(move |fault| {
+                operators.send(&OperatorMsg::Fault {
+                    fault: fault.clone(),
+                })
+            })
+        };
         let tasks = TaskContext {
             clock: Clock::new(),
             store,
             outlets: Outlets {
                 log,
-                operators: Operators::new(config.operator_buffer),
+                operators,
                 viz,
             },
+            faults,
+            factory: factory.clone(),
+            idle_after_secs: config.idle_after_secs,
             metrics: Arc::new(Metrics::default()),
             tick_period_secs: config.tick_period_secs,
             queue: config.session_queue,
@@ -140,53 +157,6 @@ impl AppState {
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
             }),
         }
-    }
-
-    /// Registers a UAV with its token and starts its session task (so a trajectory
-    /// can be assigned before it connects). Must be called inside a tokio runtime.
-    /// Registering a known id again replaces its token and keeps its session.
-    pub fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
-        if !valid_uav_id(uav_id) {
-            return Err(ApiError::BadRequest(
-                "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
-            ));
-        }
-        if self.shared.tasks.cancel.is_cancelled() {
-            return Err(ApiError::Unavailable("the service is shutting down".into()));
-        }
-        // The session first: a factory that cannot make one leaves nothing behind.
-        let mut fleet = self
-            .shared
-            .fleet
-            .write()
-            .map_err(|_| ApiError::Internal("fleet registry poisoned".into()))?;
-        if !fleet.contains_key(uav_id) {
-            let shared = &self.shared;
-            let session = shared
-                .factory
-                .create(uav_id, shared.tasks.clock.now_nanos())
-                .map_err(|e| {
-                    ApiError::Internal(format!("could not start the session of `{uav_id}`: {e}"))
-                })?;
-            let failed = shared
-                .factory
-                .error_text(Refusal::SessionFailed, "the control session failed");
-            let handle = spawn_session(
-                &shared.tasks,
-                &shared.tracker,
-                uav_id.to_owned(),
-                session,
-                failed,
-            );
-            fleet.insert(uav_id.to_owned(), handle);
-        }
-        drop(fleet);
-        self.shared
-            .tokens
-            .write()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .set_uav(uav_id, token);
-        Ok(())
     }
 
     /// The ids of the registered UAVs, sorted.
@@ -236,6 +206,17 @@ impl AppState {
         trajectory
             .validate(&self.config().limits)
             .map_err(|e| ApiError::Unprocessable(e.to_string()))?;
+        // Kept first: an assignment the registry could not record is not made.
+        self.store().set_uav_trajectory(uav_id, &trajectory).await?;
+        self.hand_trajectory(&handle, trajectory).await
+    }
+
+    /// Hands a trajectory to a session; returns once the session has taken it.
+    pub(crate) async fn hand_trajectory(
+        &self,
+        handle: &SessionHandle,
+        trajectory: crate::trajectory::Trajectory,
+    ) -> Result<(), ApiError> {
         let stopped = || ApiError::Unavailable("the UAV's session has stopped".into());
         let (done, wait) = tokio::sync::oneshot::channel();
         handle
@@ -253,11 +234,14 @@ impl AppState {
     /// Sessions, ticks, tick-to-horizon latency and the flight log's counters.
     pub fn metrics(&self) -> MetricsSnapshot {
         let log = &self.shared.tasks.outlets.log;
+        let (faults, recent_faults) = self.shared.tasks.faults.snapshot();
         MetricsSnapshot {
             sessions: self.shared.fleet.read().map_or(0, |f| f.len()),
             log_written: log.written(),
             log_dropped: log.dropped(),
             log_failed: log.failed(),
+            faults,
+            recent_faults,
             ..self.shared.tasks.metrics.snapshot()
         }
     }
@@ -265,6 +249,11 @@ impl AppState {
     /// Forgets the tick latencies kept so far (the counters keep counting).
     pub fn clear_latencies(&self) {
         self.shared.tasks.metrics.clear_latencies();
+    }
+
+    /// The service's faults (raised by the log-writer watch and the session tasks).
+    pub fn faults(&self) -> &Faults {
+        &self.shared.tasks.faults
     }
 
     /// The flight store.

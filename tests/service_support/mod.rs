@@ -43,9 +43,42 @@ impl Server {
     ) -> Server {
         let dir = tempfile::tempdir().unwrap();
         let db_path = dir.path().join("flights.db");
+        Self::start_on(dir, db_path, config, factory, viz).await
+    }
+
+    /// A server on an existing (or new) database file, with the UAV registry it holds
+    /// restored, as a restarted server would.
+    pub async fn start_on(
+        dir: tempfile::TempDir,
+        db_path: std::path::PathBuf,
+        config: ServiceConfig,
+        factory: Arc<dyn SessionFactory>,
+        viz: Arc<dyn cloudpilot::viz::VizSink>,
+    ) -> Server {
+        Self::start_custom(
+            dir,
+            db_path,
+            config,
+            factory,
+            viz,
+            WriterSettings::default(),
+        )
+        .await
+    }
+
+    /// Like [`Server::start_on`], with the log writer's settings.
+    pub async fn start_custom(
+        dir: tempfile::TempDir,
+        db_path: std::path::PathBuf,
+        config: ServiceConfig,
+        factory: Arc<dyn SessionFactory>,
+        viz: Arc<dyn cloudpilot::viz::VizSink>,
+        writer: WriterSettings,
+    ) -> Server {
         let store = Store::open(&db_path).await.unwrap();
-        let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
+        let (log, _writer) = LogWriter::spawn(store.clone(), writer);
         let state = AppState::with_viz(config, store, log, OPERATOR, factory, viz);
+        state.restore_registry().await.unwrap();
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let shutdown = CancellationToken::new();
@@ -190,6 +223,24 @@ pub async fn next_of_type(ws: &mut Ws, ty: &str) -> serde_json::Value {
     }
 }
 
+/// A factory of real sessions with a cheap feedback planner instead of the MPC (the
+/// core's session, clock sync and compensation as in service), hovering at the origin
+/// until told otherwise.
+pub fn feedback_factory() -> Arc<cloudpilot::service::ncs_session::NcsFactory> {
+    use cloudpilot::model::Dynamics;
+    use cloudpilot::model::nominal::{NominalModel, NominalParams};
+    let nominal = NominalParams::default();
+    let model: Arc<dyn Dynamics> = Arc::new(NominalModel::new(nominal, 0.1).unwrap());
+    Arc::new(cloudpilot::service::ncs_session::NcsFactory {
+        settings: cloudpilot::ncs::session::SessionSettings::default(),
+        nominal,
+        model,
+        planner: Arc::new(|| Box::new(cloudpilot::ncs::planner::FeedbackPlanner::default())),
+        initial_trajectory: cloudpilot::trajectory::Trajectory::Hover { x_m: 0.0, y_m: 0.0 },
+        learning: None,
+    })
+}
+
 /// A factory of real sessions: the thesis's MPC on the nominal model, hovering at the
 /// origin until told otherwise, with `learning` (or none).
 pub fn mpc_factory(
@@ -217,4 +268,12 @@ pub fn rmse_from(samples: &serde_json::Value, from_secs: f64) -> (f64, usize) {
         })
         .sum();
     ((sum / rows.len() as f64).sqrt(), rows.len())
+}
+
+/// Wall-clock now, Unix ms (to compare with the flight log's start and end times).
+pub fn unix_ms_now() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
 }
