@@ -135,19 +135,23 @@ pub struct ClockSample {
 impl ClockSample {
     /// `θ̂ = ((t1 − t0) + (t2 − t3)) / 2`, server − uav, ns.
     pub fn offset_nanos(&self) -> f64 {
-        ((self.t1_server_nanos - self.t0_uav_nanos) as f64
-            + (self.t2_server_nanos - self.t3_uav_nanos) as f64)
+        // In f64: the server's stamps come off the wire and may be anything.
+        ((self.t1_server_nanos as f64 - self.t0_uav_nanos as f64)
+            + (self.t2_server_nanos as f64 - self.t3_uav_nanos as f64))
             / 2.0
     }
 
     /// `δ = (t3 − t0) − (t2 − t1)`, the round trip minus the server's hold time, ns.
     pub fn delay_nanos(&self) -> Nanos {
-        (self.t3_uav_nanos - self.t0_uav_nanos) - (self.t2_server_nanos - self.t1_server_nanos)
+        self.t3_uav_nanos
+            .saturating_sub(self.t0_uav_nanos)
+            .saturating_sub(self.t2_server_nanos.saturating_sub(self.t1_server_nanos))
     }
 
     /// Midpoint of the exchange on the UAV clock, where the offset sample belongs.
     pub fn mid_uav_nanos(&self) -> Nanos {
-        self.t0_uav_nanos + (self.t3_uav_nanos - self.t0_uav_nanos) / 2
+        self.t0_uav_nanos
+            .saturating_add(self.t3_uav_nanos.saturating_sub(self.t0_uav_nanos) / 2)
     }
 }
 
@@ -171,19 +175,20 @@ pub struct ClockEstimate {
 impl ClockEstimate {
     /// `server − uav` at UAV time `uav_nanos`, ns.
     pub fn offset_at(&self, uav_nanos: Nanos) -> f64 {
-        self.offset_nanos + self.drift * (uav_nanos - self.ref_uav_nanos) as f64
+        self.offset_nanos + self.drift * uav_nanos.saturating_sub(self.ref_uav_nanos) as f64
     }
 
     /// A UAV-clock time on the server clock.
     pub fn to_server_nanos(&self, uav_nanos: Nanos) -> Nanos {
-        uav_nanos + self.offset_at(uav_nanos).round() as Nanos
+        uav_nanos.saturating_add(self.offset_at(uav_nanos).round() as Nanos)
     }
 
     /// A server-clock time on the UAV clock (the exact inverse of the linear model).
     pub fn to_uav_nanos(&self, server_nanos: Nanos) -> Nanos {
         // s = u + θ + d(u − r)  ⇒  u − r = (s − r − θ)/(1 + d)
-        let rel = (server_nanos - self.ref_uav_nanos) as f64 - self.offset_nanos;
-        self.ref_uav_nanos + (rel / (1.0 + self.drift)).round() as Nanos
+        let rel = server_nanos.saturating_sub(self.ref_uav_nanos) as f64 - self.offset_nanos;
+        self.ref_uav_nanos
+            .saturating_add((rel / (1.0 + self.drift)).round() as Nanos)
     }
 
     /// Drift in parts per million.
@@ -259,7 +264,7 @@ impl ClockSyncClient {
         };
         let due = self
             .last_request_uav_nanos
-            .is_none_or(|last| now_uav_nanos - last >= secs_to_nanos(interval));
+            .is_none_or(|last| now_uav_nanos.saturating_sub(last) >= secs_to_nanos(interval));
         if !due {
             return None;
         }
@@ -270,7 +275,7 @@ impl ClockSyncClient {
     pub fn request(&mut self, now_uav_nanos: Nanos) -> UavToServer {
         let timeout = secs_to_nanos(self.settings.request_timeout_secs);
         self.outstanding
-            .retain(|(_, t0)| now_uav_nanos - t0 < timeout);
+            .retain(|(_, t0)| now_uav_nanos.saturating_sub(*t0) < timeout);
         let seq = self.next_seq;
         self.next_seq += 1;
         self.outstanding.push_back((seq, now_uav_nanos));

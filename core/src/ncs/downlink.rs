@@ -93,20 +93,31 @@ impl Default for DownlinkSettings {
     }
 }
 
+/// Most cuts of exact mode's fixed grid: the grid's step grows when the span would
+/// need more, so the schedule's size never depends on the stamps it is given.
+pub const MAX_GRID_CUTS: usize = 4096;
+
 /// Step length of a sent horizon, ns (at least 1).
 fn dt_nanos(h: &Horizon) -> Nanos {
     secs_to_nanos(h.dt_secs).max(1)
 }
 
 /// The input a sent horizon holds at server time `t` and when it stops being held (the
-/// next step boundary). Past the end: zero velocity (the UAV's failsafe holds position).
+/// next step boundary). Past the end: zero velocity (the UAV's failsafe holds position)
+/// for good, so a long span past the end is one piece, not one per step.
 fn input_at(h: &Horizon, t: Nanos) -> (Input, Nanos) {
     let dt = dt_nanos(h);
-    let elapsed = (t - h.stamp_server_nanos).max(0);
+    let elapsed = t.saturating_sub(h.stamp_server_nanos).max(0);
     let index = elapsed / dt;
-    let next = h.stamp_server_nanos + (index + 1) * dt;
-    let u = h.input(index as usize).unwrap_or_else(Input::zeros);
-    (u, next.max(t + 1))
+    match h.input(usize::try_from(index).unwrap_or(usize::MAX)) {
+        Some(u) => {
+            let next = h
+                .stamp_server_nanos
+                .saturating_add(index.saturating_add(1).saturating_mul(dt));
+            (u, next.max(t.saturating_add(1)))
+        }
+        None => (Input::zeros(), Nanos::MAX),
+    }
 }
 
 /// A telemetry sample on the server clock.
@@ -188,7 +199,9 @@ impl DownlinkCompensator {
 
     /// Records a horizon as sent at its stamp.
     pub fn record_sent(&mut self, horizon: Horizon) {
-        let keep_from = horizon.stamp_server_nanos - secs_to_nanos(self.settings.history_secs);
+        let keep_from = horizon
+            .stamp_server_nanos
+            .saturating_sub(secs_to_nanos(self.settings.history_secs));
         self.sent.push_back(horizon);
         while self
             .sent
@@ -216,13 +229,13 @@ impl DownlinkCompensator {
     ) -> SampleOutcome {
         push_window(
             &mut self.tau_d_secs,
-            nanos_to_secs(received_server_nanos - sample.stamp_server_nanos),
+            nanos_to_secs(received_server_nanos.saturating_sub(sample.stamp_server_nanos)),
             self.settings.delay_window,
         );
         if let (Some(a), Some(since)) = (sample.applied, sample.active_since_server_nanos) {
             let known = self.tau_u_secs.iter().any(|(s, _)| *s == a.horizon_seq);
             if !known && let Some(h) = self.find_sent(a.horizon_seq) {
-                let tau = nanos_to_secs(since - h.stamp_server_nanos);
+                let tau = nanos_to_secs(since.saturating_sub(h.stamp_server_nanos));
                 let window = self.settings.delay_window;
                 if self.tau_u_secs.len() >= window {
                     self.tau_u_secs.pop_front();
@@ -238,6 +251,12 @@ impl DownlinkCompensator {
         }
         self.latest = Some(sample);
         SampleOutcome::Newest
+    }
+
+    /// Drops the newest sample (the link it came over ended), so the next sample is the
+    /// newest whatever its stamp; the delay statistics and sent horizons stay.
+    pub fn forget_latest(&mut self) {
+        self.latest = None;
     }
 
     /// The newest sample.
@@ -289,9 +308,12 @@ impl DownlinkCompensator {
                 .iter()
                 .filter(|h| match base {
                     Some(b) => h.stamp_server_nanos > b.stamp_server_nanos,
-                    None => h.stamp_server_nanos + tau_u > from,
+                    None => h.stamp_server_nanos.saturating_add(tau_u) > from,
                 })
-                .map(|h| ((h.stamp_server_nanos + tau_u).max(from + 1), h))
+                .map(|h| {
+                    let at = h.stamp_server_nanos.saturating_add(tau_u);
+                    (at.max(from.saturating_add(1)), h)
+                })
                 .collect(),
         };
         let mut t = from;
@@ -354,24 +376,34 @@ impl DownlinkCompensator {
             .filter(|h| match base {
                 Some(b) => h.stamp_server_nanos > b.stamp_server_nanos,
                 // In failsafe: any horizon that may still be in flight.
-                None => h.stamp_server_nanos + max_tau >= from,
+                None => h.stamp_server_nanos.saturating_add(max_tau) >= from,
             })
             .filter(|h| h.stamp_server_nanos < to)
             .collect();
         // Breakpoints: a fixed grid (arrival probabilities change continuously) and
         // every step boundary of every horizon involved.
-        let res = secs_to_nanos(self.settings.exact_resolution_secs).max(1);
-        let mut cuts: Vec<Nanos> = (0..)
-            .map(|m| from + m * res)
+        let span = to.saturating_sub(from);
+        let res = secs_to_nanos(self.settings.exact_resolution_secs)
+            .max(1)
+            .max(span / MAX_GRID_CUTS as Nanos + 1);
+        let mut cuts: Vec<Nanos> = (0..MAX_GRID_CUTS as Nanos)
+            .map(|m| from.saturating_add(m.saturating_mul(res)))
             .take_while(|t| *t < to)
             .collect();
         for h in candidates.iter().copied().chain(base) {
+            // At most one cut per step of the horizon (its length is bounded by the
+            // message limits).
             let dt = dt_nanos(h);
-            let first = (from - h.stamp_server_nanos).max(0) / dt + 1;
-            let mut b = h.stamp_server_nanos + first * dt;
-            while b < to && b <= h.stamp_server_nanos + dt * h.inputs.len() as Nanos {
+            let first = from.saturating_sub(h.stamp_server_nanos).max(0) / dt + 1;
+            let end = h
+                .stamp_server_nanos
+                .saturating_add(dt.saturating_mul(h.inputs.len() as Nanos));
+            let mut b = h
+                .stamp_server_nanos
+                .saturating_add(first.saturating_mul(dt));
+            while b < to && b <= end {
                 cuts.push(b);
-                b += dt;
+                b = b.saturating_add(dt);
             }
         }
         cuts.push(to);
@@ -380,14 +412,14 @@ impl DownlinkCompensator {
         let mut out: Vec<InputSegment> = Vec::with_capacity(cuts.len());
         for w in cuts.windows(2) {
             let (a, b) = (w[0], w[1]);
-            let mid = a + (b - a) / 2;
+            let mid = a + (b - a) / 2; // a < b: no overflow
             let mut input = Input::zeros();
             // Newest first: each candidate takes the probability mass left over by the
             // newer ones.
             let mut remaining = 1.0;
             for h in candidates.iter().rev() {
-                let lo = cdf(from - h.stamp_server_nanos);
-                let hi = cdf(mid - h.stamp_server_nanos);
+                let lo = cdf(from.saturating_sub(h.stamp_server_nanos));
+                let hi = cdf(mid.saturating_sub(h.stamp_server_nanos));
                 let p = if lo < 1.0 {
                     ((hi - lo) / (1.0 - lo)).clamp(0.0, 1.0)
                 } else {
@@ -421,7 +453,7 @@ impl DownlinkCompensator {
         now_server_nanos: Nanos,
     ) -> Option<DownlinkEstimate> {
         let sample = self.latest.as_ref()?;
-        let age_secs = nanos_to_secs(now_server_nanos - sample.stamp_server_nanos);
+        let age_secs = nanos_to_secs(now_server_nanos.saturating_sub(sample.stamp_server_nanos));
         if age_secs > self.settings.max_extrapolation_secs {
             return None;
         }
@@ -448,7 +480,10 @@ pub fn propagate(
     let nominal = NominalModel::new(*nominal_params, dt).ok();
     let mut x = *x0;
     for seg in segments {
-        let duration = (seg.end_server_nanos - seg.start_server_nanos).max(0);
+        let duration = seg
+            .end_server_nanos
+            .saturating_sub(seg.start_server_nanos)
+            .max(0);
         let u = seg.input;
         for _ in 0..duration / dt_nanos {
             x = model.step(&x, &u);

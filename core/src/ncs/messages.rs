@@ -61,8 +61,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::Nanos;
 use crate::model::{Input, State};
+use crate::{Nanos, nanos_to_secs};
 
 /// The protocol version this build speaks. A `hello` with another version is refused
 /// with [`ErrorCode::UnsupportedVersion`].
@@ -70,6 +70,7 @@ pub const PROTOCOL_VERSION: u32 = 1;
 
 /// Limits applied to every incoming message.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct MessageLimits {
     /// Largest accepted message, bytes of JSON text. Default 64 KiB (a 20-step horizon
     /// with predictions is about 2 KiB).
@@ -83,6 +84,16 @@ pub struct MessageLimits {
     pub max_abs_velocity_mps: f64,
     /// Longest accepted UAV id, bytes. Default 64.
     pub max_id_len: usize,
+    /// A time value placed on the receiver's clock (a telemetry stamp or
+    /// `active_since` plus the reported offset on the server; a horizon stamp on the
+    /// UAV) may lie at most this far ahead of the receiver's now, s. Default 1: a real
+    /// stamp is in the past (it travelled), so only the clock-sync error can put it
+    /// ahead; anything more is a clock glitch that would otherwise pass as the newest
+    /// sample for as long as it is ahead.
+    pub max_stamp_ahead_secs: f64,
+    /// ... and at most this far behind it, s. Default 5 (the link's delay is a fraction
+    /// of a second; the server does not extrapolate past 2 s).
+    pub max_stamp_behind_secs: f64,
 }
 
 impl Default for MessageLimits {
@@ -93,7 +104,35 @@ impl Default for MessageLimits {
             max_abs_position_m: 1e4,
             max_abs_velocity_mps: 100.0,
             max_id_len: 64,
+            max_stamp_ahead_secs: 1.0,
+            max_stamp_behind_secs: 5.0,
         }
+    }
+}
+
+impl MessageLimits {
+    /// Checks a time value `stamp_nanos`, already placed on the receiver's clock (`None`:
+    /// placing it overflowed), against the window around `now_nanos`.
+    pub fn check_stamp(
+        &self,
+        field: &'static str,
+        stamp_nanos: Option<Nanos>,
+        now_nanos: Nanos,
+    ) -> Result<(), ProtocolError> {
+        let ahead_nanos = stamp_nanos.map(|s| s.saturating_sub(now_nanos));
+        let inside = ahead_nanos.is_some_and(|d| {
+            let d = nanos_to_secs(d);
+            d <= self.max_stamp_ahead_secs && -d <= self.max_stamp_behind_secs
+        });
+        if inside {
+            return Ok(());
+        }
+        Err(ProtocolError::StampOutOfRange {
+            field,
+            ahead_secs: ahead_nanos.map_or(f64::INFINITY, nanos_to_secs),
+            max_ahead_secs: self.max_stamp_ahead_secs,
+            max_behind_secs: self.max_stamp_behind_secs,
+        })
     }
 }
 
@@ -303,6 +342,9 @@ pub enum ErrorCode {
     Forbidden,
     /// The server failed; not the client's fault.
     Internal,
+    /// A time value, placed on the receiver's clock, is outside the accepted window
+    /// around its now ([`MessageLimits::max_stamp_ahead_secs`], `max_stamp_behind_secs`).
+    StampOutOfRange,
 }
 
 /// Why an incoming message was refused.
@@ -344,6 +386,22 @@ pub enum ProtocolError {
     /// Out-of-order message in the session's lifecycle.
     #[error("unexpected message: {0}")]
     Unexpected(&'static str),
+    /// A time value outside the window around the receiver's clock.
+    #[error(
+        "`{field}` is {ahead_secs:.3} s from the receiver's clock; accepted: \
+         {max_behind_secs} s behind to {max_ahead_secs} s ahead"
+    )]
+    StampOutOfRange {
+        /// Which value (with the offset it was placed with).
+        field: &'static str,
+        /// How far ahead of the receiver's now it lies, s (negative: behind; infinite:
+        /// placing it overflowed).
+        ahead_secs: f64,
+        /// The window's ahead bound, s.
+        max_ahead_secs: f64,
+        /// The window's behind bound, s.
+        max_behind_secs: f64,
+    },
 }
 
 impl ProtocolError {
@@ -356,6 +414,7 @@ impl ProtocolError {
             ProtocolError::InvalidField { .. } => ErrorCode::InvalidField,
             ProtocolError::UnsupportedVersion { .. } => ErrorCode::UnsupportedVersion,
             ProtocolError::Unexpected(_) => ErrorCode::UnexpectedMessage,
+            ProtocolError::StampOutOfRange { .. } => ErrorCode::StampOutOfRange,
         }
     }
 

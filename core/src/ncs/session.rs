@@ -126,6 +126,9 @@ pub struct SessionStats {
     pub telemetry_received: u64,
     /// Incoming messages refused with an error.
     pub messages_refused: u64,
+    /// Of those, telemetry whose stamp or `active_since` (placed with the reported
+    /// offset) lay outside the window around the server clock.
+    pub stamps_out_of_range: u64,
 }
 
 impl SessionStats {
@@ -179,6 +182,9 @@ pub struct Session {
     connected: bool,
     next_horizon_seq: u64,
     last_seen_server_nanos: Option<Nanos>,
+    /// Server time of the last telemetry accepted (inside the time window): the
+    /// session's own measure of how stale its state estimate is, whatever the stamps say.
+    last_accepted_server_nanos: Option<Nanos>,
     last_telemetry: Option<Telemetry>,
     last_estimate: Option<DownlinkEstimate>,
     last_horizon: Option<Horizon>,
@@ -189,6 +195,7 @@ pub struct Session {
     horizons_sent: u64,
     telemetry_received: u64,
     messages_refused: u64,
+    stamps_out_of_range: u64,
 }
 
 impl Session {
@@ -234,6 +241,7 @@ impl Session {
             connected: false,
             next_horizon_seq: 0,
             last_seen_server_nanos: None,
+            last_accepted_server_nanos: None,
             last_telemetry: None,
             last_estimate: None,
             last_horizon: None,
@@ -243,6 +251,7 @@ impl Session {
             horizons_sent: 0,
             telemetry_received: 0,
             messages_refused: 0,
+            stamps_out_of_range: 0,
         })
     }
 
@@ -311,33 +320,73 @@ impl Session {
                     return self
                         .refuse(ProtocolError::Unexpected("telemetry before hello").to_message());
                 }
-                SessionOutput {
-                    to_uav: Vec::new(),
-                    events: self.on_telemetry(t, now_server_nanos),
+                match self.place_stamps(&t, now_server_nanos) {
+                    Ok((stamp, active_since)) => SessionOutput {
+                        to_uav: Vec::new(),
+                        events: self.on_telemetry(t, stamp, active_since, now_server_nanos),
+                    },
+                    Err(e) => {
+                        self.stamps_out_of_range += 1;
+                        self.refuse(e.to_message())
+                    }
                 }
             }
         }
     }
 
+    /// The telemetry's stamp and `active_since` on the server clock, each checked
+    /// against the window around `now_server_nanos`. Without a clock estimate the
+    /// stamp cannot be placed: the sample is taken as fresh (no compensation is possible
+    /// until the UAV has synced).
+    fn place_stamps(
+        &self,
+        t: &Telemetry,
+        now_server_nanos: Nanos,
+    ) -> Result<(Nanos, Option<Nanos>), ProtocolError> {
+        let limits = &self.settings.limits;
+        let Some(offset) = t.clock_offset_nanos else {
+            return Ok((now_server_nanos, None));
+        };
+        let stamp = t.stamp_uav_nanos.checked_add(offset);
+        limits.check_stamp(
+            "stamp_uav_nanos + clock_offset_nanos",
+            stamp,
+            now_server_nanos,
+        )?;
+        let active_since = match t.applied {
+            Some(a) => {
+                let since = a.active_since_uav_nanos.checked_add(offset);
+                limits.check_stamp(
+                    "applied.active_since_uav_nanos + clock_offset_nanos",
+                    since,
+                    now_server_nanos,
+                )?;
+                since
+            }
+            None => None,
+        };
+        Ok((stamp.unwrap_or(now_server_nanos), active_since))
+    }
+
     /// Takes a telemetry sample into the tracking window and the downlink compensator;
     /// the newest by stamp also becomes the next log sample (see
     /// [`super::session_events`]).
-    fn on_telemetry(&mut self, t: Telemetry, now_server_nanos: Nanos) -> Vec<SessionEvent> {
+    fn on_telemetry(
+        &mut self,
+        t: Telemetry,
+        stamp: Nanos,
+        active_since: Option<Nanos>,
+        now_server_nanos: Nanos,
+    ) -> Vec<SessionEvent> {
         self.telemetry_received += 1;
-        // Without a clock estimate the stamp cannot be placed; treat the sample as
-        // fresh (no compensation is possible until the UAV has synced).
-        let offset = t.clock_offset_nanos;
-        let stamp = offset.map_or(now_server_nanos, |o| t.stamp_uav_nanos + o);
-        let active_since = offset
-            .zip(t.applied)
-            .map(|(o, a)| a.active_since_uav_nanos + o);
+        self.last_accepted_server_nanos = Some(now_server_nanos);
         let state = state_from_wire(&t.state);
-        let desired = self
-            .trajectory
-            .sample(nanos_to_secs(stamp - self.trajectory_start_server_nanos));
+        let desired = self.trajectory.sample(nanos_to_secs(
+            stamp.saturating_sub(self.trajectory_start_server_nanos),
+        ));
         self.tracking
             .push_back((stamp, state[0] - desired[0], state[1] - desired[1]));
-        let window_from = stamp - secs_to_nanos(self.settings.rmse_window_secs);
+        let window_from = stamp.saturating_sub(secs_to_nanos(self.settings.rmse_window_secs));
         while self
             .tracking
             .front()
@@ -389,8 +438,10 @@ impl Session {
     /// The MPC step at `now_server_nanos`: estimate `x̂(k)`, plan with the session's
     /// planner, send the horizon (a [`ServerToUav::Horizon`] and its
     /// [`SessionEvent::HorizonSent`]). Nothing before the first telemetry, when the newest
-    /// telemetry is too old to roll forward (the UAV's failsafe then takes over), or when
-    /// planning failed. Equivalent to [`Session::prepare_plan`], solving the job with the
+    /// telemetry is too old to roll forward, when no telemetry was accepted for
+    /// `max_extrapolation_secs` of server time (stale by the session's own clock,
+    /// whatever the stamps say; the UAV's failsafe then takes over), or when planning
+    /// failed. Equivalent to [`Session::prepare_plan`], solving the job with the
     /// session's planner, and [`Session::finish_plan`].
     pub fn on_tick(&mut self, now_server_nanos: Nanos) -> SessionOutput {
         let Some(job) = self.prepare_plan(now_server_nanos) else {
@@ -404,13 +455,17 @@ impl Session {
     /// the solve can run elsewhere (e.g. on a blocking thread pool with its own
     /// planner) without borrowing the session.
     pub fn prepare_plan(&mut self, now_server_nanos: Nanos) -> Option<PlanJob> {
+        if !self.fresh(now_server_nanos) {
+            return None;
+        }
         let mode = self.settings.compensation;
         let estimate = self
             .downlink
             .estimate(mode, self.model.as_ref(), now_server_nanos)?;
         self.last_estimate = Some(estimate);
         let dt = self.model.dt_secs();
-        let t0_secs = nanos_to_secs(now_server_nanos - self.trajectory_start_server_nanos);
+        let t0_secs =
+            nanos_to_secs(now_server_nanos.saturating_sub(self.trajectory_start_server_nanos));
         let reference: Vec<State> = (0..=self.settings.horizon_len)
             .map(|i| self.trajectory.sample(t0_secs + i as f64 * dt))
             .collect();
@@ -420,6 +475,14 @@ impl Session {
             reference,
             model: Arc::clone(&self.model),
             compensation: mode,
+        })
+    }
+
+    /// Whether telemetry was accepted within `max_extrapolation_secs` of server time.
+    fn fresh(&self, now_server_nanos: Nanos) -> bool {
+        self.last_accepted_server_nanos.is_some_and(|t| {
+            nanos_to_secs(now_server_nanos.saturating_sub(t))
+                <= self.settings.downlink.max_extrapolation_secs
         })
     }
 
@@ -505,11 +568,14 @@ impl Session {
         ServerToUav::Command { command }
     }
 
-    /// The connection closed; the session (history, trajectory) stays for a reconnect.
-    /// The last log sample has no successor on this connection: it is emitted with the
-    /// command it reported.
+    /// The connection closed; the session (history, trajectory, delay statistics) stays
+    /// for a reconnect, but not the newest sample: a fresh connection's telemetry is
+    /// judged on its own. The last log sample has no successor on this connection: it
+    /// is emitted with the command it reported.
     pub fn on_disconnect(&mut self) -> SessionOutput {
         self.connected = false;
+        self.downlink.forget_latest();
+        self.last_accepted_server_nanos = None;
         SessionOutput {
             to_uav: Vec::new(),
             events: self
@@ -567,6 +633,7 @@ impl Session {
             horizons_sent: self.horizons_sent,
             telemetry_received: self.telemetry_received,
             messages_refused: self.messages_refused,
+            stamps_out_of_range: self.stamps_out_of_range,
         }
     }
 }

@@ -94,6 +94,7 @@ pub struct UavClient {
     last_telemetry_uav_nanos: Option<Nanos>,
     last_error: Option<(ErrorCode, String)>,
     last_outcome: Option<HorizonOutcome>,
+    horizons_out_of_range: u64,
 }
 
 impl UavClient {
@@ -118,6 +119,7 @@ impl UavClient {
             last_telemetry_uav_nanos: None,
             last_error: None,
             last_outcome: None,
+            horizons_out_of_range: 0,
         })
     }
 
@@ -167,7 +169,24 @@ impl UavClient {
                 let _: ReplyOutcome = self.clock.on_reply(&reply, now_uav_nanos);
             }
             ServerToUav::Horizon(h) => {
-                self.last_outcome = Some(self.uplink.on_horizon(h, now_uav_nanos));
+                // A stamp outside the window around the synced clock is a glitch: taken
+                // as the newest, it would shadow every real horizon while it is ahead.
+                // Before sync it cannot be judged; `on_tick` checks it once synced.
+                let now_server = self.clock.to_server_nanos(now_uav_nanos);
+                let outcome = match now_server.map(|now| {
+                    self.settings.limits.check_stamp(
+                        "stamp_server_nanos",
+                        Some(h.stamp_server_nanos),
+                        now,
+                    )
+                }) {
+                    Some(Err(_)) => {
+                        self.horizons_out_of_range += 1;
+                        HorizonOutcome::OutOfRange
+                    }
+                    _ => self.uplink.on_horizon(h, now_uav_nanos),
+                };
+                self.last_outcome = Some(outcome);
             }
             ServerToUav::Command { command } => self.uplink.on_command(command),
             ServerToUav::Error { code, message } => self.last_error = Some((code, message)),
@@ -183,7 +202,7 @@ impl UavClient {
             let retry = secs_to_nanos(self.settings.hello_retry_secs);
             if self
                 .last_hello_uav_nanos
-                .is_none_or(|t| now_uav_nanos - t >= retry)
+                .is_none_or(|t| now_uav_nanos.saturating_sub(t) >= retry)
             {
                 self.last_hello_uav_nanos = Some(now_uav_nanos);
                 outgoing.push(self.hello());
@@ -192,6 +211,18 @@ impl UavClient {
             outgoing.push(req);
         }
         let now_server = self.clock.to_server_nanos(now_uav_nanos);
+        if let Some(now) = now_server {
+            let ahead = secs_to_nanos(self.settings.limits.max_stamp_ahead_secs);
+            if self
+                .uplink
+                .active_horizon()
+                .is_some_and(|h| h.stamp_server_nanos.saturating_sub(now) > ahead)
+            {
+                // Accepted before the clock was synced, and in the future by it.
+                self.horizons_out_of_range += 1;
+                self.uplink.discard_active();
+            }
+        }
         let uplink = self.uplink.step(now_uav_nanos, now_server, measured);
         if self.welcomed && self.telemetry_due(now_uav_nanos) {
             self.last_telemetry_uav_nanos = Some(now_uav_nanos);
@@ -217,7 +248,7 @@ impl UavClient {
         // every other telemetry slot.
         let period = 1.0 / self.settings.telemetry_hz - 0.5 / self.settings.inner_loop_hz;
         self.last_telemetry_uav_nanos
-            .is_none_or(|t| now_uav_nanos - t >= secs_to_nanos(period.max(0.0)))
+            .is_none_or(|t| now_uav_nanos.saturating_sub(t) >= secs_to_nanos(period.max(0.0)))
     }
 
     /// Whether `welcome` has arrived on this connection.
@@ -243,5 +274,11 @@ impl UavClient {
     /// What happened to the last horizon received.
     pub fn last_horizon_outcome(&self) -> Option<HorizonOutcome> {
         self.last_outcome
+    }
+
+    /// Horizons refused or dropped because their stamp lay outside the window around
+    /// the synced clock ([`MessageLimits::check_stamp`]).
+    pub fn horizons_out_of_range(&self) -> u64 {
+        self.horizons_out_of_range
     }
 }

@@ -100,6 +100,9 @@ pub enum HorizonOutcome {
     Older,
     /// Same sequence number or stamp as the one in use; discarded.
     Duplicate,
+    /// Its stamp is outside the window around the UAV's synced clock
+    /// ([`super::messages::MessageLimits::check_stamp`]); discarded.
+    OutOfRange,
 }
 
 /// The compensator's output for one inner-loop step.
@@ -192,6 +195,14 @@ impl UplinkCompensator {
         };
     }
 
+    /// Drops the horizon in use (its stamp turned out to be implausible); the failsafe
+    /// takes over until the next horizon.
+    pub fn discard_active(&mut self) {
+        if self.active.take().is_some() {
+            self.horizons_discarded += 1;
+        }
+    }
+
     /// The horizon in use, if any.
     pub fn active_horizon(&self) -> Option<&Horizon> {
         self.active.as_ref().map(|a| &a.horizon)
@@ -211,7 +222,7 @@ impl UplinkCompensator {
         let a = self.active.as_ref().ok_or(FailsafeReason::NoHorizon)?;
         let now = now_server_nanos.ok_or(FailsafeReason::ClockNotSynced)?;
         let h = &a.horizon;
-        let elapsed_nanos = now - h.stamp_server_nanos;
+        let elapsed_nanos = now.saturating_sub(h.stamp_server_nanos);
         let elapsed_secs = elapsed_nanos as f64 / NANOS_PER_SEC;
         if elapsed_secs > self.settings.max_horizon_age_secs {
             return Err(FailsafeReason::HorizonTooOld);
@@ -245,11 +256,9 @@ impl UplinkCompensator {
         now_server_nanos: Option<Nanos>,
         measured: &State,
     ) -> UplinkCommand {
-        let age = self
-            .active
-            .as_ref()
-            .zip(now_server_nanos)
-            .map(|(a, now)| (now - a.horizon.stamp_server_nanos) as f64 / NANOS_PER_SEC);
+        let age = self.active.as_ref().zip(now_server_nanos).map(|(a, now)| {
+            now.saturating_sub(a.horizon.stamp_server_nanos) as f64 / NANOS_PER_SEC
+        });
         let selection = match self.commanded {
             Some(_) => Err(FailsafeReason::Commanded),
             None => self.select(now_server_nanos),
@@ -275,7 +284,7 @@ impl UplinkCompensator {
                 });
                 // Keep the hold point and the start time, but report the current reason.
                 self.engaged = Some(Engaged { reason, ..engaged });
-                let held_too_long = now_uav_nanos - engaged.since_uav_nanos
+                let held_too_long = now_uav_nanos.saturating_sub(engaged.since_uav_nanos)
                     >= secs_to_nanos(self.settings.land_after_secs);
                 let status = if self.commanded == Some(UavCommand::Land) || held_too_long {
                     FailsafeStatus::Landing
