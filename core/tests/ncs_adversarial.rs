@@ -413,3 +413,63 @@ fn a_future_horizon_taken_before_sync_is_dropped_once_the_clock_says_so() {
     let tick = c.on_tick(now + 30 * MS, &x);
     assert_eq!(tick.uplink.applied.unwrap().horizon_seq, 2);
 }
+
+#[test]
+fn without_uplink_compensation_the_log_switches_the_command_at_the_arrival() {
+    // The UAV holds inputs[0] of a horizon that arrived at 520 ms (UAV clock mapped to
+    // the server's), 220 ms after its stamp: between the samples at 500 and 550 ms the
+    // old command ran 20 ms and the new one 30 ms.
+    let mut s = session_with(SessionSettings {
+        compensation: CompensationMode::None,
+        ..SessionSettings::default()
+    });
+    let mut a = telemetry_at(0, 500 * MS, [0.0; 4]);
+    a.command = [0.2, 0.0];
+    let mut b = telemetry_at(1, 550 * MS, [0.0; 4]);
+    b.command = [0.4, 0.0];
+    b.applied = Some(AppliedInput {
+        horizon_seq: 0,
+        index: 0,
+        fraction: 1.0,
+        active_since_uav_nanos: 520 * MS - OFFSET,
+    });
+    let c = telemetry_at(2, 600 * MS, [0.0; 4]);
+    let mut logged = Vec::new();
+    for (t, now) in [(a, 900), (b, 950), (c, 1_000)] {
+        assert_eq!(send_events(&mut s, t, now * MS, &mut logged), None);
+    }
+    logged.extend(samples(&s.on_disconnect().events));
+    let first = logged
+        .iter()
+        .find(|l| l.stamp_server_nanos == 500 * MS)
+        .unwrap();
+    assert!(
+        (first.input[0] - (0.4 * 0.2 + 0.6 * 0.4)).abs() < 1e-12,
+        "{:?}",
+        first.input
+    );
+}
+
+fn samples(events: &[SessionEvent]) -> Vec<cloudpilot_core::ncs::session_events::LogSample> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Sample(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+fn send_events(
+    s: &mut Session,
+    t: Telemetry,
+    now: Nanos,
+    logged: &mut Vec<cloudpilot_core::ncs::session_events::LogSample>,
+) -> Option<ErrorCode> {
+    let out = s.on_message(UavToServer::Telemetry(t), now);
+    logged.extend(samples(&out.events));
+    out.to_uav.iter().find_map(|m| match m {
+        ServerToUav::Error { code, .. } => Some(*code),
+        _ => None,
+    })
+}

@@ -234,3 +234,43 @@ fn commanded_land_overrides_until_resume() {
     c.on_command(UavCommand::Resume);
     assert_eq!(c.step(0, Some(100 * MS), &x).failsafe, FailsafeStatus::Off);
 }
+
+#[test]
+fn without_uplink_compensation_the_fraction_saturates_at_one_and_is_accepted() {
+    let mut c = comp();
+    let stamp = 10_000 * MS;
+    let mut h = horizon(1, stamp, 20);
+    h.compensate_uplink = false;
+    assert_eq!(c.on_horizon(h, 0), HorizonOutcome::Accepted);
+    let x = State::zeros();
+    for (elapsed_ms, fraction) in [(-5, 0.0), (0, 0.0), (40, 0.4), (250, 1.0), (1_400, 1.0)] {
+        let a = c
+            .step(0, Some(stamp + elapsed_ms * MS), &x)
+            .applied
+            .unwrap();
+        assert_eq!(a.index, 0, "inputs[0] is held");
+        assert!(
+            (a.fraction - fraction).abs() < 1e-9,
+            "{elapsed_ms} ms: {}",
+            a.fraction
+        );
+        // What the UAV reports passes the server's validation.
+        let t = cloudpilot_core::ncs::messages::UavToServer::Telemetry(
+            cloudpilot_core::ncs::messages::Telemetry {
+                seq: 0,
+                stamp_uav_nanos: 0,
+                state: [0.0; 4],
+                command: [1.0, 0.0],
+                applied: Some(a),
+                failsafe: FailsafeStatus::Off,
+                failsafe_reason: None,
+                clock_offset_nanos: None,
+                clock_rtt_nanos: None,
+            },
+        );
+        assert!(
+            t.validate(&cloudpilot_core::ncs::messages::MessageLimits::default())
+                .is_ok()
+        );
+    }
+}

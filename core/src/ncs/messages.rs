@@ -143,8 +143,11 @@ pub struct AppliedInput {
     pub horizon_seq: u64,
     /// Index `i` of `u(k+i|k)` within that horizon: `floor((now − stamp) / dt)`.
     pub index: u32,
-    /// `(now − stamp)/dt − index` in `[0, 1)`: how far into step `index` the sample is.
-    /// Informational; the UAV holds `u(k+i|k)` for the whole step (zero-order hold).
+    /// `(now − stamp)/dt − index`, at most 1: how far into step `index` the sample is.
+    /// In `[0, 1)` with uplink compensation; without it the UAV holds `inputs[0]` past
+    /// its step and reports 1 once the step is over. The UAV holds `u(k+i|k)` for the
+    /// whole step (zero-order hold); the log uses this (and `active_since`) to place
+    /// where the command started.
     pub fraction: f64,
     /// When this horizon became the one in use on the UAV (its arrival, if it was the
     /// newest by stamp then), UAV clock. With the horizon's stamp this measures `τu`.

@@ -230,8 +230,12 @@ impl UplinkCompensator {
         // Integer arithmetic, so that exactly `i·dt` after the stamp is step `i` (a
         // float division can land on 2.999… and pick the step before).
         let dt_nanos = secs_to_nanos(h.dt_secs).max(1);
-        let (index, fraction) = if !h.compensate_uplink || elapsed_nanos <= 0 {
+        let (index, fraction) = if elapsed_nanos <= 0 {
             (0, 0.0)
+        } else if !h.compensate_uplink {
+            // `inputs[0]` is held past its step: the step is over (fraction 1), which
+            // places the command's start at the horizon's arrival in the log.
+            (0, (elapsed_nanos as f64 / dt_nanos as f64).min(1.0))
         } else {
             let index = elapsed_nanos.div_euclid(dt_nanos);
             let rem = elapsed_nanos.rem_euclid(dt_nanos);
