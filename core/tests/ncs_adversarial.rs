@@ -15,7 +15,7 @@ use cloudpilot_core::ncs::downlink::{
 use cloudpilot_core::ncs::messages::*;
 use cloudpilot_core::ncs::planner::FeedbackPlanner;
 use cloudpilot_core::ncs::session::{Session, SessionSettings};
-use cloudpilot_core::ncs::session_events::SessionEvent;
+use cloudpilot_core::ncs::session_events::{Implausibility, SessionEvent};
 use cloudpilot_core::ncs::uav_client::{UavClient, UavClientSettings};
 use cloudpilot_core::ncs::uplink::HorizonOutcome;
 use cloudpilot_core::trajectory::Trajectory;
@@ -472,4 +472,75 @@ fn send_events(
         ServerToUav::Error { code, .. } => Some(*code),
         _ => None,
     })
+}
+
+#[test]
+fn reordered_telemetry_is_logged_in_stamp_order_and_the_estimate_uses_the_newest() {
+    let mut s = session();
+    let mut logged = Vec::new();
+    // Stamps every 50 ms; pairs swapped on the link (each read 0.5 s ± 25 ms later).
+    let order = [
+        0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 19,
+    ];
+    for (k, i) in order.iter().enumerate() {
+        let t = on_track(*i as u64, *i as Nanos * 50 * MS);
+        let now = k as Nanos * 50 * MS + 500 * MS;
+        assert_eq!(send_events(&mut s, t, now, &mut logged), None);
+        let newest = order[..=k].iter().max().unwrap();
+        assert_eq!(
+            s.downlink().latest().unwrap().stamp_server_nanos,
+            *newest as Nanos * 50 * MS
+        );
+    }
+    logged.extend(samples(&s.on_disconnect().events));
+    let stamps: Vec<Nanos> = logged.iter().map(|l| l.stamp_server_nanos / MS).collect();
+    assert_eq!(stamps, (0..20).map(|i| i * 50).collect::<Vec<_>>());
+    assert_eq!(s.stats().samples_logged, 20);
+    assert_eq!(s.stats().telemetry_late, 0);
+}
+
+#[test]
+fn physically_implausible_telemetry_is_flagged_and_not_used() {
+    let mut s = session();
+    let seq = fly(&mut s, 0, 2, 0);
+    let now = 2_100 * MS;
+    let latest = s.downlink().latest().unwrap().stamp_server_nanos;
+    let implausible = |out: &cloudpilot_core::ncs::session_events::SessionOutput| {
+        out.events.iter().find_map(|e| match e {
+            SessionEvent::Implausible { reason, .. } => Some(*reason),
+            _ => None,
+        })
+    };
+    // 100 m away 50 ms after the last sample: 2 km/s.
+    let mut jump = on_track(seq, 2_000 * MS);
+    jump.state[0] += 100.0;
+    let out = s.on_message(UavToServer::Telemetry(jump), now);
+    let Some(Implausibility::PositionJump { speed_mps, .. }) = implausible(&out) else {
+        panic!("{out:?}")
+    };
+    assert!(speed_mps > 1_000.0, "{speed_mps}");
+    assert_eq!(s.downlink().latest().unwrap().stamp_server_nanos, latest);
+    // The sample after the wild one jumps back: also flagged; then flight goes on.
+    let out = s.on_message(UavToServer::Telemetry(on_track(seq + 1, 2_050 * MS)), now);
+    assert!(implausible(&out).is_some());
+    let out = s.on_message(UavToServer::Telemetry(on_track(seq + 2, 2_100 * MS)), now);
+    assert!(implausible(&out).is_none());
+    assert_eq!(
+        s.downlink().latest().unwrap().stamp_server_nanos,
+        2_100 * MS
+    );
+    // A reported 60 m/s (inside the message bounds, beyond any multirotor).
+    let mut fast = on_track(seq + 3, 2_150 * MS);
+    fast.state[2] = 60.0;
+    let out = s.on_message(UavToServer::Telemetry(fast), 2_200 * MS);
+    assert!(matches!(
+        implausible(&out),
+        Some(Implausibility::ReportedSpeed { .. })
+    ));
+    assert_eq!(s.stats().telemetry_implausible, 3);
+    // A realistic fast sample (10 m/s) is fine.
+    let mut ok = on_track(seq + 4, 2_200 * MS);
+    ok.state[2] = 10.0;
+    let out = s.on_message(UavToServer::Telemetry(ok), 2_250 * MS);
+    assert!(implausible(&out).is_none());
 }

@@ -97,3 +97,41 @@ fn exp2_separation_error_is_smaller_with_compensation() {
     eprintln!("exp2 without {without:?}\nexp2 with {with:?}");
     assert!(with.separation_rmse <= 0.5 * without.separation_rmse);
 }
+
+#[test]
+fn the_jitter_buffer_logs_near_all_telemetry_on_the_reordering_link() {
+    // The thesis's N(0.5, 0.1) s downlink reorders about half of the 20 Hz telemetry.
+    // Logging only the newest by stamp loses those; the 0.5 s jitter window keeps them.
+    let p = NominalParams::default();
+    let run = |jitter_window_secs: f64| {
+        let mut spec = FlightSpec::thesis(CompensationMode::Exact, PlantSettings::default(), 3);
+        spec.duration_secs = 30.0;
+        spec.session.jitter_window_secs = jitter_window_secs;
+        fly(
+            &spec,
+            p,
+            Arc::new(NominalModel::new(p, 0.1).unwrap()),
+            Box::new(FeedbackPlanner::default()),
+        )
+        .unwrap()
+        .session
+    };
+    let before = run(0.0);
+    let after = run(0.5);
+    let share = |s: &cloudpilot_core::ncs::session::SessionStats| {
+        s.samples_logged as f64 / s.telemetry_received as f64
+    };
+    eprintln!(
+        "logged without window {}/{} ({:.3}), with 0.5 s {}/{} ({:.3}); late {}",
+        before.samples_logged,
+        before.telemetry_received,
+        share(&before),
+        after.samples_logged,
+        after.telemetry_received,
+        share(&after),
+        after.telemetry_late,
+    );
+    assert!(share(&before) < 0.8, "the link does reorder");
+    assert!(share(&after) > 0.97, "near all are logged");
+    assert_eq!(after.telemetry_received, before.telemetry_received);
+}

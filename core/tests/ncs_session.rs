@@ -16,13 +16,17 @@ const MS: Nanos = 1_000_000;
 const OFFSET: Nanos = -777 * MS; // server − uav
 
 fn session(mode: CompensationMode) -> Session {
+    session_with(SessionSettings {
+        compensation: mode,
+        ..SessionSettings::default()
+    })
+}
+
+fn session_with(settings: SessionSettings) -> Session {
     let p = NominalParams::default();
     let mut s = Session::new(
         "u",
-        SessionSettings {
-            compensation: mode,
-            ..SessionSettings::default()
-        },
+        settings,
         p,
         Arc::new(NominalModel::new(p, 0.1).unwrap()),
         Box::new(FeedbackPlanner::default()),
@@ -242,7 +246,13 @@ fn the_mpc_plugs_in_as_a_planner() {
 #[test]
 fn each_newest_telemetry_is_logged_once_with_the_input_applied_until_the_next() {
     use cloudpilot_core::ncs::session_events::{LogSample, SessionEvent};
-    let mut s = session(CompensationMode::Exact);
+    // Without a jitter window: each newest sample is logged as soon as its successor
+    // arrives (`ncs_adversarial` covers the window).
+    let mut s = session_with(SessionSettings {
+        compensation: CompensationMode::Exact,
+        jitter_window_secs: 0.0,
+        ..SessionSettings::default()
+    });
     // Samples at 500, 550 and 600 ms (server clock), each read 400 ms later. The UAV
     // switches command between the first two: 30 % into a 100 ms step at 550 ms, so
     // the new command started at 520 ms — 20 ms of the old one, 30 ms of the new.

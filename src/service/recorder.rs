@@ -76,6 +76,15 @@ impl FlightRecorder {
         match event {
             SessionEvent::Sample(s) => self.sample(flight_id, s),
             SessionEvent::HorizonSent(h) => self.horizon(flight_id, h),
+            SessionEvent::Implausible {
+                stamp_server_nanos,
+                seq,
+                reason,
+            } => self.event(
+                *stamp_server_nanos,
+                "implausible_telemetry",
+                json!({ "seq": seq, "reason": reason }),
+            ),
             SessionEvent::Failsafe {
                 stamp_server_nanos,
                 status,

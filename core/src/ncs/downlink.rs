@@ -97,6 +97,9 @@ impl Default for DownlinkSettings {
 /// need more, so the schedule's size never depends on the stamps it is given.
 pub const MAX_GRID_CUTS: usize = 4096;
 
+/// Most sent horizons kept, whatever the tick times (`history_secs` at 10 Hz is 100).
+pub const MAX_SENT: usize = 1024;
+
 /// Step length of a sent horizon, ns (at least 1).
 fn dt_nanos(h: &Horizon) -> Nanos {
     secs_to_nanos(h.dt_secs).max(1)
@@ -207,6 +210,7 @@ impl DownlinkCompensator {
             .sent
             .front()
             .is_some_and(|h| h.stamp_server_nanos < keep_from)
+            || self.sent.len() > MAX_SENT
         {
             self.sent.pop_front();
         }

@@ -8,6 +8,7 @@
 //! - [`downlink`]: the server's downlink compensator, `x̂(k) = f^{τd}(x(k−τd))`, in the
 //!   thesis's mode and in an exact mode that replays the inputs the UAV applied.
 //! - [`planner`]: the trait the session plans with, and a simple feedback planner.
+//! - [`jitter_buffer`]: puts reordered telemetry back in stamp order for the log.
 //! - [`learning`]: online GP learning's data window and refit schedule (the fit runs
 //!   wherever the caller puts it).
 //! - [`session`]: the server-side per-UAV state machine; [`session_events`]: what its
@@ -18,6 +19,7 @@
 
 pub mod clock_sync;
 pub mod downlink;
+pub mod jitter_buffer;
 pub mod learning;
 pub mod messages;
 pub mod planner;

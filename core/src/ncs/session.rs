@@ -27,16 +27,20 @@ use super::downlink::{
     CompensationMode, DownlinkCompensator, DownlinkEstimate, DownlinkSample, DownlinkSettings,
     SampleOutcome,
 };
+use super::jitter_buffer::{Admission, JitterBuffer};
 use super::messages::{
     FailsafeReason, FailsafeStatus, Horizon, MessageLimits, PROTOCOL_VERSION, ProtocolError,
     ServerToUav, Telemetry, UavCommand, UavToServer, input_from_wire, input_to_wire,
     parse_uav_message, state_from_wire, state_to_wire,
 };
 use super::planner::{Plan, PlanRequest, PlanStatus, Planner};
-use super::session_events::{LogSample, SamplePairing, SessionEvent, SessionOutput};
+use super::session_events::{
+    Implausibility, LogSample, SamplePairing, SessionEvent, SessionOutput,
+};
 
 /// Session settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct SessionSettings {
     /// Delay compensation (also tells the UAV whether to compensate the uplink).
     /// Default [`CompensationMode::Exact`].
@@ -53,6 +57,18 @@ pub struct SessionSettings {
     /// Tracking RMSE is computed over the telemetry of the last this many seconds.
     /// Default 60.
     pub rmse_window_secs: f64,
+    /// Telemetry is logged in stamp order after a window of this many seconds of stamps,
+    /// so samples that overtook each other on the link are logged (and learned from)
+    /// too; one that arrives later than that is not logged. 0: only the newest by stamp
+    /// is logged, at once. Default 0.5 (the thesis's link reorders within ±0.4 s).
+    pub jitter_window_secs: f64,
+    /// Telemetry reporting a speed above this, or a position jump from the previous
+    /// sample that would need it, is implausible for a multirotor: flagged
+    /// ([`SessionEvent::Implausible`]), counted, and neither used for the estimate nor
+    /// logged, m/s. Default 50.
+    pub max_plausible_speed_mps: f64,
+    /// Position noise allowed on top of the jump rule, m. Default 1.
+    pub position_noise_m: f64,
 }
 
 impl Default for SessionSettings {
@@ -64,6 +80,9 @@ impl Default for SessionSettings {
             downlink: DownlinkSettings::default(),
             limits: MessageLimits::default(),
             rmse_window_secs: 60.0,
+            jitter_window_secs: 0.5,
+            max_plausible_speed_mps: 50.0,
+            position_noise_m: 1.0,
         }
     }
 }
@@ -129,6 +148,12 @@ pub struct SessionStats {
     /// Of those, telemetry whose stamp or `active_since` (placed with the reported
     /// offset) lay outside the window around the server clock.
     pub stamps_out_of_range: u64,
+    /// Log samples emitted ([`SessionEvent::Sample`]).
+    pub samples_logged: u64,
+    /// Accepted telemetry that arrived after the jitter window: not logged.
+    pub telemetry_late: u64,
+    /// Accepted telemetry flagged as physically implausible: not used.
+    pub telemetry_implausible: u64,
 }
 
 impl SessionStats {
@@ -189,14 +214,24 @@ pub struct Session {
     last_estimate: Option<DownlinkEstimate>,
     last_horizon: Option<Horizon>,
     last_plan_status: Option<PlanStatus>,
-    /// Accepted telemetry waiting for its successor to become a log sample.
+    /// Accepted telemetry put back in stamp order before it is logged.
+    jitter: JitterBuffer<(Telemetry, LogSample)>,
+    /// Logged telemetry waiting for its successor to become a log sample.
     pairing: SamplePairing,
+    /// Stamp and position of the previous telemetry, for the jump rule.
+    previous_position: Option<(Nanos, [f64; 2])>,
     tracking: VecDeque<(Nanos, f64, f64)>,
     horizons_sent: u64,
     telemetry_received: u64,
     messages_refused: u64,
     stamps_out_of_range: u64,
+    samples_logged: u64,
+    telemetry_late: u64,
+    telemetry_implausible: u64,
 }
+
+/// Most entries of the tracking window, whatever the stamps (60 s at 200 Hz).
+const MAX_TRACKING: usize = 12_000;
 
 impl Session {
     /// A session for `uav_id` flying `trajectory` from `now_server_nanos` on. The
@@ -223,6 +258,18 @@ impl Session {
                 reason: "must be finite and > 0",
             });
         }
+        for (field, value) in [
+            ("jitter_window_secs", settings.jitter_window_secs),
+            ("max_plausible_speed_mps", settings.max_plausible_speed_mps),
+            ("position_noise_m", settings.position_noise_m),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(SessionError::InvalidSetting {
+                    field,
+                    reason: "must be finite and ≥ 0",
+                });
+            }
+        }
         let dt = model.dt_secs();
         if !(dt.is_finite() && dt > 0.0) {
             return Err(SessionError::InvalidSetting {
@@ -246,12 +293,17 @@ impl Session {
             last_estimate: None,
             last_horizon: None,
             last_plan_status: None,
+            jitter: JitterBuffer::new(secs_to_nanos(settings.jitter_window_secs)),
             pairing: SamplePairing::default(),
+            previous_position: None,
             tracking: VecDeque::new(),
             horizons_sent: 0,
             telemetry_received: 0,
             messages_refused: 0,
             stamps_out_of_range: 0,
+            samples_logged: 0,
+            telemetry_late: 0,
+            telemetry_implausible: 0,
         })
     }
 
@@ -368,9 +420,33 @@ impl Session {
         Ok((stamp.unwrap_or(now_server_nanos), active_since))
     }
 
-    /// Takes a telemetry sample into the tracking window and the downlink compensator;
-    /// the newest by stamp also becomes the next log sample (see
-    /// [`super::session_events`]).
+    /// Whether a sample is physically implausible: a reported speed, or a jump from the
+    /// previous sample (whatever its verdict: after a genuine position reset only the
+    /// sample at the jump is lost, after one wild sample also the one that follows it),
+    /// above `max_plausible_speed_mps`.
+    fn implausibility(&mut self, t: &Telemetry, stamp: Nanos) -> Option<Implausibility> {
+        let max = self.settings.max_plausible_speed_mps;
+        let position = [t.state[0], t.state[1]];
+        let previous = self.previous_position.replace((stamp, position));
+        let speed_mps = t.state[2].hypot(t.state[3]);
+        if speed_mps > max {
+            return Some(Implausibility::ReportedSpeed { speed_mps });
+        }
+        let (before, was) = previous?;
+        let dt_secs = nanos_to_secs(stamp.saturating_sub(before)).abs();
+        let jump_m = (position[0] - was[0]).hypot(position[1] - was[1]);
+        (jump_m > max * dt_secs + self.settings.position_noise_m).then(|| {
+            Implausibility::PositionJump {
+                jump_m,
+                dt_secs,
+                speed_mps: jump_m / dt_secs.max(1e-3),
+            }
+        })
+    }
+
+    /// Takes a telemetry sample into the tracking window, the downlink compensator (the
+    /// newest by stamp is what the estimate starts from) and the jitter buffer, which
+    /// hands it in stamp order to the log (see [`super::session_events`]).
     fn on_telemetry(
         &mut self,
         t: Telemetry,
@@ -379,6 +455,14 @@ impl Session {
         now_server_nanos: Nanos,
     ) -> Vec<SessionEvent> {
         self.telemetry_received += 1;
+        if let Some(reason) = self.implausibility(&t, stamp) {
+            self.telemetry_implausible += 1;
+            return vec![SessionEvent::Implausible {
+                stamp_server_nanos: stamp,
+                seq: t.seq,
+                reason,
+            }];
+        }
         self.last_accepted_server_nanos = Some(now_server_nanos);
         let state = state_from_wire(&t.state);
         let desired = self.trajectory.sample(nanos_to_secs(
@@ -391,6 +475,7 @@ impl Session {
             .tracking
             .front()
             .is_some_and(|(s, _, _)| *s < window_from)
+            || self.tracking.len() > MAX_TRACKING
         {
             self.tracking.pop_front();
         }
@@ -402,21 +487,21 @@ impl Session {
             active_since_server_nanos: active_since,
         };
         let mut events = Vec::new();
-        if self.downlink.on_sample(sample, now_server_nanos) != SampleOutcome::Newest {
-            return events;
-        }
-        let before = self
-            .last_telemetry
-            .as_ref()
-            .map_or((FailsafeStatus::Off, None), |p| {
-                (p.failsafe, p.failsafe_reason)
-            });
-        if (t.failsafe, t.failsafe_reason) != before {
-            events.push(SessionEvent::Failsafe {
-                stamp_server_nanos: stamp,
-                status: t.failsafe,
-                reason: t.failsafe_reason,
-            });
+        if self.downlink.on_sample(sample, now_server_nanos) == SampleOutcome::Newest {
+            let before = self
+                .last_telemetry
+                .as_ref()
+                .map_or((FailsafeStatus::Off, None), |p| {
+                    (p.failsafe, p.failsafe_reason)
+                });
+            if (t.failsafe, t.failsafe_reason) != before {
+                events.push(SessionEvent::Failsafe {
+                    stamp_server_nanos: stamp,
+                    status: t.failsafe,
+                    reason: t.failsafe_reason,
+                });
+            }
+            self.last_telemetry = Some(t.clone());
         }
         let logged = LogSample {
             stamp_server_nanos: stamp,
@@ -428,11 +513,27 @@ impl Session {
             tau_d_secs: self.downlink.tau_d_secs(),
             failsafe: t.failsafe,
         };
-        self.last_telemetry = Some(t.clone());
-        if let Some(done) = self.pairing.push(t, logged, self.model.dt_secs()) {
-            events.push(SessionEvent::Sample(done));
+        let (admission, released) = self.jitter.push(stamp, (t, logged));
+        if admission == Admission::Late {
+            self.telemetry_late += 1;
         }
+        self.log_in_order(released, &mut events);
         events
+    }
+
+    /// Pairs samples released by the jitter buffer (in stamp order) into log samples.
+    fn log_in_order(
+        &mut self,
+        released: Vec<(Nanos, (Telemetry, LogSample))>,
+        events: &mut Vec<SessionEvent>,
+    ) {
+        let dt = self.model.dt_secs();
+        for (_, (t, logged)) in released {
+            if let Some(done) = self.pairing.push(t, logged, dt) {
+                self.samples_logged += 1;
+                events.push(SessionEvent::Sample(done));
+            }
+        }
     }
 
     /// The MPC step at `now_server_nanos`: estimate `x̂(k)`, plan with the session's
@@ -576,14 +677,18 @@ impl Session {
         self.connected = false;
         self.downlink.forget_latest();
         self.last_accepted_server_nanos = None;
+        self.previous_position = None;
+        let mut events = Vec::new();
+        let held = self.jitter.flush();
+        self.log_in_order(held, &mut events);
+        self.jitter.reset();
+        if let Some(last) = self.pairing.flush() {
+            self.samples_logged += 1;
+            events.push(SessionEvent::Sample(last));
+        }
         SessionOutput {
             to_uav: Vec::new(),
-            events: self
-                .pairing
-                .flush()
-                .map(SessionEvent::Sample)
-                .into_iter()
-                .collect(),
+            events,
         }
     }
 
@@ -634,6 +739,9 @@ impl Session {
             telemetry_received: self.telemetry_received,
             messages_refused: self.messages_refused,
             stamps_out_of_range: self.stamps_out_of_range,
+            samples_logged: self.samples_logged,
+            telemetry_late: self.telemetry_late,
+            telemetry_implausible: self.telemetry_implausible,
         }
     }
 }

@@ -2,11 +2,14 @@
 //! UAV and the events a flight log, an operator stream or a viewer records, so the caller
 //! only moves bytes, time and these values and re-derives nothing.
 //!
-//! - [`SessionEvent::Sample`]: one [`LogSample`] per accepted telemetry (the newest by
-//!   stamp; duplicates and reordered ones log nothing), emitted when the next one
-//!   arrives, because its input is the mean of what the UAV applied until then
+//! - [`SessionEvent::Sample`]: one [`LogSample`] per accepted telemetry, in stamp order:
+//!   a jitter buffer ([`super::jitter_buffer`]) puts telemetry that overtook each other
+//!   back in order within `jitter_window_secs` of stamps; duplicates and samples later
+//!   than that log nothing. A sample is emitted when its successor in stamp order is
+//!   released, because its input is the mean of what the UAV applied until then
 //!   ([`mean_applied_input`]). The last one before a disconnect is emitted with the
 //!   command it reported.
+//! - [`SessionEvent::Implausible`]: telemetry no multirotor could produce (not used).
 //! - [`SessionEvent::HorizonSent`]: the horizon as it went out.
 //! - [`SessionEvent::Failsafe`]: the UAV's reported failsafe state changed.
 
@@ -48,6 +51,15 @@ pub enum SessionEvent {
     Sample(LogSample),
     /// A horizon sent to the UAV, exactly as sent (its stamp is the tick time).
     HorizonSent(Horizon),
+    /// Telemetry no multirotor could produce; refused for the estimate and the log.
+    Implausible {
+        /// Its stamp, server clock.
+        stamp_server_nanos: Nanos,
+        /// Its `seq`.
+        seq: u64,
+        /// What gave it away.
+        reason: Implausibility,
+    },
     /// The UAV reported a different failsafe state (or reason) than before.
     Failsafe {
         /// The stamp of the telemetry that reported it, server clock.
@@ -56,6 +68,26 @@ pub enum SessionEvent {
         status: FailsafeStatus,
         /// Why, if on.
         reason: Option<FailsafeReason>,
+    },
+}
+
+/// Why telemetry was flagged as physically implausible.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Implausibility {
+    /// The reported velocity's magnitude is above the limit.
+    ReportedSpeed {
+        /// `|v|`, m/s.
+        speed_mps: f64,
+    },
+    /// The position moved further from the previous sample than the limit allows.
+    PositionJump {
+        /// Distance, m.
+        jump_m: f64,
+        /// Between the stamps, s.
+        dt_secs: f64,
+        /// The speed it would take, m/s (over at least 1 ms).
+        speed_mps: f64,
     },
 }
 
