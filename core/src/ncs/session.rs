@@ -169,6 +169,18 @@ impl SessionStats {
     }
 }
 
+/// How many entries a session's internal collections hold (each is bounded by a
+/// constant or a setting, whatever the UAV sends).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SessionSizes {
+    /// Sent horizons kept for replay (at most [`super::downlink::MAX_SENT`]).
+    pub sent_horizons: usize,
+    /// Telemetry held by the jitter buffer (at most [`super::jitter_buffer::MAX_HELD`]).
+    pub held_for_log: usize,
+    /// Entries of the tracking-RMSE window (at most [`MAX_TRACKING`]).
+    pub tracking: usize,
+}
+
 /// One planning problem taken out of a session by [`Session::prepare_plan`].
 #[derive(Clone)]
 pub struct PlanJob {
@@ -231,7 +243,7 @@ pub struct Session {
 }
 
 /// Most entries of the tracking window, whatever the stamps (60 s at 200 Hz).
-const MAX_TRACKING: usize = 12_000;
+pub const MAX_TRACKING: usize = 12_000;
 
 impl Session {
     /// A session for `uav_id` flying `trajectory` from `now_server_nanos` on. The
@@ -705,6 +717,15 @@ impl Session {
     /// The last compensated estimate.
     pub fn last_estimate(&self) -> Option<&DownlinkEstimate> {
         self.last_estimate.as_ref()
+    }
+
+    /// The sizes of the internal collections.
+    pub fn sizes(&self) -> SessionSizes {
+        SessionSizes {
+            sent_horizons: self.downlink.sent().count(),
+            held_for_log: self.jitter.len(),
+            tracking: self.tracking.len(),
+        }
     }
 
     /// Everything the API shows.
