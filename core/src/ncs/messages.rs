@@ -34,7 +34,12 @@
 //!   (holding each step), and holds position (failsafe) when the newest horizon is older
 //!   than `max_horizon_age_secs` (1.5 s) or exhausted.
 //! - The server stops sending horizons when its newest telemetry is older than
-//!   `max_extrapolation_secs` (2 s), so a lost downlink also ends in the UAV's failsafe.
+//!   `max_extrapolation_secs` (2 s), or when it accepted no telemetry for that long by
+//!   its own clock, so a lost downlink also ends in the UAV's failsafe.
+//! - Every time value is checked against a window around the receiver's clock
+//!   ([`MessageLimits::check_stamp`]): telemetry stamps and `active_since` placed with
+//!   the reported offset on the server (else [`ErrorCode::StampOutOfRange`]), horizon
+//!   stamps on a synced UAV.
 //!
 //! # Example exchange
 //! ```text
