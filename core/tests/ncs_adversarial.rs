@@ -308,9 +308,8 @@ fn a_reconnect_does_not_carry_a_poisoned_sample() {
     assert!(logged >= 1);
 }
 
-fn synced_client(offset: Nanos) -> (UavClient, Nanos) {
+fn welcomed_client() -> UavClient {
     let mut c = UavClient::new(UavClientSettings::default()).unwrap();
-    let x = State::zeros();
     c.connect(0);
     c.on_message(
         ServerToUav::Welcome {
@@ -321,6 +320,19 @@ fn synced_client(offset: Nanos) -> (UavClient, Nanos) {
         },
         0,
     );
+    c
+}
+
+fn synced_client(offset: Nanos) -> (UavClient, Nanos) {
+    let mut c = welcomed_client();
+    let now = sync(&mut c, offset);
+    (c, now)
+}
+
+/// Runs clock sync over a symmetric 30 ms link until the client has an estimate;
+/// returns the UAV time then.
+fn sync(c: &mut UavClient, offset: Nanos) -> Nanos {
+    let x = State::zeros();
     let mut now = 0;
     while c.clock().estimate().is_none() {
         now += 10 * MS;
@@ -337,7 +349,7 @@ fn synced_client(offset: Nanos) -> (UavClient, Nanos) {
             }
         }
     }
-    (c, now)
+    now
 }
 
 fn horizon(seq: u64, stamp: Nanos) -> ServerToUav {
@@ -372,40 +384,13 @@ fn a_future_horizon_does_not_freeze_the_uplink() {
 
 #[test]
 fn a_future_horizon_taken_before_sync_is_dropped_once_the_clock_says_so() {
-    let mut c = UavClient::new(UavClientSettings::default()).unwrap();
-    c.connect(0);
-    c.on_message(
-        ServerToUav::Welcome {
-            uav_id: "uav-1".into(),
-            protocol_version: PROTOCOL_VERSION,
-            mpc_dt_secs: 0.1,
-            server_nanos: 0,
-        },
-        0,
-    );
+    let mut c = welcomed_client();
     // Before sync nothing can be judged: the horizon is kept (and not flown).
     c.on_message(horizon(1, 3_600 * SEC), 0);
     assert_eq!(c.last_horizon_outcome(), Some(HorizonOutcome::Accepted));
     let offset = 2 * SEC;
     let x = State::zeros();
-    let mut now = 0;
-    while c.clock().estimate().is_none() {
-        now += 10 * MS;
-        for m in c.on_tick(now, &x).outgoing {
-            if let UavToServer::ClockSyncRequest { seq, t0_uav_nanos } = m {
-                let t1 = t0_uav_nanos + offset + 30 * MS;
-                c.on_message(
-                    ServerToUav::ClockSyncReply {
-                        seq,
-                        t0_uav_nanos,
-                        t1_server_nanos: t1,
-                        t2_server_nanos: t1,
-                    },
-                    t0_uav_nanos + 60 * MS,
-                );
-            }
-        }
-    }
+    let now = sync(&mut c, offset);
     let _ = c.on_tick(now + 10 * MS, &x);
     assert!(c.uplink().active_horizon().is_none());
     c.on_message(horizon(2, now + offset), now + 20 * MS);

@@ -24,7 +24,7 @@ use cloudpilot_core::ncs::jitter_buffer::MAX_HELD;
 use cloudpilot_core::ncs::messages::*;
 use cloudpilot_core::ncs::planner::FeedbackPlanner;
 use cloudpilot_core::ncs::session::{MAX_TRACKING, Session, SessionSettings};
-use cloudpilot_core::ncs::session_events::SessionEvent;
+use cloudpilot_core::ncs::session_events::{SessionEvent, SessionOutput};
 use cloudpilot_core::ncs::uav_client::{UavClient, UavClientSettings};
 use cloudpilot_core::trajectory::Trajectory;
 
@@ -227,6 +227,19 @@ impl Watch {
     }
 }
 
+/// Neither refused nor flagged as implausible.
+fn took_telemetry(out: &SessionOutput) -> bool {
+    let refused = out
+        .to_uav
+        .iter()
+        .any(|m| matches!(m, ServerToUav::Error { .. }));
+    let flagged = out
+        .events
+        .iter()
+        .any(|e| matches!(e, SessionEvent::Implausible { .. }));
+    !refused && !flagged
+}
+
 fn check_sizes(s: &Session, case: u64) {
     let z = s.sizes();
     assert!(
@@ -274,15 +287,7 @@ fn the_session_keeps_its_invariants_under_arbitrary_messages_and_times() {
                     let t = telemetry(&mut rng, seq, now, &sent);
                     let text = mutate(&mut rng, to_json(&UavToServer::Telemetry(t)));
                     let out = s.on_text(&text, now);
-                    let refused = out
-                        .to_uav
-                        .iter()
-                        .any(|m| matches!(m, ServerToUav::Error { .. }));
-                    let flagged = out
-                        .events
-                        .iter()
-                        .any(|e| matches!(e, SessionEvent::Implausible { .. }));
-                    if !refused && !flagged && text.contains("\"telemetry\"") {
+                    if took_telemetry(&out) && text.contains("\"telemetry\"") {
                         w.last_accepted = Some(now);
                     }
                     w.events(&out.events, case);
@@ -291,15 +296,7 @@ fn the_session_keeps_its_invariants_under_arbitrary_messages_and_times() {
                     seq += 1;
                     let t = telemetry(&mut rng, seq, now, &sent);
                     let out = s.on_message(UavToServer::Telemetry(t), now);
-                    let refused = out
-                        .to_uav
-                        .iter()
-                        .any(|m| matches!(m, ServerToUav::Error { .. }));
-                    let flagged = out
-                        .events
-                        .iter()
-                        .any(|e| matches!(e, SessionEvent::Implausible { .. }));
-                    if !refused && !flagged {
+                    if took_telemetry(&out) {
                         w.last_accepted = Some(now);
                     }
                     w.events(&out.events, case);
