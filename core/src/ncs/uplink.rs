@@ -100,6 +100,9 @@ pub enum HorizonOutcome {
     Older,
     /// Same sequence number or stamp as the one in use; discarded.
     Duplicate,
+    /// Its stamp is outside the window around the UAV's synced clock
+    /// ([`super::messages::MessageLimits::check_stamp`]); discarded.
+    OutOfRange,
 }
 
 /// The compensator's output for one inner-loop step.
@@ -192,6 +195,14 @@ impl UplinkCompensator {
         };
     }
 
+    /// Drops the horizon in use (its stamp turned out to be implausible); the failsafe
+    /// takes over until the next horizon.
+    pub fn discard_active(&mut self) {
+        if self.active.take().is_some() {
+            self.horizons_discarded += 1;
+        }
+    }
+
     /// The horizon in use, if any.
     pub fn active_horizon(&self) -> Option<&Horizon> {
         self.active.as_ref().map(|a| &a.horizon)
@@ -211,7 +222,7 @@ impl UplinkCompensator {
         let a = self.active.as_ref().ok_or(FailsafeReason::NoHorizon)?;
         let now = now_server_nanos.ok_or(FailsafeReason::ClockNotSynced)?;
         let h = &a.horizon;
-        let elapsed_nanos = now - h.stamp_server_nanos;
+        let elapsed_nanos = now.saturating_sub(h.stamp_server_nanos);
         let elapsed_secs = elapsed_nanos as f64 / NANOS_PER_SEC;
         if elapsed_secs > self.settings.max_horizon_age_secs {
             return Err(FailsafeReason::HorizonTooOld);
@@ -219,8 +230,12 @@ impl UplinkCompensator {
         // Integer arithmetic, so that exactly `i·dt` after the stamp is step `i` (a
         // float division can land on 2.999… and pick the step before).
         let dt_nanos = secs_to_nanos(h.dt_secs).max(1);
-        let (index, fraction) = if !h.compensate_uplink || elapsed_nanos <= 0 {
+        let (index, fraction) = if elapsed_nanos <= 0 {
             (0, 0.0)
+        } else if !h.compensate_uplink {
+            // `inputs[0]` is held past its step: the step is over (fraction 1), which
+            // places the command's start at the horizon's arrival in the log.
+            (0, (elapsed_nanos as f64 / dt_nanos as f64).min(1.0))
         } else {
             let index = elapsed_nanos.div_euclid(dt_nanos);
             let rem = elapsed_nanos.rem_euclid(dt_nanos);
@@ -245,11 +260,9 @@ impl UplinkCompensator {
         now_server_nanos: Option<Nanos>,
         measured: &State,
     ) -> UplinkCommand {
-        let age = self
-            .active
-            .as_ref()
-            .zip(now_server_nanos)
-            .map(|(a, now)| (now - a.horizon.stamp_server_nanos) as f64 / NANOS_PER_SEC);
+        let age = self.active.as_ref().zip(now_server_nanos).map(|(a, now)| {
+            now.saturating_sub(a.horizon.stamp_server_nanos) as f64 / NANOS_PER_SEC
+        });
         let selection = match self.commanded {
             Some(_) => Err(FailsafeReason::Commanded),
             None => self.select(now_server_nanos),
@@ -275,7 +288,7 @@ impl UplinkCompensator {
                 });
                 // Keep the hold point and the start time, but report the current reason.
                 self.engaged = Some(Engaged { reason, ..engaged });
-                let held_too_long = now_uav_nanos - engaged.since_uav_nanos
+                let held_too_long = now_uav_nanos.saturating_sub(engaged.since_uav_nanos)
                     >= secs_to_nanos(self.settings.land_after_secs);
                 let status = if self.commanded == Some(UavCommand::Land) || held_too_long {
                     FailsafeStatus::Landing
