@@ -7,15 +7,20 @@
 //! biases every coefficient that multiplies `v` (errors in variables), while in output
 //! error the noise enters only the start state and the compared samples.
 //!
-//! The minimiser is Levenberg–Marquardt with forward-difference Jacobians in parameter
-//! space (at most a handful of parameters, so `p + 1` simulations per iteration), with
-//! box bounds by clamping. The boxes are the effect table's search boxes
-//! ([`crate::physics::ParamSpec::search`]), which lie inside the physical bounds, so a
-//! fit never returns an unphysical parameter (a negative drag, say). Parameters in which the residual is not smooth or has local
-//! minima (the delay, the saturation limit, the time constants) are first placed by a
-//! 1-D grid search ([`initial_guess`]); the effects that enter linearly (drag, wind,
-//! small angles) start at their neutral value, where LM's first step is the linear
-//! least-squares solution.
+//! The minimiser is Levenberg–Marquardt with forward-difference Jacobians (at most a
+//! handful of parameters, so `p + 1` simulations per iteration) in a **physical
+//! parameterisation**: each parameter is a smooth map of an unconstrained number onto its
+//! physical range from the effect table ([`crate::physics::ParamSpec::physical`]) — the
+//! identity for a finite value (a wind), `lo + e^z` for a half-open range (drag ≥ 0,
+//! τ > 0, a saturation limit > 0), a logistic onto an interval (|θ| < π/2; the delay on
+//! `(0, max_delay_secs)`). So a fit can never return an unphysical parameter, and no
+//! parameter is pinned to an arbitrary box edge: a parameter the data push towards its
+//! physical limit approaches it (a drag towards 0) and is then dropped as neutral by the
+//! selection. Parameters in which the residual is not smooth or has local minima (the
+//! delay, the saturation limit, the time constants) and the drags (which start off their
+//! neutral 0, where `ln` is not defined) are first placed by a 1-D grid search
+//! ([`initial_guess`]); the wind and the angle start at their neutral value, where LM's
+//! first step is the linear least-squares solution.
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -124,20 +129,84 @@ fn velocity_residuals(
     });
 }
 
-/// `(scale, lower, upper)` of each parameter of `effect`: the table's typical magnitude
-/// and search box, the delay's upper end lowered to `max_delay_secs`.
-fn param_info(effect: &Effect, max_delay_secs: f64) -> Vec<(f64, f64, f64)> {
+/// How a parameter's physical range is mapped onto the unconstrained line LM works on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Transform {
+    /// Any finite value; `scale` is the typical magnitude (the difference step).
+    Identity { scale: f64 },
+    /// `lo + e^z`: values above `lo`.
+    Log { lo: f64 },
+    /// `lo + (hi − lo)/(1 + e^{−z})`: values inside `(lo, hi)`.
+    Logistic { lo: f64, hi: f64 },
+}
+
+impl Transform {
+    /// Relative margin a starting value keeps from an open end of its range.
+    const MARGIN: f64 = 1e-3;
+
+    fn of(lo: f64, hi: f64, typical: f64) -> Transform {
+        match (lo.is_finite(), hi.is_finite()) {
+            (true, true) => Transform::Logistic { lo, hi },
+            (true, false) => Transform::Log { lo },
+            _ => Transform::Identity { scale: typical },
+        }
+    }
+
+    fn to_physical(self, z: f64) -> f64 {
+        match self {
+            Transform::Identity { .. } => z,
+            Transform::Log { lo } => lo + z.exp(),
+            Transform::Logistic { lo, hi } => lo + (hi - lo) / (1.0 + (-z).exp()),
+        }
+    }
+
+    /// The unconstrained value of `v`, moved inside the range first if it is on or past
+    /// an end (a neutral drag of 0, an infinite limit, a delay at its cap).
+    fn to_free(self, v: f64, typical: f64) -> f64 {
+        match self {
+            Transform::Identity { .. } => v,
+            Transform::Log { lo } => {
+                let above = if v.is_finite() { v - lo } else { 1e3 * typical };
+                above.max(Self::MARGIN * typical).ln()
+            }
+            Transform::Logistic { lo, hi } => {
+                let w = hi - lo;
+                let v = v.clamp(lo + Self::MARGIN * w, hi - Self::MARGIN * w);
+                ((v - lo) / (hi - v)).ln()
+            }
+        }
+    }
+
+    /// The forward-difference step in the free coordinate.
+    fn step(self, z: f64) -> f64 {
+        match self {
+            Transform::Identity { scale } => 1e-5 * scale.max(z.abs()),
+            Transform::Log { .. } | Transform::Logistic { .. } => 1e-5 * z.abs().max(1.0),
+        }
+    }
+}
+
+/// `(transform, typical)` of each parameter of `effect`: the map from its physical range
+/// in the table, the delay's range capped at `max_delay_secs`.
+fn param_info(effect: &Effect, max_delay_secs: f64) -> Vec<(Transform, f64)> {
     let name = effect.name();
     name.spec()
         .params
         .iter()
         .map(|p| {
-            let (lo, mut hi) = p.search;
+            let (lo, mut hi) = (p.physical.min, p.physical.max);
             if name == EffectName::InputDelay {
-                hi = hi.min(max_delay_secs).max(lo);
+                hi = hi.min(max_delay_secs);
             }
-            (p.typical, lo, hi)
+            (Transform::of(lo, hi, p.typical), p.typical)
         })
+        .collect()
+}
+
+fn to_physical(info: &[(Transform, f64)], z: &[f64]) -> Vec<f64> {
+    info.iter()
+        .zip(z)
+        .map(|((t, _), z)| t.to_physical(*z))
         .collect()
 }
 
@@ -172,19 +241,23 @@ impl Default for FitSettings {
     }
 }
 
-/// Fits every parameter of `init` jointly, starting from the given values.
+/// Fits every parameter of `init` jointly, starting from the given values (moved inside
+/// their physical range if they are on or past an end).
 pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) -> FitOutcome {
-    let mut theta: Vec<f64> = init.iter().flat_map(|e| e.params()).collect();
-    let info: Vec<(f64, f64, f64)> = init
+    let info: Vec<(Transform, f64)> = init
         .iter()
         .flat_map(|e| param_info(e, problem.max_delay_secs))
         .collect();
-    for (t, (_, lo, hi)) in theta.iter_mut().zip(&info) {
-        *t = t.clamp(*lo, *hi);
-    }
-    let p = theta.len();
+    let mut z: Vec<f64> = init
+        .iter()
+        .flat_map(|e| e.params())
+        .zip(&info)
+        .map(|(v, (t, typical))| t.to_free(v, *typical))
+        .collect();
+    let effects_at = |z: &[f64]| unflatten(init, &to_physical(&info, z));
+    let p = z.len();
     let mut r = Vec::new();
-    let ok = problem.residuals(&unflatten(init, &theta), &mut r);
+    let ok = problem.residuals(&effects_at(&z), &mut r);
     let n = r.len();
     let mut cost: f64 = if ok {
         r.iter().map(|v| v * v).sum()
@@ -194,7 +267,7 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
     let mut status = FitStatus::MaxIterations;
     if p == 0 || !cost.is_finite() {
         return FitOutcome {
-            effects: unflatten(init, &theta),
+            effects: effects_at(&z),
             rss: cost,
             n_residuals: n,
             n_params: p,
@@ -208,17 +281,13 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
     let mut lambda = 1e-3;
     let mut rp = Vec::new();
     for _ in 0..settings.max_iterations {
-        // Forward-difference Jacobian; step away from an upper bound.
+        // Forward-difference Jacobian in the free coordinates.
         let mut jac = DMatrix::<f64>::zeros(n, p);
         for i in 0..p {
-            let (scale, _, hi) = info[i];
-            let mut h = 1e-5 * scale.max(theta[i].abs());
-            if theta[i] + h > hi {
-                h = -h;
-            }
-            let mut tp = theta.clone();
-            tp[i] += h;
-            if !problem.residuals(&unflatten(init, &tp), &mut rp) || rp.len() != n {
+            let h = info[i].0.step(z[i]);
+            let mut zp = z.clone();
+            zp[i] += h;
+            if !problem.residuals(&effects_at(&zp), &mut rp) || rp.len() != n {
                 continue;
             }
             for row in 0..n {
@@ -238,18 +307,13 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
                 lambda *= 10.0;
                 continue;
             };
-            let trial: Vec<f64> = theta
-                .iter()
-                .zip(delta.iter())
-                .zip(&info)
-                .map(|((t, d), (_, lo, hi))| (t + d).clamp(*lo, *hi))
-                .collect();
+            let trial: Vec<f64> = z.iter().zip(delta.iter()).map(|(t, d)| t + d).collect();
             let mut rt = Vec::new();
-            if problem.residuals(&unflatten(init, &trial), &mut rt) && rt.len() == n {
+            if problem.residuals(&effects_at(&trial), &mut rt) && rt.len() == n {
                 let c: f64 = rt.iter().map(|v| v * v).sum();
                 if c < cost {
                     let decrease = (cost - c) / cost;
-                    theta = trial;
+                    z = trial;
                     r = rt;
                     cost = c;
                     lambda = (lambda / 3.0).max(1e-9);
@@ -271,7 +335,7 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
         }
     }
     FitOutcome {
-        effects: unflatten(init, &theta),
+        effects: effects_at(&z),
         rss: cost,
         n_residuals: n,
         n_params: p,
@@ -323,6 +387,16 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectN
                 tau_y_secs: tau_y_secs * f,
             })
             .collect(),
+        // The drags start off their neutral 0 (where the log map is not defined): a
+        // grid over the table's search box.
+        Effect::LinearDrag { .. } | Effect::QuadraticDrag { .. } => {
+            let (lo, hi) = name.spec().params[0].search;
+            let typical = name.spec().params[0].typical;
+            [0.01, 0.03, 0.1, 0.3, 1.0, 3.0]
+                .iter()
+                .map(|f| neutral.with_params(&[(f * typical).clamp(lo.max(1e-6), hi)]))
+                .collect()
+        }
         other => return other,
     };
     let mut best = (f64::INFINITY, neutral);

@@ -1,5 +1,5 @@
 //! The library's effects: the parameter table (names, units, physical bounds, neutral
-//! and realistic values, the fitter's search box) and the [`Effect`] value (one effect
+//! and realistic values, the range of the fitter's starting grids) and the [`Effect`] value (one effect
 //! with its parameters).
 //!
 //! Adding an effect: a variant of [`EffectName`] (and its name in
@@ -120,7 +120,8 @@ pub struct ParamSpec {
     pub unit: &'static str,
     /// The physically possible values; [`Effect::validate`] refuses anything else.
     pub physical: Bounds,
-    /// The closed box the discrepancy fitter searches, inside `physical`.
+    /// The closed range the discrepancy fitter's starting grids cover, inside `physical`
+    /// (the fit itself is bounded only by `physical`, through a smooth map onto it).
     pub search: (f64, f64),
     /// A typical magnitude (the fitter's step scale).
     pub typical: f64,

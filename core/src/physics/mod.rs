@@ -11,7 +11,7 @@
 //!
 //! - [`name`]: [`EffectName`], the project-wide names.
 //! - [`effect`]: the parameter table ([`ParamSpec`]: units, physical bounds, neutral and
-//!   realistic values, the fitter's search box) and [`Effect`].
+//!   realistic values, the range of the fitter's starting grids) and [`Effect`].
 //! - [`set`]: [`EffectSet`], a set of effects (one of each name), the one representation
 //!   of "these effects with these parameters".
 //! - [`spec`]: the CLI spec `name=a[:b],...` of an [`EffectSet`].
