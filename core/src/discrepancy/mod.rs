@@ -9,8 +9,12 @@
 //!    fitting, the rest is held out for the before/after gap.
 //! 2. **Find** ([`find`]): where, by component and regime, and whether the disagreement
 //!    is more than noise (whiteness, regressor correlations, lag scan).
-//! 3. **Name** ([`select`], [`fit`]): greedy forward selection over the seven candidate
-//!    effects by BIC with a stopping rule; nothing named ⇒ "no significant discrepancy".
+//! 3. **Name** ([`select`], [`fit`], [`adopt`]): greedy forward selection over the
+//!    candidate effects, each proposal (lowest BIC on the fit part) adopted only if it
+//!    predicts out-of-fold windows better than the current model (Diebold–Mariano, an
+//!    effect-size floor) and does not enlarge the held-out gap; parameters physical by
+//!    construction; nothing adopted ⇒ "no significant discrepancy". Rejected candidates
+//!    are listed with the test that refused them.
 //! 4. **Add**: the named effects become a new model version.
 //! 5. **Show**: the held-out gap ([`crate::model::evaluate::open_loop_gap`],
 //!    multi-step open-loop position RMSE) before and after with the same windows, and
@@ -18,6 +22,7 @@
 //!
 //! The report's text for people is [`report::text`], its figures [`figures::figures`].
 
+pub mod adopt;
 pub mod data;
 pub mod error;
 pub mod figures;

@@ -1,28 +1,33 @@
-//! Naming effects: greedy forward selection over the project's candidate effects, scored
-//! by BIC, with a stopping rule, then one backward pass.
+//! Naming effects: greedy forward selection over the project's candidate effects, each
+//! step gated on data the candidate was not fitted on, then a backward pass.
 //!
 //! Each round fits every remaining candidate *jointly with the effects already chosen*
 //! (so a first pick that stood in for a different effect is corrected when the right one
-//! arrives) and takes the candidate with the lowest BIC. It is accepted only if
+//! arrives) and proposes the candidate with the lowest BIC on the fit part, if
 //!
 //! 1. its BIC is below the current model's, and
 //! 2. it lowers the residual sum of squares by at least `min_rss_reduction` of the
 //!    current value.
 //!
-//! Rule 2 is there because the BIC assumes independent residuals, and open-loop window
-//! residuals are strongly correlated (each window carries its start-state error along),
-//! so on its own the BIC would accept effects that explain a fraction of a percent of
-//! the noise. A real effect at a magnitude that matters for control removes a large share
-//! of the residual; a spurious one removes almost none. When no candidate passes in the
-//! first round the verdict is "no significant discrepancy".
+//! The BIC assumes independent residuals, and open-loop window residuals are strongly
+//! correlated (each window carries its start-state error along), so on its own it accepts
+//! stand-ins that fit the fit part's correlated residual and do not transfer. A proposal
+//! is therefore **adopted** only if it passes the adoption check ([`super::adopt`]):
+//! whole-flight out-of-fold losses, a Diebold–Mariano test against the current set, the
+//! effect-size floor, and the held-out veto. The first rejection ends the search (a
+//! fixed sequence of tests, each at the full level); every rejected proposal is listed
+//! with its reason. When nothing is adopted the verdict is "no significant discrepancy".
 //!
-//! The backward pass drops any chosen effect whose removal (with the others refitted)
-//! raises the RSS by less than `min_rss_reduction`.
+//! The backward pass drops any adopted effect left at its neutral value (a drag fitted
+//! towards 0, a delay below half a step) or whose removal (with the others refitted)
+//! raises the RSS by less than `min_rss_reduction`; the pruned set is kept only if its
+//! held-out gap is not larger than the starting model's.
 
 use serde::{Deserialize, Serialize};
 
 use crate::physics::{Effect, EffectName};
 
+use super::adopt::{AdoptionCheck, AdoptionLayout, AdoptionSettings, Rejection};
 use super::fit::{FitOutcome, FitProblem, FitSettings, fit, initial_guess};
 
 /// Settings of the selection.
@@ -36,6 +41,8 @@ pub struct SelectionSettings {
     pub candidates: Vec<EffectName>,
     /// Minimiser settings.
     pub fit: FitSettings,
+    /// The adoption check every proposal must pass.
+    pub adoption: AdoptionSettings,
 }
 
 impl Default for SelectionSettings {
@@ -45,6 +52,7 @@ impl Default for SelectionSettings {
             max_effects: 4,
             candidates: EffectName::ALL.to_vec(),
             fit: FitSettings::default(),
+            adoption: AdoptionSettings::default(),
         }
     }
 }
@@ -73,6 +81,28 @@ pub struct SelectionRound {
     pub candidates: Vec<CandidateScore>,
     /// The accepted candidate, if any.
     pub accepted: Option<EffectName>,
+    /// The adoption check of this round's proposal (`None`: nothing proposed).
+    pub check: Option<AdoptionCheck>,
+}
+
+/// A candidate that was not adopted, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RejectedCandidate {
+    /// The candidate's name.
+    pub name: EffectName,
+    /// Its parameters as fitted on the fit part (with the effects adopted before it).
+    pub effect: Effect,
+    /// Which test refused it.
+    pub reason: Rejection,
+    /// One-sided p-value of the out-of-fold test (`None`: refused on the fit part).
+    pub p_value: Option<f64>,
+    /// Relative reduction of the mean out-of-fold loss (`None`: refused on the fit part);
+    /// for a fit-part refusal the relative RSS reduction is in `rss_reduction`.
+    pub gain: Option<f64>,
+    /// Relative reduction of the fit part's RSS.
+    pub rss_reduction: f64,
+    /// Held-out gap of the current model and of the candidate, m (`None`: not tested).
+    pub held_out_m: Option<(f64, f64)>,
 }
 
 /// The outcome of the selection.
@@ -84,6 +114,8 @@ pub struct Selection {
     pub rounds: Vec<SelectionRound>,
     /// Effects dropped by the backward pass.
     pub pruned: Vec<EffectName>,
+    /// Candidates not adopted, in the order they were refused.
+    pub rejected: Vec<RejectedCandidate>,
     /// RSS of the starting model, (m/s)².
     pub rss_start: f64,
     /// RSS of the final model, (m/s)².
@@ -99,11 +131,59 @@ fn score(name: EffectName, outcome: FitOutcome) -> CandidateScore {
     }
 }
 
-/// Runs the forward selection and the backward pass.
-pub fn select(problem: &FitProblem<'_>, settings: &SelectionSettings) -> Selection {
+/// Whether every parameter of `effect` is at (or within a negligible distance of) its
+/// neutral value: a hundredth of its typical magnitude, a delay below half a step, a
+/// limit above every logged command.
+fn is_neutral(effect: &Effect, problem: &FitProblem<'_>) -> bool {
+    let name = effect.name();
+    let dt = problem.flight.dt_secs();
+    let max_input = problem
+        .flight
+        .inputs()
+        .iter()
+        .map(|u| u[0].abs().max(u[1].abs()))
+        .fold(0.0, f64::max);
+    name.spec()
+        .params
+        .iter()
+        .zip(effect.params())
+        .all(|(spec, v)| match name {
+            EffectName::InputDelay => v < 0.5 * dt,
+            EffectName::InputSaturation => v > max_input,
+            _ => {
+                let n = spec.neutral.value(&problem.nominal);
+                (v - n).abs() < 0.01 * spec.typical.max(n.abs())
+            }
+        })
+}
+
+/// Runs the gated forward selection and the backward pass; `held_out` are the gap
+/// windows (of `gap_horizon` steps) of the held-out part.
+pub fn select(
+    problem: &FitProblem<'_>,
+    held_out: Vec<usize>,
+    gap_horizon: usize,
+    settings: &SelectionSettings,
+) -> Selection {
+    let layout = AdoptionLayout::new(
+        problem.flight,
+        problem.horizon,
+        held_out,
+        gap_horizon,
+        &settings.adoption,
+    );
+    let held_out_of = |effects: &[Effect]| {
+        problem
+            .model(effects)
+            .map_or(f64::INFINITY, |m| layout.held_out_gap_m(&m, problem.flight))
+    };
     let start = fit(problem, &[], &settings.fit);
+    let held_out_start = held_out_of(&[]);
     let mut current = start.clone();
+    let mut current_oof = layout.out_of_fold_losses(problem, &[], &settings.fit);
+    let mut current_held_out = held_out_start;
     let mut rounds = Vec::new();
+    let mut rejected = Vec::new();
     let base_names = problem.base.enabled();
     while current.effects.len() < settings.max_effects {
         let mut candidates: Vec<CandidateScore> = settings
@@ -125,45 +205,93 @@ pub fn select(problem: &FitProblem<'_>, settings: &SelectionSettings) -> Selecti
             bic_before: current.bic(),
             candidates,
             accepted: None,
+            check: None,
         };
         let Some(best) = round.candidates.first().cloned() else {
             rounds.push(round);
             break;
         };
         let reduction = (current.rss - best.rss) / current.rss;
-        if best.bic < current.bic() && reduction >= settings.min_rss_reduction {
-            round.accepted = Some(best.name);
-            rounds.push(round);
-            current = FitOutcome {
-                n_params: best.effects.iter().map(|e| e.params().len()).sum(),
-                effects: best.effects,
-                rss: best.rss,
-                n_residuals: current.n_residuals,
-                status: current.status,
-            };
-        } else {
+        let new_effect = best.effects.last().copied();
+        if !(best.bic < current.bic() && reduction >= settings.min_rss_reduction) {
+            if let Some(effect) = new_effect {
+                rejected.push(RejectedCandidate {
+                    name: best.name,
+                    effect,
+                    reason: Rejection::InSample,
+                    p_value: None,
+                    gain: None,
+                    rss_reduction: reduction,
+                    held_out_m: None,
+                });
+            }
             rounds.push(round);
             break;
         }
+        let candidate_oof = layout.out_of_fold_losses(problem, &best.effects, &settings.fit);
+        let candidate_held_out = held_out_of(&best.effects);
+        let check = layout.check(
+            &current_oof,
+            &candidate_oof,
+            current_held_out,
+            candidate_held_out,
+        );
+        round.check = Some(check.clone());
+        if let Some(reason) = check.rejection {
+            if let Some(effect) = new_effect {
+                rejected.push(RejectedCandidate {
+                    name: best.name,
+                    effect,
+                    reason,
+                    p_value: Some(check.out_of_fold.p_value),
+                    gain: Some(check.gain),
+                    rss_reduction: reduction,
+                    held_out_m: Some((check.held_out_current_m, check.held_out_candidate_m)),
+                });
+            }
+            rounds.push(round);
+            break;
+        }
+        round.accepted = Some(best.name);
+        rounds.push(round);
+        current = FitOutcome {
+            n_params: best.effects.iter().map(|e| e.params().len()).sum(),
+            effects: best.effects,
+            rss: best.rss,
+            n_residuals: current.n_residuals,
+            status: current.status,
+        };
+        current_oof = candidate_oof;
+        current_held_out = candidate_held_out;
     }
-    // Backward pass: drop what the others now explain.
+    // Backward pass: drop what sits at its neutral value or what the others now explain.
+    let adopted = current.clone();
     let mut pruned = Vec::new();
     let mut i = 0;
-    while current.effects.len() > 1 && i < current.effects.len() {
+    while !current.effects.is_empty() && i < current.effects.len() {
+        let neutral = is_neutral(&current.effects[i], problem);
+        if !neutral && current.effects.len() == 1 {
+            break;
+        }
         let mut without = current.effects.clone();
         let removed = without.remove(i);
         let refit = fit(problem, &without, &settings.fit);
-        if (refit.rss - current.rss) / current.rss < settings.min_rss_reduction {
+        if neutral || (refit.rss - current.rss) / current.rss < settings.min_rss_reduction {
             pruned.push(removed.name());
             current = refit;
         } else {
             i += 1;
         }
     }
+    if !pruned.is_empty() && !(held_out_of(&current.effects) <= held_out_start) {
+        pruned.clear();
+        current = adopted;
+    }
     Selection {
         effects: current.effects,
         rounds,
         pruned,
+        rejected,
         rss_start: start.rss,
         rss_final: current.rss,
     }

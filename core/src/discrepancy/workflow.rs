@@ -161,12 +161,12 @@ pub fn analyse(
         horizon: fit_h,
         max_delay_secs: settings.max_delay_secs,
     };
-    let selection = select::select(&problem, &settings.selection);
+    let gap_stride = steps(settings.gap_stride_secs);
+    let held_out = window_starts(split..n, gap_h, gap_stride);
+    let selection = select::select(&problem, held_out.clone(), gap_h, &settings.selection);
     let all_effects = start.effects.iter().chain(&selection.effects).copied();
     let after = EffectsModel::new(start.nominal, all_effects, dt)?;
 
-    let gap_stride = steps(settings.gap_stride_secs);
-    let held_out = window_starts(split..n, gap_h, gap_stride);
     let gap_before_detail = open_loop_gap(&before, flight, &held_out, gap_h);
     let gap_after_detail = open_loop_gap(&after, flight, &held_out, gap_h);
     let findings_before = find::find(&before, flight, 0..split, gap_h, gap_stride, &settings.find);

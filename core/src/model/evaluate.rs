@@ -143,6 +143,34 @@ pub fn open_loop_gap(
     }
 }
 
+/// Per-window losses of `model` on the windows of [`for_each_open_loop_error`]: each
+/// window's mean squared position error (XY), m². Their mean over windows of one horizon
+/// is the square of [`Gap::total_m`]; paired between two models they are what an
+/// adoption test compares.
+pub fn window_losses(
+    model: &dyn Dynamics,
+    series: &UniformSeries,
+    starts: &[usize],
+    horizon: usize,
+) -> Vec<f64> {
+    let states = series.states();
+    starts
+        .iter()
+        .map(|&k0| {
+            let sim = model.simulate_logged(&states[k0], series.inputs(), k0, horizon);
+            let sum: f64 = sim
+                .iter()
+                .enumerate()
+                .map(|(j, s)| {
+                    let e = s - states[k0 + 1 + j];
+                    e[0] * e[0] + e[1] * e[1]
+                })
+                .sum();
+            sum / sim.len().max(1) as f64
+        })
+        .collect()
+}
+
 /// `sqrt(mean_k ‖v̂(k+1) − v(k+1)‖²)` with `v̂(k+1)` the model's one-step prediction
 /// from the measured `x(k)` (Euclidean norm over the two axes): the one-step
 /// [`open_loop_gap`]. `None` if the series has fewer than two samples.
