@@ -51,7 +51,8 @@ pub struct DiscrepancyArgs {
     /// Write SVG plots into this directory (created if missing).
     #[arg(long, value_name = "DIR")]
     pub plot: Option<PathBuf>,
-    /// Save the new model version (nominal + named effects) as JSON.
+    /// Save the new model version (starting model + adopted effects) as JSON; nothing is
+    /// written when no effect was adopted (the reason goes to stderr).
     #[arg(long, value_name = "FILE")]
     pub save_model: Option<PathBuf>,
 }
@@ -91,8 +92,28 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
         _ => anyhow::bail!("give --csv FILE or --flight ID --db PATH"),
     };
     if let Some(path) = &args.save_model {
-        let json = serde_json::to_string_pretty(&report.model)?;
-        std::fs::write(path, json + "\n").with_context(|| format!("writing {}", path.display()))?;
+        if report.selection.effects.is_empty() {
+            // Only an adopted model is saved: the starting model is already the user's.
+            let why: Vec<String> = report
+                .selection
+                .rejected
+                .iter()
+                .map(|c| format!("{} ({})", c.name, c.reason.describe()))
+                .collect();
+            eprintln!(
+                "not saving {}: no effect was adopted{}",
+                path.display(),
+                if why.is_empty() {
+                    String::new()
+                } else {
+                    format!("; rejected: {}", why.join(", "))
+                }
+            );
+        } else {
+            let json = serde_json::to_string_pretty(&report.model)?;
+            std::fs::write(path, json + "\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
     }
     if let Some(dir) = &args.plot {
         let figures =

@@ -163,6 +163,15 @@ export function parseDiscrepancy(r) {
     effects: (r.effects || []).map((e) => ({ name: String(e.name), params: { ...(e.params || {}) } })),
     gapBefore: num(r.gap_before),
     gapAfter: num(r.gap_after),
+    unexplained: r.unexplained ? {
+      gapM: num(r.unexplained.gap_m),
+      overNoise: num(r.unexplained.over_noise),
+      dependsOn: (r.unexplained.depends_on || []).map(String),
+    } : null,
+    rejected: ((r.selection && r.selection.rejected) || []).map((c) => ({
+      name: String(c.name), reason: String(c.reason),
+      pValue: num(c.p_value), gain: num(c.gain),
+    })),
     analysed: r.analysed ? {
       fromSecs: num(r.analysed.from_secs), toSecs: num(r.analysed.to_secs),
       dtSecs: num(r.analysed.dt_secs), samples: r.analysed.samples,

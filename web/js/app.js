@@ -527,9 +527,35 @@ async function runDiscrepancy() {
 }
 
 function showDiscrepancy(r) {
-  $('disc-verdict').textContent = r.verdict === 'no_significant_discrepancy'
-    ? 'No significant discrepancy: the model explains this flight down to noise.'
-    : `Named: ${r.effects.map((e) => e.name).join(', ')}`;
+  const named = r.effects.length ? `Named: ${r.effects.map((e) => e.name).join(', ')}` : 'Nothing named';
+  const verdict = $('disc-verdict');
+  verdict.dataset.verdict = r.verdict;
+  verdict.textContent = r.verdict === 'no_significant_discrepancy'
+    ? 'No significant discrepancy: nothing adopted, and the residual depends on nothing measured.'
+    : r.verdict === 'partially_explained'
+      ? `Partially explained. ${named}.`
+      : named;
+  const unexplained = $('disc-unexplained');
+  if (r.unexplained) {
+    unexplained.dataset.dependsOn = r.unexplained.dependsOn.join(',');
+    unexplained.textContent = `Unexplained: the remaining error depends on ${r.unexplained.dependsOn.join(', ')}`
+      + (r.unexplained.gapM !== null ? ` (held-out gap ${(r.unexplained.gapM * 100).toFixed(1)} cm)` : '');
+    unexplained.hidden = false;
+  } else {
+    unexplained.dataset.dependsOn = '';
+    unexplained.textContent = '';
+    unexplained.hidden = true;
+  }
+  const rejected = $('disc-rejected');
+  rejected.textContent = '';
+  for (const c of r.rejected) {
+    const li = document.createElement('li');
+    li.dataset.effect = c.name;
+    const evidence = c.pValue !== null
+      ? ` (p ${c.pValue.toExponential(1)}, gain ${((c.gain ?? 0) * 100).toFixed(0)} %)` : '';
+    li.textContent = `${c.name}: rejected, ${c.reason.replaceAll('_', ' ')}${evidence}`;
+    rejected.append(li);
+  }
   const body = $('disc-effects');
   body.textContent = '';
   for (const e of r.effects) {

@@ -284,6 +284,11 @@ describe('operator dashboard', { timeout: 240000 }, () => {
     assert.equal(gap.before, report.gap_before);
     assert.equal(gap.after, report.gap_after);
     assert.match(await text('disc-stretch'), new RegExp(`${report.analysed.samples} samples at \\d+ Hz`));
+    assert.equal(await page.$eval('[data-testid="disc-verdict"]', (el) => el.dataset.verdict), report.verdict);
+    const rejected = await page.$$eval('[data-testid="disc-rejected"] li', (rows) => rows.map((r) => r.dataset.effect));
+    assert.deepEqual(rejected, report.selection.rejected.map((c) => c.name));
+    const dependsOn = await page.$eval('[data-testid="disc-unexplained"]', (el) => el.dataset.dependsOn);
+    assert.equal(dependsOn, report.unexplained ? report.unexplained.depends_on.join(',') : '');
     // The demo's UAVs fly with hidden effects: the workflow must find something.
     assert.equal(report.verdict, 'effects_named', report.summary);
     assert.ok(report.gap_after < report.gap_before, report.summary);

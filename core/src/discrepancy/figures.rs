@@ -11,6 +11,11 @@
 //! - `predicted_vs_measured_x`, `_y`: the held-out measurement and both models'
 //!   open-loop predictions.
 //!
+//! - `unexplained_time`, `_position`, `_speed`, `_command`, when the report has
+//!   `unexplained`: the adopted model's residual over the whole flight against each
+//!   variable the dependence search looks at (the x residual against x position and
+//!   `u_x`, the y residual against y, both against the speed `|v|`).
+//!
 //! The held-out figures show consecutive, non-overlapping windows of the gap horizon
 //! (the gap metric itself starts one every `gap_stride_secs`, which would overlap),
 //! simulated by [`evaluate::open_loop_windows`].
@@ -21,7 +26,7 @@ use crate::model::effects::{EffectsModel, ModelVersion};
 use crate::model::evaluate::{self, OpenLoopWindow};
 use crate::physics::Effect;
 
-use super::find::{Regressor, RegressorContext, ResidualSample};
+use super::find::{Regressor, RegressorContext, ResidualSample, residual_series};
 use super::{DiscrepancyError, DiscrepancyReport, DiscrepancySettings};
 
 /// The figures of `report`, which `analyse` made from `flight`, `start` and `settings`.
@@ -48,7 +53,59 @@ pub fn figures(
             .collect()
     };
     out.extend(held_out_figures(report, flight, start)?);
+    if report.unexplained.is_some() {
+        out.extend(unexplained_figures(report, flight, settings)?);
+    }
     Ok(out)
+}
+
+/// The adopted model's residual against time, position, speed and command.
+fn unexplained_figures(
+    report: &DiscrepancyReport,
+    flight: &UniformSeries,
+    settings: &DiscrepancySettings,
+) -> Result<Vec<Figure>, DiscrepancyError> {
+    let adopted = report.model.build(flight.dt_secs())?;
+    let series = residual_series(
+        &adopted,
+        flight,
+        0..flight.len(),
+        settings.find.residual_window_steps(flight.dt_secs()),
+    );
+    let speed = |s: &ResidualSample| s.velocity[0].hypot(s.velocity[1]);
+    let kinds: [(&str, &str, &dyn Fn(&ResidualSample, usize) -> f64); 4] = [
+        ("time", "time in flight (s)", &|s, _| s.t_secs),
+        ("position", "position along the residual's axis (m)", &|s, a| {
+            s.position[a]
+        }),
+        ("speed", "speed |v| (m/s)", &|s, _| speed(s)),
+        ("command", "command along the residual's axis (m/s)", &|s, a| {
+            s.command[a]
+        }),
+    ];
+    Ok(kinds
+        .iter()
+        .map(|(name, label, key)| Figure {
+            name: format!("unexplained_{name}"),
+            title: format!(
+                "{:.1} s velocity residual of the adopted model vs {name} (whole flight)",
+                settings.find.residual_horizon_secs
+            ),
+            x_label: label.to_string(),
+            y_label: "residual, measured - predicted (m/s)".to_string(),
+            equal_aspect: false,
+            series: [(0, "x"), (1, "y")]
+                .iter()
+                .map(|&(axis, axis_name)| {
+                    Series::new(
+                        axis_name,
+                        Mark::Dots,
+                        series.iter().map(|s| (key(s, axis), s.residual[axis])).collect(),
+                    )
+                })
+                .collect(),
+        })
+        .collect())
 }
 
 fn residual_figure(

@@ -59,6 +59,8 @@ pub struct ResidualSample {
     pub t_secs: f64,
     /// End-of-window velocity error `measured − predicted`, m/s, per axis.
     pub residual: [f64; 2],
+    /// Mean measured position over the window, m.
+    pub position: [f64; 2],
     /// Mean measured velocity over the window, m/s.
     pub velocity: [f64; 2],
     /// Mean command over the window, m/s.
@@ -299,6 +301,7 @@ pub fn residual_series(
             Some(ResidualSample {
                 t_secs: k0 as f64 * dt,
                 residual: [meas[2] - end[2], meas[3] - end[3]],
+                position: [avg(&|k| states[k][0]), avg(&|k| states[k][1])],
                 velocity: [avg(&|k| states[k][2]), avg(&|k| states[k][3])],
                 command: [avg(&|k| inputs[k][0]), avg(&|k| inputs[k][1])],
                 accel: [
@@ -485,6 +488,7 @@ mod tests {
         let sample = |k0: usize, command: [f64; 2]| ResidualSample {
             t_secs: k0 as f64 * 0.01,
             residual: [0.0; 2],
+            position: [0.0; 2],
             velocity: [0.5, -0.25],
             command,
             accel: [0.0; 2],

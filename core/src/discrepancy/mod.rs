@@ -20,6 +20,10 @@
 //!    multi-step open-loop position RMSE) before and after with the same windows, and
 //!    the noise floor ([`noise`]).
 //!
+//! 6. **Unexplained** ([`unexplained`]): whether the adopted model's residual still
+//!    depends on time, position, velocity or command (stepwise binned η² with an
+//!    effective-sample-size F-test); if so the verdict is "partially explained".
+//!
 //! The report's text for people is [`report::text`], its figures [`figures::figures`].
 
 pub mod adopt;
@@ -31,6 +35,7 @@ pub mod fit;
 pub mod noise;
 pub mod report;
 pub mod select;
+pub mod unexplained;
 pub mod workflow;
 
 pub use error::DiscrepancyError;

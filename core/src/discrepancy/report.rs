@@ -97,7 +97,45 @@ pub fn text(r: &DiscrepancyReport, flight: &UniformSeries, source: &str) -> Stri
             .collect();
         let _ = writeln!(s, "   worst regimes (RMS / overall): {}", worst.join("; "));
     }
-    let _ = writeln!(s, "-- selection (BIC + min RSS reduction)");
+    match &r.unexplained {
+        None => {
+            let _ = writeln!(
+                s,
+                "unexplained: nothing (the residual depends on none of time, position, velocity, command)"
+            );
+        }
+        Some(u) => {
+            let on: Vec<String> = u
+                .dependences
+                .iter()
+                .map(|d| {
+                    let comp = if d.variable == super::unexplained::Variable::Time {
+                        String::new()
+                    } else {
+                        format!("_{}", ["x", "y"][d.component])
+                    };
+                    format!(
+                        "{}{comp} on v{} (eta2 {:.2}, p {:.1e})",
+                        d.variable.as_str(),
+                        ["x", "y"][d.axis],
+                        d.eta2,
+                        d.p_value
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "unexplained: depends on {}; gap {:.4} m = {:.1} x the noise floor (descriptive only: the floor is not trustworthy on real data)",
+                on.join(", "),
+                u.gap_m,
+                u.over_noise
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "-- selection (BIC + min RSS reduction) proposes; adopted only past the out-of-fold gate (Diebold-Mariano, effect-size floor, held-out veto)"
+    );
     for (i, round) in r.selection.rounds.iter().enumerate() {
         let top: Vec<String> = round
             .candidates
@@ -122,6 +160,37 @@ pub fn text(r: &DiscrepancyReport, flight: &UniformSeries, source: &str) -> Stri
                 Some(n) => format!("accepted {n}"),
                 None => "stop".to_string(),
             }
+        );
+        if let Some(c) = &round.check {
+            let _ = writeln!(
+                s,
+                "      gate: {} out-of-fold windows, p {:.1e}, gain {:+.0} %; held out {:.4} -> {:.4} m",
+                c.out_of_fold.windows,
+                c.out_of_fold.p_value,
+                100.0 * c.gain,
+                c.held_out_current_m,
+                c.held_out_candidate_m
+            );
+        }
+    }
+    for c in &r.selection.rejected {
+        let params: Vec<String> = c
+            .effect
+            .param_names()
+            .iter()
+            .zip(c.effect.params())
+            .map(|(k, v)| format!("{k}={v:.4}"))
+            .collect();
+        let evidence = match (c.p_value, c.gain) {
+            (Some(p), Some(g)) => format!("p {p:.1e}, out-of-fold gain {:+.0} %", 100.0 * g),
+            _ => format!("fit-part RSS {:+.1} %", -100.0 * c.rss_reduction),
+        };
+        let _ = writeln!(
+            s,
+            "   rejected: {} ({}): {} ({evidence})",
+            c.name,
+            params.join(", "),
+            c.reason.describe()
         );
     }
     if !r.selection.pruned.is_empty() {

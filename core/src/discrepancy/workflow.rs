@@ -11,6 +11,7 @@ use crate::physics::EffectSet;
 use super::error::DiscrepancyError;
 use super::find::{self, FindSettings, Findings};
 use super::select::{self, Selection, SelectionSettings};
+use super::unexplained::{self, DependenceSettings, Unexplained};
 use super::{data, fit, noise};
 
 /// Settings of the workflow.
@@ -32,6 +33,8 @@ pub struct DiscrepancySettings {
     pub selection: SelectionSettings,
     /// Diagnostics settings.
     pub find: FindSettings,
+    /// The search for what the adopted model leaves unexplained.
+    pub unexplained: DependenceSettings,
 }
 
 impl Default for DiscrepancySettings {
@@ -45,6 +48,7 @@ impl Default for DiscrepancySettings {
             max_delay_secs: 0.3,
             selection: SelectionSettings::default(),
             find: FindSettings::default(),
+            unexplained: DependenceSettings::default(),
         }
     }
 }
@@ -82,10 +86,14 @@ impl DiscrepancySettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
-    /// The starting model explains the data down to noise; nothing is named.
+    /// Nothing was adopted and the residual depends on nothing: the starting model
+    /// explains the data as far as this flight can tell.
     NoSignificantDiscrepancy,
-    /// One or more effects were named and added.
+    /// One or more effects were adopted and the residual depends on nothing.
     EffectsNamed,
+    /// The residual of the adopted model (which may be the starting model) still depends
+    /// on time, position, velocity or command: see `unexplained`.
+    PartiallyExplained,
 }
 
 /// What the workflow found, named, and achieved.
@@ -101,6 +109,8 @@ pub struct DiscrepancyReport {
     pub gap_reduction: f64,
     /// The verdict.
     pub verdict: Verdict,
+    /// What the adopted model leaves unexplained (`null`: nothing found).
+    pub unexplained: Option<Unexplained>,
     /// One line for people, e.g. `"named: input_delay (delay_secs=0.081)"`.
     pub summary: String,
     /// Per-component detail of `gap_before`.
@@ -180,14 +190,22 @@ pub fn analyse(
     );
     let gap_before = gap_before_detail.total_m;
     let gap_after = gap_after_detail.total_m;
-    let verdict = if selection.effects.is_empty() {
-        Verdict::NoSignificantDiscrepancy
-    } else {
-        Verdict::EffectsNamed
+    let residual = find::residual_series(
+        &after,
+        flight,
+        0..n,
+        settings.find.residual_window_steps(dt),
+    );
+    let unexplained =
+        unexplained::unexplained(&residual, gap_after, noise.floor_m, &settings.unexplained);
+    let verdict = match (&unexplained, selection.effects.is_empty()) {
+        (Some(_), _) => Verdict::PartiallyExplained,
+        (None, true) => Verdict::NoSignificantDiscrepancy,
+        (None, false) => Verdict::EffectsNamed,
     };
-    let summary = match verdict {
-        Verdict::NoSignificantDiscrepancy => "no significant discrepancy".to_string(),
-        Verdict::EffectsNamed => {
+    let named = if selection.effects.is_empty() {
+        "nothing named".to_string()
+    } else {
             let parts: Vec<String> = selection
                 .effects
                 .iter()
@@ -202,7 +220,14 @@ pub fn analyse(
                 })
                 .collect();
             format!("named: {}", parts.join("; "))
+    };
+    let summary = match (&verdict, &unexplained) {
+        (Verdict::NoSignificantDiscrepancy, _) => "no significant discrepancy".to_string(),
+        (_, Some(u)) => {
+            let on: Vec<&str> = u.depends_on.iter().map(|v| v.as_str()).collect();
+            format!("{named}; unexplained, depends on {}", on.join(", "))
         }
+        _ => named,
     };
     Ok(DiscrepancyReport {
         // Checked with the starting model's effects by `EffectsModel::new` above.
@@ -218,6 +243,7 @@ pub fn analyse(
             0.0
         },
         verdict,
+        unexplained,
         summary,
         gap_before_detail,
         gap_after_detail,
