@@ -32,6 +32,7 @@ pub use external::ExternalEffect;
 pub use mocap::{MocapFilter, MocapSettings};
 pub use record::{
     Excitation, ExcitationSettings, excitation_commands, record_excitation_flight, record_flight,
+    record_plant_flight,
 };
 
 /// Settings of the truth plant.

@@ -25,6 +25,18 @@ pub fn record_flight(
     sample_rate_hz: f64,
     seed: u64,
 ) -> Result<Flight, PlantError> {
+    let plant = Plant::new(*settings, *initial_state, seed)?;
+    record_plant_flight(plant, commands, duration_secs, sample_rate_hz)
+}
+
+/// As [`record_flight`], flying a plant the caller built (with effects outside the
+/// library, [`Plant::with_external_effect`]).
+pub fn record_plant_flight(
+    mut plant: Plant,
+    commands: &mut dyn FnMut(f64, &State) -> Input,
+    duration_secs: f64,
+    sample_rate_hz: f64,
+) -> Result<Flight, PlantError> {
     for (name, value) in [
         ("duration_secs", duration_secs),
         ("sample_rate_hz", sample_rate_hz),
@@ -33,7 +45,6 @@ pub fn record_flight(
             return Err(PlantError::InvalidRecording { name, value });
         }
     }
-    let mut plant = Plant::new(*settings, *initial_state, seed)?;
     let n = (duration_secs * sample_rate_hz).round() as u64;
     let period = 1.0 / sample_rate_hz;
     let mut samples = Vec::with_capacity(n as usize);
