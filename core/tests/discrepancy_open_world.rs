@@ -90,6 +90,13 @@ fn a_drifting_wind_is_unexplained_and_depends_on_time() {
             "{tag}"
         );
         assert!(report.gap_after <= report.gap_before, "{tag}");
+        // The windowed refits see the trend itself.
+        let drift = report.drift.as_ref().unwrap_or_else(|| panic!("no drift: {tag}"));
+        assert!(drift.p_value[0] < 0.01, "{tag}: {drift:?}");
+        assert!(
+            (drift.rate_mps3[0] / 0.002 - 1.0).abs() < 0.3,
+            "{tag}: {drift:?}"
+        );
         let json = serde_json::to_value(&report).unwrap();
         assert_eq!(json["verdict"], "partially_explained");
         assert_eq!(json["unexplained"]["depends_on"][0], "time");
@@ -139,5 +146,6 @@ fn a_clean_flight_has_nothing_unexplained() {
             report.summary
         );
         assert!(report.unexplained.is_none());
+        assert!(report.drift.is_none(), "seed {seed}: {:?}", report.drift);
     }
 }

@@ -24,10 +24,14 @@
 //!    depends on time, position, velocity or command (stepwise binned η² with an
 //!    effective-sample-size F-test); if so the verdict is "partially explained".
 //!
+//! 7. **Drift** ([`drift`]): the wind refitted block by block, its trend tested; a
+//!    significant slope is reported as a drift (`drift`).
+//!
 //! The report's text for people is [`report::text`], its figures [`figures::figures`].
 
 pub mod adopt;
 pub mod data;
+pub mod drift;
 pub mod error;
 pub mod figures;
 pub mod find;

@@ -132,6 +132,18 @@ pub fn text(r: &DiscrepancyReport, flight: &UniformSeries, source: &str) -> Stri
             );
         }
     }
+    if let Some(d) = &r.drift {
+        let _ = writeln!(
+            s,
+            "drift: {} changes during the flight at x {:+.5} m/s^3 (p {:.1e}), y {:+.5} m/s^3 (p {:.1e}), refitted over {} blocks",
+            d.name,
+            d.rate_mps3[0],
+            d.p_value[0],
+            d.rate_mps3[1],
+            d.p_value[1],
+            d.block_mid_secs.len()
+        );
+    }
     let _ = writeln!(
         s,
         "-- selection (BIC + min RSS reduction) proposes; adopted only past the out-of-fold gate (Diebold-Mariano, effect-size floor, held-out veto)"

@@ -11,6 +11,7 @@ use crate::physics::EffectSet;
 use super::error::DiscrepancyError;
 use super::find::{self, FindSettings, Findings};
 use super::select::{self, Selection, SelectionSettings};
+use super::drift::{self, Drift, DriftSettings};
 use super::unexplained::{self, DependenceSettings, Unexplained};
 use super::{data, fit, noise};
 
@@ -35,6 +36,8 @@ pub struct DiscrepancySettings {
     pub find: FindSettings,
     /// The search for what the adopted model leaves unexplained.
     pub unexplained: DependenceSettings,
+    /// The test for a drifting wind.
+    pub drift: DriftSettings,
 }
 
 impl Default for DiscrepancySettings {
@@ -49,6 +52,7 @@ impl Default for DiscrepancySettings {
             selection: SelectionSettings::default(),
             find: FindSettings::default(),
             unexplained: DependenceSettings::default(),
+            drift: DriftSettings::default(),
         }
     }
 }
@@ -111,6 +115,9 @@ pub struct DiscrepancyReport {
     pub verdict: Verdict,
     /// What the adopted model leaves unexplained (`null`: nothing found).
     pub unexplained: Option<Unexplained>,
+    /// A wind that changes during the flight (`null`: no significant trend, or not
+    /// identifiable).
+    pub drift: Option<Drift>,
     /// One line for people, e.g. `"named: input_delay (delay_secs=0.081)"`.
     pub summary: String,
     /// Per-component detail of `gap_before`.
@@ -198,6 +205,12 @@ pub fn analyse(
     );
     let unexplained =
         unexplained::unexplained(&residual, gap_after, noise.floor_m, &settings.unexplained);
+    let drift = drift::wind_drift(
+        &problem,
+        &selection.effects,
+        &settings.selection.fit,
+        &settings.drift,
+    );
     let verdict = match (&unexplained, selection.effects.is_empty()) {
         (Some(_), _) => Verdict::PartiallyExplained,
         (None, true) => Verdict::NoSignificantDiscrepancy,
@@ -244,6 +257,7 @@ pub fn analyse(
         },
         verdict,
         unexplained,
+        drift,
         summary,
         gap_before_detail,
         gap_after_detail,
