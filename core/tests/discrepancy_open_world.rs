@@ -51,7 +51,7 @@ fn open_world_flight(effect: Arc<dyn ExternalEffect>, seed: u64) -> UniformSerie
         State::zeros(),
         seed.wrapping_add(1000),
     )
-    .unwrap()
+    .expect("valid plant settings")
     .with_external_effect(effect);
     let excitation = excitation_commands(seed, FLIGHT_SECS, 0.6);
     let flight = record_plant_flight(
@@ -60,13 +60,13 @@ fn open_world_flight(effect: Arc<dyn ExternalEffect>, seed: u64) -> UniformSerie
         FLIGHT_SECS,
         RATE_HZ,
     )
-    .unwrap();
-    UniformSeries::from_flight(&flight).unwrap()
+    .expect("valid recording settings");
+    UniformSeries::from_flight(&flight).expect("recorded flights are uniform")
 }
 
 fn run(flight: &UniformSeries) -> DiscrepancyReport {
     let start = ModelVersion::new(NominalParams::default(), EffectSet::none(), "nominal");
-    analyse(flight, &start, &DiscrepancySettings::default()).unwrap()
+    analyse(flight, &start, &DiscrepancySettings::default()).expect("a 60 s flight is analysable")
 }
 
 #[test]
@@ -91,7 +91,10 @@ fn a_drifting_wind_is_unexplained_and_depends_on_time() {
         );
         assert!(report.gap_after <= report.gap_before, "{tag}");
         // The windowed refits see the trend itself.
-        let drift = report.drift.as_ref().unwrap_or_else(|| panic!("no drift: {tag}"));
+        let drift = report
+            .drift
+            .as_ref()
+            .unwrap_or_else(|| panic!("no drift: {tag}"));
         assert!(drift.p_value[0] < 0.01, "{tag}: {drift:?}");
         assert!(
             (drift.rate_mps3[0] / 0.002 - 1.0).abs() < 0.3,

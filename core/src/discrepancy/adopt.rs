@@ -15,6 +15,8 @@
 //!   held-out gap than the current model. A chain of adopted steps therefore never ends
 //!   with a held-out gap above the starting model's.
 
+use std::cmp::Ordering;
+
 use serde::{Deserialize, Serialize};
 
 use crate::flight::UniformSeries;
@@ -168,7 +170,9 @@ impl AdoptionLayout {
                 fit(&fold_problem, effects, fit_settings).effects
             };
             match fold_problem.model(&refit) {
-                Some(m) => losses.extend(window_losses(&m, problem.flight, test, self.score_horizon)),
+                Some(m) => {
+                    losses.extend(window_losses(&m, problem.flight, test, self.score_horizon))
+                }
                 None => losses.extend(test.iter().map(|_| f64::INFINITY)),
             }
         }
@@ -205,11 +209,15 @@ impl AdoptionLayout {
         };
         let rejection = if out_of_fold.windows < self.settings.gate.min_windows.max(2) {
             Some(Rejection::NotEnoughWindows)
-        } else if !(out_of_fold.p_value < self.settings.gate.alpha) {
+        } else if out_of_fold.p_value.partial_cmp(&self.settings.gate.alpha) != Some(Ordering::Less)
+        {
             Some(Rejection::NotSignificant)
         } else if !out_of_fold.adopt {
             Some(Rejection::GainTooSmall)
-        } else if !(held_out_candidate_m <= held_out_current_m) {
+        } else if !matches!(
+            held_out_candidate_m.partial_cmp(&held_out_current_m),
+            Some(Ordering::Less | Ordering::Equal)
+        ) {
             Some(Rejection::HeldOutWorse)
         } else {
             None
@@ -294,7 +302,10 @@ mod tests {
         // The truth's τ differs from the nominal one by a third: adopted.
         let real = check_tau(&flight(0.6, 1));
         assert!(real.rejection.is_none(), "{real:?}");
-        assert!(real.out_of_fold.p_value < 1e-3 && real.gain > 0.5, "{real:?}");
+        assert!(
+            real.out_of_fold.p_value < 1e-3 && real.gain > 0.5,
+            "{real:?}"
+        );
         // The truth is the nominal model: refitting τ gains nothing worth adopting.
         let nominal = NominalParams::default().tau_x_secs;
         for seed in 0..4 {

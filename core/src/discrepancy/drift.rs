@@ -81,7 +81,10 @@ fn slope_test(x: &[f64], y: &[f64]) -> (f64, f64) {
         return (slope, if slope == 0.0 { 1.0 } else { 0.0 });
     }
     let t = slope / se;
-    (slope, (2.0 * student_t_upper_tail(t.abs(), (m - 2) as f64)).min(1.0))
+    (
+        slope,
+        (2.0 * student_t_upper_tail(t.abs(), (m - 2) as f64)).min(1.0),
+    )
 }
 
 /// The drift test on `problem`'s flight, the other adopted effects `adopted` held fixed
@@ -124,7 +127,10 @@ pub fn wind_drift(
             ..problem.clone()
         };
         let fitted = fit(&block, &[wind], fit_settings);
-        let p = fitted.effects.first().map_or(vec![0.0, 0.0], Effect::params);
+        let p = fitted
+            .effects
+            .first()
+            .map_or(vec![0.0, 0.0], Effect::params);
         mids.push(0.5 * (lo + hi) as f64 * dt);
         values.push([p[0], p[1]]);
     }
@@ -134,7 +140,7 @@ pub fn wind_drift(
     };
     let (sx, px) = axis(0);
     let (sy, py) = axis(1);
-    (px < settings.alpha || py < settings.alpha).then(|| Drift {
+    (px < settings.alpha || py < settings.alpha).then_some(Drift {
         name: EffectName::ConstantWind,
         rate_mps3: [sx, sy],
         p_value: [px, py],

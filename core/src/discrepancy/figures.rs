@@ -59,6 +59,9 @@ pub fn figures(
     Ok(out)
 }
 
+/// A variable of a residual sample, per residual axis.
+type ResidualKey<'a> = &'a dyn Fn(&ResidualSample, usize) -> f64;
+
 /// The adopted model's residual against time, position, speed and command.
 fn unexplained_figures(
     report: &DiscrepancyReport,
@@ -73,15 +76,19 @@ fn unexplained_figures(
         settings.find.residual_window_steps(flight.dt_secs()),
     );
     let speed = |s: &ResidualSample| s.velocity[0].hypot(s.velocity[1]);
-    let kinds: [(&str, &str, &dyn Fn(&ResidualSample, usize) -> f64); 4] = [
+    let kinds: [(&str, &str, ResidualKey<'_>); 4] = [
         ("time", "time in flight (s)", &|s, _| s.t_secs),
-        ("position", "position along the residual's axis (m)", &|s, a| {
-            s.position[a]
-        }),
+        (
+            "position",
+            "position along the residual's axis (m)",
+            &|s, a| s.position[a],
+        ),
         ("speed", "speed |v| (m/s)", &|s, _| speed(s)),
-        ("command", "command along the residual's axis (m/s)", &|s, a| {
-            s.command[a]
-        }),
+        (
+            "command",
+            "command along the residual's axis (m/s)",
+            &|s, a| s.command[a],
+        ),
     ];
     Ok(kinds
         .iter()
@@ -100,7 +107,10 @@ fn unexplained_figures(
                     Series::new(
                         axis_name,
                         Mark::Dots,
-                        series.iter().map(|s| (key(s, axis), s.residual[axis])).collect(),
+                        series
+                            .iter()
+                            .map(|s| (key(s, axis), s.residual[axis]))
+                            .collect(),
                     )
                 })
                 .collect(),

@@ -283,7 +283,13 @@ pub fn select(
             i += 1;
         }
     }
-    if !pruned.is_empty() && !(held_out_of(&current.effects) <= held_out_start) {
+    let pruned_held_out = held_out_of(&current.effects);
+    if !pruned.is_empty()
+        && !matches!(
+            pruned_held_out.partial_cmp(&held_out_start),
+            Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+        )
+    {
         pruned.clear();
         current = adopted;
     }

@@ -259,14 +259,17 @@ pub fn depends_on(series: &[ResidualSample], settings: &DependenceSettings) -> V
         let tests: usize = remaining.iter().map(|v| 2 * v.components()).sum();
         let mut best: Option<(Dependence, Vec<usize>)> = None;
         for &variable in &remaining {
-            for axis in 0..2 {
+            for (axis, r) in resid.iter().enumerate() {
                 for component in 0..variable.components() {
-                    let key: Vec<f64> = series.iter().map(|s| variable.value(s, component)).collect();
+                    let key: Vec<f64> = series
+                        .iter()
+                        .map(|s| variable.value(s, component))
+                        .collect();
                     if is_constant(&key) {
                         // A constant variable has no bins (ranks would fall back to time).
                         continue;
                     }
-                    let (eta2, p, bins) = eta2_test(&resid[axis], &key, settings.bins);
+                    let (eta2, p, bins) = eta2_test(r, &key, settings.bins);
                     let p_value = (p * tests as f64).min(1.0);
                     if p_value < settings.alpha
                         && eta2 >= settings.min_eta2

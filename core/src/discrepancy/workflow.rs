@@ -8,10 +8,10 @@ use crate::model::effects::{EffectsModel, ModelVersion};
 use crate::model::evaluate::{Gap, open_loop_gap, window_starts};
 use crate::physics::EffectSet;
 
+use super::drift::{self, Drift, DriftSettings};
 use super::error::DiscrepancyError;
 use super::find::{self, FindSettings, Findings};
 use super::select::{self, Selection, SelectionSettings};
-use super::drift::{self, Drift, DriftSettings};
 use super::unexplained::{self, DependenceSettings, Unexplained};
 use super::{data, fit, noise};
 
@@ -219,20 +219,20 @@ pub fn analyse(
     let named = if selection.effects.is_empty() {
         "nothing named".to_string()
     } else {
-            let parts: Vec<String> = selection
-                .effects
-                .iter()
-                .map(|e| {
-                    let params: Vec<String> = e
-                        .param_names()
-                        .iter()
-                        .zip(e.params())
-                        .map(|(k, v)| format!("{k}={v:.4}"))
-                        .collect();
-                    format!("{} ({})", e.name(), params.join(", "))
-                })
-                .collect();
-            format!("named: {}", parts.join("; "))
+        let parts: Vec<String> = selection
+            .effects
+            .iter()
+            .map(|e| {
+                let params: Vec<String> = e
+                    .param_names()
+                    .iter()
+                    .zip(e.params())
+                    .map(|(k, v)| format!("{k}={v:.4}"))
+                    .collect();
+                format!("{} ({})", e.name(), params.join(", "))
+            })
+            .collect();
+        format!("named: {}", parts.join("; "))
     };
     let summary = match (&verdict, &unexplained) {
         (Verdict::NoSignificantDiscrepancy, _) => "no significant discrepancy".to_string(),
