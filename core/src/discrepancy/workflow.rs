@@ -8,9 +8,11 @@ use crate::model::effects::{EffectsModel, ModelVersion};
 use crate::model::evaluate::{Gap, open_loop_gap, window_starts};
 use crate::physics::EffectSet;
 
+use super::drift::{self, Drift, DriftSettings};
 use super::error::DiscrepancyError;
 use super::find::{self, FindSettings, Findings};
 use super::select::{self, Selection, SelectionSettings};
+use super::unexplained::{self, DependenceSettings, Unexplained};
 use super::{data, fit, noise};
 
 /// Settings of the workflow.
@@ -32,6 +34,10 @@ pub struct DiscrepancySettings {
     pub selection: SelectionSettings,
     /// Diagnostics settings.
     pub find: FindSettings,
+    /// The search for what the adopted model leaves unexplained.
+    pub unexplained: DependenceSettings,
+    /// The test for a drifting wind.
+    pub drift: DriftSettings,
 }
 
 impl Default for DiscrepancySettings {
@@ -45,6 +51,8 @@ impl Default for DiscrepancySettings {
             max_delay_secs: 0.3,
             selection: SelectionSettings::default(),
             find: FindSettings::default(),
+            unexplained: DependenceSettings::default(),
+            drift: DriftSettings::default(),
         }
     }
 }
@@ -82,10 +90,14 @@ impl DiscrepancySettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
-    /// The starting model explains the data down to noise; nothing is named.
+    /// Nothing was adopted and the residual depends on nothing: the starting model
+    /// explains the data as far as this flight can tell.
     NoSignificantDiscrepancy,
-    /// One or more effects were named and added.
+    /// One or more effects were adopted and the residual depends on nothing.
     EffectsNamed,
+    /// The residual of the adopted model (which may be the starting model) still depends
+    /// on time, position, velocity or command: see `unexplained`.
+    PartiallyExplained,
 }
 
 /// What the workflow found, named, and achieved.
@@ -101,6 +113,11 @@ pub struct DiscrepancyReport {
     pub gap_reduction: f64,
     /// The verdict.
     pub verdict: Verdict,
+    /// What the adopted model leaves unexplained (`null`: nothing found).
+    pub unexplained: Option<Unexplained>,
+    /// A wind that changes during the flight (`null`: no significant trend, or not
+    /// identifiable).
+    pub drift: Option<Drift>,
     /// One line for people, e.g. `"named: input_delay (delay_secs=0.081)"`.
     pub summary: String,
     /// Per-component detail of `gap_before`.
@@ -161,12 +178,12 @@ pub fn analyse(
         horizon: fit_h,
         max_delay_secs: settings.max_delay_secs,
     };
-    let selection = select::select(&problem, &settings.selection);
+    let gap_stride = steps(settings.gap_stride_secs);
+    let held_out = window_starts(split..n, gap_h, gap_stride);
+    let selection = select::select(&problem, held_out.clone(), gap_h, &settings.selection);
     let all_effects = start.effects.iter().chain(&selection.effects).copied();
     let after = EffectsModel::new(start.nominal, all_effects, dt)?;
 
-    let gap_stride = steps(settings.gap_stride_secs);
-    let held_out = window_starts(split..n, gap_h, gap_stride);
     let gap_before_detail = open_loop_gap(&before, flight, &held_out, gap_h);
     let gap_after_detail = open_loop_gap(&after, flight, &held_out, gap_h);
     let findings_before = find::find(&before, flight, 0..split, gap_h, gap_stride, &settings.find);
@@ -180,29 +197,50 @@ pub fn analyse(
     );
     let gap_before = gap_before_detail.total_m;
     let gap_after = gap_after_detail.total_m;
-    let verdict = if selection.effects.is_empty() {
-        Verdict::NoSignificantDiscrepancy
-    } else {
-        Verdict::EffectsNamed
+    let residual = find::residual_series(
+        &after,
+        flight,
+        0..n,
+        settings.find.residual_window_steps(dt),
+    );
+    let unexplained =
+        unexplained::unexplained(&residual, gap_after, noise.floor_m, &settings.unexplained);
+    let drift = drift::wind_drift(
+        &problem,
+        &selection.effects,
+        &settings.selection.fit,
+        &settings.drift,
+    );
+    let verdict = match (&unexplained, selection.effects.is_empty()) {
+        (Some(_), _) => Verdict::PartiallyExplained,
+        (None, true) => Verdict::NoSignificantDiscrepancy,
+        (None, false) => Verdict::EffectsNamed,
     };
-    let summary = match verdict {
-        Verdict::NoSignificantDiscrepancy => "no significant discrepancy".to_string(),
-        Verdict::EffectsNamed => {
-            let parts: Vec<String> = selection
-                .effects
-                .iter()
-                .map(|e| {
-                    let params: Vec<String> = e
-                        .param_names()
-                        .iter()
-                        .zip(e.params())
-                        .map(|(k, v)| format!("{k}={v:.4}"))
-                        .collect();
-                    format!("{} ({})", e.name(), params.join(", "))
-                })
-                .collect();
-            format!("named: {}", parts.join("; "))
+    let named = if selection.effects.is_empty() {
+        "nothing named".to_string()
+    } else {
+        let parts: Vec<String> = selection
+            .effects
+            .iter()
+            .map(|e| {
+                let params: Vec<String> = e
+                    .param_names()
+                    .iter()
+                    .zip(e.params())
+                    .map(|(k, v)| format!("{k}={v:.4}"))
+                    .collect();
+                format!("{} ({})", e.name(), params.join(", "))
+            })
+            .collect();
+        format!("named: {}", parts.join("; "))
+    };
+    let summary = match (&verdict, &unexplained) {
+        (Verdict::NoSignificantDiscrepancy, _) => "no significant discrepancy".to_string(),
+        (_, Some(u)) => {
+            let on: Vec<&str> = u.depends_on.iter().map(|v| v.as_str()).collect();
+            format!("{named}; unexplained, depends on {}", on.join(", "))
         }
+        _ => named,
     };
     Ok(DiscrepancyReport {
         // Checked with the starting model's effects by `EffectsModel::new` above.
@@ -218,6 +256,8 @@ pub fn analyse(
             0.0
         },
         verdict,
+        unexplained,
+        drift,
         summary,
         gap_before_detail,
         gap_after_detail,

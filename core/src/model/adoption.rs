@@ -12,7 +12,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::Dynamics;
-use super::evaluate::{OpenLoopSettings, for_each_open_loop_error, window_starts};
+use super::evaluate::{OpenLoopSettings, window_losses, window_starts};
 use crate::flight::UniformSeries;
 use crate::stats::{GateSettings, paired_gate};
 
@@ -44,27 +44,6 @@ pub struct Adoption {
     pub loss_current_m2: f64,
     /// Mean window loss of the candidate, m².
     pub loss_candidate_m2: f64,
-}
-
-/// Per-window losses of `model` on `series`: for each window start, the mean squared
-/// Euclidean position error over the window's `horizon` steps, m².
-pub fn window_losses(
-    model: &dyn Dynamics,
-    series: &UniformSeries,
-    starts: &[usize],
-    horizon: usize,
-) -> Vec<f64> {
-    let mut out = Vec::with_capacity(starts.len());
-    for &k in starts {
-        let mut sum = 0.0;
-        let mut n = 0usize;
-        for_each_open_loop_error(model, series, &[k], horizon, |e| {
-            sum += e[0] * e[0] + e[1] * e[1];
-            n += 1;
-        });
-        out.push(sum / n.max(1) as f64);
-    }
-    out
 }
 
 /// Compares `candidate` with `current` on the open-loop windows of every series in

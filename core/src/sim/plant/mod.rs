@@ -22,5 +22,6 @@ pub use external::ExternalEffect;
 pub use mocap::{MocapFilter, MocapSettings};
 pub use record::{
     Excitation, ExcitationSettings, excitation_commands, record_excitation_flight, record_flight,
+    record_plant_flight,
 };
 pub use truth::{Plant, PlantError, PlantSettings};
