@@ -6,9 +6,11 @@
 //! 0.01,0.0000049,...
 //! ```
 //!
-//! One header line, then one sample per line; SI units (s, m, m/s); uniform sampling with
-//! strictly increasing time; `u` is the velocity command applied from that sample to the
-//! next. Numbers are written with Rust's shortest round-trip formatting, so
+//! One header line, then one sample per line; SI units (s, m, m/s); strictly increasing
+//! time; `u` is the velocity command applied from that sample to the next.
+//! [`Flight::read_csv`] also requires uniform sampling (what `record` writes);
+//! [`Flight::read_csv_with`] with [`Spacing::Increasing`] accepts any spacing (other
+//! tools' logs, with gaps and jitter), for [`super::pieces`] to split and resample. Numbers are written with Rust's shortest round-trip formatting, so
 //! write → read gives back bit-identical values. Blank lines are ignored, and a trailing
 //! `\r` is accepted.
 
@@ -27,6 +29,15 @@ const COLUMNS: usize = 7;
 /// Relative tolerance on the sample period when checking uniform sampling (absorbs the
 /// decimal rounding of time stamps written by other tools).
 const PERIOD_REL_TOL: f64 = 1e-6;
+
+/// What [`Flight::read_csv_with`] requires of the time column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Spacing {
+    /// Every step equal to the first (within a relative 1e-6).
+    Uniform,
+    /// Only strictly increasing; gaps and jitter are left to [`super::pieces`].
+    Increasing,
+}
 
 /// One recorded sample.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -173,8 +184,13 @@ impl Flight {
         Ok(String::from_utf8(buf).expect("the writer emits only ASCII"))
     }
 
-    /// Reads and validates a CSV (see the module docs for the format and checks).
+    /// Reads and validates a uniformly sampled CSV (see the module docs).
     pub fn read_csv(reader: impl Read) -> Result<Flight, FlightCsvError> {
+        Self::read_csv_with(reader, Spacing::Uniform)
+    }
+
+    /// Reads and validates a CSV whose time column obeys `spacing`.
+    pub fn read_csv_with(reader: impl Read, spacing: Spacing) -> Result<Flight, FlightCsvError> {
         let mut lines = BufReader::new(reader).lines().enumerate();
         let header = match lines.next() {
             None => return Err(FlightCsvError::Empty),
@@ -230,6 +246,7 @@ impl Flight {
                     });
                 }
                 match period {
+                    _ if spacing == Spacing::Increasing => {}
                     None => period = Some(step),
                     Some(p) => {
                         if (step - p).abs() > PERIOD_REL_TOL * p {
@@ -344,6 +361,16 @@ mod tests {
                 column: "vx",
                 ..
             })
+        ));
+        let jumpy = "t,x,y,vx,vy,ux,uy\n0,0,0,0,0,0,0\n0.1,0,0,0,0,0,0\n\n0.25,0,0,0,0,0,0\n";
+        let f = Flight::read_csv_with(jumpy.as_bytes(), Spacing::Increasing).unwrap();
+        assert_eq!(f.samples.len(), 3);
+        assert!(matches!(
+            Flight::read_csv_with(
+                "t,x,y,vx,vy,ux,uy\n0.2,0,0,0,0,0,0\n0.2,0,0,0,0,0,0\n".as_bytes(),
+                Spacing::Increasing
+            ),
+            Err(FlightCsvError::NonIncreasingTime { line: 3, .. })
         ));
         let msg = read("t,x,y,vx,vy,ux,uy\n0,0,0,0,0,0\n")
             .unwrap_err()
