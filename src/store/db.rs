@@ -117,7 +117,8 @@ impl Store {
     pub async fn get_flight(&self, flight_id: i64) -> Result<Option<Flight>, StoreError> {
         let row: Option<records::FlightRow> = sqlx::query_as(
             "SELECT f.id, f.uav_id, f.started_at_unix_ms, f.ended_at_unix_ms, f.model, f.settings,
-                    (SELECT COUNT(*) FROM samples s WHERE s.flight_id = f.id) AS sample_count
+                    (SELECT COUNT(*) FROM samples s WHERE s.flight_id = f.id) AS sample_count,
+                    f.source
              FROM flights f WHERE f.id = ?1",
         )
         .bind(flight_id)
@@ -188,5 +189,6 @@ impl Store {
 
 const FLIGHT_SELECT_ORDERED: &str =
     "SELECT f.id, f.uav_id, f.started_at_unix_ms, f.ended_at_unix_ms, f.model, f.settings,
-            (SELECT COUNT(*) FROM samples s WHERE s.flight_id = f.id) AS sample_count
+            (SELECT COUNT(*) FROM samples s WHERE s.flight_id = f.id) AS sample_count,
+            f.source
      FROM flights f ORDER BY f.id DESC";

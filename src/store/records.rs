@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::error::StoreError;
+use super::import::FlightSource;
 
 /// A flight to be recorded: one UAV session from connection to shutdown.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,6 +39,8 @@ pub struct Flight {
     pub settings: serde_json::Value,
     /// Number of samples recorded.
     pub sample_count: i64,
+    /// Where an imported flight came from; `null` for a live UAV's flight.
+    pub source: Option<FlightSource>,
 }
 
 #[derive(Debug, sqlx::FromRow)]
@@ -49,9 +52,10 @@ pub(crate) struct FlightRow {
     model: String,
     settings: String,
     sample_count: i64,
+    source: Option<String>,
 }
 
-fn parse_json<T: serde::de::DeserializeOwned>(
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(
     column: &'static str,
     text: &str,
 ) -> Result<T, StoreError> {
@@ -69,6 +73,11 @@ impl TryFrom<FlightRow> for Flight {
             model: r.model,
             settings: parse_json("settings", &r.settings)?,
             sample_count: r.sample_count,
+            source: r
+                .source
+                .as_deref()
+                .map(|text| parse_json("source", text))
+                .transpose()?,
         })
     }
 }
