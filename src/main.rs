@@ -24,11 +24,13 @@ enum Command {
     Record(cloudpilot::cli::record::RecordArgs),
     /// Time the MPC solver on the standard circle scenario, next to a reference QP solver.
     Bench(cloudpilot::cli::bench::BenchArgs),
-    /// Fit the sparse GP residual on a flight CSV and report held-out prediction errors.
+    /// Fit the sparse GP residual on a flight (CSV or PX4 log) and report held-out prediction errors.
     Learn(cloudpilot::cli::learn::LearnArgs),
     /// Find where the model and a measured flight disagree, name the missing effects,
     /// and show the gap shrink.
     Discrepancy(cloudpilot::cli::discrepancy::DiscrepancyArgs),
+    /// Store a real flight log (a PX4 ULog's stretches, or a flight CSV) as flights.
+    Import(cloudpilot::cli::import::ImportArgs),
     /// Reproduce the thesis's Experiments 1 and 2 in virtual time (MPC, delays, GP).
     Experiment(cloudpilot::cli::experiment::ExperimentArgs),
 }
@@ -43,6 +45,7 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),
         Command::Discrepancy(args) => cloudpilot::cli::discrepancy::run(&args),
+        Command::Import(args) => cloudpilot::cli::import::run(&args),
         Command::Experiment(args) => cloudpilot::cli::experiment::run(&args),
     }
 }

@@ -1,4 +1,6 @@
-//! `cloudpilot discrepancy`: run the model-discrepancy workflow on a flight CSV, print
+//! `cloudpilot discrepancy`: run the model-discrepancy workflow on a flight CSV or a
+//! stretch of a PX4 log (`cli::flight_input`: split at gaps, resampled when not uniform,
+//! with warnings on stderr and in the JSON's `input`), print
 //! the report (`discrepancy::report::text` or JSON), optionally save the new model
 //! version and write the report's figures (`discrepancy::figures`) as SVG.
 //!
@@ -10,25 +12,35 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 
-use cloudpilot_core::discrepancy::{DiscrepancySettings, analyse, figures, report};
-use cloudpilot_core::flight::{Flight, UniformSeries};
+use cloudpilot_core::discrepancy::{
+    DiscrepancyReport, DiscrepancySettings, analyse, figures, report,
+};
+use cloudpilot_core::flight::UniformSeries;
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::nominal::NominalParams;
 
+use super::flight_input::{self, InputReport};
 use crate::service::discrepancy::{StoredFlightReport, analyse_stored_flight};
 use crate::store::Store;
 
 /// Arguments of `cloudpilot discrepancy`.
 #[derive(Debug, Clone, Args)]
 pub struct DiscrepancyArgs {
-    /// Flight CSV (`t,x,y,vx,vy,ux,uy`, uniform sampling).
+    /// Flight CSV (`t,x,y,vx,vy,ux,uy`): split at gaps over 0.5 s (the longest piece is
+    /// used) and resampled when its sampling is not uniform, with a warning.
     #[arg(
         long,
         value_name = "FILE",
-        required_unless_present = "flight",
-        conflicts_with = "flight"
+        required_unless_present_any = ["flight", "ulog"],
+        conflicts_with_all = ["flight", "ulog"]
     )]
     pub csv: Option<PathBuf>,
+    /// A PX4 log: its airborne, velocity-controlled stretches (the longest by default).
+    #[arg(long, value_name = "FILE.ulg", conflicts_with = "flight")]
+    pub ulog: Option<PathBuf>,
+    /// Which stretch of the `--ulog`, from 1.
+    #[arg(long, value_name = "N", requires = "ulog")]
+    pub stretch: Option<usize>,
     /// A stored flight's id (with `--db`): its longest stretch without a 0.5 s gap,
     /// resampled onto its mean step.
     #[arg(long, value_name = "ID", requires = "db")]
@@ -65,19 +77,8 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
             tau_y_secs: args.tau_y,
         }),
     };
-    let (label, measured, report, json) = match (&args.csv, args.flight, &args.db) {
-        (Some(csv), _, _) => {
-            let file =
-                std::fs::File::open(csv).with_context(|| format!("opening {}", csv.display()))?;
-            let flight =
-                Flight::read_csv(file).with_context(|| format!("reading {}", csv.display()))?;
-            let measured = UniformSeries::from_flight(&flight)?;
-            let mut report = analyse(&measured, &start, &DiscrepancySettings::default())?;
-            report.model.source = format!("cloudpilot discrepancy --csv {}", csv.display());
-            let json = serde_json::to_string_pretty(&report)?;
-            (csv.display().to_string(), measured, report, json)
-        }
-        (None, Some(id), Some(db)) => {
+    let (label, measured, report, json) = match (&args.csv, &args.ulog, args.flight, &args.db) {
+        (None, None, Some(id), Some(db)) => {
             let (measured, stored) = stored_flight_report(db, id, start.clone())?;
             let json = serde_json::to_string_pretty(&stored)?;
             let label = format!(
@@ -88,7 +89,29 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
             );
             (label, measured, stored.report, json)
         }
-        _ => anyhow::bail!("give --csv FILE or --flight ID --db PATH"),
+        (csv, ulog, None, _) if csv.is_some() != ulog.is_some() => {
+            let input = flight_input::read(csv.as_deref(), ulog.as_deref(), args.stretch)?;
+            input.print_warnings();
+            let measured = input.piece.series.clone();
+            let mut report = analyse(&measured, &start, &DiscrepancySettings::default())?;
+            let (label, source) = match (csv, ulog) {
+                (Some(csv), _) => (
+                    csv.display().to_string(),
+                    format!("cloudpilot discrepancy --csv {}", csv.display()),
+                ),
+                _ => (
+                    input.label(),
+                    format!("cloudpilot discrepancy --ulog {}", input.label()),
+                ),
+            };
+            report.model.source = source;
+            let json = serde_json::to_string_pretty(&FileReport {
+                input: input.report(),
+                report: &report,
+            })?;
+            (label, measured, report, json)
+        }
+        _ => anyhow::bail!("give --csv FILE, --ulog FILE.ulg or --flight ID --db PATH"),
     };
     if let Some(path) = &args.save_model {
         let json = serde_json::to_string_pretty(&report.model)?;
@@ -111,6 +134,14 @@ pub fn run(args: &DiscrepancyArgs) -> Result<()> {
         .write_all(out.as_bytes())
         .context("writing the report to stdout")?;
     Ok(())
+}
+
+/// The JSON of a file's report: what was read (`input`) and the report's fields.
+#[derive(serde::Serialize)]
+struct FileReport<'a> {
+    input: InputReport,
+    #[serde(flatten)]
+    report: &'a DiscrepancyReport,
 }
 
 /// Opens the flight log and runs the workflow on a stored flight.

@@ -1,24 +1,34 @@
 //! `cloudpilot learn`: fit the residual GP on the first 70 % of a logged flight and
 //! report, on the last 30 %, how much better nominal + GP predicts than nominal alone
-//! (`model::learn`). The fit is timed on this process's monotonic clock.
+//! (`model::learn`). The flight is a CSV or a stretch of a PX4 log, its longest piece
+//! between gaps (`cli::flight_input`). The fit is timed on this process's monotonic
+//! clock.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use cloudpilot_core::flight::Flight;
 use cloudpilot_core::model::effects::ModelVersion;
 use cloudpilot_core::model::gp::SparseMethod;
 use cloudpilot_core::model::gp::training::ResidualGpSettings;
 use cloudpilot_core::model::learn::{LearnReport, TRAIN_FRACTION, learn};
 use cloudpilot_core::model::nominal::NominalParams;
 
+use super::flight_input::InputReport;
+
 /// Arguments of `cloudpilot learn`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LearnArgs {
-    /// Flight CSV (`t,x,y,vx,vy,ux,uy`), any uniform sample rate.
-    #[arg(long)]
-    pub csv: PathBuf,
+    /// Flight CSV (`t,x,y,vx,vy,ux,uy`), any sample rate; split at gaps over 0.5 s (the
+    /// longest piece is used), with a warning.
+    #[arg(long, required_unless_present = "ulog", conflicts_with = "ulog")]
+    pub csv: Option<PathBuf>,
+    /// A PX4 log: its airborne, velocity-controlled stretches (the longest by default).
+    #[arg(long, value_name = "FILE.ulg")]
+    pub ulog: Option<PathBuf>,
+    /// Which stretch of the `--ulog`, from 1.
+    #[arg(long, value_name = "N", requires = "ulog")]
+    pub stretch: Option<usize>,
     /// Nominal time constant of the x velocity loop, seconds.
     #[arg(long, default_value_t = 0.3)]
     pub tau_x: f64,
@@ -46,10 +56,8 @@ pub struct LearnArgs {
 
 /// Runs `cloudpilot learn`.
 pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
-    let file = std::fs::File::open(&args.csv)
-        .with_context(|| format!("opening {}", args.csv.display()))?;
-    let flight = Flight::read_csv(std::io::BufReader::new(file))
-        .with_context(|| format!("reading {}", args.csv.display()))?;
+    let input = super::flight_input::read(args.csv.as_deref(), args.ulog.as_deref(), args.stretch)?;
+    input.print_warnings();
     let settings = ResidualGpSettings {
         method: args.method,
         inducing: args.inducing,
@@ -63,7 +71,7 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
         }),
     };
     let started = Instant::now();
-    let (report, spec) = learn(&flight, &base, &settings, &mut || {
+    let (report, spec) = learn(&input.piece.flight, &base, &settings, &mut || {
         started.elapsed().as_secs_f64()
     })?;
     if let Some(path) = &args.save {
@@ -71,15 +79,34 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<()> {
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        let json = FileReport {
+            input: input.report(),
+            report,
+        };
+        println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
-        print_human(&report, args);
+        print_human(&report, args, &input);
     }
     Ok(())
 }
 
-fn print_human(r: &LearnReport, args: &LearnArgs) {
+/// The JSON of `learn --json`: what was read (`input`) and the report's fields.
+#[derive(serde::Serialize)]
+struct FileReport {
+    input: InputReport,
+    #[serde(flatten)]
+    report: LearnReport,
+}
+
+fn print_human(r: &LearnReport, args: &LearnArgs, input: &super::flight_input::FlightInput) {
     let pct = |a: f64, b: f64| 100.0 * (1.0 - b / a);
+    let piece = &input.piece.info;
+    println!(
+        "flight {}: {:.1}–{:.1} s",
+        input.label(),
+        piece.from_secs,
+        piece.to_secs
+    );
     println!(
         "learned {} GP, M = {} (fit {:.3} s)",
         args.method, args.inducing, r.fit_secs

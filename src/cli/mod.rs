@@ -4,6 +4,8 @@ pub mod bench;
 pub mod bench_service;
 pub mod discrepancy;
 pub mod experiment;
+pub mod flight_input;
+pub mod import;
 pub mod learn;
 pub mod record;
 pub mod serve;

@@ -16,6 +16,7 @@
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
+//!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
 //!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
 
 pub mod auth;
@@ -23,6 +24,7 @@ mod clock;
 pub mod control;
 pub mod discrepancy;
 pub mod error;
+pub mod import;
 pub mod launch;
 pub mod learning;
 pub mod metrics;

@@ -1,0 +1,158 @@
+//! Importing a real flight log into the flight log, for `POST /api/flights/import` and
+//! `cloudpilot import`: a PX4 ULog (every airborne, velocity-controlled stretch becomes
+//! a flight, see `import::px4`) or a flight CSV (any spacing; stored as it is, with the
+//! warnings `flight::pieces` gives about its gaps and sampling).
+//!
+//! Parsing a log of a few MB is CPU work, so [`import_bytes`] runs it on the blocking
+//! pool; the flights are then stored in one transaction ([`Store::import_flights`]): a
+//! file that cannot be read stores nothing.
+
+use cloudpilot_core::flight::{
+    DEFAULT_MAX_GAP_SECS, Flight, FlightCsvError, PieceError, Spacing, longest_uniform_piece,
+};
+use cloudpilot_core::import::px4::{ImportError, Px4ImportSettings, extract_flights};
+use cloudpilot_core::ulog::{Ulog, UlogError};
+
+use crate::store::import::{FlightSource, ImportedFlight};
+use crate::store::{Store, StoreError};
+
+/// Largest file `POST /api/flights/import` accepts, bytes (64 MiB: a long PX4 log at
+/// the default logging profile; the real logs we have are about 3 MB).
+pub const MAX_IMPORT_BYTES: usize = 64 * 1024 * 1024;
+
+/// The UAV id imported flights are stored under (no live UAV has flown them).
+pub const IMPORTED_UAV_ID: &str = "imported";
+
+/// What kind of file is imported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImportKind {
+    /// A PX4 ULog (`.ulg`).
+    Ulog,
+    /// A flight CSV (`t,x,y,vx,vy,ux,uy`).
+    Csv,
+}
+
+/// Why a file could not be imported.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportFileError {
+    /// The bytes are not a ULog.
+    #[error("not a readable ULog: {0}")]
+    Ulog(#[from] UlogError),
+    /// The ULog holds no usable flight.
+    #[error("{0}")]
+    Px4(#[from] ImportError),
+    /// The CSV cannot be read.
+    #[error("not a readable flight CSV: {0}")]
+    Csv(#[from] FlightCsvError),
+    /// The CSV holds no usable flight.
+    #[error("the CSV holds no usable flight: {0}")]
+    Piece(#[from] PieceError),
+    /// The flight log refused the samples.
+    #[error("storing the flights: {0}")]
+    Store(#[from] StoreError),
+    /// The parsing task died.
+    #[error("the import task failed: {0}")]
+    Task(String),
+}
+
+impl ImportFileError {
+    /// True when the file's content is at fault (the answer is a 4xx); false for the
+    /// store or the task (a 500).
+    pub fn is_bad_file(&self) -> bool {
+        !matches!(self, ImportFileError::Store(_) | ImportFileError::Task(_))
+    }
+}
+
+/// Every stretch of a PX4 log as a flight to import, with its source (`file` names it).
+pub fn ulog_flights(bytes: &[u8], file: &str) -> Result<Vec<ImportedFlight>, ImportFileError> {
+    let ulog = Ulog::parse(bytes)?;
+    let import = extract_flights(&ulog, &Px4ImportSettings::default())?;
+    let count = import.stretches.len();
+    Ok(import
+        .stretches
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mut warnings = import.warnings.clone();
+            warnings.extend(s.warnings);
+            let source = FlightSource {
+                kind: "ulog".into(),
+                file: file.into(),
+                stretch: Some(i + 1),
+                stretches: Some(count),
+                log_start_us: Some(s.span.start_us),
+                log_end_us: Some(s.span.end_us),
+                setpoint_topic: Some(s.setpoint_topic.into()),
+                duration_secs: s.flight.duration_secs(),
+                max_speed_mps: s.max_speed_mps,
+                warnings,
+                label: format!("imported: {file} stretch {} of {count}", i + 1),
+            };
+            ImportedFlight {
+                flight: s.flight,
+                source,
+            }
+        })
+        .collect())
+}
+
+/// The source of a flight CSV, with the warnings `flight::pieces` gives about it.
+pub fn csv_source(file: &str, flight: &Flight) -> FlightSource {
+    let warnings = longest_uniform_piece(flight, DEFAULT_MAX_GAP_SECS)
+        .map(|p| p.info.warnings)
+        .unwrap_or_default();
+    FlightSource {
+        kind: "csv".into(),
+        file: file.into(),
+        stretch: None,
+        stretches: None,
+        log_start_us: None,
+        log_end_us: None,
+        setpoint_topic: None,
+        duration_secs: flight.duration_secs(),
+        max_speed_mps: flight
+            .samples
+            .iter()
+            .map(|s| s.state[2].hypot(s.state[3]))
+            .fold(0.0, f64::max),
+        warnings,
+        label: format!("imported: {file}"),
+    }
+}
+
+/// A flight CSV (any spacing) as one flight to import; refused when it holds no usable
+/// piece. Times are shifted to start at 0.
+pub fn csv_flight(bytes: &[u8], file: &str) -> Result<ImportedFlight, ImportFileError> {
+    let mut flight = Flight::read_csv_with(bytes, Spacing::Increasing)?;
+    longest_uniform_piece(&flight, DEFAULT_MAX_GAP_SECS)?;
+    let t0 = flight.samples.first().map_or(0.0, |s| s.t_secs);
+    for s in &mut flight.samples {
+        s.t_secs -= t0;
+    }
+    let source = csv_source(file, &flight);
+    Ok(ImportedFlight { flight, source })
+}
+
+/// Parses `bytes` (on the blocking pool) and stores every flight in them; returns the
+/// stored flights' ids and sources. Nothing is stored on any error.
+pub async fn import_bytes(
+    store: &Store,
+    kind: ImportKind,
+    bytes: Vec<u8>,
+    file: String,
+    started_at_unix_ms: i64,
+) -> Result<Vec<(i64, FlightSource)>, ImportFileError> {
+    let flights = tokio::task::spawn_blocking(move || match kind {
+        ImportKind::Ulog => ulog_flights(&bytes, &file),
+        ImportKind::Csv => csv_flight(&bytes, &file).map(|f| vec![f]),
+    })
+    .await
+    .map_err(|e| ImportFileError::Task(e.to_string()))??;
+    let ids = store
+        .import_flights(IMPORTED_UAV_ID, started_at_unix_ms, &flights)
+        .await?;
+    Ok(ids
+        .into_iter()
+        .zip(flights.into_iter().map(|f| f.source))
+        .collect())
+}
