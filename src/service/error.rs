@@ -32,6 +32,9 @@ pub enum ApiError {
     /// geofence); the message says which.
     #[error("{0}")]
     Unprocessable(String),
+    /// 413: a request body over the endpoint's documented size limit.
+    #[error("{0}")]
+    PayloadTooLarge(String),
     /// 503: the service is shutting down or a session has stopped.
     #[error("{0}")]
     Unavailable(String),
@@ -44,7 +47,7 @@ pub enum ApiError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ErrorBody {
     /// Machine-readable code: `unauthorized`, `forbidden`, `not_found`, `bad_request`,
-    /// `conflict`, `unprocessable`, `unavailable`, `internal`.
+    /// `conflict`, `unprocessable`, `payload_too_large`, `unavailable`, `internal`.
     pub error: String,
     /// What went wrong, for a human.
     pub message: String,
@@ -60,6 +63,7 @@ impl ApiError {
             ApiError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             ApiError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             ApiError::Unprocessable(_) => (StatusCode::UNPROCESSABLE_ENTITY, "unprocessable"),
+            ApiError::PayloadTooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large"),
             ApiError::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable"),
             ApiError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         }
