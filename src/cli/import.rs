@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
-use crate::service::import::{ImportKind, import_bytes};
+use crate::service::import::{ImportKind, StoredImport, import_bytes};
 use crate::store::Store;
 
 use super::flight_input::display_name;
@@ -37,9 +37,6 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         _ => anyhow::bail!("give one of --ulog FILE.ulg or --csv FILE"),
     };
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let started_at_unix_ms = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -48,21 +45,17 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         let store = Store::open(&args.db)
             .await
             .with_context(|| format!("opening {}", args.db.display()))?;
-        let result = import_bytes(&store, kind, bytes, display_name(path), started_at_unix_ms)
+        let result = import_bytes(&store, kind, bytes, display_name(path))
             .await
             .with_context(|| format!("importing {}", path.display()));
         store.close().await;
         result
     })?;
     if args.json {
-        let rows: Vec<_> = stored
-            .iter()
-            .map(|(id, source)| serde_json::json!({"flight_id": id, "source": source}))
-            .collect();
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        println!("{}", serde_json::to_string_pretty(&stored)?);
         return Ok(());
     }
-    for (id, source) in &stored {
+    for StoredImport { flight_id: id, source } in &stored {
         println!(
             "flight {id}: {} ({:.1} s, max speed {:.2} m/s)",
             source.label, source.duration_secs, source.max_speed_mps

@@ -13,8 +13,18 @@ use cloudpilot_core::flight::{
 use cloudpilot_core::import::px4::{ImportError, Px4ImportSettings, extract_flights};
 use cloudpilot_core::ulog::{Ulog, UlogError};
 
+use axum::body::Body;
+use axum::http::HeaderMap;
+use axum::http::header::{CONTENT_LENGTH, CONTENT_TYPE};
+use futures_util::StreamExt;
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
 use crate::store::import::{FlightSource, ImportedFlight};
 use crate::store::{Store, StoreError};
+
+use super::error::ApiError;
+use super::session::unix_ms;
 
 /// Largest file `POST /api/flights/import` accepts, bytes (64 MiB: a long PX4 log at
 /// the default logging profile; the real logs we have are about 3 MB).
@@ -133,15 +143,15 @@ pub fn csv_flight(bytes: &[u8], file: &str) -> Result<ImportedFlight, ImportFile
     Ok(ImportedFlight { flight, source })
 }
 
-/// Parses `bytes` (on the blocking pool) and stores every flight in them; returns the
-/// stored flights' ids and sources. Nothing is stored on any error.
+/// Parses `bytes` (on the blocking pool) and stores every flight in them, started now;
+/// returns the stored flights' ids and sources. Nothing is stored on any error.
 pub async fn import_bytes(
     store: &Store,
     kind: ImportKind,
     bytes: Vec<u8>,
     file: String,
-    started_at_unix_ms: i64,
-) -> Result<Vec<(i64, FlightSource)>, ImportFileError> {
+) -> Result<Vec<StoredImport>, ImportFileError> {
+    let started_at_unix_ms = unix_ms();
     let flights = tokio::task::spawn_blocking(move || match kind {
         ImportKind::Ulog => ulog_flights(&bytes, &file),
         ImportKind::Csv => csv_flight(&bytes, &file).map(|f| vec![f]),
@@ -153,6 +163,126 @@ pub async fn import_bytes(
         .await?;
     Ok(ids
         .into_iter()
-        .zip(flights.into_iter().map(|f| f.source))
+        .zip(flights)
+        .map(|(flight_id, f)| StoredImport {
+            flight_id,
+            source: f.source,
+        })
         .collect())
+}
+
+/// One stored flight of an import.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct StoredImport {
+    /// The new flight's id.
+    pub flight_id: i64,
+    /// Where it came from: file, stretch, span in the log, warnings.
+    pub source: FlightSource,
+}
+
+/// The answer of `POST /api/flights/import` (201).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ImportAnswer {
+    /// The stored flights, in log order.
+    pub flights: Vec<StoredImport>,
+}
+
+/// Query of `POST /api/flights/import`.
+#[derive(Debug, Clone, Default, Deserialize, IntoParams)]
+pub struct ImportQuery {
+    /// The file's name, shown in the flight list (default `upload.ulg` or `upload.csv`);
+    /// directories are dropped, at most 128 characters.
+    pub name: Option<String>,
+}
+
+/// Longest file name kept, characters.
+const MAX_NAME_CHARS: usize = 128;
+
+/// The kind of file from the request's `Content-Type`.
+fn kind_of(headers: &HeaderMap) -> Result<ImportKind, ApiError> {
+    let content_type = headers
+        .get(CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let essence = content_type
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    match essence.as_str() {
+        "application/octet-stream" => Ok(ImportKind::Ulog),
+        "text/csv" => Ok(ImportKind::Csv),
+        _ => Err(ApiError::BadRequest(format!(
+            "Content-Type `{content_type}`: send a PX4 ULog as `application/octet-stream` or a flight CSV as `text/csv`"
+        ))),
+    }
+}
+
+/// The name to record: the last path component of `name`, or the default.
+fn file_name(name: Option<&str>, kind: ImportKind) -> Result<String, ApiError> {
+    let default = match kind {
+        ImportKind::Ulog => "upload.ulg",
+        ImportKind::Csv => "upload.csv",
+    };
+    let name = name
+        .map(|n| n.rsplit(['/', '\\']).next().unwrap_or("").trim())
+        .filter(|n| !n.is_empty())
+        .unwrap_or(default);
+    if name.chars().count() > MAX_NAME_CHARS || name.chars().any(char::is_control) {
+        return Err(ApiError::BadRequest(format!(
+            "`name` must be at most {MAX_NAME_CHARS} printable characters"
+        )));
+    }
+    Ok(name.to_owned())
+}
+
+fn too_large() -> ApiError {
+    ApiError::PayloadTooLarge(format!(
+        "the file is larger than the import limit of {MAX_IMPORT_BYTES} bytes"
+    ))
+}
+
+/// Reads the body up to [`MAX_IMPORT_BYTES`]: a declared or streamed size over it is a
+/// 413 before anything is parsed.
+async fn read_limited(headers: &HeaderMap, body: Body) -> Result<Vec<u8>, ApiError> {
+    let declared = headers
+        .get(CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > MAX_IMPORT_BYTES as u64) {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::with_capacity(declared.map_or(0, |n| n as usize));
+    let mut stream = body.into_data_stream();
+    while let Some(chunk) = stream.next().await {
+        let chunk =
+            chunk.map_err(|e| ApiError::BadRequest(format!("reading the request body: {e}")))?;
+        if bytes.len() + chunk.len() > MAX_IMPORT_BYTES {
+            return Err(too_large());
+        }
+        bytes.extend_from_slice(&chunk);
+    }
+    if bytes.is_empty() {
+        return Err(ApiError::BadRequest("the request body is empty".into()));
+    }
+    Ok(bytes)
+}
+
+/// `POST /api/flights/import`: the body checked and imported; a file that cannot be
+/// read is a 422 with the reason and stores nothing.
+pub async fn import_request(
+    store: &Store,
+    headers: &HeaderMap,
+    query: ImportQuery,
+    body: Body,
+) -> Result<ImportAnswer, ApiError> {
+    let kind = kind_of(headers)?;
+    let file = file_name(query.name.as_deref(), kind)?;
+    let bytes = read_limited(headers, body).await?;
+    match import_bytes(store, kind, bytes, file).await {
+        Ok(flights) => Ok(ImportAnswer { flights }),
+        Err(e) if e.is_bad_file() => Err(ApiError::Unprocessable(e.to_string())),
+        Err(e) => Err(ApiError::Internal(e.to_string())),
+    }
 }
