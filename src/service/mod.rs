@@ -41,6 +41,7 @@ pub mod viz_feed;
 pub mod ws;
 
 use axum::Json;
+use axum::extract::DefaultBodyLimit;
 use axum::Router;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
@@ -68,6 +69,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}/command", post(rest::post_command))
         .route("/api/metrics", get(rest::get_metrics))
         .route("/api/flights", get(rest::list_flights))
+        .route(
+            "/api/flights/import",
+            post(rest::post_import).layer(DefaultBodyLimit::disable()),
+        )
         .route("/api/flights/{id}", get(rest::get_flight))
         .route("/api/flights/{id}/samples", get(rest::get_samples))
         .route("/api/flights/{id}/export.csv", get(rest::export_csv))

@@ -11,7 +11,8 @@ use super::operator::OperatorMsg;
 use super::rest;
 use super::schema;
 use super::status::{SessionStatus, UavStatus};
-use crate::store::{Event, Flight, Horizon, Sample};
+use super::import::{ImportAnswer, StoredImport};
+use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
 
 /// The API description.
 #[derive(OpenApi)]
@@ -32,10 +33,11 @@ use crate::store::{Event, Flight, Horizon, Sample};
         rest::get_samples,
         rest::export_csv,
         rest::post_discrepancy,
+        rest::post_import,
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, DiscrepancyRequest, AnalysedStretch, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
 )]

@@ -16,6 +16,7 @@ use super::auth::{generate_token, request_token};
 use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
+use super::import::{ImportAnswer, ImportQuery, import_request};
 use super::metrics::MetricsSnapshot;
 use super::session::SessionCmd;
 use super::state::AppState;
@@ -258,6 +259,34 @@ pub async fn export_csv(
     flight_or_404(&state, id).await?;
     let csv = state.store().export_csv(id).await?;
     Ok(([(CONTENT_TYPE, "text/csv; charset=utf-8")], csv))
+}
+
+/// Import a real flight log: a PX4 ULog (`Content-Type: application/octet-stream`;
+/// every airborne, velocity-controlled stretch becomes a flight) or a flight CSV
+/// (`text/csv`, any spacing; one flight). The flights then show in `GET /api/flights`
+/// (with their `source`), replay, CSV export and the discrepancy workflow. A body over
+/// the limit (64 MiB) is a 413; a file that cannot be read is a 422 with the reason,
+/// and nothing is stored.
+#[utoipa::path(post, path = "/api/flights/import", tag = "flights",
+    params(ImportQuery),
+    request_body(description = "The file's bytes", content(
+        (Vec<u8> = "application/octet-stream"),
+        (String = "text/csv"))),
+    responses((status = 201, body = ImportAnswer),
+        (status = 400, body = ErrorBody, description = "No or an unknown Content-Type, an empty body, a bad `name`"),
+        (status = 413, body = ErrorBody, description = "Over the size limit"),
+        (status = 422, body = ErrorBody, description = "Not a readable ULog or flight CSV, or no usable flight in it"),
+        (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn post_import(
+    _: Operator,
+    State(state): State<AppState>,
+    Query(query): Query<ImportQuery>,
+    headers: axum::http::HeaderMap,
+    body: axum::body::Body,
+) -> Result<(axum::http::StatusCode, Json<ImportAnswer>), ApiError> {
+    let answer = import_request(state.store(), &headers, query, body).await?;
+    Ok((axum::http::StatusCode::CREATED, Json(answer)))
 }
 
 /// Run the model-discrepancy workflow on a stored flight: where the model and the
