@@ -44,10 +44,7 @@ impl FlightInput {
 
     /// Every warning, the source's then the piece's.
     pub fn warnings(&self) -> impl Iterator<Item = &String> {
-        self.source
-            .warnings
-            .iter()
-            .chain(&self.piece.info.warnings)
+        self.source.warnings.iter().chain(&self.piece.info.warnings)
     }
 
     /// Prints the warnings to stderr, one `warning:` line each.
@@ -60,19 +57,27 @@ impl FlightInput {
     /// One line naming what was read, e.g. `log.ulg stretch 2 of 3`.
     pub fn label(&self) -> String {
         match self.source.stretch {
-            Some(_) => self.source.label.trim_start_matches("imported: ").to_owned(),
+            Some(_) => self
+                .source
+                .label
+                .trim_start_matches("imported: ")
+                .to_owned(),
             None => self.source.file.clone(),
         }
     }
 }
 
 /// Reads `--csv` or `--ulog` (with `--stretch`, 1-based; the longest by default).
-pub fn read(csv: Option<&Path>, ulog: Option<&Path>, stretch: Option<usize>) -> Result<FlightInput> {
+pub fn read(
+    csv: Option<&Path>,
+    ulog: Option<&Path>,
+    stretch: Option<usize>,
+) -> Result<FlightInput> {
     let (source, flight) = match (csv, ulog) {
         (Some(path), None) => {
             anyhow::ensure!(stretch.is_none(), "--stretch picks a stretch of a --ulog");
-            let file = std::fs::File::open(path)
-                .with_context(|| format!("opening {}", path.display()))?;
+            let file =
+                std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
             let flight = Flight::read_csv_with(std::io::BufReader::new(file), Spacing::Increasing)
                 .with_context(|| format!("reading {}", path.display()))?;
             (csv_source(&display_name(path), &flight), flight)
@@ -118,6 +123,8 @@ fn longest(flights: &[ImportedFlight]) -> usize {
 
 /// The file's name without its directories (what reports and the flight list show).
 pub(crate) fn display_name(path: &Path) -> String {
-    path.file_name()
-        .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }

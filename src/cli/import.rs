@@ -16,7 +16,12 @@ use super::flight_input::display_name;
 #[derive(Debug, Clone, Args)]
 pub struct ImportArgs {
     /// A PX4 log: each airborne, velocity-controlled stretch becomes a flight.
-    #[arg(long, value_name = "FILE.ulg", required_unless_present = "csv", conflicts_with = "csv")]
+    #[arg(
+        long,
+        value_name = "FILE.ulg",
+        required_unless_present = "csv",
+        conflicts_with = "csv"
+    )]
     pub ulog: Option<PathBuf>,
     /// A flight CSV (`t,x,y,vx,vy,ux,uy`, any spacing): one flight.
     #[arg(long, value_name = "FILE")]
@@ -55,7 +60,11 @@ pub fn run(args: &ImportArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&stored)?);
         return Ok(());
     }
-    for StoredImport { flight_id: id, source } in &stored {
+    for StoredImport {
+        flight_id: id,
+        source,
+    } in &stored
+    {
         println!(
             "flight {id}: {} ({:.1} s, max speed {:.2} m/s)",
             source.label, source.duration_secs, source.max_speed_mps

@@ -41,8 +41,8 @@ pub mod viz_feed;
 pub mod ws;
 
 use axum::Json;
-use axum::extract::DefaultBodyLimit;
 use axum::Router;
+use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;

@@ -6,12 +6,12 @@ use utoipa::{Modify, OpenApi};
 use super::control::UavCommand;
 use super::discrepancy::{AnalysedStretch, DiscrepancyRequest};
 use super::error::ErrorBody;
+use super::import::{ImportAnswer, StoredImport};
 use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
 use super::rest;
 use super::schema;
 use super::status::{SessionStatus, UavStatus};
-use super::import::{ImportAnswer, StoredImport};
 use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
 
 /// The API description.

@@ -68,12 +68,11 @@ impl Store {
         let mut tx = self.pool().begin().await?;
         let mut ids = Vec::with_capacity(flights.len());
         for f in flights {
-            let source = serde_json::to_string(&f.source).map_err(|source| {
-                StoreError::CorruptJson {
+            let source =
+                serde_json::to_string(&f.source).map_err(|source| StoreError::CorruptJson {
                     column: "source",
                     source,
-                }
-            })?;
+                })?;
             let ended = started_at_unix_ms + (f.flight.duration_secs() * 1e3).round() as i64;
             let (id,): (i64,) = sqlx::query_as(
                 "INSERT INTO flights (uav_id, started_at_unix_ms, ended_at_unix_ms, model, settings, source)

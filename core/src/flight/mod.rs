@@ -15,6 +15,8 @@ pub mod resample;
 pub mod series;
 
 pub use csv::{Flight, FlightCsvError, FlightSample, Spacing};
-pub use pieces::{DEFAULT_MAX_GAP_SECS, PieceError, PieceInfo, UniformPiece, longest_uniform_piece};
+pub use pieces::{
+    DEFAULT_MAX_GAP_SECS, PieceError, PieceInfo, UniformPiece, longest_uniform_piece,
+};
 pub use resample::{ResampleError, resample_zoh};
 pub use series::{SeriesError, UniformSeries};

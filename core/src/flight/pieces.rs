@@ -225,14 +225,20 @@ mod tests {
         assert!((p.series.dt_secs() - 0.02).abs() < 1e-12);
         assert_eq!(p.info.warnings.len(), 1);
         let w = &p.info.warnings[0];
-        assert!(w.contains("3 pieces") && w.contains("1.02 s at t = 1.98 s"), "{w}");
+        assert!(
+            w.contains("3 pieces") && w.contains("1.02 s at t = 1.98 s"),
+            "{w}"
+        );
         // The kept samples are the piece's, unchanged: input k counts from sample 100.
         assert_eq!(p.series.inputs()[0][0], 100.0);
         // A larger limit joins the last two pieces (the 1.02 s hole still splits).
         let p = longest_uniform_piece(&flight(&times), 0.8).unwrap();
         assert_eq!((p.info.pieces, p.info.from_secs), (2, 3.0));
         assert!((p.info.to_secs - 8.0).abs() < 1e-12);
-        assert!(p.info.resampled, "a 0.6 s step inside a piece is not uniform");
+        assert!(
+            p.info.resampled,
+            "a 0.6 s step inside a piece is not uniform"
+        );
     }
 
     #[test]
