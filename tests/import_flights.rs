@@ -438,3 +438,59 @@ async fn a_px4_log_is_imported_analysed_and_replayed() {
         by_db["summary"]
     );
 }
+
+/// `discrepancy --csv` and `learn --csv` on a fast flight (commands up to 1.5 m/s, past
+/// the MPC's 0.6 m/s) with a 2 s hole and jittered sampling: not refused; the longest
+/// piece is resampled onto the log's rate and both say so on stderr and in the JSON's `input`.
+#[test]
+fn a_fast_csv_with_a_gap_and_jitter_is_resampled_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let plant = PlantSettings::with_effects("linear_drag=0.4".parse().unwrap());
+    let mut flight = record_excitation_flight(&plant, 60.0, 50.0, 10.0, 1.5, 3).unwrap();
+    let fastest = flight
+        .samples
+        .iter()
+        .map(|s| s.state[2].hypot(s.state[3]))
+        .fold(0.0, f64::max);
+    assert!(fastest > 0.6, "{fastest} m/s");
+    // A hole from 10 s to 12 s; every other sample 4 ms late after it.
+    flight.samples.retain(|s| !(10.0..12.0).contains(&s.t_secs));
+    for (k, s) in flight.samples.iter_mut().enumerate() {
+        if s.t_secs > 12.0 && k % 2 == 1 {
+            s.t_secs += 0.004;
+        }
+    }
+    let csv = dir.path().join("jumpy.csv");
+    flight
+        .write_csv(std::fs::File::create(&csv).unwrap())
+        .unwrap();
+    let csv = csv.to_string_lossy().into_owned();
+    for cmd in ["discrepancy", "learn"] {
+        let out = Command::new(BIN)
+            .args([cmd, "--csv", &csv, "--json"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{cmd}: {stderr}");
+        assert!(
+            stderr.contains("warning: the flight has 2 pieces")
+                && stderr.contains("warning: non-uniform sampling"),
+            "{cmd}: {stderr}"
+        );
+        let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let piece = &r["input"]["piece"];
+        assert_eq!(piece["pieces"], 2, "{cmd}");
+        assert_eq!(piece["resampled"], true, "{cmd}");
+        let dt = piece["dt_secs"].as_f64().unwrap();
+        // The mean step is off the rate by at most the jitter over the sample count.
+        assert!(
+            (dt - 0.02).abs() < 0.004 / 2000.0,
+            "{cmd}: {dt} s, not the 50 Hz rate"
+        );
+        assert!(
+            piece["from_secs"].as_f64().unwrap() >= 12.0,
+            "{cmd}: the longer piece"
+        );
+        assert_eq!(piece["warnings"].as_array().unwrap().len(), 2, "{cmd}");
+    }
+}

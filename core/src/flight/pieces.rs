@@ -1,8 +1,9 @@
 //! A logged flight as the fits read it, forgiving of real logs: the flight is split
 //! wherever two samples are more than a gap limit apart, its longest piece is kept, and
 //! that piece is used as it is when its sampling is uniform (every step within 1 % of
-//! the mean, [`UniformSeries::from_uniform_samples`]), or resampled onto its
-//! median step by [`resample_zoh`] when it is not. Every such step is reported as a
+//! the mean, [`UniformSeries::from_uniform_samples`]), or resampled by
+//! [`resample_zoh`] onto its typical step (the mean of the steps up to 1.5 × the
+//! median) when it is not. Every such step is reported as a
 //! warning, never hidden: [`UniformPiece::info`] says which piece, how many there were
 //! and what was done to it.
 //!
@@ -142,14 +143,15 @@ pub fn longest_uniform_piece(
             steps.sort_by(f64::total_cmp);
             let median = steps[steps.len() / 2];
             let (lo, hi) = (steps[0], steps[steps.len() - 1]);
+            let dt_secs = typical_step(&steps, median);
             warnings.push(format!(
                 "non-uniform sampling: steps from {:.2} to {:.2} ms (median {:.2} ms); resampled onto a {:.2} ms grid",
                 lo * 1e3,
                 hi * 1e3,
                 median * 1e3,
-                median * 1e3
+                dt_secs * 1e3
             ));
-            (resample_zoh(piece, median)?, true)
+            (resample_zoh(piece, dt_secs)?, true)
         }
     };
     let info = PieceInfo {
@@ -176,6 +178,13 @@ pub fn longest_uniform_piece(
         series,
         info,
     })
+}
+
+/// The mean of the ordinary steps (up to 1.5 × the median; longer ones are lost
+/// samples): robust to jitter, which puts the median itself on either side of the rate.
+fn typical_step(sorted_steps: &[f64], median: f64) -> f64 {
+    let ordinary = &sorted_steps[..sorted_steps.partition_point(|&s| s <= 1.5 * median)];
+    ordinary.iter().sum::<f64>() / ordinary.len() as f64
 }
 
 #[cfg(test)]
@@ -242,8 +251,8 @@ mod tests {
     }
 
     #[test]
-    fn jittered_sampling_is_resampled_onto_the_median_step() {
-        // 20 Hz with a 10 ms late sample every third step: median step 50 ms.
+    fn jittered_sampling_is_resampled_onto_the_typical_step() {
+        // 20 Hz with a 10 ms late sample every third step: median and mean step 50 ms.
         let times: Vec<f64> = (0..300)
             .map(|k| k as f64 * 0.05 + if k % 3 == 1 { 0.01 } else { 0.0 })
             .collect();
@@ -259,6 +268,17 @@ mod tests {
         assert!(
             w.starts_with("non-uniform sampling") && w.contains("median 50.00 ms"),
             "{w}"
+        );
+        // Alternating 16 and 24 ms steps: the median is 24 ms, the rate 50 Hz (the mean
+        // step is off by at most the jitter over the sample count: 4 ms / 299).
+        let times: Vec<f64> = (0..300)
+            .map(|k| k as f64 * 0.02 + if k % 2 == 1 { 0.004 } else { 0.0 })
+            .collect();
+        let p = longest_uniform_piece(&flight(&times), 0.5).unwrap();
+        assert!(
+            (p.series.dt_secs() - 0.02).abs() < 0.004 / 299.0,
+            "{}",
+            p.series.dt_secs()
         );
     }
 
