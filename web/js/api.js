@@ -14,7 +14,9 @@
 //                                    {"command":"gp_learning","enabled":b} |
 //                                    {"command":"compensation","mode":"none"|"thesis"|"exact"} -> 204 | 422
 //   GET  /api/flights          -> [{id, uav_id, started_at_unix_ms, ended_at_unix_ms,
-//                                   model, settings, sample_count}]
+//                                   model, settings, sample_count, source}]
+//        (source: null for a live UAV's flight; {label, file, stretch, warnings, ...}
+//        for an imported log)
 //   GET  /api/flights/{id}/samples?from=&to= -> [Sample]
 //        Sample = {flight_id, t_secs, x, y, vx, vy, ux, uy, tau_u_secs, tau_d_secs,
 //                  desired_x, desired_y}
@@ -146,6 +148,7 @@ function parseFlight(f) {
   return {
     id: f.id, uavId: String(f.uav_id), startedAtMs: f.started_at_unix_ms,
     endedAtMs: f.ended_at_unix_ms ?? null, model: f.model, sampleCount: f.sample_count ?? 0,
+    sourceLabel: f.source?.label ?? null,
   };
 }
 

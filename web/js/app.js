@@ -449,7 +449,10 @@ async function refreshFlights() {
     opt.value = String(f.id);
     const when = new Date(f.startedAtMs).toLocaleTimeString([], { hour: '2-digit', minute: '2-digit', second: '2-digit', hourCycle: 'h23' });
     const span = f.endedAtMs === null ? 'still flying' : `${((f.endedAtMs - f.startedAtMs) / 1000).toFixed(0)} s`;
-    opt.textContent = `#${f.id} · ${f.uavId} · ${when} · ${span}`;
+    // An imported log says where it came from instead of a UAV and a wall-clock time.
+    opt.textContent = f.sourceLabel
+      ? `#${f.id} · ${f.sourceLabel} · ${span}`
+      : `#${f.id} · ${f.uavId} · ${when} · ${span}`;
     sel.append(opt);
   }
   if (keep && app.flights.some((f) => String(f.id) === keep)) sel.value = keep;
