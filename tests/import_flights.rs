@@ -165,6 +165,17 @@ async fn get(s: &Server, path: &str) -> Answer {
     http(s.addr, "GET", path, Some(OPERATOR), None).await
 }
 
+/// A refused upload: name, Content-Type, body, declared length, status, what the
+/// message must say.
+type BadUpload<'a> = (
+    &'a str,
+    Option<&'a str>,
+    Vec<u8>,
+    Option<usize>,
+    u16,
+    &'a str,
+);
+
 /// The numbers the discrepancy report is judged by.
 fn discrepancy_numbers(r: &Value) -> Value {
     json!([
@@ -353,7 +364,7 @@ async fn a_px4_log_is_imported_analysed_and_replayed() {
         .as_array()
         .unwrap()
         .len();
-    let cases: [(&str, Option<&str>, Vec<u8>, Option<usize>, u16, &str); 6] = [
+    let cases: [BadUpload; 6] = [
         (
             "garbage",
             Some("application/octet-stream"),
@@ -368,7 +379,7 @@ async fn a_px4_log_is_imported_analysed_and_replayed() {
             log_bytes[..log_bytes.len() / 40].to_vec(),
             None,
             422,
-            "",
+            "no airborne, velocity-controlled stretch",
         ),
         (
             "csv garbage",

@@ -86,17 +86,15 @@ pub fn longest_uniform_piece(
         return Err(PieceError::TooFew(samples.len()));
     }
     let points: Vec<(f64, State, Input)> = flight.points().collect();
-    // Refuse non-increasing and non-finite samples before measuring any step.
-    for (index, w) in points.windows(2).enumerate() {
-        if !(w[1].0 > w[0].0) {
-            return Err(ResampleError::NotIncreasing { index: index + 1 }.into());
-        }
-    }
+    // Refuse non-finite and then non-increasing samples before measuring any step.
     if let Some(index) = points
         .iter()
         .position(|(t, x, u)| !t.is_finite() || x.iter().chain(u.iter()).any(|v| !v.is_finite()))
     {
         return Err(ResampleError::NonFinite { index }.into());
+    }
+    if let Some(index) = points.windows(2).position(|w| w[1].0 <= w[0].0) {
+        return Err(ResampleError::NotIncreasing { index: index + 1 }.into());
     }
 
     let mut pieces: Vec<std::ops::Range<usize>> = Vec::new();
