@@ -20,7 +20,7 @@ use futures_util::StreamExt;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
-use crate::store::import::{FlightSource, ImportedFlight};
+use crate::store::{FlightSource, ImportedFlight};
 use crate::store::{Store, StoreError};
 
 use super::error::ApiError;

@@ -1,49 +1,21 @@
-//! Imported flights in the flight log: where each came from ([`FlightSource`], the
-//! `flights.source` JSON) and [`Store::import_flights`], which stores several flights
+//! Imported flights in the flight log: [`Store::import_flights`] (where each came from
+//! is the row type `FlightSource`, the `flights.source` JSON), which stores several flights
 //! with all their samples in one transaction (all or nothing), the samples written in
 //! multi-row batches.
 
-use serde::{Deserialize, Serialize};
 use sqlx::QueryBuilder;
-use utoipa::ToSchema;
 
 use cloudpilot_core::flight::Flight;
 
 use super::db::Store;
 use super::error::StoreError;
+use super::records::FlightSource;
 
 /// Samples per multi-row `INSERT` (10 bound values each; far below SQLite's limit).
 const SAMPLES_PER_STATEMENT: usize = 500;
 
 /// The model name an imported flight is stored with: no MPC flew it.
 pub const IMPORTED_MODEL: &str = "imported";
-
-/// Where an imported flight came from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct FlightSource {
-    /// `ulog` (a PX4 log) or `csv` (a flight CSV).
-    pub kind: String,
-    /// The file's name, without directories.
-    pub file: String,
-    /// Which stretch of the log, from 1 (`null` for a CSV).
-    pub stretch: Option<usize>,
-    /// How many stretches the log has (`null` for a CSV).
-    pub stretches: Option<usize>,
-    /// First time stamp of the stretch in the log's clock, µs (`null` for a CSV).
-    pub log_start_us: Option<u64>,
-    /// Last time stamp of the stretch in the log's clock, µs.
-    pub log_end_us: Option<u64>,
-    /// The topic the velocity commands came from (`null` for a CSV).
-    pub setpoint_topic: Option<String>,
-    /// Duration of the stored samples, s.
-    pub duration_secs: f64,
-    /// Largest horizontal speed in the flight, m/s (kept as logged, however fast).
-    pub max_speed_mps: f64,
-    /// What a user should know (damage, dropouts, gaps, non-uniform sampling).
-    pub warnings: Vec<String>,
-    /// One line for flight lists, e.g. `imported: log_27.ulg stretch 1 of 3`.
-    pub label: String,
-}
 
 /// A flight to import: its samples (time from 0, s) and where they came from.
 #[derive(Debug, Clone, PartialEq)]

@@ -6,8 +6,8 @@
 //! - [`writer`]: the single writer task that batches inserts in transactions, fed by
 //!   a bounded channel whose [`LogWriter::log`] never blocks (drops are counted).
 //! - [`records`]: the row types; [`StoreError`]: the one error type.
-//! - [`import`]: imported flights: where each came from ([`FlightSource`]) and
-//!   [`Store::import_flights`] (all samples in one transaction, in batches).
+//! - [`import`]: [`Store::import_flights`]: imported flights with their
+//!   [`FlightSource`], all samples in one transaction, in batches.
 //!
 //! Queries are runtime-checked (`sqlx::query_as` + `FromRow`), so building needs no
 //! `DATABASE_URL`.
@@ -20,6 +20,6 @@ pub mod writer;
 
 pub use db::Store;
 pub use error::StoreError;
-pub use import::{FlightSource, ImportedFlight};
-pub use records::{Event, Flight, Horizon, NewFlight, Sample};
+pub use import::ImportedFlight;
+pub use records::{Event, Flight, FlightSource, Horizon, NewFlight, Sample};
 pub use writer::{LogRecord, LogWriter, WriterSettings};

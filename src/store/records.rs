@@ -6,7 +6,6 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::error::StoreError;
-use super::import::FlightSource;
 
 /// A flight to be recorded: one UAV session from connection to shutdown.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,6 +40,33 @@ pub struct Flight {
     pub sample_count: i64,
     /// Where an imported flight came from; `null` for a live UAV's flight.
     pub source: Option<FlightSource>,
+}
+
+/// Where an imported flight came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct FlightSource {
+    /// `ulog` (a PX4 log) or `csv` (a flight CSV).
+    pub kind: String,
+    /// The file's name, without directories.
+    pub file: String,
+    /// Which stretch of the log, from 1 (`null` for a CSV).
+    pub stretch: Option<usize>,
+    /// How many stretches the log has (`null` for a CSV).
+    pub stretches: Option<usize>,
+    /// First time stamp of the stretch in the log's clock, µs (`null` for a CSV).
+    pub log_start_us: Option<u64>,
+    /// Last time stamp of the stretch in the log's clock, µs.
+    pub log_end_us: Option<u64>,
+    /// The topic the velocity commands came from (`null` for a CSV).
+    pub setpoint_topic: Option<String>,
+    /// Duration of the stored samples, s.
+    pub duration_secs: f64,
+    /// Largest horizontal speed in the flight, m/s (kept as logged, however fast).
+    pub max_speed_mps: f64,
+    /// What a user should know (damage, dropouts, gaps, non-uniform sampling).
+    pub warnings: Vec<String>,
+    /// One line for flight lists, e.g. `imported: log_27.ulg stretch 1 of 3`.
+    pub label: String,
 }
 
 #[derive(Debug, sqlx::FromRow)]
