@@ -17,6 +17,7 @@
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
+//!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
 //!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
 
 pub mod auth;
@@ -25,6 +26,7 @@ pub mod control;
 pub mod discrepancy;
 pub mod error;
 pub mod faults;
+pub mod import;
 pub mod launch;
 pub mod learning;
 pub mod metrics;
@@ -43,6 +45,7 @@ pub mod ws;
 
 use axum::Json;
 use axum::Router;
+use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
@@ -69,6 +72,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}/command", post(rest::post_command))
         .route("/api/metrics", get(rest::get_metrics))
         .route("/api/flights", get(rest::list_flights))
+        .route(
+            "/api/flights/import",
+            post(rest::post_import).layer(DefaultBodyLimit::disable()),
+        )
         .route("/api/flights/{id}", get(rest::get_flight))
         .route("/api/flights/{id}/samples", get(rest::get_samples))
         .route("/api/flights/{id}/export.csv", get(rest::export_csv))

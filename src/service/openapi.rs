@@ -7,12 +7,13 @@ use super::control::UavCommand;
 use super::discrepancy::{AnalysedStretch, DiscrepancyRequest};
 use super::error::ErrorBody;
 use super::faults::{Fault, FaultKind};
+use super::import::{ImportAnswer, StoredImport};
 use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
 use super::rest;
 use super::schema;
 use super::status::{SessionStatus, UavStatus};
-use crate::store::{Event, Flight, Horizon, Sample};
+use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
 
 /// The API description.
 #[derive(OpenApi)]
@@ -33,10 +34,11 @@ use crate::store::{Event, Flight, Horizon, Sample};
         rest::get_samples,
         rest::export_csv,
         rest::post_discrepancy,
+        rest::post_import,
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
 )]

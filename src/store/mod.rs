@@ -8,6 +8,8 @@
 //! - [`registry`]: the UAV registry (ids, hashed tokens, assignments, newest
 //!   flight), read at start so registrations survive a restart.
 //! - [`records`]: the row types; [`StoreError`]: the one error type.
+//! - [`import`]: [`Store::import_flights`]: imported flights with their
+//!   [`FlightSource`], all samples in one transaction, in batches.
 //!
 //! [`Store`] is the one surface the service talks to (flights, samples, registry):
 //! another database would go behind the same methods.
@@ -17,12 +19,14 @@
 
 mod db;
 mod error;
+pub mod import;
 pub mod records;
 pub mod registry;
 pub mod writer;
 
 pub use db::Store;
 pub use error::StoreError;
-pub use records::{Event, Flight, Horizon, NewFlight, Sample};
+pub use import::ImportedFlight;
+pub use records::{Event, Flight, FlightSource, Horizon, NewFlight, Sample};
 pub use registry::UavRecord;
 pub use writer::{LogRecord, LogWriter, WriterSettings};
