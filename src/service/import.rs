@@ -23,8 +23,8 @@ use utoipa::{IntoParams, ToSchema};
 use crate::store::{FlightSource, ImportedFlight};
 use crate::store::{Store, StoreError};
 
-use super::error::ApiError;
 use super::clock::unix_ms;
+use super::error::ApiError;
 
 /// Largest file `POST /api/flights/import` accepts, bytes (64 MiB: a long PX4 log at
 /// the default logging profile; the real logs we have are about 3 MB).
