@@ -17,8 +17,8 @@ use tokio_tungstenite::tungstenite::Message;
 
 async fn server_with(config: ServiceConfig) -> Server {
     let s = Server::start(config, Arc::new(StubFactory)).await;
-    s.state.register_uav("a", "token-a").unwrap();
-    s.state.register_uav("b", "token-b").unwrap();
+    s.state.register_uav("a", "token-a-0123456789").unwrap();
+    s.state.register_uav("b", "token-b-0123456789").unwrap();
     s
 }
 
@@ -42,7 +42,7 @@ async fn rest_refuses_missing_bad_and_uav_tokens() {
     assert_eq!(bad.status, 401);
     assert_eq!(bad.json()["message"], "invalid token");
 
-    let uav = http(s.addr, "GET", "/api/flights", Some("token-a"), None).await;
+    let uav = http(s.addr, "GET", "/api/flights", Some("token-a-0123456789"), None).await;
     assert_eq!(uav.status, 403);
     assert_eq!(uav.json()["error"], "forbidden");
 
@@ -76,27 +76,27 @@ async fn uav_socket_accepts_only_that_uavs_token() {
     let url = s.ws_url("/ws/uav/a");
     assert_eq!(ws_connect(&url, None).await.err(), Some(401));
     assert_eq!(ws_connect(&url, Some("garbage")).await.err(), Some(401));
-    assert_eq!(ws_connect(&url, Some("token-b")).await.err(), Some(403));
+    assert_eq!(ws_connect(&url, Some("token-b-0123456789")).await.err(), Some(403));
     assert_eq!(ws_connect(&url, Some(OPERATOR)).await.err(), Some(403));
     // An unregistered id with a real UAV's token: that UAV may not act as it.
     assert_eq!(
-        ws_connect(&s.ws_url("/ws/uav/zz"), Some("token-a"))
+        ws_connect(&s.ws_url("/ws/uav/zz"), Some("token-a-0123456789"))
             .await
             .err(),
         Some(403)
     );
-    let mut ws = ws_connect(&url, Some("token-a")).await.unwrap();
+    let mut ws = ws_connect(&url, Some("token-a-0123456789")).await.unwrap();
     send_text(&mut ws, r#"{"type":"state","state":[0,0,0,0]}"#).await;
     assert_eq!(next_json(&mut ws).await["type"], "ack");
     // Browsers pass the token in the query.
-    let by_query = ws_connect(&s.ws_url("/ws/uav/b?token=token-b"), None).await;
+    let by_query = ws_connect(&s.ws_url("/ws/uav/b?token=token-b-0123456789"), None).await;
     assert!(by_query.is_ok());
     assert_eq!(
         ws_connect(&s.ws_url("/ws/operator"), None).await.err(),
         Some(401)
     );
     assert_eq!(
-        ws_connect(&s.ws_url("/ws/operator"), Some("token-a"))
+        ws_connect(&s.ws_url("/ws/operator"), Some("token-a-0123456789"))
             .await
             .err(),
         Some(403)
@@ -322,7 +322,7 @@ async fn bad_uav_messages_get_an_error_and_the_session_survives() {
     })
     .await;
     let url = s.ws_url("/ws/uav/a");
-    let mut ws = ws_connect(&url, Some("token-a")).await.unwrap();
+    let mut ws = ws_connect(&url, Some("token-a-0123456789")).await.unwrap();
 
     send_text(&mut ws, "this is not json").await;
     let e = next_json(&mut ws).await;
@@ -371,7 +371,7 @@ async fn bad_uav_messages_get_an_error_and_the_session_survives() {
             Some(Ok(_)) => {}
         }
     }
-    let mut ws = ws_connect(&url, Some("token-a")).await.unwrap();
+    let mut ws = ws_connect(&url, Some("token-a-0123456789")).await.unwrap();
     send_text(&mut ws, r#"{"type":"state","state":[1,2,0,0]}"#).await;
     assert_eq!(next_json(&mut ws).await["seq"], 2);
     let a = http(s.addr, "GET", "/api/uavs/a", Some(OPERATOR), None)

@@ -41,7 +41,7 @@ async fn a_stored_flight_names_its_hidden_effect_over_rest_and_the_cli() {
         mpc_factory(None),
     )
     .await;
-    s.state.register_uav("windy", "token-windy").unwrap();
+    s.state.register_uav("windy", "token-windy-0123456789").unwrap();
     // A lemniscate: speed and direction vary, so the effects are told apart.
     let path = Trajectory::Lemniscate {
         center_x_m: 0.0,
@@ -55,7 +55,7 @@ async fn a_stored_flight_names_its_hidden_effect_over_rest_and_the_cli() {
         SimUavSettings {
             server_url: format!("ws://{}", s.addr),
             uav_id: "windy".into(),
-            token: "token-windy".into(),
+            token: "token-windy-0123456789".into(),
             uplink: LinkSettings::normal(0.05, 0.01),
             downlink: LinkSettings::normal(0.05, 0.01),
             plant: PlantSettings::with_effects("constant_wind=0.12:-0.08".parse().unwrap()),

@@ -55,7 +55,7 @@ async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
     ];
     let mut runs = Vec::new();
     for (i, (id, link, disconnects)) in cases.iter().enumerate() {
-        let token = format!("token-{id}");
+        let token = format!("token-{id}-0123456789");
         s.state.register_uav(id, &token).unwrap();
         let circle = Trajectory::Circle {
             center_x_m: -2.0 + 2.0 * i as f64,

@@ -62,7 +62,7 @@ async fn live_gp_learning_tracks_like_experiment_1_case_c() {
     let uavs = ["learning", "nominal"];
     let mut runs = Vec::new();
     for (i, id) in uavs.iter().enumerate() {
-        let token = format!("token-{id}");
+        let token = format!("token-{id}-0123456789");
         s.state.register_uav(id, &token).unwrap();
         let cx = -1.0 + 2.0 * i as f64;
         let circle = Trajectory::Circle {

@@ -25,7 +25,7 @@ async fn stored_flight_matches_what_was_flown_in_samples_export_and_replay() {
         Arc::new(StubFactory),
     )
     .await;
-    s.state.register_uav("a", "token-a").unwrap();
+    s.state.register_uav("a", "token-a-0123456789").unwrap();
     let mut operator = ws_connect(&s.ws_url("/ws/operator"), Some(OPERATOR))
         .await
         .unwrap();
@@ -43,7 +43,7 @@ async fn stored_flight_matches_what_was_flown_in_samples_export_and_replay() {
     .await;
     assert_eq!(put.status, 204);
 
-    let mut uav = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a"))
+    let mut uav = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a-0123456789"))
         .await
         .unwrap();
     // Fly through 5 states; wait for the operator stream to show each one.

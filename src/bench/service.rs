@@ -152,7 +152,7 @@ async fn fleet_row(
     let mut fleet = Vec::new();
     for n in 0..uavs {
         let id = format!("bench-{n}");
-        let token = format!("bench-token-{n}");
+        let token = format!("bench-token-{n:08}");
         state.register_uav(&id, &token)?;
         let phase = n as f64 * 0.37;
         let circle = Trajectory::Circle {

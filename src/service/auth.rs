@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 
 use axum::http::HeaderMap;
-use axum::http::header::{AUTHORIZATION, UPGRADE};
+use axum::http::header::AUTHORIZATION;
 use sha2::{Digest, Sha256};
 
 use super::error::ApiError;
@@ -83,10 +83,36 @@ impl Tokens {
         TokenHash(h.finalize().into())
     }
 
-    /// Sets (or replaces) a UAV's token.
-    pub fn set_uav(&mut self, uav_id: &str, token: &str) {
+    /// Whether `token` may become `uav_id`'s token: long enough, printable ASCII
+    /// without spaces, and neither the operator's nor another UAV's.
+    pub fn check_uav(&self, uav_id: &str, token: &str) -> Result<(), TokenError> {
+        let chars = token.chars().count();
+        if !(MIN_TOKEN_CHARS..=MAX_TOKEN_CHARS).contains(&chars) {
+            return Err(TokenError::Length(chars));
+        }
+        if !token.bytes().all(|b| b.is_ascii_graphic()) {
+            return Err(TokenError::Characters);
+        }
+        let hash = self.hash(token);
+        if self.operator.ct_eq(&hash) {
+            return Err(TokenError::OperatorToken);
+        }
+        if self
+            .uavs
+            .iter()
+            .any(|(id, h)| id != uav_id && h.ct_eq(&hash))
+        {
+            return Err(TokenError::Duplicate);
+        }
+        Ok(())
+    }
+
+    /// Sets (or replaces) a UAV's token, after [`Tokens::check_uav`].
+    pub fn set_uav(&mut self, uav_id: &str, token: &str) -> Result<(), TokenError> {
+        self.check_uav(uav_id, token)?;
         let hash = self.hash(token);
         self.uavs.insert(uav_id.to_owned(), hash);
+        Ok(())
     }
 
     /// Whether a UAV has a token.
@@ -136,34 +162,50 @@ impl Tokens {
 fn missing_or_bad(token: Option<&str>) -> ApiError {
     match token {
         None => ApiError::Unauthorized(
-            "missing token: send `Authorization: Bearer <token>` (WebSockets may use `?token=`)"
+            "missing token: send `Authorization: Bearer <token>` (only WebSocket upgrades may use `?token=`)"
                 .into(),
         ),
         Some(_) => ApiError::Unauthorized("invalid token".into()),
     }
 }
 
-/// The token a request carries: `Authorization: Bearer <token>`, or — only on a
-/// WebSocket upgrade, since browsers cannot set headers there — the `token` query
-/// parameter. Tokens in URLs end up in logs, so plain REST calls must use the header.
-pub fn request_token(headers: &HeaderMap, query: Option<&str>) -> Option<String> {
-    if let Some(value) = headers.get(AUTHORIZATION).and_then(|v| v.to_str().ok()) {
-        let value = value.trim();
-        if let Some(rest) = value
-            .strip_prefix("Bearer ")
-            .or_else(|| value.strip_prefix("bearer "))
-        {
-            return Some(rest.trim().to_owned());
-        }
-    }
-    let is_websocket = headers
-        .get(UPGRADE)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
-    if is_websocket {
-        return query.and_then(query_token);
-    }
-    None
+/// The token of `Authorization: Bearer <token>`, the only place REST calls may carry it
+/// (tokens in URLs end up in logs and browser history).
+pub fn bearer_token(headers: &HeaderMap) -> Option<String> {
+    let value = headers.get(AUTHORIZATION)?.to_str().ok()?.trim();
+    let rest = value
+        .strip_prefix("Bearer ")
+        .or_else(|| value.strip_prefix("bearer "))?;
+    Some(rest.trim().to_owned())
+}
+
+/// The token of a WebSocket upgrade: the `Authorization` header, or the `token` query
+/// parameter, since browsers cannot set headers on WebSockets. Only the WebSocket
+/// handlers call this.
+pub fn upgrade_token(headers: &HeaderMap, query: Option<&str>) -> Option<String> {
+    bearer_token(headers).or_else(|| query.and_then(query_token))
+}
+
+/// Shortest UAV token accepted, characters.
+pub const MIN_TOKEN_CHARS: usize = 16;
+/// Longest UAV token accepted, characters.
+pub const MAX_TOKEN_CHARS: usize = 256;
+
+/// Why a UAV token is refused at registration.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TokenError {
+    /// Too short to resist guessing, or absurdly long.
+    #[error("a UAV token must be {MIN_TOKEN_CHARS}-{MAX_TOKEN_CHARS} characters (got {0})")]
+    Length(usize),
+    /// Whitespace or control characters do not survive headers and copy-paste intact.
+    #[error("a UAV token must be printable ASCII without spaces")]
+    Characters,
+    /// The operator's token: the UAV would hold operator rights.
+    #[error("a UAV token must differ from the operator token")]
+    OperatorToken,
+    /// Another UAV's token: one of the two could never connect as itself.
+    #[error("this token already belongs to another UAV; tokens must be unique")]
+    Duplicate,
 }
 
 fn query_token(query: &str) -> Option<String> {
@@ -212,15 +254,17 @@ mod tests {
 
     #[test]
     fn tokens_identify_their_owner_only() {
+        let ta = "token-of-uav-a-0001";
+        let tb = "token-of-uav-b-0002";
         let mut t = Tokens::new("op");
-        t.set_uav("a", "ta");
-        t.set_uav("b", "tb");
+        t.set_uav("a", ta).unwrap();
+        t.set_uav("b", tb).unwrap();
         assert_eq!(t.identify("op"), Some(Caller::Operator));
-        assert_eq!(t.identify("ta"), Some(Caller::Uav("a".into())));
-        assert_eq!(t.identify("tb "), None);
-        assert!(t.require_uav("a", Some("ta")).is_ok());
+        assert_eq!(t.identify(ta), Some(Caller::Uav("a".into())));
+        assert_eq!(t.identify(&format!("{tb} ")), None);
+        assert!(t.require_uav("a", Some(ta)).is_ok());
         assert!(matches!(
-            t.require_uav("a", Some("tb")),
+            t.require_uav("a", Some(tb)),
             Err(ApiError::Forbidden(_))
         ));
         assert!(matches!(
@@ -228,13 +272,51 @@ mod tests {
             Err(ApiError::Unauthorized(_))
         ));
         assert!(matches!(
-            t.require_operator(Some("ta")),
+            t.require_operator(Some(ta)),
             Err(ApiError::Forbidden(_))
         ));
         assert!(matches!(
             t.require_operator(Some("x")),
             Err(ApiError::Unauthorized(_))
         ));
+    }
+
+    /// On the old code `set_uav` took any token, and `identify` let the first match
+    /// win: a UAV registered with the operator's token, or a second UAV with the
+    /// first's, silently shadowed (or was shadowed by) the other.
+    #[test]
+    fn uav_tokens_must_be_unique_long_and_plain() {
+        let op = "operator-token-0001";
+        let mut t = Tokens::new(op);
+        t.set_uav("a", "token-of-uav-a-0001").unwrap();
+        assert_eq!(t.set_uav("b", op), Err(TokenError::OperatorToken));
+        assert_eq!(
+            t.set_uav("b", "token-of-uav-a-0001"),
+            Err(TokenError::Duplicate)
+        );
+        assert_eq!(t.set_uav("b", "short"), Err(TokenError::Length(5)));
+        assert_eq!(
+            t.set_uav("b", "token with spaces 01"),
+            Err(TokenError::Characters)
+        );
+        assert_eq!(
+            t.set_uav("b", "token-with-tab\t-0001"),
+            Err(TokenError::Characters)
+        );
+        assert!(!t.has_uav("b"));
+        // Re-registering a UAV with its own token is a replacement, not a duplicate.
+        assert_eq!(t.set_uav("a", "token-of-uav-a-0001"), Ok(()));
+        assert_eq!(t.identify(op), Some(Caller::Operator));
+    }
+
+    #[test]
+    fn only_the_header_carries_a_rest_token() {
+        let mut headers = HeaderMap::new();
+        assert_eq!(bearer_token(&headers), None);
+        assert_eq!(upgrade_token(&headers, Some("token=abc")), Some("abc".into()));
+        headers.insert(AUTHORIZATION, "Bearer xyz".parse().unwrap());
+        assert_eq!(bearer_token(&headers), Some("xyz".into()));
+        assert_eq!(upgrade_token(&headers, Some("token=abc")), Some("xyz".into()));
     }
 
     #[test]

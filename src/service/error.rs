@@ -3,7 +3,8 @@
 //! here and answered with a generic message: database details never reach clients.
 
 use axum::Json;
-use axum::http::StatusCode;
+use axum::http::header::RETRY_AFTER;
+use axum::http::{HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -25,6 +26,21 @@ pub enum ApiError {
     /// 400: a request we cannot parse.
     #[error("{0}")]
     BadRequest(String),
+    /// 413: a request body over the route's limit.
+    #[error("{0}")]
+    PayloadTooLarge(String),
+    /// 415: a body without `Content-Type: application/json` where JSON is expected.
+    #[error("{0}")]
+    UnsupportedMediaType(String),
+    /// 429: too many failed authentication attempts from this address; retry after
+    /// `retry_after_secs` (also sent as the `Retry-After` header).
+    #[error("{message}")]
+    TooManyRequests {
+        /// What happened and what to do.
+        message: String,
+        /// Seconds until the address may try again.
+        retry_after_secs: u64,
+    },
     /// 409: the request conflicts with the current state (e.g. UAV already exists).
     #[error("{0}")]
     Conflict(String),
@@ -44,7 +60,8 @@ pub enum ApiError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ErrorBody {
     /// Machine-readable code: `unauthorized`, `forbidden`, `not_found`, `bad_request`,
-    /// `conflict`, `unprocessable`, `unavailable`, `internal`.
+    /// `payload_too_large`, `unsupported_media_type`, `too_many_requests`, `conflict`,
+    /// `unprocessable`, `unavailable`, `internal`.
     pub error: String,
     /// What went wrong, for a human.
     pub message: String,
@@ -58,10 +75,29 @@ impl ApiError {
             ApiError::Forbidden(_) => (StatusCode::FORBIDDEN, "forbidden"),
             ApiError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
             ApiError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
+            ApiError::PayloadTooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large"),
+            ApiError::UnsupportedMediaType(_) => (
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported_media_type",
+            ),
+            ApiError::TooManyRequests { .. } => (StatusCode::TOO_MANY_REQUESTS, "too_many_requests"),
             ApiError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             ApiError::Unprocessable(_) => (StatusCode::UNPROCESSABLE_ENTITY, "unprocessable"),
             ApiError::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable"),
             ApiError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
+        }
+    }
+
+    /// An extractor's rejection (path, query, body) as the error of the same status,
+    /// so every refusal is answered with the JSON error body.
+    pub fn from_rejection(status: StatusCode, text: String) -> Self {
+        match status {
+            StatusCode::PAYLOAD_TOO_LARGE => ApiError::PayloadTooLarge(text),
+            StatusCode::UNSUPPORTED_MEDIA_TYPE => ApiError::UnsupportedMediaType(text),
+            StatusCode::UNPROCESSABLE_ENTITY => ApiError::Unprocessable(text),
+            StatusCode::NOT_FOUND => ApiError::NotFound(text),
+            s if s.is_server_error() => ApiError::Internal(text),
+            _ => ApiError::BadRequest(text),
         }
     }
 }
@@ -86,6 +122,15 @@ impl IntoResponse for ApiError {
             error: code.to_owned(),
             message,
         };
-        (status, Json(body)).into_response()
+        let mut response = (status, Json(body)).into_response();
+        if let ApiError::TooManyRequests {
+            retry_after_secs, ..
+        } = self
+        {
+            response
+                .headers_mut()
+                .insert(RETRY_AFTER, HeaderValue::from(retry_after_secs));
+        }
+        response
     }
 }

@@ -23,6 +23,7 @@ mod clock;
 pub mod control;
 pub mod discrepancy;
 pub mod error;
+pub mod extract;
 pub mod launch;
 pub mod learning;
 pub mod metrics;
@@ -43,7 +44,8 @@ use axum::Router;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
-use tower_http::services::ServeDir;
+use axum::extract::DefaultBodyLimit;
+use tower_http::services::{ServeDir, ServeFile};
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 
@@ -54,10 +56,13 @@ pub use operator::OperatorMsg;
 pub use state::{AppState, ServiceConfig};
 pub use status::{SessionStatus, UavStatus};
 
-/// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's static
-/// files (`ServiceConfig::web_dir`) at `/`.
+/// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's own files
+/// (`ServiceConfig::web_dir`) at `/`. Request bodies are limited to
+/// `ServiceConfig::max_body_bytes` (413 past it); a route may set its own
+/// `DefaultBodyLimit` layer, which wins.
 pub fn app(state: AppState) -> Router {
     let web_dir = state.config().web_dir.clone();
+    let max_body_bytes = state.config().max_body_bytes;
     let router = Router::new()
         .route("/api/openapi.json", get(openapi_json))
         .route("/api/uavs", get(rest::list_uavs).post(rest::register_uav))
@@ -78,11 +83,30 @@ pub fn app(state: AppState) -> Router {
         .route("/ws/operator", get(ws::operator_ws))
         .route("/ws/replay/{flight_id}", get(ws::replay_ws))
         .with_state(state)
+        .layer(DefaultBodyLimit::max(max_body_bytes))
         .layer(TraceLayer::new_for_http());
-    match web_dir {
-        Some(dir) => router.fallback_service(ServeDir::new(dir)),
+    let router = match web_dir {
+        Some(dir) => dashboard_files(router, &dir),
         None => router,
-    }
+    };
+    router.fallback(not_found)
+}
+
+/// The dashboard's files only: `index.html` (also at `/`) and the `js/`, `css/` and
+/// `assets/` folders. The rest of the folder (its tests, `package.json`,
+/// `node_modules`) is not served.
+fn dashboard_files(router: Router, dir: &std::path::Path) -> Router {
+    let index = dir.join("index.html");
+    router
+        .route_service("/", ServeFile::new(&index))
+        .route_service("/index.html", ServeFile::new(&index))
+        .nest_service("/js", ServeDir::new(dir.join("js")))
+        .nest_service("/css", ServeDir::new(dir.join("css")))
+        .nest_service("/assets", ServeDir::new(dir.join("assets")))
+}
+
+async fn not_found() -> ApiError {
+    ApiError::NotFound("no such page".into())
 }
 
 async fn openapi_json() -> Json<utoipa::openapi::OpenApi> {

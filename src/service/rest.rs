@@ -1,7 +1,7 @@
 //! The REST API (JSON). Every handler here requires the operator token.
 
 use axum::Json;
-use axum::extract::{FromRequestParts, Path, Query, State};
+use axum::extract::{FromRequestParts, State};
 use axum::http::header::CONTENT_TYPE;
 use axum::http::request::Parts;
 use axum::response::IntoResponse;
@@ -12,16 +12,18 @@ use utoipa::{IntoParams, ToSchema};
 use crate::store::{Flight, Sample};
 use crate::trajectory::Trajectory;
 
-use super::auth::{generate_token, request_token};
+use super::auth::{bearer_token, generate_token};
 use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
+use super::extract::{ApiBytes, ApiJson, ApiPath, ApiQuery};
 use super::metrics::MetricsSnapshot;
 use super::session::SessionCmd;
 use super::state::AppState;
 use super::status::UavStatus;
 
-/// Proof that the request carries the operator token (an extractor).
+/// Proof that the request carries the operator token in its `Authorization` header
+/// (an extractor; REST never reads a token from the URL).
 #[derive(Debug, Clone, Copy)]
 pub struct Operator;
 
@@ -29,7 +31,7 @@ impl FromRequestParts<AppState> for Operator {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = request_token(&parts.headers, parts.uri.query());
+        let token = bearer_token(&parts.headers);
         state
             .shared
             .tokens
@@ -37,30 +39,6 @@ impl FromRequestParts<AppState> for Operator {
             .map_err(|_| ApiError::Internal("token table poisoned".into()))?
             .require_operator(token.as_deref())?;
         Ok(Operator)
-    }
-}
-
-/// JSON body extractor whose rejections are [`ApiError`]s (clear JSON errors
-/// instead of axum's plain-text ones).
-pub struct ApiJson<T>(pub T);
-
-impl<S, T> axum::extract::FromRequest<S> for ApiJson<T>
-where
-    T: serde::de::DeserializeOwned,
-    S: Send + Sync,
-{
-    type Rejection = ApiError;
-
-    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {
-        match Json::<T>::from_request(req, state).await {
-            Ok(Json(v)) => Ok(ApiJson(v)),
-            Err(rejection) => Err(match rejection {
-                axum::extract::rejection::JsonRejection::JsonDataError(e) => {
-                    ApiError::Unprocessable(e.body_text())
-                }
-                other => ApiError::BadRequest(other.body_text()),
-            }),
-        }
     }
 }
 
@@ -94,7 +72,7 @@ pub async fn list_uavs(_: Operator, State(state): State<AppState>) -> Json<Vec<U
 pub async fn get_uav(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
 ) -> Result<Json<UavStatus>, ApiError> {
     state
         .uav_status(&id)
@@ -130,9 +108,6 @@ pub async fn register_uav(
     ApiJson(body): ApiJson<RegisterUav>,
 ) -> Result<impl IntoResponse, ApiError> {
     let token = body.token.unwrap_or_else(generate_token);
-    if token.is_empty() {
-        return Err(ApiError::BadRequest("the token must not be empty".into()));
-    }
     state.register_uav(&body.id, &token)?;
     Ok((
         axum::http::StatusCode::CREATED,
@@ -150,7 +125,7 @@ pub async fn register_uav(
 pub async fn put_trajectory(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
     ApiJson(trajectory): ApiJson<Trajectory>,
 ) -> Result<axum::http::StatusCode, ApiError> {
     state.assign_trajectory(&id, trajectory).await?;
@@ -166,7 +141,7 @@ pub async fn put_trajectory(
 pub async fn post_command(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
     ApiJson(command): ApiJson<UavCommand>,
 ) -> Result<axum::http::StatusCode, ApiError> {
     let handle = state.handle(&id).ok_or_else(|| not_found_uav(&id))?;
@@ -209,7 +184,7 @@ async fn flight_or_404(state: &AppState, id: i64) -> Result<Flight, ApiError> {
 pub async fn get_flight(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<Flight>, ApiError> {
     Ok(Json(flight_or_404(&state, id).await?))
 }
@@ -231,8 +206,8 @@ pub struct SampleWindow {
 pub async fn get_samples(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
-    Query(window): Query<SampleWindow>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(window): ApiQuery<SampleWindow>,
 ) -> Result<Json<Vec<Sample>>, ApiError> {
     if window.from.is_some_and(|v| !v.is_finite()) || window.to.is_some_and(|v| !v.is_finite()) {
         return Err(ApiError::BadRequest(
@@ -253,7 +228,7 @@ pub async fn get_samples(
 pub async fn export_csv(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<impl IntoResponse, ApiError> {
     flight_or_404(&state, id).await?;
     let csv = state.store().export_csv(id).await?;
@@ -275,8 +250,8 @@ pub async fn export_csv(
 pub async fn post_discrepancy(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
-    body: axum::body::Bytes,
+    ApiPath(id): ApiPath<i64>,
+    ApiBytes(body): ApiBytes,
 ) -> Result<Json<StoredFlightReport>, ApiError> {
     let request: DiscrepancyRequest = if body.iter().all(u8::is_ascii_whitespace) {
         DiscrepancyRequest::default()

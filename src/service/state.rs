@@ -12,7 +12,7 @@ use crate::store::{LogWriter, Store};
 use crate::trajectory::TrajectoryLimits;
 use crate::viz::{NoViz, VizSink};
 
-use super::auth::Tokens;
+use super::auth::{TokenError, Tokens};
 use super::clock::Clock;
 use super::control::{Refusal, SessionFactory};
 use super::error::ApiError;
@@ -42,8 +42,15 @@ pub struct ServiceConfig {
     pub uav_send_queue: usize,
     /// Operator-stream messages kept for slow operator sockets. Default 4096.
     pub operator_buffer: usize,
-    /// Directory served at `/` (the dashboard). `None`: nothing is served there.
+    /// Directory of the dashboard: its `index.html`, `js/`, `css/` and `assets/` are
+    /// served at `/`, nothing else of it. `None`: nothing is served there.
     pub web_dir: Option<std::path::PathBuf>,
+
+    // Limits at the service's edge (each refusal is counted or answered with a
+    // clear error; a legitimate UAV or operator stays far inside them).
+    /// Largest request body a REST route reads, bytes; past it the answer is 413.
+    /// A route may set a limit of its own. Default 1 MiB.
+    pub max_body_bytes: usize,
 }
 
 impl Default for ServiceConfig {
@@ -57,6 +64,7 @@ impl Default for ServiceConfig {
             uav_send_queue: 64,
             operator_buffer: 4096,
             web_dir: Some("web".into()),
+            max_body_bytes: 1024 * 1024,
         }
     }
 }
@@ -84,13 +92,23 @@ impl std::fmt::Debug for AppState {
     }
 }
 
-/// UAV ids are path segments and log keys: keep them short and plain.
-fn valid_uav_id(id: &str) -> bool {
-    !id.is_empty()
+/// The pattern UAV ids must match, as documented in docs/protocol.md and the OpenAPI.
+pub const UAV_ID_PATTERN: &str = "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$";
+
+/// UAV ids are path segments, file names of exports and log keys: 1-64 characters of
+/// `[A-Za-z0-9_-]`, starting with a letter or digit (so `.`, `..` and `-` are not ids).
+pub fn valid_uav_id(id: &str) -> bool {
+    let mut bytes = id.bytes();
+    bytes.next().is_some_and(|b| b.is_ascii_alphanumeric())
         && id.len() <= 64
-        && id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        && bytes.all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+}
+
+fn token_refusal(e: TokenError) -> ApiError {
+    match e {
+        TokenError::OperatorToken | TokenError::Duplicate => ApiError::Conflict(e.to_string()),
+        TokenError::Length(_) | TokenError::Characters => ApiError::BadRequest(e.to_string()),
+    }
 }
 
 impl AppState {
@@ -144,17 +162,28 @@ impl AppState {
 
     /// Registers a UAV with its token and starts its session task (so a trajectory
     /// can be assigned before it connects). Must be called inside a tokio runtime.
-    /// Registering a known id again replaces its token and keeps its session.
+    /// Registering a known id again replaces its token and keeps its session. Refused:
+    /// an id outside [`UAV_ID_PATTERN`] (400), a token that is short, has spaces or
+    /// control characters (400), or is the operator's or another UAV's (409).
     pub fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
         if !valid_uav_id(uav_id) {
             return Err(ApiError::BadRequest(
-                "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
+                "UAV ids are 1-64 characters of [A-Za-z0-9_-] starting with a letter or digit"
+                    .into(),
             ));
         }
         if self.shared.tasks.cancel.is_cancelled() {
             return Err(ApiError::Unavailable("the service is shutting down".into()));
         }
-        // The session first: a factory that cannot make one leaves nothing behind.
+        // The token table is held throughout, so two registrations cannot both take
+        // the same token; the token is checked before a session exists.
+        let mut tokens = self
+            .shared
+            .tokens
+            .write()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?;
+        tokens.check_uav(uav_id, token).map_err(token_refusal)?;
+        // The session next: a factory that cannot make one leaves nothing behind.
         let mut fleet = self
             .shared
             .fleet
@@ -181,12 +210,7 @@ impl AppState {
             fleet.insert(uav_id.to_owned(), handle);
         }
         drop(fleet);
-        self.shared
-            .tokens
-            .write()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .set_uav(uav_id, token);
-        Ok(())
+        tokens.set_uav(uav_id, token).map_err(token_refusal)
     }
 
     /// The ids of the registered UAVs, sorted.

@@ -9,7 +9,8 @@
 use std::time::Duration;
 
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Path, Query, State};
+use axum::extract::{FromRequestParts, State};
+use axum::http::request::Parts;
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
@@ -19,11 +20,11 @@ use tokio::sync::mpsc;
 
 use crate::store::{Flight, LogRecord};
 
-use super::auth::request_token;
+use super::auth::upgrade_token;
 use super::control::Refusal;
 use super::error::ApiError;
+use super::extract::{ApiPath, ApiQuery};
 use super::operator::OperatorMsg;
-use super::rest::Operator;
 use super::session::SessionCmd;
 use super::state::AppState;
 
@@ -44,16 +45,36 @@ fn upgrade_or_400(
     ws.map_err(|e| ApiError::BadRequest(format!("expected a WebSocket upgrade: {e}")))
 }
 
+/// Proof that a WebSocket upgrade carries the operator token, in the `Authorization`
+/// header or (browsers cannot set headers here) the `token` query parameter.
+#[derive(Debug, Clone, Copy)]
+pub struct UpgradeOperator;
+
+impl FromRequestParts<AppState> for UpgradeOperator {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
+        let token = upgrade_token(&parts.headers, parts.uri.query());
+        state
+            .shared
+            .tokens
+            .read()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+            .require_operator(token.as_deref())?;
+        Ok(UpgradeOperator)
+    }
+}
+
 /// `GET /ws/uav/{id}`: the UAV endpoint. Authenticated with that UAV's own token
 /// before the upgrade (401 / 403 as JSON, no upgrade).
 pub async fn uav_ws(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
     headers: HeaderMap,
     uri: Uri,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
-    let token = request_token(&headers, uri.query());
+    let token = upgrade_token(&headers, uri.query());
     state
         .shared
         .tokens
@@ -155,7 +176,7 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
 /// `GET /ws/operator`: every UAV's samples, horizons and events, live. Starts with
 /// a `fleet` message and repeats it every second (link stats change continuously).
 pub async fn operator_ws(
-    _: Operator,
+    _: UpgradeOperator,
     State(state): State<AppState>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
@@ -196,27 +217,31 @@ async fn operator_connection(state: AppState, socket: WebSocket) {
 /// Query of `/ws/replay/{flight_id}`.
 #[derive(Debug, Clone, Copy, Deserialize)]
 pub struct ReplayQuery {
-    /// Playback speed (1 = real time), in (0, 1000]. Default 1.
+    /// Playback speed (1 = real time), in [`MIN_REPLAY_SPEED`, `MAX_REPLAY_SPEED`].
+    /// Default 1.
     pub speed: Option<f64>,
 }
 
-/// Largest replay speed accepted.
-const MAX_REPLAY_SPEED: f64 = 1000.0;
+/// Slowest replay speed accepted: a day of flight then replays in 100 days, still a
+/// representable pause between messages.
+pub const MIN_REPLAY_SPEED: f64 = 0.01;
+/// Fastest replay speed accepted.
+pub const MAX_REPLAY_SPEED: f64 = 1000.0;
 
 /// `GET /ws/replay/{flight_id}?speed=`: the stored flight's samples, horizons and
 /// events in time order, in the operator message format, paced at `speed`× real
 /// time, then `replay_end` and a normal close.
 pub async fn replay_ws(
-    _: Operator,
+    _: UpgradeOperator,
     State(state): State<AppState>,
-    Path(flight_id): Path<i64>,
-    Query(query): Query<ReplayQuery>,
+    ApiPath(flight_id): ApiPath<i64>,
+    ApiQuery(query): ApiQuery<ReplayQuery>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let speed = query.speed.unwrap_or(1.0);
-    if !(speed.is_finite() && speed > 0.0 && speed <= MAX_REPLAY_SPEED) {
-        return Err(ApiError::Unprocessable(format!(
-            "`speed` must be in (0, {MAX_REPLAY_SPEED}]"
+    if !(MIN_REPLAY_SPEED..=MAX_REPLAY_SPEED).contains(&speed) {
+        return Err(ApiError::BadRequest(format!(
+            "`speed` must be a number in [{MIN_REPLAY_SPEED}, {MAX_REPLAY_SPEED}] (1 = real time)"
         )));
     }
     let flight = state
@@ -263,8 +288,11 @@ async fn replay_connection(
     let started = tokio::time::Instant::now();
     let t0 = records.first().map_or(0.0, record_t_secs);
     for record in &records {
-        let due =
-            started + Duration::from_secs_f64(((record_t_secs(record) - t0) / speed).max(0.0));
+        // Saturates: a stored time that makes no representable pause plays at once
+        // rather than panicking the connection.
+        let pause = Duration::try_from_secs_f64(((record_t_secs(record) - t0) / speed).max(0.0))
+            .unwrap_or(Duration::ZERO);
+        let due = started + pause;
         let sleep = tokio::time::sleep_until(due);
         tokio::pin!(sleep);
         loop {
