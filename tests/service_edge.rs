@@ -10,6 +10,7 @@ mod service_support;
 use std::sync::Arc;
 
 use cloudpilot::service::ServiceConfig;
+use cloudpilot::service::limits::EdgeLimits;
 use service_support::stub::StubFactory;
 use service_support::*;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -132,7 +133,10 @@ async fn rest_never_reads_the_token_from_the_url() {
 async fn refused_requests_answer_the_json_error_body() {
     let s = server_with(ServiceConfig {
         web_dir: None,
-        max_body_bytes: 4096,
+        edge: EdgeLimits {
+            max_body_bytes: 4096,
+            ..EdgeLimits::default()
+        },
         ..ServiceConfig::default()
     })
     .await;

@@ -193,7 +193,8 @@ async fn stored_flight_matches_what_was_flown_in_samples_export_and_replay() {
         Some(OPERATOR),
     )
     .await;
-    assert_eq!(bad_speed.err(), Some(422));
+    // A speed out of range is a bad query (400), like one that is not a number.
+    assert_eq!(bad_speed.err(), Some(400));
     let missing = ws_connect(&s.ws_url("/ws/replay/9999"), Some(OPERATOR)).await;
     assert_eq!(missing.err(), Some(404));
 

@@ -144,6 +144,7 @@ async fn fleet_row(
         model: None,
         gp_learning: false,
         register: Vec::new(),
+        edge: Default::default(),
     })
     .await?;
     let state = server.state().clone();

@@ -4,6 +4,7 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::time::Duration;
 
 use anyhow::Context;
 
@@ -11,6 +12,7 @@ use crate::demo::Demo;
 use crate::model::effects::ModelVersion;
 use crate::physics::EffectSet;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
+use crate::service::limits::EdgeLimits;
 use crate::shutdown::ctrl_c_or_after;
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::PlantSettings;
@@ -50,6 +52,78 @@ pub struct ServerArgs {
     /// UAV). Default: off for `serve`, on for `demo`.
     #[arg(long, value_name = "true|false", action = clap::ArgAction::Set)]
     pub gp_learning: Option<bool>,
+    #[command(flatten)]
+    pub edge: EdgeArgs,
+}
+
+/// The limits at the server's edge an operator sets (defaults: `EdgeLimits`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct EdgeArgs {
+    /// Open TCP connections at most (HTTP and WebSocket); past it: 503.
+    #[arg(long, default_value_t = EdgeLimits::default().max_connections)]
+    pub max_connections: usize,
+    /// Open TCP connections from one client address at most; past it: 503.
+    #[arg(long, default_value_t = EdgeLimits::default().max_connections_per_ip)]
+    pub max_connections_per_ip: usize,
+    /// Open sockets of one UAV at most; past it: 429.
+    #[arg(long, default_value_t = EdgeLimits::default().max_sockets_per_uav)]
+    pub max_sockets_per_uav: usize,
+    /// Seconds a connection has to send a request's headers (also the keep-alive idle time).
+    #[arg(long, value_name = "SECS", value_parser = parse_secs, default_value = "10")]
+    pub header_timeout: Duration,
+    /// Seconds a UAV socket has to send `hello`.
+    #[arg(long, value_name = "SECS", value_parser = parse_secs, default_value = "10")]
+    pub hello_timeout: Duration,
+    /// Seconds without a frame after which a UAV socket is closed (the session stays).
+    #[arg(long, value_name = "SECS", value_parser = parse_secs, default_value = "10")]
+    pub uav_idle_timeout: Duration,
+    /// Wrong tokens from one address, within `--auth-failure-window`, that lock it out.
+    #[arg(long, default_value_t = EdgeLimits::default().auth_failures)]
+    pub auth_failures: u32,
+    /// Seconds the wrong tokens are counted over.
+    #[arg(long, value_name = "SECS", value_parser = parse_secs, default_value = "60")]
+    pub auth_failure_window: Duration,
+    /// Seconds a locked-out address is answered 429.
+    #[arg(long, value_name = "SECS", value_parser = parse_secs, default_value = "60")]
+    pub auth_lockout: Duration,
+    /// Largest REST request body, bytes; past it: 413.
+    #[arg(long, default_value_t = EdgeLimits::default().max_body_bytes)]
+    pub max_body_bytes: usize,
+}
+
+impl EdgeArgs {
+    fn limits(&self) -> anyhow::Result<EdgeLimits> {
+        for (flag, n) in [
+            ("--max-connections", self.max_connections),
+            ("--max-connections-per-ip", self.max_connections_per_ip),
+            ("--max-sockets-per-uav", self.max_sockets_per_uav),
+            ("--auth-failures", self.auth_failures as usize),
+            ("--max-body-bytes", self.max_body_bytes),
+        ] {
+            anyhow::ensure!(n > 0, "{flag} must be at least 1");
+        }
+        Ok(EdgeLimits {
+            max_body_bytes: self.max_body_bytes,
+            max_connections: self.max_connections,
+            max_connections_per_ip: self.max_connections_per_ip,
+            max_sockets_per_uav: self.max_sockets_per_uav,
+            header_timeout: self.header_timeout,
+            hello_timeout: self.hello_timeout,
+            uav_idle_timeout: self.uav_idle_timeout,
+            auth_failures: self.auth_failures,
+            auth_failure_window: self.auth_failure_window,
+            auth_lockout: self.auth_lockout,
+        })
+    }
+}
+
+/// A positive, finite number of seconds.
+fn parse_secs(text: &str) -> Result<Duration, String> {
+    let secs: f64 = text.parse().map_err(|e| format!("not a number of seconds: {e}"))?;
+    if !(secs > 0.0 && secs <= 86_400.0) {
+        return Err("must be in (0, 86400] seconds".into());
+    }
+    Duration::try_from_secs_f64(secs).map_err(|e| e.to_string())
 }
 
 /// Arguments of `cloudpilot serve`.
@@ -122,6 +196,7 @@ impl ServerArgs {
             model: self.model.as_deref().map(read_model_version).transpose()?,
             gp_learning: self.gp_learning.unwrap_or(gp_learning_default),
             register,
+            edge: self.edge.limits()?,
         })
     }
 }

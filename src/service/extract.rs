@@ -2,7 +2,7 @@
 //! and bodies in plain text; these answer the API's JSON error body with the same
 //! status (400 bad syntax, 413 body over the limit, 415 not JSON, 422 wrong data).
 //!
-//! Body size: every route reads at most `ServiceConfig::max_body_bytes` (the router's
+//! Body size: every route reads at most `EdgeLimits::max_body_bytes` (the router's
 //! `DefaultBodyLimit`); a route that needs more or less sets its own
 //! `DefaultBodyLimit` layer, which wins over the router's.
 

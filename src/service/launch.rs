@@ -21,6 +21,7 @@ use super::auth::generate_token;
 use super::error::ApiError;
 use super::learning::{LearningConfig, RefitPool};
 use super::ncs_session::{FactoryError, NcsFactory};
+use super::limits::EdgeLimits;
 use super::state::{AppState, ServiceConfig};
 
 /// How to start a server.
@@ -42,6 +43,8 @@ pub struct ServerSettings {
     pub gp_learning: bool,
     /// UAVs registered at start, `(id, token)`.
     pub register: Vec<(String, String)>,
+    /// Limits at the edge (connections, timeouts, body size, wrong-token throttle).
+    pub edge: EdgeLimits,
 }
 
 /// Why a server could not start or stop cleanly.
@@ -137,6 +140,7 @@ impl RunningServer {
         let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
         let config = ServiceConfig {
             web_dir: settings.web_dir.clone(),
+            edge: settings.edge.clone(),
             ..ServiceConfig::default()
         };
         let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());

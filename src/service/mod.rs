@@ -18,6 +18,7 @@
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
 
+pub mod access;
 pub mod auth;
 mod clock;
 pub mod control;
@@ -25,7 +26,9 @@ pub mod discrepancy;
 pub mod error;
 pub mod extract;
 pub mod launch;
+mod http_server;
 pub mod learning;
+pub mod limits;
 pub mod metrics;
 pub mod ncs_session;
 pub mod openapi;
@@ -58,11 +61,11 @@ pub use status::{SessionStatus, UavStatus};
 
 /// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's own files
 /// (`ServiceConfig::web_dir`) at `/`. Request bodies are limited to
-/// `ServiceConfig::max_body_bytes` (413 past it); a route may set its own
+/// `EdgeLimits::max_body_bytes` (413 past it); a route may set its own
 /// `DefaultBodyLimit` layer, which wins.
 pub fn app(state: AppState) -> Router {
     let web_dir = state.config().web_dir.clone();
-    let max_body_bytes = state.config().max_body_bytes;
+    let max_body_bytes = state.config().edge.max_body_bytes;
     let router = Router::new()
         .route("/api/openapi.json", get(openapi_json))
         .route("/api/uavs", get(rest::list_uavs).post(rest::register_uav))
@@ -136,9 +139,15 @@ pub async fn serve(
             }
         })
     };
-    let result = axum::serve(listener, app(state.clone()))
-        .with_graceful_shutdown(cancel.clone().cancelled_owned())
-        .await;
+    let config = state.config();
+    let result = http_server::run(
+        listener,
+        app(state.clone()),
+        state.shared.connections.clone(),
+        config.edge.header_timeout,
+        cancel.clone(),
+    )
+    .await;
     // If the server failed, still stop the sessions cleanly.
     cancel.cancel();
     let _ = forward.await;

@@ -1,9 +1,8 @@
 //! The REST API (JSON). Every handler here requires the operator token.
 
 use axum::Json;
-use axum::extract::{FromRequestParts, State};
+use axum::extract::State;
 use axum::http::header::CONTENT_TYPE;
-use axum::http::request::Parts;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
 use tokio::sync::oneshot;
@@ -12,7 +11,8 @@ use utoipa::{IntoParams, ToSchema};
 use crate::store::{Flight, Sample};
 use crate::trajectory::Trajectory;
 
-use super::auth::{bearer_token, generate_token};
+use super::access::Operator;
+use super::auth::generate_token;
 use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
@@ -21,26 +21,6 @@ use super::metrics::MetricsSnapshot;
 use super::session::SessionCmd;
 use super::state::AppState;
 use super::status::UavStatus;
-
-/// Proof that the request carries the operator token in its `Authorization` header
-/// (an extractor; REST never reads a token from the URL).
-#[derive(Debug, Clone, Copy)]
-pub struct Operator;
-
-impl FromRequestParts<AppState> for Operator {
-    type Rejection = ApiError;
-
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = bearer_token(&parts.headers);
-        state
-            .shared
-            .tokens
-            .read()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .require_operator(token.as_deref())?;
-        Ok(Operator)
-    }
-}
 
 fn not_found_uav(id: &str) -> ApiError {
     ApiError::NotFound(format!("no UAV `{id}` is registered"))

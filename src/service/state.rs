@@ -16,6 +16,7 @@ use super::auth::{TokenError, Tokens};
 use super::clock::Clock;
 use super::control::{Refusal, SessionFactory};
 use super::error::ApiError;
+use super::limits::{AuthThrottle, Connections, EdgeLimits, ThrottleSettings, UavSockets};
 use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::Operators;
 use super::recorder::Outlets;
@@ -45,12 +46,9 @@ pub struct ServiceConfig {
     /// Directory of the dashboard: its `index.html`, `js/`, `css/` and `assets/` are
     /// served at `/`, nothing else of it. `None`: nothing is served there.
     pub web_dir: Option<std::path::PathBuf>,
-
-    // Limits at the service's edge (each refusal is counted or answered with a
-    // clear error; a legitimate UAV or operator stays far inside them).
-    /// Largest request body a REST route reads, bytes; past it the answer is 413.
-    /// A route may set a limit of its own. Default 1 MiB.
-    pub max_body_bytes: usize,
+    /// Limits at the service's edge: connections, timeouts, body size, the
+    /// wrong-token throttle.
+    pub edge: EdgeLimits,
 }
 
 impl Default for ServiceConfig {
@@ -64,7 +62,7 @@ impl Default for ServiceConfig {
             uav_send_queue: 64,
             operator_buffer: 4096,
             web_dir: Some("web".into()),
-            max_body_bytes: 1024 * 1024,
+            edge: EdgeLimits::default(),
         }
     }
 }
@@ -78,6 +76,10 @@ pub(crate) struct Shared {
     pub factory: Arc<dyn SessionFactory>,
     pub tracker: TaskTracker,
     pub next_conn_id: std::sync::atomic::AtomicU64,
+    /// Edge limits: open connections, sockets per UAV, the wrong-token throttle.
+    pub connections: Arc<Connections>,
+    pub uav_sockets: UavSockets,
+    pub throttle: AuthThrottle,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -149,13 +151,23 @@ impl AppState {
         };
         Self {
             shared: Arc::new(Shared {
-                config,
                 tasks,
                 tokens: RwLock::new(Tokens::new(operator_token)),
                 fleet: RwLock::new(BTreeMap::new()),
                 factory,
                 tracker: TaskTracker::new(),
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
+                connections: Arc::new(Connections::new(
+                    config.edge.max_connections,
+                    config.edge.max_connections_per_ip,
+                )),
+                uav_sockets: UavSockets::new(config.edge.max_sockets_per_uav),
+                throttle: AuthThrottle::new(ThrottleSettings {
+                    failures: config.edge.auth_failures,
+                    window: config.edge.auth_failure_window,
+                    lockout: config.edge.auth_lockout,
+                }),
+                config,
             }),
         }
     }

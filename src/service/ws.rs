@@ -9,9 +9,7 @@
 use std::time::Duration;
 
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{FromRequestParts, State};
-use axum::http::request::Parts;
-use axum::http::{HeaderMap, Uri};
+use axum::extract::State;
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
@@ -20,7 +18,7 @@ use tokio::sync::mpsc;
 
 use crate::store::{Flight, LogRecord};
 
-use super::auth::upgrade_token;
+use super::access::{UpgradeCredentials, UpgradeOperator};
 use super::control::Refusal;
 use super::error::ApiError;
 use super::extract::{ApiPath, ApiQuery};
@@ -28,8 +26,40 @@ use super::operator::OperatorMsg;
 use super::session::SessionCmd;
 use super::state::AppState;
 
+/// WebSocket close code for a normal close (here: an idle UAV socket).
+const CLOSE_NORMAL: u16 = 1000;
 /// WebSocket close code for "going away" (server shutdown).
 const CLOSE_GOING_AWAY: u16 = 1001;
+/// WebSocket close code for a policy violation (here: no `hello` in time).
+const CLOSE_POLICY: u16 = 1008;
+/// WebSocket close code for "message too big" (a frame over `max_frame_bytes`).
+const CLOSE_TOO_BIG: u16 = 1009;
+
+fn close_frame(code: u16, reason: String) -> Message {
+    Message::Close(Some(CloseFrame {
+        code,
+        reason: reason.into(),
+    }))
+}
+
+/// Whether a read failed because a frame or message was over the size limit.
+fn is_too_big(e: axum::Error) -> bool {
+    use tokio_tungstenite::tungstenite::Error;
+    e.into_inner()
+        .downcast::<Error>()
+        .is_ok_and(|e| matches!(*e, Error::Capacity(_)))
+}
+
+/// Whether a text frame is the protocol's `hello` (valid or not: the session answers
+/// a bad one; the connection only needs to know the UAV started the protocol).
+fn is_hello(text: &str) -> bool {
+    #[derive(Deserialize)]
+    struct Tag {
+        #[serde(rename = "type")]
+        kind: String,
+    }
+    serde_json::from_str::<Tag>(text).is_ok_and(|t| t.kind == "hello")
+}
 
 /// The Close frame every connection gets when the server shuts down.
 fn going_away() -> Message {
@@ -45,52 +75,40 @@ fn upgrade_or_400(
     ws.map_err(|e| ApiError::BadRequest(format!("expected a WebSocket upgrade: {e}")))
 }
 
-/// Proof that a WebSocket upgrade carries the operator token, in the `Authorization`
-/// header or (browsers cannot set headers here) the `token` query parameter.
-#[derive(Debug, Clone, Copy)]
-pub struct UpgradeOperator;
-
-impl FromRequestParts<AppState> for UpgradeOperator {
-    type Rejection = ApiError;
-
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = upgrade_token(&parts.headers, parts.uri.query());
-        state
-            .shared
-            .tokens
-            .read()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .require_operator(token.as_deref())?;
-        Ok(UpgradeOperator)
-    }
-}
-
 /// `GET /ws/uav/{id}`: the UAV endpoint. Authenticated with that UAV's own token
 /// before the upgrade (401 / 403 as JSON, no upgrade).
 pub async fn uav_ws(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
-    headers: HeaderMap,
-    uri: Uri,
+    credentials: UpgradeCredentials,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
-    let token = upgrade_token(&headers, uri.query());
-    state
-        .shared
-        .tokens
-        .read()
-        .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-        .require_uav(&id, token.as_deref())?;
+    credentials.require_uav(&state, &id)?;
     let ws = upgrade_or_400(ws)?;
     if state.shutdown_token().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
     }
+    let place = state
+        .shared
+        .uav_sockets
+        .admit(&id)
+        .map_err(|full| ApiError::TooManyRequests {
+            message: format!("{full}; close one or wait for the server to drop it"),
+            retry_after_secs: 1,
+        })?;
     let config = state.config();
     let tracker = state.shared.tracker.clone();
     Ok(ws
+        // Past the frame limit the WebSocket layer fails the read; the connection
+        // task then sends the 1009 close itself.
         .max_message_size(config.max_frame_bytes)
         .max_frame_size(config.max_frame_bytes)
-        .on_upgrade(move |socket| tracker.track_future(uav_connection(state, id, socket))))
+        .on_upgrade(move |socket| {
+            tracker.track_future(async move {
+                uav_connection(state, id, socket).await;
+                drop(place);
+            })
+        }))
 }
 
 async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
@@ -116,11 +134,30 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
         return;
     }
     let (mut sink, mut stream) = socket.split();
-    let max_bytes = shared.config.max_message_bytes;
+    let config = &shared.config;
+    let max_bytes = config.max_message_bytes;
+    let opened = tokio::time::Instant::now();
+    let mut hello_due = Some(opened + config.edge.hello_timeout);
+    let mut idle_due = opened + config.edge.uav_idle_timeout;
     loop {
+        let due = hello_due.map_or(idle_due, |h| h.min(idle_due));
         tokio::select! {
             _ = cancel.cancelled() => {
                 let _ = sink.send(going_away()).await;
+                break;
+            }
+            _ = tokio::time::sleep_until(due) => {
+                let close = if hello_due.is_some_and(|h| h <= due) {
+                    close_frame(CLOSE_POLICY, format!(
+                        "no hello within {} s of connecting", config.edge.hello_timeout.as_secs_f64()
+                    ))
+                } else {
+                    close_frame(CLOSE_NORMAL, format!(
+                        "idle: no message for {} s; reconnect to resume the session",
+                        config.edge.uav_idle_timeout.as_secs_f64()
+                    ))
+                };
+                let _ = sink.send(close).await;
                 break;
             }
             out = out_rx.recv() => {
@@ -132,8 +169,18 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
             }
             frame = stream.next() => {
                 let received_nanos = clock.now_nanos();
+                idle_due = tokio::time::Instant::now() + config.edge.uav_idle_timeout;
                 match frame {
-                    None | Some(Err(_)) => break,
+                    None => break,
+                    Some(Err(e)) => {
+                        if is_too_big(e) {
+                            let _ = sink.send(close_frame(CLOSE_TOO_BIG, format!(
+                                "frame over {} bytes; reconnect and send smaller messages",
+                                config.max_frame_bytes
+                            ))).await;
+                        }
+                        break;
+                    }
                     Some(Ok(Message::Text(text))) => {
                         if text.len() > max_bytes {
                             let err = shared.factory.error_text(
@@ -144,6 +191,9 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
                                 break;
                             }
                             continue;
+                        }
+                        if hello_due.is_some() && is_hello(text.as_str()) {
+                            hello_due = None;
                         }
                         let cmd = SessionCmd::Inbound {
                             conn_id,

@@ -1,0 +1,348 @@
+//! Bookkeeping of the limits at the service's edge: open connections (in total and
+//! per client address), open sockets per UAV, and failed authentications per address.
+//! Each count is held by a guard that gives it back when dropped, so a connection
+//! that ends in any way (close, error, panic of its task) frees its place.
+//!
+//! The settings are `ServiceConfig`'s; the HTTP server (`http_server`) and the
+//! access checks (`access`) consult this.
+
+use std::collections::HashMap;
+use std::net::IpAddr;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
+
+/// Most client addresses whose failed authentications are remembered at once; past it
+/// the ones not locked out are forgotten first, so an address flood costs bounded memory.
+const MAX_TRACKED_ADDRESSES: usize = 65_536;
+
+/// How many may be open at once: in total and per key.
+#[derive(Debug)]
+struct Counts<K> {
+    total: usize,
+    per_key: HashMap<K, usize>,
+}
+
+impl<K: std::hash::Hash + Eq + Clone> Counts<K> {
+    fn new() -> Self {
+        Self {
+            total: 0,
+            per_key: HashMap::new(),
+        }
+    }
+
+    fn release(&mut self, key: &K) {
+        self.total = self.total.saturating_sub(1);
+        if let Some(n) = self.per_key.get_mut(key) {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                self.per_key.remove(key);
+            }
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // The counts stay consistent under a panic (each update is one statement).
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The limits at the service's edge, with defaults a legitimate fleet stays far inside.
+/// `cloudpilot serve` sets them with its `--max-connections`, ... flags.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdgeLimits {
+    /// Largest request body a REST route reads, bytes; past it the answer is 413.
+    /// A route may set a limit of its own. Default 1 MiB.
+    pub max_body_bytes: usize,
+    /// Open TCP connections (HTTP and WebSocket) at most; past it a new connection is
+    /// answered 503 and closed. Default 4096.
+    pub max_connections: usize,
+    /// Open TCP connections from one client address at most (503 past it). Default
+    /// 256 (a NAT may hide a fleet behind one address).
+    pub max_connections_per_ip: usize,
+    /// Open sockets of one UAV at most (429 past it). Default 2: the one attached and
+    /// a reconnect replacing it.
+    pub max_sockets_per_uav: usize,
+    /// Time a connection has to deliver a request's headers; also how long an idle
+    /// keep-alive connection stays open. Default 10 s.
+    pub header_timeout: Duration,
+    /// Time a UAV socket has to send its `hello` before it is closed (1008). Default 10 s.
+    pub hello_timeout: Duration,
+    /// A UAV socket with no frame for this long is closed (1000); the session stays
+    /// and a reconnect resumes it. Default 10 s (telemetry comes at ≥ 10 Hz).
+    pub uav_idle_timeout: Duration,
+    /// Wrong tokens from one address within `auth_failure_window` that lock it out.
+    /// Default 20.
+    pub auth_failures: u32,
+    /// Window the wrong tokens are counted in. Default 60 s.
+    pub auth_failure_window: Duration,
+    /// How long a locked-out address is answered 429 (with `Retry-After`). Default 60 s.
+    pub auth_lockout: Duration,
+}
+
+impl Default for EdgeLimits {
+    fn default() -> Self {
+        Self {
+            max_body_bytes: 1024 * 1024,
+            max_connections: 4096,
+            max_connections_per_ip: 256,
+            max_sockets_per_uav: 2,
+            header_timeout: Duration::from_secs(10),
+            hello_timeout: Duration::from_secs(10),
+            uav_idle_timeout: Duration::from_secs(10),
+            auth_failures: 20,
+            auth_failure_window: Duration::from_secs(60),
+            auth_lockout: Duration::from_secs(60),
+        }
+    }
+}
+
+/// Why a connection or socket was not admitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Full {
+    /// The server holds its maximum of connections.
+    Total(usize),
+    /// This address holds its maximum.
+    PerAddress(usize),
+    /// This UAV holds its maximum of sockets.
+    PerUav(usize),
+}
+
+impl std::fmt::Display for Full {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Full::Total(n) => write!(f, "the server holds its maximum of {n} connections"),
+            Full::PerAddress(n) => {
+                write!(f, "this address holds its maximum of {n} connections")
+            }
+            Full::PerUav(n) => write!(f, "this UAV holds its maximum of {n} open sockets"),
+        }
+    }
+}
+
+/// Open TCP connections, in total and per client address.
+#[derive(Debug)]
+pub struct Connections {
+    max_total: usize,
+    max_per_address: usize,
+    counts: Arc<Mutex<Counts<IpAddr>>>,
+}
+
+/// One admitted connection's place; given back on drop.
+#[derive(Debug)]
+pub struct ConnectionPlace {
+    address: IpAddr,
+    counts: Arc<Mutex<Counts<IpAddr>>>,
+}
+
+impl Drop for ConnectionPlace {
+    fn drop(&mut self) {
+        lock(&self.counts).release(&self.address);
+    }
+}
+
+impl Connections {
+    /// At most `max_total` connections, `max_per_address` of them from one address.
+    pub fn new(max_total: usize, max_per_address: usize) -> Self {
+        Self {
+            max_total,
+            max_per_address,
+            counts: Arc::new(Mutex::new(Counts::new())),
+        }
+    }
+
+    /// A place for a connection from `address`, or why there is none.
+    pub fn admit(&self, address: IpAddr) -> Result<ConnectionPlace, Full> {
+        let mut c = lock(&self.counts);
+        if c.total >= self.max_total {
+            return Err(Full::Total(self.max_total));
+        }
+        let n = c.per_key.entry(address).or_insert(0);
+        if *n >= self.max_per_address {
+            return Err(Full::PerAddress(self.max_per_address));
+        }
+        *n += 1;
+        c.total += 1;
+        Ok(ConnectionPlace {
+            address,
+            counts: self.counts.clone(),
+        })
+    }
+
+    /// Connections open now.
+    pub fn open(&self) -> usize {
+        lock(&self.counts).total
+    }
+}
+
+/// Open sockets per UAV.
+#[derive(Debug)]
+pub struct UavSockets {
+    max_per_uav: usize,
+    counts: Arc<Mutex<Counts<String>>>,
+}
+
+/// One UAV socket's place; given back on drop.
+#[derive(Debug)]
+pub struct SocketPlace {
+    uav_id: String,
+    counts: Arc<Mutex<Counts<String>>>,
+}
+
+impl Drop for SocketPlace {
+    fn drop(&mut self) {
+        lock(&self.counts).release(&self.uav_id);
+    }
+}
+
+impl UavSockets {
+    /// At most `max_per_uav` open sockets per UAV.
+    pub fn new(max_per_uav: usize) -> Self {
+        Self {
+            max_per_uav,
+            counts: Arc::new(Mutex::new(Counts::new())),
+        }
+    }
+
+    /// A place for one more socket of `uav_id`, or why there is none.
+    pub fn admit(&self, uav_id: &str) -> Result<SocketPlace, Full> {
+        let mut c = lock(&self.counts);
+        let n = c.per_key.entry(uav_id.to_owned()).or_insert(0);
+        if *n >= self.max_per_uav {
+            return Err(Full::PerUav(self.max_per_uav));
+        }
+        *n += 1;
+        c.total += 1;
+        Ok(SocketPlace {
+            uav_id: uav_id.to_owned(),
+            counts: self.counts.clone(),
+        })
+    }
+}
+
+/// Settings of [`AuthThrottle`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThrottleSettings {
+    /// Failed authentications from one address that trigger the lockout.
+    pub failures: u32,
+    /// Window the failures are counted in.
+    pub window: Duration,
+    /// How long the address is then answered 429.
+    pub lockout: Duration,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Failures {
+    count: u32,
+    since: Instant,
+    locked_until: Option<Instant>,
+}
+
+/// Failed authentications per client address: after `failures` within `window`, the
+/// address is locked out for `lockout` (every request that needs a token is answered
+/// 429 with `Retry-After`, right token or not, so guessing gains nothing). Other
+/// addresses are unaffected.
+#[derive(Debug)]
+pub struct AuthThrottle {
+    settings: ThrottleSettings,
+    by_address: Mutex<HashMap<IpAddr, Failures>>,
+}
+
+impl AuthThrottle {
+    /// A throttle with these settings.
+    pub fn new(settings: ThrottleSettings) -> Self {
+        Self {
+            settings,
+            by_address: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// If `address` is locked out at `now`: how long until it may try again.
+    pub fn locked_out(&self, address: IpAddr, now: Instant) -> Option<Duration> {
+        let map = lock(&self.by_address);
+        let until = map.get(&address)?.locked_until?;
+        (until > now).then(|| until - now)
+    }
+
+    /// Records a failed authentication from `address` at `now`.
+    pub fn failed(&self, address: IpAddr, now: Instant) {
+        let s = self.settings;
+        let mut map = lock(&self.by_address);
+        if map.len() >= MAX_TRACKED_ADDRESSES && !map.contains_key(&address) {
+            map.retain(|_, f| f.locked_until.is_some_and(|t| t > now));
+            if map.len() >= MAX_TRACKED_ADDRESSES {
+                return;
+            }
+        }
+        let f = map.entry(address).or_insert(Failures {
+            count: 0,
+            since: now,
+            locked_until: None,
+        });
+        let lockout_over = f.locked_until.is_some_and(|t| t <= now);
+        if lockout_over || now.saturating_duration_since(f.since) > s.window {
+            *f = Failures {
+                count: 0,
+                since: now,
+                locked_until: None,
+            };
+        }
+        f.count = f.count.saturating_add(1);
+        if f.count >= s.failures {
+            f.locked_until = now.checked_add(s.lockout);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn places_are_given_back_on_drop() {
+        let c = Connections::new(3, 2);
+        let a: IpAddr = "10.0.0.1".parse().unwrap();
+        let b: IpAddr = "10.0.0.2".parse().unwrap();
+        let a1 = c.admit(a).unwrap();
+        let _a2 = c.admit(a).unwrap();
+        assert_eq!(c.admit(a).unwrap_err(), Full::PerAddress(2));
+        let _b1 = c.admit(b).unwrap();
+        assert_eq!(c.admit(b).unwrap_err(), Full::Total(3));
+        drop(a1);
+        assert_eq!(c.open(), 2);
+        assert!(c.admit(b).is_ok());
+
+        let u = UavSockets::new(1);
+        let s = u.admit("x").unwrap();
+        assert_eq!(u.admit("x").unwrap_err(), Full::PerUav(1));
+        assert!(u.admit("y").is_ok());
+        drop(s);
+        assert!(u.admit("x").is_ok());
+    }
+
+    #[test]
+    fn lockout_after_k_failures_in_the_window_then_expires() {
+        let t = AuthThrottle::new(ThrottleSettings {
+            failures: 3,
+            window: Duration::from_secs(10),
+            lockout: Duration::from_secs(30),
+        });
+        let a: IpAddr = "10.0.0.1".parse().unwrap();
+        let b: IpAddr = "10.0.0.2".parse().unwrap();
+        let t0 = Instant::now();
+        t.failed(a, t0);
+        t.failed(a, t0 + Duration::from_secs(1));
+        assert_eq!(t.locked_out(a, t0 + Duration::from_secs(1)), None);
+        t.failed(a, t0 + Duration::from_secs(2));
+        assert_eq!(
+            t.locked_out(a, t0 + Duration::from_secs(2)),
+            Some(Duration::from_secs(30))
+        );
+        assert_eq!(t.locked_out(b, t0 + Duration::from_secs(2)), None);
+        assert_eq!(t.locked_out(a, t0 + Duration::from_secs(33)), None);
+        // Failures spread wider than the window never lock out.
+        for i in 0..10 {
+            t.failed(b, t0 + Duration::from_secs(11 * i));
+        }
+        assert_eq!(t.locked_out(b, t0 + Duration::from_secs(99)), None);
+    }
+}
