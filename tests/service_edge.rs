@@ -270,3 +270,74 @@ async fn replay_speed_out_of_range_is_a_clear_400() {
     assert_json_error(&fine, 404, "not_found");
     s.stop().await;
 }
+
+/// Old code: the real (MPC) session's factory answered a binary frame with
+/// `malformed`, and a frame over the transport limit dropped TCP with no close frame.
+#[tokio::test]
+async fn binary_frames_and_oversized_frames_get_their_own_answers() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let s = Server::start(
+        ServiceConfig {
+            web_dir: None,
+            max_frame_bytes: 8192,
+            ..ServiceConfig::default()
+        },
+        mpc_factory(None),
+    )
+    .await;
+    s.state.register_uav("a", TOKEN_A).unwrap();
+    let mut ws = ws_connect(&s.ws_url("/ws/uav/a"), Some(TOKEN_A))
+        .await
+        .unwrap();
+    ws.send(Message::Binary(vec![1u8, 2, 3].into()))
+        .await
+        .unwrap();
+    let e = next_of_type(&mut ws, "error").await;
+    assert_eq!(e["code"], "binary_frame", "{e}");
+    let huge = format!(r#"{{"pad":"{}"}}"#, "x".repeat(20_000));
+    let _ = ws.send(Message::Text(huge.into())).await;
+    let code = loop {
+        match tokio::time::timeout(std::time::Duration::from_secs(10), ws.next())
+            .await
+            .expect("no close within 10 s")
+        {
+            Some(Ok(Message::Close(c))) => break c.map(|c| u16::from(c.code)),
+            None | Some(Err(_)) => break None,
+            Some(Ok(_)) => {}
+        }
+    };
+    assert_eq!(code, Some(1009));
+    s.stop().await;
+}
+
+/// Old code: unknown fields were ignored, so a typo flew a different trajectory or
+/// command than meant (204).
+#[tokio::test]
+async fn unknown_fields_in_bodies_are_refused() {
+    let s = server().await;
+    for (path, method, body) in [
+        (
+            "/api/uavs/a/trajectory",
+            "PUT",
+            r#"{"kind":"circle","center_x_m":0,"center_y_m":0,"radius_m":0.5,"period_secs":10,"clockwise":true}"#,
+        ),
+        (
+            "/api/uavs/a/trajectory",
+            "PUT",
+            r#"{"kind":"hover","x_m":0,"y_m":0,"z_m":1}"#,
+        ),
+        ("/api/uavs/a/command", "POST", r#"{"command":"hover","now":true}"#),
+        (
+            "/api/uavs/a/command",
+            "POST",
+            r#"{"command":"gp_learning","enabled":true,"rate":2}"#,
+        ),
+        ("/api/uavs", "POST", r#"{"id":"c","tokn":"token-c-0123456789"}"#),
+    ] {
+        let a = http(s.addr, method, path, Some(OPERATOR), Some(body)).await;
+        assert_json_error(&a, 422, "unprocessable");
+        assert!(a.json()["message"].as_str().unwrap().contains("unknown field"), "{a:?}");
+    }
+    s.stop().await;
+}

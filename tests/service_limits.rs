@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use cloudpilot::service::ServiceConfig;
 use cloudpilot::service::limits::EdgeLimits;
-use futures_util::{SinkExt, StreamExt};
+use futures_util::StreamExt;
 use service_support::stub::StubFactory;
 use service_support::*;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};

@@ -14,7 +14,9 @@ use crate::model::State;
 /// A desired trajectory, as assigned by an operator. Times are seconds since the
 /// trajectory was assigned (its own `t = 0`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+// Unknown fields are refused: a typo (`"clockwise"`, `"radius"`) must not silently
+// fly a different trajectory than the operator meant.
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Trajectory {
     /// Hold a point.
     Hover {

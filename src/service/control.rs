@@ -15,14 +15,17 @@ use super::status::SessionStatus;
 
 /// An operator command for one UAV (`POST /api/uavs/{id}/command`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(tag = "command", rename_all = "snake_case")]
+#[serde(tag = "command", rename_all = "snake_case", deny_unknown_fields)]
 pub enum UavCommand {
+    // The commands without parameters are empty struct variants, not unit ones: serde
+    // refuses unknown fields only for these (`{"command":"hover","now":true}` is a 422).
     /// Stop following the trajectory and hold the current position.
-    Hover,
-    /// Land now (forwarded to the UAV, which descends and holds until `resume`).
-    Land,
+    Hover {},
+    /// Land now: forwarded to the UAV, which holds its position and reports `landing`
+    /// until `resume` (the plane model has no altitude; docs/protocol.md §4.7).
+    Land {},
     /// Leave a commanded land/hold and fly the server's horizons again.
-    Resume,
+    Resume {},
     /// Turn GP learning (online residual-model updates) on or off.
     GpLearning {
         /// On or off.

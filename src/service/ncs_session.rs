@@ -114,8 +114,7 @@ impl SessionFactory for NcsFactory {
     fn error_text(&self, refusal: Refusal, message: &str) -> String {
         let code = match refusal {
             Refusal::TooLarge => ErrorCode::TooLarge,
-            // The protocol has no code of its own for a binary frame: it is not a message.
-            Refusal::BinaryFrame => ErrorCode::Malformed,
+            Refusal::BinaryFrame => ErrorCode::BinaryFrame,
             Refusal::SessionFailed => ErrorCode::Internal,
         };
         messages::to_json(&ServerToUav::Error {
@@ -227,7 +226,7 @@ impl ControlSession for NcsSession {
     fn command(&mut self, now_nanos: Nanos, command: &UavCommand) -> Result<SessionOutput, String> {
         let mut out = SessionOutput::default();
         match command {
-            UavCommand::Hover => {
+            UavCommand::Hover {} => {
                 let at = self
                     .session
                     .stats()
@@ -241,11 +240,11 @@ impl ControlSession for NcsSession {
                     now_nanos,
                 );
             }
-            UavCommand::Land => {
+            UavCommand::Land {} => {
                 out.to_uav
                     .push(messages::to_json(&self.session.command(WireCommand::Land)));
             }
-            UavCommand::Resume => {
+            UavCommand::Resume {} => {
                 out.to_uav.push(messages::to_json(
                     &self.session.command(WireCommand::Resume),
                 ));

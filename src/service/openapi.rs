@@ -51,6 +51,10 @@ impl Modify for BearerAuth {
             "CompensationMode".into(),
             schema::compensation_mode().into(),
         );
+        components.schemas.insert(
+            "Trajectory".into(),
+            utoipa::openapi::schema::Schema::OneOf(schema::trajectory()).into(),
+        );
         components.add_security_scheme(
             "bearer",
             SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),

@@ -18,6 +18,7 @@ use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiBytes, ApiJson, ApiPath, ApiQuery};
 use super::metrics::MetricsSnapshot;
+use super::schema::TrajectorySchema;
 use super::session::SessionCmd;
 use super::state::AppState;
 use super::status::UavStatus;
@@ -62,10 +63,14 @@ pub async fn get_uav(
 
 /// Body of `POST /api/uavs`.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct RegisterUav {
-    /// The new UAV's id (1-64 of `[A-Za-z0-9._-]`).
+    /// The new UAV's id: 1-64 characters of `[A-Za-z0-9_-]`, starting with a letter or
+    /// digit.
+    #[schema(pattern = "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")]
     pub id: String,
-    /// Its token; generated if absent.
+    /// Its token: 16-256 printable ASCII characters without spaces, unique (not the
+    /// operator's, not another UAV's); generated (48 hex characters) if absent.
     pub token: Option<String>,
 }
 
@@ -99,8 +104,8 @@ pub async fn register_uav(
 /// speed limit); 422 with the reason otherwise.
 #[utoipa::path(put, path = "/api/uavs/{id}/trajectory", tag = "uavs",
     params(("id" = String, Path, description = "UAV id")),
-    request_body(content = Object, description = "A trajectory: `{\"kind\":\"hover\",\"x_m\",\"y_m\"}`, `{\"kind\":\"circle\",\"center_x_m\",\"center_y_m\",\"radius_m\",\"period_secs\",\"phase_rad\"}`, `{\"kind\":\"lemniscate\",\"center_x_m\",\"center_y_m\",\"half_width_m\",\"period_secs\"}` or `{\"kind\":\"waypoints\",\"points\":[[x,y],...],\"speed_mps\"}`"),
-    responses((status = 204), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    request_body(content = TrajectorySchema, description = "A trajectory (one of the `kind`s); unknown fields are refused (422)"),
+    responses((status = 204), (status = 400, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
     security(("bearer" = [])))]
 pub async fn put_trajectory(
     _: Operator,
@@ -200,7 +205,10 @@ pub async fn get_samples(
     ))
 }
 
-/// A flight's samples in the flight CSV format (`t,x,y,vx,vy,ux,uy`).
+/// A flight's samples in the flight CSV format (`t,x,y,vx,vy,ux,uy`): one row per
+/// accepted telemetry message, so at the UAV's telemetry rate with the link's jitter
+/// and gaps, not uniformly sampled (`cloudpilot discrepancy --flight` resamples a
+/// stored flight itself).
 #[utoipa::path(get, path = "/api/flights/{id}/export.csv", tag = "flights",
     params(("id" = i64, Path, description = "Flight id")),
     responses((status = 200, content_type = "text/csv", body = String), (status = 404, body = ErrorBody)),

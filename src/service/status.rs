@@ -17,9 +17,12 @@ pub struct SessionStatus {
     pub tau_u_secs: Option<f64>,
     /// Estimated downlink delay τd, s.
     pub tau_d_secs: Option<f64>,
-    /// Estimated UAV clock minus server clock, s.
+    /// Server clock minus UAV clock, s, as the UAV estimates and reports it
+    /// (`offset = server − uav`, docs/protocol.md §3).
     pub clock_offset_secs: Option<f64>,
-    /// The failsafe in force, if any (`hold`, `landing`).
+    /// The failsafe the UAV last reported (`hold`, `landing`), `null` when it reported
+    /// `off`. While `connected` is false this is that last report, not the present
+    /// state: a UAV whose horizons stop holds on its own (docs/protocol.md §4.6).
     #[schema(schema_with = super::schema::failsafe_on)]
     pub failsafe: Option<FailsafeStatus>,
     /// Position tracking RMSE over the flight so far, m.
@@ -27,7 +30,7 @@ pub struct SessionStatus {
     /// The model the MPC uses.
     pub model: String,
     /// The trajectory being tracked.
-    #[schema(value_type = Object)]
+    #[schema(schema_with = super::schema::trajectory_or_null)]
     pub trajectory: Option<Trajectory>,
     /// Whether GP learning is on.
     pub gp_learning: bool,

@@ -289,6 +289,8 @@ pub enum ErrorCode {
     Malformed,
     /// Larger than [`MessageLimits::max_message_bytes`].
     TooLarge,
+    /// A binary WebSocket frame (the protocol is JSON text; used by the service).
+    BinaryFrame,
     /// A number is NaN, infinite or beyond the sanity bounds.
     InvalidNumber,
     /// A field is out of range (empty horizon, too many steps, bad dt, bad id ...).
