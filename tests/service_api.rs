@@ -42,7 +42,14 @@ async fn rest_refuses_missing_bad_and_uav_tokens() {
     assert_eq!(bad.status, 401);
     assert_eq!(bad.json()["message"], "invalid token");
 
-    let uav = http(s.addr, "GET", "/api/flights", Some("token-a-0123456789"), None).await;
+    let uav = http(
+        s.addr,
+        "GET",
+        "/api/flights",
+        Some("token-a-0123456789"),
+        None,
+    )
+    .await;
     assert_eq!(uav.status, 403);
     assert_eq!(uav.json()["error"], "forbidden");
 
@@ -76,7 +83,10 @@ async fn uav_socket_accepts_only_that_uavs_token() {
     let url = s.ws_url("/ws/uav/a");
     assert_eq!(ws_connect(&url, None).await.err(), Some(401));
     assert_eq!(ws_connect(&url, Some("garbage")).await.err(), Some(401));
-    assert_eq!(ws_connect(&url, Some("token-b-0123456789")).await.err(), Some(403));
+    assert_eq!(
+        ws_connect(&url, Some("token-b-0123456789")).await.err(),
+        Some(403)
+    );
     assert_eq!(ws_connect(&url, Some(OPERATOR)).await.err(), Some(403));
     // An unregistered id with a real UAV's token: that UAV may not act as it.
     assert_eq!(

@@ -41,7 +41,9 @@ async fn a_stored_flight_names_its_hidden_effect_over_rest_and_the_cli() {
         mpc_factory(None),
     )
     .await;
-    s.state.register_uav("windy", "token-windy-0123456789").unwrap();
+    s.state
+        .register_uav("windy", "token-windy-0123456789")
+        .unwrap();
     // A lemniscate: speed and direction vary, so the effects are told apart.
     let path = Trajectory::Lemniscate {
         center_x_m: 0.0,

@@ -99,7 +99,10 @@ async fn every_route_is_in_the_openapi_document() {
         if path.starts_with("/ws/") {
             assert!(description.contains(&path), "{path} not in the description");
         } else {
-            assert!(doc["paths"][&path].is_object(), "{path} not in the OpenAPI paths");
+            assert!(
+                doc["paths"][&path].is_object(),
+                "{path} not in the OpenAPI paths"
+            );
         }
     }
     s.stop().await;
@@ -187,7 +190,10 @@ fn violation(doc: &Value, schema: &Value, v: &Value, at: &str) -> Option<String>
 fn response_schema<'a>(doc: &'a Value, path: &str, method: &str, status: &str) -> &'a Value {
     let content = &doc["paths"][path][method]["responses"][status]["content"];
     let schema = &content["application/json"]["schema"];
-    assert!(schema.is_object(), "{method} {path} {status}: no JSON schema");
+    assert!(
+        schema.is_object(),
+        "{method} {path} {status}: no JSON schema"
+    );
     schema
 }
 
@@ -217,7 +223,8 @@ async fn real_answers_validate_against_the_openapi_schemas() {
     let status_schema = json!({"$ref": "#/components/schemas/UavStatus"});
     assert!(violation(&doc, &status_schema, &json!({"id": 1}), "x").is_some());
     let trajectory = json!({"$ref": "#/components/schemas/Trajectory"});
-    let circle = json!({"kind":"circle","center_x_m":0.5,"center_y_m":0,"radius_m":0.5,"period_secs":10});
+    let circle =
+        json!({"kind":"circle","center_x_m":0.5,"center_y_m":0,"radius_m":0.5,"period_secs":10});
     assert!(violation(&doc, &trajectory, &circle, "t").is_none());
     let mut typo = circle.clone();
     typo["clockwise"] = json!(true);
@@ -226,8 +233,8 @@ async fn real_answers_validate_against_the_openapi_schemas() {
 
     // The request body's schema is the trajectory's, and the server agrees with it on
     // the typo: refused.
-    let body = &doc["paths"]["/api/uavs/{id}/trajectory"]["put"]["requestBody"]["content"]
-        ["application/json"]["schema"];
+    let body = &doc["paths"]["/api/uavs/{id}/trajectory"]["put"]["requestBody"]["content"]["application/json"]
+        ["schema"];
     assert!(violation(&doc, body, &circle, "body").is_none());
     assert!(violation(&doc, body, &typo, "body").is_some());
 
@@ -287,7 +294,12 @@ async fn real_answers_validate_against_the_openapi_schemas() {
     ] {
         let a = http(s.addr, "GET", path, Some(OPERATOR), None).await;
         assert_eq!(a.status, 200, "{what}");
-        assert_valid(&doc, response_schema(&doc, status_path, "get", "200"), &a.json(), what);
+        assert_valid(
+            &doc,
+            response_schema(&doc, status_path, "get", "200"),
+            &a.json(),
+            what,
+        );
     }
     let flights = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None)
         .await
@@ -318,7 +330,9 @@ async fn real_answers_validate_against_the_openapi_schemas() {
 
     // The descriptions say what the service does.
     let session = &doc["components"]["schemas"]["SessionStatus"]["properties"];
-    let offset = session["clock_offset_secs"]["description"].as_str().unwrap();
+    let offset = session["clock_offset_secs"]["description"]
+        .as_str()
+        .unwrap();
     assert!(offset.contains("server − uav"), "{offset}");
     let failsafe = session["failsafe"]["description"].as_str().unwrap();
     assert!(failsafe.contains("last reported"), "{failsafe}");

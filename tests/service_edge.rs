@@ -73,7 +73,12 @@ async fn registration_refuses_reused_short_and_unprintable_tokens() {
     // operator token is shorter than a UAV token may be.)
     let duplicate = register(format!(r#"{{"id":"c","token":"{TOKEN_A}"}}"#)).await;
     assert_json_error(&duplicate, 409, "conflict");
-    assert!(duplicate.json()["message"].as_str().unwrap().contains("unique"));
+    assert!(
+        duplicate.json()["message"]
+            .as_str()
+            .unwrap()
+            .contains("unique")
+    );
     for bad in ["x", "has a space 0123456789", "tab\\tin-the-token-0123"] {
         let a = register(format!(r#"{{"id":"c","token":"{bad}"}}"#)).await;
         assert_json_error(&a, 400, "bad_request");
@@ -81,7 +86,11 @@ async fn registration_refuses_reused_short_and_unprintable_tokens() {
     // None of them registered `c`; `a` still connects with its own token.
     let c = http(s.addr, "GET", "/api/uavs/c", Some(OPERATOR), None).await;
     assert_eq!(c.status, 404);
-    assert!(ws_connect(&s.ws_url("/ws/uav/a"), Some(TOKEN_A)).await.is_ok());
+    assert!(
+        ws_connect(&s.ws_url("/ws/uav/a"), Some(TOKEN_A))
+            .await
+            .is_ok()
+    );
     let ok = register(r#"{"id":"c","token":"token-c-0123456789"}"#.into()).await;
     assert_eq!(ok.status, 201, "{ok:?}");
     s.stop().await;
@@ -266,7 +275,14 @@ async fn replay_speed_out_of_range_is_a_clear_400() {
         }
     }
     // In range: validation passes and the next question is whether the flight exists.
-    let fine = http(s.addr, "GET", "/ws/replay/1?speed=0.5", Some(OPERATOR), None).await;
+    let fine = http(
+        s.addr,
+        "GET",
+        "/ws/replay/1?speed=0.5",
+        Some(OPERATOR),
+        None,
+    )
+    .await;
     assert_json_error(&fine, 404, "not_found");
     s.stop().await;
 }
@@ -327,17 +343,31 @@ async fn unknown_fields_in_bodies_are_refused() {
             "PUT",
             r#"{"kind":"hover","x_m":0,"y_m":0,"z_m":1}"#,
         ),
-        ("/api/uavs/a/command", "POST", r#"{"command":"hover","now":true}"#),
+        (
+            "/api/uavs/a/command",
+            "POST",
+            r#"{"command":"hover","now":true}"#,
+        ),
         (
             "/api/uavs/a/command",
             "POST",
             r#"{"command":"gp_learning","enabled":true,"rate":2}"#,
         ),
-        ("/api/uavs", "POST", r#"{"id":"c","tokn":"token-c-0123456789"}"#),
+        (
+            "/api/uavs",
+            "POST",
+            r#"{"id":"c","tokn":"token-c-0123456789"}"#,
+        ),
     ] {
         let a = http(s.addr, method, path, Some(OPERATOR), Some(body)).await;
         assert_json_error(&a, 422, "unprocessable");
-        assert!(a.json()["message"].as_str().unwrap().contains("unknown field"), "{a:?}");
+        assert!(
+            a.json()["message"]
+                .as_str()
+                .unwrap()
+                .contains("unknown field"),
+            "{a:?}"
+        );
     }
     s.stop().await;
 }

@@ -44,9 +44,7 @@ async fn server(edge: EdgeLimits) -> Server {
 
 async fn connect_from(ip: [u8; 4], addr: SocketAddr) -> TcpStream {
     let socket = TcpSocket::new_v4().unwrap();
-    socket
-        .bind(SocketAddr::new(IpAddr::from(ip), 0))
-        .unwrap();
+    socket.bind(SocketAddr::new(IpAddr::from(ip), 0)).unwrap();
     socket.connect(addr).await.unwrap()
 }
 
@@ -124,7 +122,12 @@ async fn connection_caps_hold_per_address_and_in_total() {
     let third = get_from([127, 0, 0, 1], s.addr, "/api/uavs", Some(OPERATOR)).await;
     assert_eq!(third.status, 503, "{third:?}");
     assert_eq!(third.json()["error"], "unavailable");
-    assert!(third.headers.to_ascii_lowercase().contains("retry-after: 1"));
+    assert!(
+        third
+            .headers
+            .to_ascii_lowercase()
+            .contains("retry-after: 1")
+    );
     // Another address is unaffected.
     let other = get_from(OTHER_IP, s.addr, "/api/uavs", Some(OPERATOR)).await;
     assert_eq!(other.status, 200, "{other:?}");
@@ -135,7 +138,12 @@ async fn connection_caps_hold_per_address_and_in_total() {
     ];
     let over = get_from([127, 0, 0, 3], s.addr, "/api/uavs", Some(OPERATOR)).await;
     assert_eq!(over.status, 503);
-    assert!(over.json()["message"].as_str().unwrap().contains("maximum of 4"));
+    assert!(
+        over.json()["message"]
+            .as_str()
+            .unwrap()
+            .contains("maximum of 4")
+    );
     // Closed connections give their places back.
     drop(held);
     drop(more);
@@ -167,7 +175,10 @@ async fn a_connection_that_sends_no_headers_is_closed() {
         .unwrap();
     let mut out = Vec::new();
     let read = tokio::time::timeout(GUARD, slow.read_to_end(&mut out)).await;
-    assert!(read.is_ok(), "the server kept a header-less connection open");
+    assert!(
+        read.is_ok(),
+        "the server kept a header-less connection open"
+    );
     // Nothing at all, too.
     let mut silent = TcpStream::connect(s.addr).await.unwrap();
     let read = tokio::time::timeout(GUARD, silent.read_to_end(&mut out)).await;
@@ -191,7 +202,11 @@ async fn a_uav_socket_without_hello_is_closed_and_one_with_hello_stays() {
     assert_eq!(close_code(&mut mute).await, Some(1008));
 
     let mut uav = ws_connect(&url, Some(TOKEN_A)).await.unwrap();
-    send_text(&mut uav, r#"{"type":"hello","uav_id":"a","protocol_version":1}"#).await;
+    send_text(
+        &mut uav,
+        r#"{"type":"hello","uav_id":"a","protocol_version":1}"#,
+    )
+    .await;
     // Past the hello timeout the socket still carries messages.
     tokio::time::sleep(Duration::from_millis(600)).await;
     send_text(&mut uav, r#"{"type":"state","state":[1,2,0,0]}"#).await;
@@ -272,7 +287,9 @@ async fn wrong_tokens_lock_out_their_address_only() {
         assert_eq!(a.status, 401);
     }
     assert_eq!(
-        ws_from(here, &s.ws_url("/ws/uav/a"), "wrong-ws-token").await.err(),
+        ws_from(here, &s.ws_url("/ws/uav/a"), "wrong-ws-token")
+            .await
+            .err(),
         Some(401)
     );
     // Locked out: 429 with Retry-After, even with the right token.

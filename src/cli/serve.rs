@@ -119,7 +119,9 @@ impl EdgeArgs {
 
 /// A positive, finite number of seconds.
 fn parse_secs(text: &str) -> Result<Duration, String> {
-    let secs: f64 = text.parse().map_err(|e| format!("not a number of seconds: {e}"))?;
+    let secs: f64 = text
+        .parse()
+        .map_err(|e| format!("not a number of seconds: {e}"))?;
     if !(secs > 0.0 && secs <= 86_400.0) {
         return Err("must be in (0, 86400] seconds".into());
     }

@@ -65,7 +65,12 @@ impl FromRequestParts<AppState> for Operator {
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         let token = bearer_token(&parts.headers);
-        authorize(state, peer(parts), token.as_deref(), Tokens::require_operator)?;
+        authorize(
+            state,
+            peer(parts),
+            token.as_deref(),
+            Tokens::require_operator,
+        )?;
         Ok(Operator)
     }
 }
@@ -80,7 +85,12 @@ impl FromRequestParts<AppState> for UpgradeOperator {
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         let token = upgrade_token(&parts.headers, parts.uri.query());
-        authorize(state, peer(parts), token.as_deref(), Tokens::require_operator)?;
+        authorize(
+            state,
+            peer(parts),
+            token.as_deref(),
+            Tokens::require_operator,
+        )?;
         Ok(UpgradeOperator)
     }
 }

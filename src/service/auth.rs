@@ -313,10 +313,16 @@ mod tests {
     fn only_the_header_carries_a_rest_token() {
         let mut headers = HeaderMap::new();
         assert_eq!(bearer_token(&headers), None);
-        assert_eq!(upgrade_token(&headers, Some("token=abc")), Some("abc".into()));
+        assert_eq!(
+            upgrade_token(&headers, Some("token=abc")),
+            Some("abc".into())
+        );
         headers.insert(AUTHORIZATION, "Bearer xyz".parse().unwrap());
         assert_eq!(bearer_token(&headers), Some("xyz".into()));
-        assert_eq!(upgrade_token(&headers, Some("token=abc")), Some("xyz".into()));
+        assert_eq!(
+            upgrade_token(&headers, Some("token=abc")),
+            Some("xyz".into())
+        );
     }
 
     #[test]

@@ -151,7 +151,10 @@ pub async fn run(
 /// Errors of one connection attempt that say nothing about the listener.
 fn is_per_connection(e: &std::io::Error) -> bool {
     use std::io::ErrorKind::*;
-    matches!(e.kind(), ConnectionRefused | ConnectionAborted | ConnectionReset)
+    matches!(
+        e.kind(),
+        ConnectionRefused | ConnectionAborted | ConnectionReset
+    )
 }
 
 /// Answers a connection over the caps with 503 (JSON, `Retry-After: 1`) and closes it.

@@ -20,8 +20,8 @@ use crate::viz::{self, RerunTarget, VizError, VizSink};
 use super::auth::generate_token;
 use super::error::ApiError;
 use super::learning::{LearningConfig, RefitPool};
-use super::ncs_session::{FactoryError, NcsFactory};
 use super::limits::EdgeLimits;
+use super::ncs_session::{FactoryError, NcsFactory};
 use super::state::{AppState, ServiceConfig};
 
 /// How to start a server.

@@ -11,8 +11,11 @@
 //!   GP refits.
 //! - `session`: the per-UAV session task, which records its flight through narrow
 //!   handles (`recorder`: log writer, operator stream, viz sink; [`metrics`]).
-//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`];
-//!   [`status`]: what they show about a UAV.
+//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`access`]: the token checks
+//!   behind the wrong-token throttle; [`extract`]: extractors answering [`ApiError`]s;
+//!   [`error`]: [`ApiError`]; [`status`]: what they show about a UAV.
+//! - [`limits`]: the edge's limits ([`limits::EdgeLimits`]) and their bookkeeping;
+//!   `http_server`: the accept loop that applies them under the router.
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
@@ -25,8 +28,8 @@ pub mod control;
 pub mod discrepancy;
 pub mod error;
 pub mod extract;
-pub mod launch;
 mod http_server;
+pub mod launch;
 pub mod learning;
 pub mod limits;
 pub mod metrics;
@@ -44,10 +47,10 @@ pub mod ws;
 
 use axum::Json;
 use axum::Router;
+use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
-use axum::extract::DefaultBodyLimit;
 use tower_http::services::{ServeDir, ServeFile};
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;

@@ -3,11 +3,11 @@
 //! second definition to keep in step; so each schema lists the values the core's own
 //! serde names produce.
 
+use utoipa::openapi::RefOr;
 use utoipa::openapi::schema::{
     AdditionalProperties, ArrayBuilder, Object, ObjectBuilder, OneOf, OneOfBuilder, Schema,
     SchemaType, Type,
 };
-use utoipa::openapi::RefOr;
 
 use crate::ncs::CompensationMode;
 use crate::ncs::messages::FailsafeStatus;
@@ -60,7 +60,12 @@ fn number(description: &str) -> Object {
 
 /// One variant of a `kind`-tagged object: the tag, its fields (all required but
 /// `optional`), nothing else.
-fn variant(kind: &str, description: &str, fields: Vec<(&str, Schema)>, optional: &[&str]) -> Object {
+fn variant(
+    kind: &str,
+    description: &str,
+    fields: Vec<(&str, Schema)>,
+    optional: &[&str],
+) -> Object {
     let tag = ObjectBuilder::new()
         .schema_type(Type::String)
         .enum_values(Some([kind]))
@@ -112,7 +117,10 @@ pub fn trajectory() -> OneOf {
                 ("center_y_m", number("Centre, m").into()),
                 ("radius_m", number("Radius, m").into()),
                 ("period_secs", number("Period of one lap, s").into()),
-                ("phase_rad", number("Phase at t = 0, rad (default 0)").into()),
+                (
+                    "phase_rad",
+                    number("Phase at t = 0, rad (default 0)").into(),
+                ),
             ],
             &["phase_rad"],
         ))
@@ -123,7 +131,10 @@ pub fn trajectory() -> OneOf {
                 ("center_x_m", number("Centre, m").into()),
                 ("center_y_m", number("Centre, m").into()),
                 ("half_width_m", number("Half-width a, m").into()),
-                ("period_secs", number("Period of one figure-eight, s").into()),
+                (
+                    "period_secs",
+                    number("Period of one figure-eight, s").into(),
+                ),
             ],
             &[],
         ))
@@ -214,8 +225,13 @@ mod tests {
             // Every required field is needed: without it serde refuses the object.
             for field in variant["required"].as_array().unwrap() {
                 let mut less = json.clone();
-                less.as_object_mut().unwrap().remove(field.as_str().unwrap());
-                assert!(serde_json::from_value::<Trajectory>(less).is_err(), "{field}");
+                less.as_object_mut()
+                    .unwrap()
+                    .remove(field.as_str().unwrap());
+                assert!(
+                    serde_json::from_value::<Trajectory>(less).is_err(),
+                    "{field}"
+                );
             }
             // Unknown fields are refused, as `additionalProperties: false` says.
             let mut more = json.clone();
