@@ -304,3 +304,30 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<()> {
         Ok(())
     })
 }
+
+#[cfg(test)]
+mod edge_flag_tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        edge: EdgeArgs,
+    }
+
+    /// The flags' defaults are `EdgeLimits::default()` (the durations are written as
+    /// strings in the attributes, so this keeps the two in step).
+    #[test]
+    fn edge_flag_defaults_are_the_edge_limits_defaults() {
+        let cli = Cli::try_parse_from(["serve"]).unwrap();
+        assert_eq!(cli.edge.limits().unwrap(), EdgeLimits::default());
+        let cli = Cli::try_parse_from(["serve", "--hello-timeout", "2.5"]).unwrap();
+        assert_eq!(cli.edge.hello_timeout, Duration::from_millis(2500));
+        for bad in ["0", "-1", "nan", "1e9"] {
+            assert!(Cli::try_parse_from(["serve", "--uav-idle-timeout", bad]).is_err());
+        }
+        let zero = Cli::try_parse_from(["serve", "--max-connections", "0"]).unwrap();
+        assert!(zero.edge.limits().is_err());
+    }
+}

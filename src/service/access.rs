@@ -55,6 +55,19 @@ pub fn authorize<T>(
     result
 }
 
+fn require_operator(
+    state: &AppState,
+    parts: &Parts,
+    token: Option<String>,
+) -> Result<(), ApiError> {
+    authorize(
+        state,
+        peer(parts),
+        token.as_deref(),
+        Tokens::require_operator,
+    )
+}
+
 /// Proof that the request carries the operator token in its `Authorization` header
 /// (an extractor; REST never reads a token from the URL).
 #[derive(Debug, Clone, Copy)]
@@ -64,14 +77,7 @@ impl FromRequestParts<AppState> for Operator {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = bearer_token(&parts.headers);
-        authorize(
-            state,
-            peer(parts),
-            token.as_deref(),
-            Tokens::require_operator,
-        )?;
-        Ok(Operator)
+        require_operator(state, parts, bearer_token(&parts.headers)).map(|()| Operator)
     }
 }
 
@@ -84,14 +90,12 @@ impl FromRequestParts<AppState> for UpgradeOperator {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = upgrade_token(&parts.headers, parts.uri.query());
-        authorize(
+        require_operator(
             state,
-            peer(parts),
-            token.as_deref(),
-            Tokens::require_operator,
-        )?;
-        Ok(UpgradeOperator)
+            parts,
+            upgrade_token(&parts.headers, parts.uri.query()),
+        )
+        .map(|()| UpgradeOperator)
     }
 }
 

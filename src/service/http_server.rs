@@ -21,7 +21,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-use super::limits::{ConnectionPlace, Connections, Full};
+use super::limits::{Connections, Full, Place};
 
 /// Refusals being written at once; past it a refused connection is just closed.
 const MAX_REFUSALS_IN_FLIGHT: usize = 256;
@@ -29,7 +29,7 @@ const MAX_REFUSALS_IN_FLIGHT: usize = 256;
 /// A TCP stream holding its place among the open connections.
 struct Admitted {
     stream: TcpStream,
-    _place: ConnectionPlace,
+    _place: Place<std::net::IpAddr>,
 }
 
 impl AsyncRead for Admitted {
@@ -98,7 +98,7 @@ pub async fn run(
                 continue;
             }
         };
-        let place = match connections.admit(peer.ip()) {
+        let place = match connections.admit(&peer.ip()) {
             Ok(place) => place,
             Err(full) => {
                 if refusing.fetch_add(1, Ordering::Relaxed) < MAX_REFUSALS_IN_FLIGHT {
@@ -159,9 +159,13 @@ fn is_per_connection(e: &std::io::Error) -> bool {
 
 /// Answers a connection over the caps with 503 (JSON, `Retry-After: 1`) and closes it.
 async fn refuse(mut stream: TcpStream, full: Full) {
+    let why = match full {
+        Full::Total(n) => format!("the server holds its maximum of {n} connections"),
+        Full::PerKey(n) => format!("this address holds its maximum of {n} connections"),
+    };
     let body = serde_json::json!({
         "error": "unavailable",
-        "message": format!("{full}; try again later"),
+        "message": format!("{why}; try again later"),
     })
     .to_string();
     let answer = format!(

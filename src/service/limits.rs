@@ -7,6 +7,7 @@
 //! access checks (`access`) consult this.
 
 use std::collections::HashMap;
+use std::hash::Hash;
 use std::net::IpAddr;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
@@ -14,32 +15,6 @@ use std::time::{Duration, Instant};
 /// Most client addresses whose failed authentications are remembered at once; past it
 /// the ones not locked out are forgotten first, so an address flood costs bounded memory.
 const MAX_TRACKED_ADDRESSES: usize = 65_536;
-
-/// How many may be open at once: in total and per key.
-#[derive(Debug)]
-struct Counts<K> {
-    total: usize,
-    per_key: HashMap<K, usize>,
-}
-
-impl<K: std::hash::Hash + Eq + Clone> Counts<K> {
-    fn new() -> Self {
-        Self {
-            total: 0,
-            per_key: HashMap::new(),
-        }
-    }
-
-    fn release(&mut self, key: &K) {
-        self.total = self.total.saturating_sub(1);
-        if let Some(n) = self.per_key.get_mut(key) {
-            *n = n.saturating_sub(1);
-            if *n == 0 {
-                self.per_key.remove(key);
-            }
-        }
-    }
-}
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // The counts stay consistent under a panic (each update is one statement).
@@ -99,125 +74,89 @@ impl Default for EdgeLimits {
 /// Why a connection or socket was not admitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Full {
-    /// The server holds its maximum of connections.
+    /// All places are taken.
     Total(usize),
-    /// This address holds its maximum.
-    PerAddress(usize),
-    /// This UAV holds its maximum of sockets.
-    PerUav(usize),
+    /// This key (client address, UAV) holds its maximum.
+    PerKey(usize),
 }
 
-impl std::fmt::Display for Full {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Full::Total(n) => write!(f, "the server holds its maximum of {n} connections"),
-            Full::PerAddress(n) => {
-                write!(f, "this address holds its maximum of {n} connections")
+#[derive(Debug)]
+struct Counts<K> {
+    total: usize,
+    per_key: HashMap<K, usize>,
+}
+
+/// Places for things open at once (connections, sockets): at most `max_total`, at
+/// most `max_per_key` per key. Each place is a guard that gives it back when dropped.
+#[derive(Debug)]
+pub struct Places<K: Hash + Eq + Clone> {
+    max_total: usize,
+    max_per_key: usize,
+    counts: Arc<Mutex<Counts<K>>>,
+}
+
+/// One taken place; given back on drop.
+#[derive(Debug)]
+pub struct Place<K: Hash + Eq + Clone> {
+    key: K,
+    counts: Arc<Mutex<Counts<K>>>,
+}
+
+impl<K: Hash + Eq + Clone> Drop for Place<K> {
+    fn drop(&mut self) {
+        let mut c = lock(&self.counts);
+        c.total = c.total.saturating_sub(1);
+        if let Some(n) = c.per_key.get_mut(&self.key) {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                c.per_key.remove(&self.key);
             }
-            Full::PerUav(n) => write!(f, "this UAV holds its maximum of {n} open sockets"),
         }
     }
 }
 
-/// Open TCP connections, in total and per client address.
-#[derive(Debug)]
-pub struct Connections {
-    max_total: usize,
-    max_per_address: usize,
-    counts: Arc<Mutex<Counts<IpAddr>>>,
-}
-
-/// One admitted connection's place; given back on drop.
-#[derive(Debug)]
-pub struct ConnectionPlace {
-    address: IpAddr,
-    counts: Arc<Mutex<Counts<IpAddr>>>,
-}
-
-impl Drop for ConnectionPlace {
-    fn drop(&mut self) {
-        lock(&self.counts).release(&self.address);
-    }
-}
-
-impl Connections {
-    /// At most `max_total` connections, `max_per_address` of them from one address.
-    pub fn new(max_total: usize, max_per_address: usize) -> Self {
+impl<K: Hash + Eq + Clone> Places<K> {
+    /// At most `max_total` places, `max_per_key` of them for one key.
+    pub fn new(max_total: usize, max_per_key: usize) -> Self {
         Self {
             max_total,
-            max_per_address,
-            counts: Arc::new(Mutex::new(Counts::new())),
+            max_per_key,
+            counts: Arc::new(Mutex::new(Counts {
+                total: 0,
+                per_key: HashMap::new(),
+            })),
         }
     }
 
-    /// A place for a connection from `address`, or why there is none.
-    pub fn admit(&self, address: IpAddr) -> Result<ConnectionPlace, Full> {
+    /// A place for `key`, or which limit is reached.
+    pub fn admit(&self, key: &K) -> Result<Place<K>, Full> {
         let mut c = lock(&self.counts);
         if c.total >= self.max_total {
             return Err(Full::Total(self.max_total));
         }
-        let n = c.per_key.entry(address).or_insert(0);
-        if *n >= self.max_per_address {
-            return Err(Full::PerAddress(self.max_per_address));
+        let n = c.per_key.entry(key.clone()).or_insert(0);
+        if *n >= self.max_per_key {
+            return Err(Full::PerKey(self.max_per_key));
         }
         *n += 1;
         c.total += 1;
-        Ok(ConnectionPlace {
-            address,
+        Ok(Place {
+            key: key.clone(),
             counts: self.counts.clone(),
         })
     }
 
-    /// Connections open now.
-    pub fn open(&self) -> usize {
+    /// Places taken now.
+    pub fn taken(&self) -> usize {
         lock(&self.counts).total
     }
 }
 
-/// Open sockets per UAV.
-#[derive(Debug)]
-pub struct UavSockets {
-    max_per_uav: usize,
-    counts: Arc<Mutex<Counts<String>>>,
-}
+/// Open TCP connections, keyed by client address.
+pub type Connections = Places<IpAddr>;
 
-/// One UAV socket's place; given back on drop.
-#[derive(Debug)]
-pub struct SocketPlace {
-    uav_id: String,
-    counts: Arc<Mutex<Counts<String>>>,
-}
-
-impl Drop for SocketPlace {
-    fn drop(&mut self) {
-        lock(&self.counts).release(&self.uav_id);
-    }
-}
-
-impl UavSockets {
-    /// At most `max_per_uav` open sockets per UAV.
-    pub fn new(max_per_uav: usize) -> Self {
-        Self {
-            max_per_uav,
-            counts: Arc::new(Mutex::new(Counts::new())),
-        }
-    }
-
-    /// A place for one more socket of `uav_id`, or why there is none.
-    pub fn admit(&self, uav_id: &str) -> Result<SocketPlace, Full> {
-        let mut c = lock(&self.counts);
-        let n = c.per_key.entry(uav_id.to_owned()).or_insert(0);
-        if *n >= self.max_per_uav {
-            return Err(Full::PerUav(self.max_per_uav));
-        }
-        *n += 1;
-        c.total += 1;
-        Ok(SocketPlace {
-            uav_id: uav_id.to_owned(),
-            counts: self.counts.clone(),
-        })
-    }
-}
+/// Open sockets, keyed by UAV id (no total beyond the connection cap).
+pub type UavSockets = Places<String>;
 
 /// Settings of [`AuthThrottle`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -302,21 +241,21 @@ mod tests {
         let c = Connections::new(3, 2);
         let a: IpAddr = "10.0.0.1".parse().unwrap();
         let b: IpAddr = "10.0.0.2".parse().unwrap();
-        let a1 = c.admit(a).unwrap();
-        let _a2 = c.admit(a).unwrap();
-        assert_eq!(c.admit(a).unwrap_err(), Full::PerAddress(2));
-        let _b1 = c.admit(b).unwrap();
-        assert_eq!(c.admit(b).unwrap_err(), Full::Total(3));
+        let a1 = c.admit(&a).unwrap();
+        let _a2 = c.admit(&a).unwrap();
+        assert_eq!(c.admit(&a).unwrap_err(), Full::PerKey(2));
+        let _b1 = c.admit(&b).unwrap();
+        assert_eq!(c.admit(&b).unwrap_err(), Full::Total(3));
         drop(a1);
-        assert_eq!(c.open(), 2);
-        assert!(c.admit(b).is_ok());
+        assert_eq!(c.taken(), 2);
+        assert!(c.admit(&b).is_ok());
 
-        let u = UavSockets::new(1);
-        let s = u.admit("x").unwrap();
-        assert_eq!(u.admit("x").unwrap_err(), Full::PerUav(1));
-        assert!(u.admit("y").is_ok());
+        let u = UavSockets::new(usize::MAX, 1);
+        let s = u.admit(&"x".to_owned()).unwrap();
+        assert_eq!(u.admit(&"x".to_owned()).unwrap_err(), Full::PerKey(1));
+        assert!(u.admit(&"y".to_owned()).is_ok());
         drop(s);
-        assert!(u.admit("x").is_ok());
+        assert!(u.admit(&"x".to_owned()).is_ok());
     }
 
     #[test]

@@ -161,7 +161,7 @@ impl AppState {
                     config.edge.max_connections,
                     config.edge.max_connections_per_ip,
                 )),
-                uav_sockets: UavSockets::new(config.edge.max_sockets_per_uav),
+                uav_sockets: UavSockets::new(usize::MAX, config.edge.max_sockets_per_uav),
                 throttle: AuthThrottle::new(ThrottleSettings {
                     failures: config.edge.auth_failures,
                     window: config.edge.auth_failure_window,

@@ -22,6 +22,7 @@ use super::access::{UpgradeCredentials, UpgradeOperator};
 use super::control::Refusal;
 use super::error::ApiError;
 use super::extract::{ApiPath, ApiQuery};
+use super::limits::Full;
 use super::operator::OperatorMsg;
 use super::session::SessionCmd;
 use super::state::AppState;
@@ -88,14 +89,18 @@ pub async fn uav_ws(
     if state.shutdown_token().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
     }
-    let place = state
-        .shared
-        .uav_sockets
-        .admit(&id)
-        .map_err(|full| ApiError::TooManyRequests {
-            message: format!("{full}; close one or wait for the server to drop it"),
+    let place = state.shared.uav_sockets.admit(&id).map_err(|full| {
+        let n = match full {
+            Full::Total(n) | Full::PerKey(n) => n,
+        };
+        ApiError::TooManyRequests {
+            message: format!(
+                "this UAV holds its maximum of {n} open sockets; close one or wait for \
+                     the server to drop it"
+            ),
             retry_after_secs: 1,
-        })?;
+        }
+    })?;
     let config = state.config();
     let tracker = state.shared.tracker.clone();
     Ok(ws
