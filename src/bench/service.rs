@@ -144,6 +144,7 @@ async fn fleet_row(
         model: None,
         gp_learning: false,
         register: Vec::new(),
+        edge: Default::default(),
     })
     .await?;
     let state = server.state().clone();
@@ -152,7 +153,7 @@ async fn fleet_row(
     let mut fleet = Vec::new();
     for n in 0..uavs {
         let id = format!("bench-{n}");
-        let token = format!("bench-token-{n}");
+        let token = format!("bench-token-{n:08}");
         state.register_uav(&id, &token).await?;
         let phase = n as f64 * 0.37;
         let circle = Trajectory::Circle {

@@ -12,23 +12,30 @@
 //!   GP refits.
 //! - `session`: the per-UAV session task, which records its flight through narrow
 //!   handles (`recorder`: log writer, operator stream, viz sink; [`metrics`]).
-//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`error`]: [`ApiError`];
-//!   [`status`]: what they show about a UAV.
+//! - [`rest`], [`ws`]: the endpoints; [`auth`]: tokens; [`access`]: the token checks
+//!   behind the wrong-token throttle; [`extract`]: extractors answering [`ApiError`]s;
+//!   [`error`]: [`ApiError`]; [`status`]: what they show about a UAV.
+//! - [`limits`]: the edge's limits ([`limits::EdgeLimits`]) and their bookkeeping;
+//!   `http_server`: the accept loop that applies them under the router.
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
 //!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
 
+pub mod access;
 pub mod auth;
 mod clock;
 pub mod control;
 pub mod discrepancy;
 pub mod error;
+pub mod extract;
 pub mod faults;
+mod http_server;
 pub mod import;
 pub mod launch;
 pub mod learning;
+pub mod limits;
 pub mod metrics;
 pub mod ncs_session;
 pub mod openapi;
@@ -49,7 +56,7 @@ use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
-use tower_http::services::ServeDir;
+use tower_http::services::{ServeDir, ServeFile};
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 
@@ -60,10 +67,13 @@ pub use operator::OperatorMsg;
 pub use state::{AppState, ServiceConfig};
 pub use status::{SessionStatus, UavStatus};
 
-/// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's static
-/// files (`ServiceConfig::web_dir`) at `/`.
+/// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's own files
+/// (`ServiceConfig::web_dir`) at `/`. Request bodies are limited to
+/// `EdgeLimits::max_body_bytes` (413 past it); a route may set its own
+/// `DefaultBodyLimit` layer, which wins.
 pub fn app(state: AppState) -> Router {
     let web_dir = state.config().web_dir.clone();
+    let max_body_bytes = state.config().edge.max_body_bytes;
     let router = Router::new()
         .route("/api/openapi.json", get(openapi_json))
         .route("/api/uavs", get(rest::list_uavs).post(rest::register_uav))
@@ -88,11 +98,30 @@ pub fn app(state: AppState) -> Router {
         .route("/ws/operator", get(ws::operator_ws))
         .route("/ws/replay/{flight_id}", get(ws::replay_ws))
         .with_state(state)
+        .layer(DefaultBodyLimit::max(max_body_bytes))
         .layer(TraceLayer::new_for_http());
-    match web_dir {
-        Some(dir) => router.fallback_service(ServeDir::new(dir)),
+    let router = match web_dir {
+        Some(dir) => dashboard_files(router, &dir),
         None => router,
-    }
+    };
+    router.fallback(not_found)
+}
+
+/// The dashboard's files only: `index.html` (also at `/`) and the `js/`, `css/` and
+/// `assets/` folders. The rest of the folder (its tests, `package.json`,
+/// `node_modules`) is not served.
+fn dashboard_files(router: Router, dir: &std::path::Path) -> Router {
+    let index = dir.join("index.html");
+    router
+        .route_service("/", ServeFile::new(&index))
+        .route_service("/index.html", ServeFile::new(&index))
+        .nest_service("/js", ServeDir::new(dir.join("js")))
+        .nest_service("/css", ServeDir::new(dir.join("css")))
+        .nest_service("/assets", ServeDir::new(dir.join("assets")))
+}
+
+async fn not_found() -> ApiError {
+    ApiError::NotFound("no such page".into())
 }
 
 async fn openapi_json() -> Json<utoipa::openapi::OpenApi> {
@@ -128,9 +157,15 @@ pub async fn serve(
         std::time::Duration::from_secs(1),
         cancel.clone(),
     ));
-    let result = axum::serve(listener, app(state.clone()))
-        .with_graceful_shutdown(cancel.clone().cancelled_owned())
-        .await;
+    let config = state.config();
+    let result = http_server::run(
+        listener,
+        app(state.clone()),
+        state.shared.connections.clone(),
+        config.edge.header_timeout,
+        cancel.clone(),
+    )
+    .await;
     // If the server failed, still stop the sessions cleanly.
     cancel.cancel();
     let _ = forward.await;

@@ -18,22 +18,33 @@ use super::clock::unix_ms;
 use super::control::{Refusal, UavCommand};
 use super::error::ApiError;
 use super::session::{SessionCmd, SessionHandle, spawn_session};
-use super::state::{AppState, valid_uav_id};
+use super::state::{AppState, token_refusal, valid_uav_id};
 
 impl AppState {
     /// Registers a UAV with its token (or replaces the token of a registered one) and
     /// starts its session task, so a trajectory can be assigned before it connects.
     /// The registration is recorded in the database first: one the database refused
-    /// is not made. Must be called inside a tokio runtime.
+    /// is not made. Must be called inside a tokio runtime. Refused: an id outside
+    /// [`super::state::UAV_ID_PATTERN`] (400), a token that is short, has spaces or control characters
+    /// (400), or is the operator's or another UAV's (409). Two registrations racing
+    /// with the same token for different UAVs can both pass the check; each token
+    /// still opens only the UAV it identifies first.
     pub async fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
         if !valid_uav_id(uav_id) {
             return Err(ApiError::BadRequest(
-                "UAV ids are 1-64 characters of [A-Za-z0-9._-]".into(),
+                "UAV ids are 1-64 characters of [A-Za-z0-9_-] starting with a letter or digit"
+                    .into(),
             ));
         }
         if self.shared.tasks.cancel.is_cancelled() {
             return Err(ApiError::Unavailable("the service is shutting down".into()));
         }
+        self.shared
+            .tokens
+            .read()
+            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
+            .check_uav(uav_id, token)
+            .map_err(token_refusal)?;
         let stored = StoredToken::new(token);
         self.store()
             .register_uav(uav_id, &stored.salt, &stored.hash, unix_ms())
@@ -100,7 +111,7 @@ impl AppState {
             UavCommand::Compensation { mode } => {
                 self.store().set_uav_compensation(uav_id, mode).await
             }
-            UavCommand::Hover | UavCommand::Land | UavCommand::Resume => Ok(()),
+            UavCommand::Hover {} | UavCommand::Land {} | UavCommand::Resume {} => Ok(()),
         };
         Ok(recorded?)
     }

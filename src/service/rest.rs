@@ -1,9 +1,8 @@
 //! The REST API (JSON). Every handler here requires the operator token.
 
 use axum::Json;
-use axum::extract::{FromRequestParts, Path, Query, State};
+use axum::extract::State;
 use axum::http::header::CONTENT_TYPE;
-use axum::http::request::Parts;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
@@ -11,57 +10,17 @@ use utoipa::{IntoParams, ToSchema};
 use crate::store::{Flight, Sample};
 use crate::trajectory::Trajectory;
 
-use super::auth::{generate_token, request_token};
+use super::access::Operator;
+use super::auth::generate_token;
 use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
+use super::extract::{ApiBytes, ApiJson, ApiPath, ApiQuery};
 use super::import::{ImportAnswer, ImportQuery, import_request};
 use super::metrics::MetricsSnapshot;
+use super::schema::TrajectorySchema;
 use super::state::AppState;
 use super::status::UavStatus;
-
-/// Proof that the request carries the operator token (an extractor).
-#[derive(Debug, Clone, Copy)]
-pub struct Operator;
-
-impl FromRequestParts<AppState> for Operator {
-    type Rejection = ApiError;
-
-    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = request_token(&parts.headers, parts.uri.query());
-        state
-            .shared
-            .tokens
-            .read()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .require_operator(token.as_deref())?;
-        Ok(Operator)
-    }
-}
-
-/// JSON body extractor whose rejections are [`ApiError`]s (clear JSON errors
-/// instead of axum's plain-text ones).
-pub struct ApiJson<T>(pub T);
-
-impl<S, T> axum::extract::FromRequest<S> for ApiJson<T>
-where
-    T: serde::de::DeserializeOwned,
-    S: Send + Sync,
-{
-    type Rejection = ApiError;
-
-    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {
-        match Json::<T>::from_request(req, state).await {
-            Ok(Json(v)) => Ok(ApiJson(v)),
-            Err(rejection) => Err(match rejection {
-                axum::extract::rejection::JsonRejection::JsonDataError(e) => {
-                    ApiError::Unprocessable(e.body_text())
-                }
-                other => ApiError::BadRequest(other.body_text()),
-            }),
-        }
-    }
-}
 
 fn not_found_uav(id: &str) -> ApiError {
     ApiError::NotFound(format!("no UAV `{id}` is registered"))
@@ -93,7 +52,7 @@ pub async fn list_uavs(_: Operator, State(state): State<AppState>) -> Json<Vec<U
 pub async fn get_uav(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
 ) -> Result<Json<UavStatus>, ApiError> {
     state
         .uav_status(&id)
@@ -103,10 +62,14 @@ pub async fn get_uav(
 
 /// Body of `POST /api/uavs`.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct RegisterUav {
-    /// The new UAV's id (1-64 of `[A-Za-z0-9._-]`).
+    /// The new UAV's id: 1-64 characters of `[A-Za-z0-9_-]`, starting with a letter or
+    /// digit.
+    #[schema(pattern = "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")]
     pub id: String,
-    /// Its token; generated if absent.
+    /// Its token: 16-256 printable ASCII characters without spaces, unique (not the
+    /// operator's, not another UAV's); generated (48 hex characters) if absent.
     pub token: Option<String>,
 }
 
@@ -129,9 +92,6 @@ pub async fn register_uav(
     ApiJson(body): ApiJson<RegisterUav>,
 ) -> Result<impl IntoResponse, ApiError> {
     let token = body.token.unwrap_or_else(generate_token);
-    if token.is_empty() {
-        return Err(ApiError::BadRequest("the token must not be empty".into()));
-    }
     state.register_uav(&body.id, &token).await?;
     Ok((
         axum::http::StatusCode::CREATED,
@@ -143,13 +103,13 @@ pub async fn register_uav(
 /// speed limit); 422 with the reason otherwise.
 #[utoipa::path(put, path = "/api/uavs/{id}/trajectory", tag = "uavs",
     params(("id" = String, Path, description = "UAV id")),
-    request_body(content = Object, description = "A trajectory: `{\"kind\":\"hover\",\"x_m\",\"y_m\"}`, `{\"kind\":\"circle\",\"center_x_m\",\"center_y_m\",\"radius_m\",\"period_secs\",\"phase_rad\"}`, `{\"kind\":\"lemniscate\",\"center_x_m\",\"center_y_m\",\"half_width_m\",\"period_secs\"}` or `{\"kind\":\"waypoints\",\"points\":[[x,y],...],\"speed_mps\"}`"),
-    responses((status = 204), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    request_body(content = TrajectorySchema, description = "A trajectory (one of the `kind`s); unknown fields are refused (422)"),
+    responses((status = 204), (status = 400, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
     security(("bearer" = [])))]
 pub async fn put_trajectory(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
     ApiJson(trajectory): ApiJson<Trajectory>,
 ) -> Result<axum::http::StatusCode, ApiError> {
     state.assign_trajectory(&id, trajectory).await?;
@@ -165,7 +125,7 @@ pub async fn put_trajectory(
 pub async fn post_command(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    ApiPath(id): ApiPath<String>,
     ApiJson(command): ApiJson<UavCommand>,
 ) -> Result<axum::http::StatusCode, ApiError> {
     state.command_uav(&id, command).await?;
@@ -199,7 +159,7 @@ async fn flight_or_404(state: &AppState, id: i64) -> Result<Flight, ApiError> {
 pub async fn get_flight(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<Flight>, ApiError> {
     Ok(Json(flight_or_404(&state, id).await?))
 }
@@ -221,8 +181,8 @@ pub struct SampleWindow {
 pub async fn get_samples(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
-    Query(window): Query<SampleWindow>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(window): ApiQuery<SampleWindow>,
 ) -> Result<Json<Vec<Sample>>, ApiError> {
     if window.from.is_some_and(|v| !v.is_finite()) || window.to.is_some_and(|v| !v.is_finite()) {
         return Err(ApiError::BadRequest(
@@ -235,7 +195,10 @@ pub async fn get_samples(
     ))
 }
 
-/// A flight's samples in the flight CSV format (`t,x,y,vx,vy,ux,uy`).
+/// A flight's samples in the flight CSV format (`t,x,y,vx,vy,ux,uy`): one row per
+/// accepted telemetry message, so at the UAV's telemetry rate with the link's jitter
+/// and gaps, not uniformly sampled (`cloudpilot discrepancy --flight` resamples a
+/// stored flight itself).
 #[utoipa::path(get, path = "/api/flights/{id}/export.csv", tag = "flights",
     params(("id" = i64, Path, description = "Flight id")),
     responses((status = 200, content_type = "text/csv", body = String), (status = 404, body = ErrorBody)),
@@ -243,7 +206,7 @@ pub async fn get_samples(
 pub async fn export_csv(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<impl IntoResponse, ApiError> {
     flight_or_404(&state, id).await?;
     let csv = state.store().export_csv(id).await?;
@@ -270,7 +233,7 @@ pub async fn export_csv(
 pub async fn post_import(
     _: Operator,
     State(state): State<AppState>,
-    Query(query): Query<ImportQuery>,
+    ApiQuery(query): ApiQuery<ImportQuery>,
     headers: axum::http::HeaderMap,
     body: axum::body::Body,
 ) -> Result<(axum::http::StatusCode, Json<ImportAnswer>), ApiError> {
@@ -293,8 +256,8 @@ pub async fn post_import(
 pub async fn post_discrepancy(
     _: Operator,
     State(state): State<AppState>,
-    Path(id): Path<i64>,
-    body: axum::body::Bytes,
+    ApiPath(id): ApiPath<i64>,
+    ApiBytes(body): ApiBytes,
 ) -> Result<Json<StoredFlightReport>, ApiError> {
     let request: DiscrepancyRequest = if body.iter().all(u8::is_ascii_whitespace) {
         DiscrepancyRequest::default()

@@ -12,11 +12,12 @@ use crate::store::{LogWriter, Store};
 use crate::trajectory::TrajectoryLimits;
 use crate::viz::{NoViz, VizSink};
 
-use super::auth::Tokens;
+use super::auth::{TokenError, Tokens};
 use super::clock::Clock;
 use super::control::SessionFactory;
 use super::error::ApiError;
 use super::faults::Faults;
+use super::limits::{AuthThrottle, Connections, EdgeLimits, ThrottleSettings, UavSockets};
 use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::{OperatorMsg, Operators};
 use super::recorder::Outlets;
@@ -43,11 +44,15 @@ pub struct ServiceConfig {
     pub uav_send_queue: usize,
     /// Operator-stream messages kept for slow operator sockets. Default 4096.
     pub operator_buffer: usize,
-    /// Directory served at `/` (the dashboard). `None`: nothing is served there.
+    /// Directory of the dashboard: its `index.html`, `js/`, `css/` and `assets/` are
+    /// served at `/`, nothing else of it. `None`: nothing is served there.
     pub web_dir: Option<std::path::PathBuf>,
     /// A session whose UAV has had no connection for this long stops ticking until
     /// the UAV returns, s. Default 10.
     pub idle_after_secs: f64,
+    /// Limits at the service's edge: connections, timeouts, body size, the
+    /// wrong-token throttle.
+    pub edge: EdgeLimits,
 }
 
 impl Default for ServiceConfig {
@@ -62,6 +67,7 @@ impl Default for ServiceConfig {
             operator_buffer: 4096,
             web_dir: Some("web".into()),
             idle_after_secs: 10.0,
+            edge: EdgeLimits::default(),
         }
     }
 }
@@ -75,6 +81,10 @@ pub(crate) struct Shared {
     pub factory: Arc<dyn SessionFactory>,
     pub tracker: TaskTracker,
     pub next_conn_id: std::sync::atomic::AtomicU64,
+    /// Edge limits: open connections, sockets per UAV, the wrong-token throttle.
+    pub connections: Arc<Connections>,
+    pub uav_sockets: UavSockets,
+    pub throttle: AuthThrottle,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -89,13 +99,23 @@ impl std::fmt::Debug for AppState {
     }
 }
 
-/// UAV ids are path segments and log keys: keep them short and plain.
-pub(crate) fn valid_uav_id(id: &str) -> bool {
-    !id.is_empty()
+/// The pattern UAV ids must match, as documented in docs/protocol.md and the OpenAPI.
+pub const UAV_ID_PATTERN: &str = "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$";
+
+/// UAV ids are path segments, file names of exports and log keys: 1-64 characters of
+/// `[A-Za-z0-9_-]`, starting with a letter or digit (so `.`, `..` and `-` are not ids).
+pub fn valid_uav_id(id: &str) -> bool {
+    let mut bytes = id.bytes();
+    bytes.next().is_some_and(|b| b.is_ascii_alphanumeric())
         && id.len() <= 64
-        && id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        && bytes.all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+}
+
+pub(crate) fn token_refusal(e: TokenError) -> ApiError {
+    match e {
+        TokenError::OperatorToken | TokenError::Duplicate => ApiError::Conflict(e.to_string()),
+        TokenError::Length(_) | TokenError::Characters => ApiError::BadRequest(e.to_string()),
+    }
 }
 
 impl AppState {
@@ -148,13 +168,23 @@ impl AppState {
         };
         Self {
             shared: Arc::new(Shared {
-                config,
                 tasks,
                 tokens: RwLock::new(Tokens::new(operator_token)),
                 fleet: RwLock::new(BTreeMap::new()),
                 factory,
                 tracker: TaskTracker::new(),
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
+                connections: Arc::new(Connections::new(
+                    config.edge.max_connections,
+                    config.edge.max_connections_per_ip,
+                )),
+                uav_sockets: UavSockets::new(usize::MAX, config.edge.max_sockets_per_uav),
+                throttle: AuthThrottle::new(ThrottleSettings {
+                    failures: config.edge.auth_failures,
+                    window: config.edge.auth_failure_window,
+                    lockout: config.edge.auth_lockout,
+                }),
+                config,
             }),
         }
     }

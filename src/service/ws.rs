@@ -8,9 +8,8 @@
 
 use std::time::Duration;
 
+use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Path, Query, State};
-use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
@@ -19,16 +18,49 @@ use tokio::sync::mpsc;
 
 use crate::store::{Flight, LogRecord};
 
-use super::auth::request_token;
+use super::access::{UpgradeCredentials, UpgradeOperator};
 use super::control::Refusal;
 use super::error::ApiError;
+use super::extract::{ApiPath, ApiQuery};
+use super::limits::Full;
 use super::operator::OperatorMsg;
-use super::rest::Operator;
 use super::session::SessionCmd;
 use super::state::AppState;
 
+/// WebSocket close code for a normal close (here: an idle UAV socket).
+const CLOSE_NORMAL: u16 = 1000;
 /// WebSocket close code for "going away" (server shutdown).
 const CLOSE_GOING_AWAY: u16 = 1001;
+/// WebSocket close code for a policy violation (here: no `hello` in time).
+const CLOSE_POLICY: u16 = 1008;
+/// WebSocket close code for "message too big" (a frame over `max_frame_bytes`).
+const CLOSE_TOO_BIG: u16 = 1009;
+
+fn close_frame(code: u16, reason: String) -> Message {
+    Message::Close(Some(CloseFrame {
+        code,
+        reason: reason.into(),
+    }))
+}
+
+/// Whether a read failed because a frame or message was over the size limit.
+fn is_too_big(e: axum::Error) -> bool {
+    use tokio_tungstenite::tungstenite::Error;
+    e.into_inner()
+        .downcast::<Error>()
+        .is_ok_and(|e| matches!(*e, Error::Capacity(_)))
+}
+
+/// Whether a text frame is the protocol's `hello` (valid or not: the session answers
+/// a bad one; the connection only needs to know the UAV started the protocol).
+fn is_hello(text: &str) -> bool {
+    #[derive(Deserialize)]
+    struct Tag {
+        #[serde(rename = "type")]
+        kind: String,
+    }
+    serde_json::from_str::<Tag>(text).is_ok_and(|t| t.kind == "hello")
+}
 
 /// The Close frame every connection gets when the server shuts down.
 fn going_away() -> Message {
@@ -48,28 +80,40 @@ fn upgrade_or_400(
 /// before the upgrade (401 / 403 as JSON, no upgrade).
 pub async fn uav_ws(
     State(state): State<AppState>,
-    Path(id): Path<String>,
-    headers: HeaderMap,
-    uri: Uri,
+    ApiPath(id): ApiPath<String>,
+    credentials: UpgradeCredentials,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
-    let token = request_token(&headers, uri.query());
-    state
-        .shared
-        .tokens
-        .read()
-        .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-        .require_uav(&id, token.as_deref())?;
+    credentials.require_uav(&state, &id)?;
     let ws = upgrade_or_400(ws)?;
     if state.shutdown_token().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
     }
+    let place = state.shared.uav_sockets.admit(&id).map_err(|full| {
+        let n = match full {
+            Full::Total(n) | Full::PerKey(n) => n,
+        };
+        ApiError::TooManyRequests {
+            message: format!(
+                "this UAV holds its maximum of {n} open sockets; close one or wait for \
+                     the server to drop it"
+            ),
+            retry_after_secs: 1,
+        }
+    })?;
     let config = state.config();
     let tracker = state.shared.tracker.clone();
     Ok(ws
+        // Past the frame limit the WebSocket layer fails the read; the connection
+        // task then sends the 1009 close itself.
         .max_message_size(config.max_frame_bytes)
         .max_frame_size(config.max_frame_bytes)
-        .on_upgrade(move |socket| tracker.track_future(uav_connection(state, id, socket))))
+        .on_upgrade(move |socket| {
+            tracker.track_future(async move {
+                uav_connection(state, id, socket).await;
+                drop(place);
+            })
+        }))
 }
 
 async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
@@ -95,11 +139,30 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
         return;
     }
     let (mut sink, mut stream) = socket.split();
-    let max_bytes = shared.config.max_message_bytes;
+    let config = &shared.config;
+    let max_bytes = config.max_message_bytes;
+    let opened = tokio::time::Instant::now();
+    let mut hello_due = Some(opened + config.edge.hello_timeout);
+    let mut idle_due = opened + config.edge.uav_idle_timeout;
     loop {
+        let due = hello_due.map_or(idle_due, |h| h.min(idle_due));
         tokio::select! {
             _ = cancel.cancelled() => {
                 let _ = sink.send(going_away()).await;
+                break;
+            }
+            _ = tokio::time::sleep_until(due) => {
+                let close = if hello_due.is_some_and(|h| h <= due) {
+                    close_frame(CLOSE_POLICY, format!(
+                        "no hello within {} s of connecting", config.edge.hello_timeout.as_secs_f64()
+                    ))
+                } else {
+                    close_frame(CLOSE_NORMAL, format!(
+                        "idle: no message for {} s; reconnect to resume the session",
+                        config.edge.uav_idle_timeout.as_secs_f64()
+                    ))
+                };
+                let _ = sink.send(close).await;
                 break;
             }
             out = out_rx.recv() => {
@@ -111,8 +174,18 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
             }
             frame = stream.next() => {
                 let received_nanos = clock.now_nanos();
+                idle_due = tokio::time::Instant::now() + config.edge.uav_idle_timeout;
                 match frame {
-                    None | Some(Err(_)) => break,
+                    None => break,
+                    Some(Err(e)) => {
+                        if is_too_big(e) {
+                            let _ = sink.send(close_frame(CLOSE_TOO_BIG, format!(
+                                "frame over {} bytes; reconnect and send smaller messages",
+                                config.max_frame_bytes
+                            ))).await;
+                        }
+                        break;
+                    }
                     Some(Ok(Message::Text(text))) => {
                         if text.len() > max_bytes {
                             let err = shared.factory.error_text(
@@ -123,6 +196,9 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
                                 break;
                             }
                             continue;
+                        }
+                        if hello_due.is_some() && is_hello(text.as_str()) {
+                            hello_due = None;
                         }
                         let cmd = SessionCmd::Inbound {
                             conn_id,
@@ -155,7 +231,7 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
 /// `GET /ws/operator`: every UAV's samples, horizons and events, live. Starts with
 /// a `fleet` message and repeats it every second (link stats change continuously).
 pub async fn operator_ws(
-    _: Operator,
+    _: UpgradeOperator,
     State(state): State<AppState>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
@@ -196,27 +272,31 @@ async fn operator_connection(state: AppState, socket: WebSocket) {
 /// Query of `/ws/replay/{flight_id}`.
 #[derive(Debug, Clone, Copy, Deserialize)]
 pub struct ReplayQuery {
-    /// Playback speed (1 = real time), in (0, 1000]. Default 1.
+    /// Playback speed (1 = real time), in [`MIN_REPLAY_SPEED`, `MAX_REPLAY_SPEED`].
+    /// Default 1.
     pub speed: Option<f64>,
 }
 
-/// Largest replay speed accepted.
-const MAX_REPLAY_SPEED: f64 = 1000.0;
+/// Slowest replay speed accepted: a day of flight then replays in 100 days, still a
+/// representable pause between messages.
+pub const MIN_REPLAY_SPEED: f64 = 0.01;
+/// Fastest replay speed accepted.
+pub const MAX_REPLAY_SPEED: f64 = 1000.0;
 
 /// `GET /ws/replay/{flight_id}?speed=`: the stored flight's samples, horizons and
 /// events in time order, in the operator message format, paced at `speed`× real
 /// time, then `replay_end` and a normal close.
 pub async fn replay_ws(
-    _: Operator,
+    _: UpgradeOperator,
     State(state): State<AppState>,
-    Path(flight_id): Path<i64>,
-    Query(query): Query<ReplayQuery>,
+    ApiPath(flight_id): ApiPath<i64>,
+    ApiQuery(query): ApiQuery<ReplayQuery>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let speed = query.speed.unwrap_or(1.0);
-    if !(speed.is_finite() && speed > 0.0 && speed <= MAX_REPLAY_SPEED) {
-        return Err(ApiError::Unprocessable(format!(
-            "`speed` must be in (0, {MAX_REPLAY_SPEED}]"
+    if !(MIN_REPLAY_SPEED..=MAX_REPLAY_SPEED).contains(&speed) {
+        return Err(ApiError::BadRequest(format!(
+            "`speed` must be a number in [{MIN_REPLAY_SPEED}, {MAX_REPLAY_SPEED}] (1 = real time)"
         )));
     }
     let flight = state
@@ -263,8 +343,11 @@ async fn replay_connection(
     let started = tokio::time::Instant::now();
     let t0 = records.first().map_or(0.0, record_t_secs);
     for record in &records {
-        let due =
-            started + Duration::from_secs_f64(((record_t_secs(record) - t0) / speed).max(0.0));
+        // Saturates: a stored time that makes no representable pause plays at once
+        // rather than panicking the connection.
+        let pause = Duration::try_from_secs_f64(((record_t_secs(record) - t0) / speed).max(0.0))
+            .unwrap_or(Duration::ZERO);
+        let due = started + pause;
         let sleep = tokio::time::sleep_until(due);
         tokio::pin!(sleep);
         loop {
