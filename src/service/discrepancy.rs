@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::discrepancy::{DiscrepancyReport, DiscrepancySettings, analyse, data};
-use crate::flight::UniformSeries;
+use crate::flight::{UniformSeries, pieces};
 use crate::model::effects::ModelVersion;
 use crate::model::nominal::NominalParams;
 use crate::model::{Input, State};
@@ -83,20 +83,14 @@ pub struct AnalysedStretch {
 }
 
 /// The longest run of samples without a hole longer than `max_gap_secs` (times must
-/// be in order, as the store returns them).
+/// be in order, as the store returns them): the one covering the most time.
 pub fn longest_run(samples: &[Sample], max_gap_secs: f64) -> &[Sample] {
-    let mut best = 0..0;
-    let mut start = 0;
-    for i in 1..=samples.len() {
-        let split = i == samples.len() || samples[i].t_secs - samples[i - 1].t_secs > max_gap_secs;
-        if split {
-            if i - start > best.len() {
-                best = start..i;
-            }
-            start = i;
-        }
+    let times: Vec<f64> = samples.iter().map(|s| s.t_secs).collect();
+    let runs = pieces::gap_free_runs(&times, max_gap_secs);
+    match pieces::longest_run(&times, &runs) {
+        Some(run) => &samples[run],
+        None => &samples[..samples.len().min(1)],
     }
-    &samples[best]
 }
 
 /// Loads a flight's longest gap-free stretch as a measured [`UniformSeries`].

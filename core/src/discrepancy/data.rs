@@ -1,6 +1,7 @@
 //! The measured flight as the workflow sees it: a [`UniformSeries`] of measured states
 //! and the commands logged with them. Nothing else (no truth, no noise levels) is known.
 
+use crate::flight::pieces::typical_step_secs;
 use crate::flight::{UniformSeries, resample_zoh};
 use crate::model::{Input, State};
 
@@ -59,11 +60,7 @@ pub fn from_irregular_samples(
         )));
     }
     steps.sort_by(f64::total_cmp);
-    let median = steps[steps.len() / 2];
-    // The mean of the ordinary steps: robust to jitter (which makes the median
-    // itself land on either side) and to lost packets (the long steps).
-    let ordinary: Vec<f64> = steps.into_iter().filter(|&g| g <= 1.5 * median).collect();
-    let mean = ordinary.iter().sum::<f64>() / ordinary.len() as f64;
+    let mean = typical_step_secs(&steps);
     let dt_secs = ((mean * 1000.0).round() / 1000.0).max(1e-3);
     let series =
         resample_zoh(&kept, dt_secs).map_err(|e| DiscrepancyError::InvalidFlight(e.to_string()))?;

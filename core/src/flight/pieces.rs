@@ -10,6 +10,8 @@
 //! Speeds are not checked: a logged flight may be far faster than the MPC's limit,
 //! and that is data. Limits on speed belong to trajectories, not to logs.
 
+use std::ops::Range;
+
 use serde::Serialize;
 
 use super::csv::{Flight, FlightSample};
@@ -97,31 +99,16 @@ pub fn longest_uniform_piece(
         return Err(ResampleError::NotIncreasing { index: index + 1 }.into());
     }
 
-    let mut pieces: Vec<std::ops::Range<usize>> = Vec::new();
-    let mut start = 0;
-    let mut largest_gap: Option<(f64, f64)> = None;
-    for i in 1..=points.len() {
-        let gap = points.get(i).map(|p| p.0 - points[i - 1].0);
-        if gap.is_none_or(|g| g > max_gap_secs) {
-            pieces.push(start..i);
-            start = i;
-            if let Some(g) = gap
-                && largest_gap.is_none_or(|(lg, _)| g > lg)
-            {
-                largest_gap = Some((g, points[i - 1].0));
-            }
-        }
-    }
-    let span = |r: &std::ops::Range<usize>| points[r.end - 1].0 - points[r.start].0;
-    let best = pieces
-        .iter()
-        .filter(|r| r.len() >= 2)
-        .fold(None::<&std::ops::Range<usize>>, |best, r| match best {
-            Some(b) if span(b) >= span(r) => Some(b),
-            _ => Some(r),
-        })
-        .cloned()
-        .ok_or(PieceError::OnlyGaps { max_gap_secs })?;
+    let times: Vec<f64> = points.iter().map(|p| p.0).collect();
+    let pieces = gap_free_runs(&times, max_gap_secs);
+    let largest_gap = pieces
+        .windows(2)
+        .map(|w| (times[w[1].start] - times[w[0].end - 1], times[w[0].end - 1]))
+        .fold(None::<(f64, f64)>, |best, g| match best {
+            Some(b) if b.0 >= g.0 => Some(b),
+            _ => Some(g),
+        });
+    let best = longest_run(&times, &pieces).ok_or(PieceError::OnlyGaps { max_gap_secs })?;
     let piece = &points[best.clone()];
     let (from_secs, to_secs) = (piece[0].0, piece[piece.len() - 1].0);
 
@@ -141,7 +128,7 @@ pub fn longest_uniform_piece(
             steps.sort_by(f64::total_cmp);
             let median = steps[steps.len() / 2];
             let (lo, hi) = (steps[0], steps[steps.len() - 1]);
-            let dt_secs = typical_step(&steps, median);
+            let dt_secs = typical_step_secs(&steps);
             warnings.push(format!(
                 "non-uniform sampling: steps from {:.2} to {:.2} ms (median {:.2} ms); resampled onto a {:.2} ms grid",
                 lo * 1e3,
@@ -178,11 +165,45 @@ pub fn longest_uniform_piece(
     })
 }
 
-/// The mean of the ordinary steps (up to 1.5 × the median; longer ones are lost
-/// samples): robust to jitter, which puts the median itself on either side of the rate.
-fn typical_step(sorted_steps: &[f64], median: f64) -> f64 {
+/// The runs of increasing `times` without a step longer than `max_gap_secs`, in order;
+/// together they cover every index.
+pub fn gap_free_runs(times: &[f64], max_gap_secs: f64) -> Vec<Range<usize>> {
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for i in 1..=times.len() {
+        if times
+            .get(i)
+            .is_none_or(|&t| t - times[i - 1] > max_gap_secs)
+        {
+            runs.push(start..i);
+            start = i;
+        }
+    }
+    runs
+}
+
+/// Of `runs` with at least two samples, the one covering the most time (the first of
+/// equals).
+pub fn longest_run(times: &[f64], runs: &[Range<usize>]) -> Option<Range<usize>> {
+    let span = |r: &Range<usize>| times[r.end - 1] - times[r.start];
+    runs.iter()
+        .filter(|r| r.len() >= 2)
+        .fold(None::<&Range<usize>>, |best, r| match best {
+            Some(b) if span(b) >= span(r) => Some(b),
+            _ => Some(r),
+        })
+        .cloned()
+}
+
+/// The typical step of sorted positive `sorted_steps`: the mean of the ordinary steps
+/// (up to 1.5 × the median; longer ones are lost samples), robust to jitter, which puts
+/// the median itself on either side of the rate. 0 for no steps.
+pub fn typical_step_secs(sorted_steps: &[f64]) -> f64 {
+    let Some(&median) = sorted_steps.get(sorted_steps.len() / 2) else {
+        return 0.0;
+    };
     let ordinary = &sorted_steps[..sorted_steps.partition_point(|&s| s <= 1.5 * median)];
-    ordinary.iter().sum::<f64>() / ordinary.len() as f64
+    ordinary.iter().sum::<f64>() / ordinary.len().max(1) as f64
 }
 
 #[cfg(test)]
