@@ -20,6 +20,7 @@ use crate::viz::{self, RerunTarget, VizError, VizSink};
 use super::auth::generate_token;
 use super::error::ApiError;
 use super::learning::{LearningConfig, RefitPool};
+use super::limits::EdgeLimits;
 use super::ncs_session::{FactoryError, NcsFactory};
 use super::state::{AppState, ServiceConfig};
 
@@ -43,6 +44,8 @@ pub struct ServerSettings {
     /// UAVs registered at start, `(id, token)`, after those the flight log's registry
     /// already holds (a known id gets the new token).
     pub register: Vec<(String, String)>,
+    /// Limits at the edge (connections, timeouts, body size, wrong-token throttle).
+    pub edge: EdgeLimits,
 }
 
 /// Why a server could not start or stop cleanly.
@@ -141,6 +144,7 @@ impl RunningServer {
         let (log, _writer) = LogWriter::spawn(store.clone(), WriterSettings::default());
         let config = ServiceConfig {
             web_dir: settings.web_dir.clone(),
+            edge: settings.edge.clone(),
             ..ServiceConfig::default()
         };
         let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());
