@@ -307,7 +307,10 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
         mpc_factory(None),
     )
     .await;
-    s.state.register_uav("legit", "token-legit").await.unwrap();
+    s.state
+        .register_uav("legit", "token-legit-0123456789")
+        .await
+        .unwrap();
     let circle = Trajectory::Circle {
         center_x_m: 0.0,
         center_y_m: 0.0,
@@ -321,7 +324,7 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
         .unwrap();
     for c in 0..clients {
         s.state
-            .register_uav(&format!("fuzz-{c}"), &format!("token-fuzz-{c}"))
+            .register_uav(&format!("fuzz-{c}"), &format!("token-fuzz-{c}-0123456789"))
             .await
             .unwrap();
     }
@@ -357,7 +360,7 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
         SimUavSettings {
             server_url: format!("ws://{}", s.addr),
             uav_id: "legit".into(),
-            token: "token-legit".into(),
+            token: "token-legit-0123456789".into(),
             initial_state: [0.5, 0.0, 0.0, 0.0],
             ..SimUavSettings::default()
         },
@@ -372,7 +375,7 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
         .map(|c| {
             tokio::spawn(fuzz_client(
                 s.ws_url(&format!("/ws/uav/fuzz-{c}")),
-                format!("token-fuzz-{c}"),
+                format!("token-fuzz-{c}-0123456789"),
                 seed * 1000 + c,
                 budget.clone(),
                 sent.clone(),

@@ -33,7 +33,12 @@ async fn sigterm_ends_every_flight_closes_uavs_with_1001_and_loses_no_queued_sam
         .arg("--db")
         .arg(&db)
         .args(["--web", web, "--log-format", "json"])
-        .args(["--register", "sim:token-sim", "--register", "raw:token-raw"])
+        .args([
+            "--register",
+            "sim:token-sim-0123456789",
+            "--register",
+            "raw:token-raw-0123456789",
+        ])
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(std::fs::File::create(&log_path).unwrap())
@@ -60,15 +65,18 @@ async fn sigterm_ends_every_flight_closes_uavs_with_1001_and_loses_no_queued_sam
         SimUavSettings {
             server_url: format!("ws://{addr}"),
             uav_id: "sim".into(),
-            token: "token-sim".into(),
+            token: "token-sim-0123456789".into(),
             ..SimUavSettings::default()
         },
         cancel.clone(),
     ));
     // A second UAV whose socket this test reads itself, to see the Close frame.
-    let mut raw = ws_connect(&format!("ws://{addr}/ws/uav/raw"), Some("token-raw"))
-        .await
-        .unwrap();
+    let mut raw = ws_connect(
+        &format!("ws://{addr}/ws/uav/raw"),
+        Some("token-raw-0123456789"),
+    )
+    .await
+    .unwrap();
     tokio::time::sleep(Duration::from_secs(4)).await;
 
     let signal_unix_ms = unix_ms_now();

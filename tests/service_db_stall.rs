@@ -26,7 +26,10 @@ async fn a_locked_database_at_first_connect_delays_the_flight_log_but_loses_noth
         feedback_factory(),
     )
     .await;
-    s.state.register_uav("s", "token-s").await.unwrap();
+    s.state
+        .register_uav("s", "token-s-0123456789")
+        .await
+        .unwrap();
 
     // Another process's transaction holds the write lock.
     let url = format!("sqlite://{}", s.db_path.display());
@@ -42,7 +45,7 @@ async fn a_locked_database_at_first_connect_delays_the_flight_log_but_loses_noth
         SimUavSettings {
             server_url: format!("ws://{}", s.addr),
             uav_id: "s".into(),
-            token: "token-s".into(),
+            token: "token-s-0123456789".into(),
             initial_state: [0.3, 0.0, 0.0, 0.0],
             ..SimUavSettings::default()
         },

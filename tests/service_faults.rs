@@ -56,8 +56,14 @@ async fn read_to_end(ws: &mut Ws) -> Vec<String> {
 #[tokio::test]
 async fn a_panicking_session_is_replaced_and_reported_while_another_flies_on() {
     let s = Server::start(config(), Arc::new(StubFactory)).await;
-    s.state.register_uav("a", "token-a").await.unwrap();
-    s.state.register_uav("b", "token-b").await.unwrap();
+    s.state
+        .register_uav("a", "token-a-0123456789")
+        .await
+        .unwrap();
+    s.state
+        .register_uav("b", "token-b-0123456789")
+        .await
+        .unwrap();
     let circle = r#"{"kind":"circle","center_x_m":0.0,"center_y_m":0.0,"radius_m":0.5,"period_secs":10.0,"phase_rad":0.0}"#;
     let put = http(
         s.addr,
@@ -71,10 +77,10 @@ async fn a_panicking_session_is_replaced_and_reported_while_another_flies_on() {
     let mut operator = ws_connect(&s.ws_url("/ws/operator"), Some(OPERATOR))
         .await
         .unwrap();
-    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a"))
+    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a-0123456789"))
         .await
         .unwrap();
-    let mut b = ws_connect(&s.ws_url("/ws/uav/b"), Some("token-b"))
+    let mut b = ws_connect(&s.ws_url("/ws/uav/b"), Some("token-b-0123456789"))
         .await
         .unwrap();
     send_text(&mut a, STATE).await;
@@ -102,7 +108,7 @@ async fn a_panicking_session_is_replaced_and_reported_while_another_flies_on() {
     assert_eq!(m["recent_faults"][0]["kind"], "session_panicked", "{m}");
 
     // The UAV reconnects to a fresh session that flies the same trajectory.
-    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a"))
+    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a-0123456789"))
         .await
         .unwrap();
     send_text(&mut a, STATE).await;
@@ -146,11 +152,14 @@ async fn a_locked_database_raises_a_log_writer_fault_on_the_operator_stream() {
         },
     )
     .await;
-    s.state.register_uav("a", "token-a").await.unwrap();
+    s.state
+        .register_uav("a", "token-a-0123456789")
+        .await
+        .unwrap();
     let mut operator = ws_connect(&s.ws_url("/ws/operator"), Some(OPERATOR))
         .await
         .unwrap();
-    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a"))
+    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a-0123456789"))
         .await
         .unwrap();
     send_text(&mut a, STATE).await;
@@ -201,13 +210,16 @@ async fn an_idle_session_stops_ticking_until_its_uav_returns() {
         Arc::new(StubFactory),
     )
     .await;
-    s.state.register_uav("a", "token-a").await.unwrap();
+    s.state
+        .register_uav("a", "token-a-0123456789")
+        .await
+        .unwrap();
     let ticks = |m: serde_json::Value| m["ticks"].as_u64().unwrap();
     // Before the first connection nothing ticks.
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert_eq!(ticks(metrics(&s).await), 0);
 
-    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a"))
+    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a-0123456789"))
         .await
         .unwrap();
     send_text(&mut a, STATE).await;
@@ -223,7 +235,7 @@ async fn an_idle_session_stops_ticking_until_its_uav_returns() {
     assert_eq!(ticks(metrics(&s).await), stopped);
 
     // The UAV returns: the tick resumes.
-    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a"))
+    let mut a = ws_connect(&s.ws_url("/ws/uav/a"), Some("token-a-0123456789"))
         .await
         .unwrap();
     send_text(&mut a, STATE).await;

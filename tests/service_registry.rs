@@ -64,7 +64,7 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
         "POST",
         "/api/uavs",
         Some(OPERATOR),
-        Some(r#"{"id":"r2","token":"token-r2"}"#),
+        Some(r#"{"id":"r2","token":"token-r2-0123456789"}"#),
     )
     .await;
     assert_eq!(reg2.status, 201);
@@ -121,7 +121,7 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
     // The old tokens still open the UAVs' sockets, and only their own.
     let url = s.ws_url("/ws/uav/r2");
     assert_eq!(ws_connect(&url, Some(&token)).await.err(), Some(403));
-    assert!(ws_connect(&url, Some("token-r2")).await.is_ok());
+    assert!(ws_connect(&url, Some("token-r2-0123456789")).await.is_ok());
 
     let after = fly(&s, &token, 3.0).await;
     assert!(after.horizons_received > 10, "{after:?}");

@@ -216,6 +216,16 @@ impl Task {
                 }
             }
         }
+        // A UAV still connected at the stop: what the session still holds for the log
+        // (the jitter buffer, the last sample's pairing) is logged before the flight ends.
+        if self.conn.is_some()
+            && let Some(s) = session.as_mut()
+        {
+            let now = self.ctx.clock.now_nanos();
+            if let Ok(out) = guarded(|| s.on_link(now, false)) {
+                self.emit(now, out);
+            }
+        }
         // Through the writer, after the flight's last records; the service flushes the
         // writer once every session task has ended.
         if let Some(flight_id) = self.recorder.flight_id()
