@@ -64,10 +64,7 @@ fn is_hello(text: &str) -> bool {
 
 /// The Close frame every connection gets when the server shuts down.
 fn going_away() -> Message {
-    Message::Close(Some(CloseFrame {
-        code: CLOSE_GOING_AWAY,
-        reason: "server shutting down".into(),
-    }))
+    close_frame(CLOSE_GOING_AWAY, "server shutting down".into())
 }
 
 fn upgrade_or_400(
