@@ -80,7 +80,11 @@ pub fn read(
                 std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
             let flight = Flight::read_csv_with(std::io::BufReader::new(file), Spacing::Increasing)
                 .with_context(|| format!("reading {}", path.display()))?;
-            (csv_source(&display_name(path), &flight), flight)
+            let name = display_name(path);
+            let piece = longest_uniform_piece(&flight, DEFAULT_MAX_GAP_SECS)
+                .with_context(|| format!("{name}: no usable flight"))?;
+            let source = csv_source(&name, &flight, piece.info.warnings.clone());
+            return Ok(FlightInput { source, piece });
         }
         (None, Some(path)) => {
             let bytes =

@@ -106,11 +106,9 @@ pub fn ulog_flights(bytes: &[u8], file: &str) -> Result<Vec<ImportedFlight>, Imp
         .collect())
 }
 
-/// The source of a flight CSV, with the warnings `flight::pieces` gives about it.
-pub fn csv_source(file: &str, flight: &Flight) -> FlightSource {
-    let warnings = longest_uniform_piece(flight, DEFAULT_MAX_GAP_SECS)
-        .map(|p| p.info.warnings)
-        .unwrap_or_default();
+/// The source of a flight CSV, with `warnings`: what `flight::pieces` said about its
+/// gaps and sampling.
+pub fn csv_source(file: &str, flight: &Flight, warnings: Vec<String>) -> FlightSource {
     FlightSource {
         kind: "csv".into(),
         file: file.into(),
@@ -134,12 +132,12 @@ pub fn csv_source(file: &str, flight: &Flight) -> FlightSource {
 /// piece. Times are shifted to start at 0.
 pub fn csv_flight(bytes: &[u8], file: &str) -> Result<ImportedFlight, ImportFileError> {
     let mut flight = Flight::read_csv_with(bytes, Spacing::Increasing)?;
-    longest_uniform_piece(&flight, DEFAULT_MAX_GAP_SECS)?;
     let t0 = flight.samples.first().map_or(0.0, |s| s.t_secs);
     for s in &mut flight.samples {
         s.t_secs -= t0;
     }
-    let source = csv_source(file, &flight);
+    let piece = longest_uniform_piece(&flight, DEFAULT_MAX_GAP_SECS)?;
+    let source = csv_source(file, &flight, piece.info.warnings);
     Ok(ImportedFlight { flight, source })
 }
 
