@@ -303,11 +303,13 @@ async fn real_answers_validate_against_the_openapi_schemas() {
             what,
         );
     }
+    // The flight row is written by the log writer's next transaction: flush it
+    // before asking for the list.
+    s.state.log().flush().await.unwrap();
     let flights = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None)
         .await
         .json();
     let id = flights[0]["id"].as_i64().unwrap();
-    s.state.log().flush().await.unwrap();
     let samples = http(
         s.addr,
         "GET",
