@@ -93,6 +93,53 @@ impl Default for DownlinkSettings {
     }
 }
 
+/// Longest time a [`DownlinkSettings`] field may hold, s: a minute of delay or
+/// extrapolation is already no control at all.
+pub const MAX_DOWNLINK_SECS: f64 = 60.0;
+
+/// Longest sent-horizon history accepted, s.
+pub const MAX_HISTORY_SECS: f64 = 3600.0;
+
+/// Most delay measurements kept per direction.
+pub const MAX_DELAY_WINDOW: usize = 4096;
+
+/// A [`DownlinkSettings`] field out of range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("invalid downlink setting `{field}`: {reason}")]
+pub struct InvalidDownlinkSetting {
+    /// The field.
+    pub field: &'static str,
+    /// The rule it breaks.
+    pub reason: &'static str,
+}
+
+impl DownlinkSettings {
+    /// Checks every field: times finite and in range (the history and the
+    /// extrapolation limit and the exact grid's step above 0), the delay window in
+    /// `1..=MAX_DELAY_WINDOW`.
+    pub fn validate(&self) -> Result<(), InvalidDownlinkSetting> {
+        let invalid = |field, reason| Err(InvalidDownlinkSetting { field, reason });
+        if !(self.history_secs > 0.0 && self.history_secs <= MAX_HISTORY_SECS) {
+            return invalid("history_secs", "must be in (0, 3600] s");
+        }
+        for (field, value) in [
+            ("max_extrapolation_secs", self.max_extrapolation_secs),
+            ("exact_resolution_secs", self.exact_resolution_secs),
+        ] {
+            if !(value > 0.0 && value <= MAX_DOWNLINK_SECS) {
+                return invalid(field, "must be in (0, 60] s");
+            }
+        }
+        if !(self.initial_tau_u_secs >= 0.0 && self.initial_tau_u_secs <= MAX_DOWNLINK_SECS) {
+            return invalid("initial_tau_u_secs", "must be in [0, 60] s");
+        }
+        if !(1..=MAX_DELAY_WINDOW).contains(&self.delay_window) {
+            return invalid("delay_window", "must be in 1..=4096");
+        }
+        Ok(())
+    }
+}
+
 /// Most cuts of exact mode's fixed grid: the grid's step grows when the span would
 /// need more, so the schedule's size never depends on the stamps it is given.
 pub const MAX_GRID_CUTS: usize = 4096;
