@@ -144,3 +144,44 @@ fn demo_flies_three_uavs_exits_zero_and_a_restarted_serve_lists_their_flights() 
         );
     }
 }
+
+/// The operator token follows the UAV tokens' rules (16–256 printable ASCII characters
+/// without spaces): `serve` refuses a weak one at start, says why, and serves nothing.
+#[test]
+fn serve_refuses_an_operator_token_that_breaks_the_token_rules_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("refused.db");
+    for (token, why) in [
+        ("t", "16-256 characters (got 1)"),
+        ("short-token-15c", "16-256 characters (got 15)"),
+        (
+            "operator token with spaces",
+            "printable ASCII without spaces",
+        ),
+        (&"x".repeat(257), "16-256 characters (got 257)"),
+    ] {
+        let out = Command::new(BIN)
+            .args(["serve", "--addr", "127.0.0.1:0", "--token", token])
+            .arg("--db")
+            .arg(&db)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{token:?} was accepted");
+        assert!(
+            stderr.contains("operator token") && stderr.contains(why),
+            "{token:?}: {stderr}"
+        );
+        assert!(!String::from_utf8_lossy(&out.stdout).contains("serving on"));
+    }
+    // The same through the environment variable.
+    let out = Command::new(BIN)
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .arg("--db")
+        .arg(&db)
+        .env("CLOUDPILOT_TOKEN", "weak")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("16-256 characters (got 4)"));
+}

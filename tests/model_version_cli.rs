@@ -85,7 +85,7 @@ fn a_discrepancy_model_version_feeds_learn_and_the_live_sessions() {
         "--db",
         &db,
         "--token",
-        "t",
+        "model-test-operator-token",
         "--model",
         &model,
     ]);

@@ -242,7 +242,7 @@ fn rrd_written_by_the_demo_holds_every_uavs_entities() {
             "--addr",
             "127.0.0.1:0",
             "--token",
-            "t",
+            "viz-test-operator-token",
         ])
         .arg("--db")
         .arg(&db)

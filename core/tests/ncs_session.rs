@@ -327,6 +327,58 @@ fn each_newest_telemetry_is_logged_once_with_the_input_applied_until_the_next() 
 }
 
 #[test]
+fn a_quiet_uav_has_its_held_telemetry_logged_a_jitter_window_after_it_arrived() {
+    use cloudpilot_core::ncs::session_events::SessionEvent;
+    let window_ms = 500;
+    let mut s = session_with(SessionSettings {
+        compensation: CompensationMode::Exact,
+        jitter_window_secs: window_ms as f64 / 1e3,
+        ..SessionSettings::default()
+    });
+    let logged = |events: &[SessionEvent]| -> Vec<Nanos> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                SessionEvent::Sample(l) => Some(l.stamp_server_nanos / MS),
+                _ => None,
+            })
+            .collect()
+    };
+    // Stamps 500, 600, 550 ms (the last overtaken), read at 900, 950, 1000 ms; then the
+    // UAV goes quiet but stays connected.
+    let mut seen = Vec::new();
+    for (seq, stamp_ms, read_ms) in [(0, 500, 900), (1, 600, 950), (2, 550, 1_000)] {
+        let out = s.on_message(on_track(seq, stamp_ms * MS), read_ms * MS);
+        seen.extend(logged(&out.events));
+    }
+    assert!(seen.is_empty(), "all held for the window: {seen:?}");
+    let mut at = Vec::new();
+    for tick_ms in (1_000..=2_000).step_by(100) {
+        for stamp in logged(&s.on_tick(tick_ms * MS).events) {
+            at.push((stamp, tick_ms));
+        }
+    }
+    // In stamp order, the overtaken one included, each logged by the tick one window
+    // after the newest arrival; none waits for a disconnect.
+    assert_eq!(
+        at.iter().map(|(stamp, _)| *stamp).collect::<Vec<_>>(),
+        [500, 550, 600]
+    );
+    assert!(
+        at.iter().all(|(_, tick)| *tick <= 1_000 + window_ms),
+        "{at:?}"
+    );
+    assert_eq!(s.stats().samples_logged, 3);
+    // Telemetry resuming after the quiet spell is taken as before; nothing is left
+    // over for the disconnect but it.
+    let out = s.on_message(on_track(3, 2_500 * MS), 2_600 * MS);
+    assert!(logged(&out.events).is_empty());
+    assert_eq!(s.stats().telemetry_late, 0);
+    assert_eq!(logged(&s.on_disconnect().events), [2_500]);
+    assert_eq!(s.stats().samples_logged, 4);
+}
+
+#[test]
 fn failsafe_changes_and_horizons_sent_are_events() {
     use cloudpilot_core::ncs::session_events::SessionEvent;
     let mut s = session(CompensationMode::Exact);
@@ -364,4 +416,132 @@ fn failsafe_changes_and_horizons_sent_are_events() {
     };
     assert_eq!(out.events, [SessionEvent::HorizonSent(sent.clone())]);
     assert_eq!(out.horizon(), Some(sent));
+}
+
+#[test]
+fn downlink_settings_out_of_range_are_refused_with_the_field_named() {
+    use cloudpilot_core::ncs::downlink::{DownlinkSettings, InvalidDownlinkSetting};
+    use cloudpilot_core::ncs::session::SessionError;
+    let build = |downlink: DownlinkSettings| {
+        let p = NominalParams::default();
+        Session::new(
+            "u",
+            SessionSettings {
+                downlink,
+                ..SessionSettings::default()
+            },
+            p,
+            Arc::new(NominalModel::new(p, 0.1).unwrap()),
+            Box::new(FeedbackPlanner::default()),
+            Trajectory::thesis_circle(),
+            0,
+        )
+        .map(|_| ())
+    };
+    assert_eq!(build(DownlinkSettings::default()), Ok(()));
+    let d = DownlinkSettings::default();
+    let cases = [
+        (
+            "history_secs",
+            DownlinkSettings {
+                history_secs: f64::NAN,
+                ..d
+            },
+        ),
+        (
+            "history_secs",
+            DownlinkSettings {
+                history_secs: -1.0,
+                ..d
+            },
+        ),
+        (
+            "history_secs",
+            DownlinkSettings {
+                history_secs: 1e12,
+                ..d
+            },
+        ),
+        (
+            "max_extrapolation_secs",
+            DownlinkSettings {
+                max_extrapolation_secs: 0.0,
+                ..d
+            },
+        ),
+        (
+            "max_extrapolation_secs",
+            DownlinkSettings {
+                max_extrapolation_secs: f64::INFINITY,
+                ..d
+            },
+        ),
+        (
+            "exact_resolution_secs",
+            DownlinkSettings {
+                exact_resolution_secs: 0.0,
+                ..d
+            },
+        ),
+        (
+            "exact_resolution_secs",
+            DownlinkSettings {
+                exact_resolution_secs: -0.01,
+                ..d
+            },
+        ),
+        (
+            "initial_tau_u_secs",
+            DownlinkSettings {
+                initial_tau_u_secs: -0.1,
+                ..d
+            },
+        ),
+        (
+            "initial_tau_u_secs",
+            DownlinkSettings {
+                initial_tau_u_secs: f64::NAN,
+                ..d
+            },
+        ),
+        (
+            "initial_tau_u_secs",
+            DownlinkSettings {
+                initial_tau_u_secs: 1e9,
+                ..d
+            },
+        ),
+        (
+            "delay_window",
+            DownlinkSettings {
+                delay_window: 0,
+                ..d
+            },
+        ),
+        (
+            "delay_window",
+            DownlinkSettings {
+                delay_window: usize::MAX,
+                ..d
+            },
+        ),
+    ];
+    for (field, bad) in cases {
+        let Err(SessionError::Downlink(InvalidDownlinkSetting { field: got, reason })) = build(bad)
+        else {
+            panic!("{bad:?} was accepted");
+        };
+        assert_eq!(got, field, "{bad:?}");
+        let text = SessionError::from(InvalidDownlinkSetting { field: got, reason }).to_string();
+        assert!(text.contains(field) && text.contains("must be"), "{text}");
+    }
+    // The edges of the ranges are accepted.
+    let edges = DownlinkSettings {
+        history_secs: 3600.0,
+        max_extrapolation_secs: 60.0,
+        exact_resolution_secs: 1e-6,
+        initial_tau_u_secs: 0.0,
+        delay_window: 4096,
+    };
+    assert_eq!(build(edges), Ok(()));
 }

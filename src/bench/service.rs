@@ -138,7 +138,7 @@ async fn fleet_row(
     let server = RunningServer::start(&ServerSettings {
         addr: ([127, 0, 0, 1], 0).into(),
         db: db.clone(),
-        token: Some("bench-operator".into()),
+        token: Some("bench-operator-token".into()),
         web_dir: None,
         rerun: None,
         model: None,

@@ -125,13 +125,7 @@ impl Tokens {
     /// Whether `token` may become `uav_id`'s token: long enough, printable ASCII
     /// without spaces, and neither the operator's nor another UAV's.
     pub fn check_uav(&self, uav_id: &str, token: &str) -> Result<(), TokenError> {
-        let chars = token.chars().count();
-        if !(MIN_TOKEN_CHARS..=MAX_TOKEN_CHARS).contains(&chars) {
-            return Err(TokenError::Length(chars));
-        }
-        if !token.bytes().all(|b| b.is_ascii_graphic()) {
-            return Err(TokenError::Characters);
-        }
+        check_token_form(token)?;
         if self.operator.ct_eq(&self.hash(token)) {
             return Err(TokenError::OperatorToken);
         }
@@ -231,19 +225,32 @@ pub fn upgrade_token(headers: &HeaderMap, query: Option<&str>) -> Option<String>
     bearer_token(headers).or_else(|| query.and_then(query_token))
 }
 
-/// Shortest UAV token accepted, characters.
+/// Shortest token accepted (UAV or operator), characters.
 pub const MIN_TOKEN_CHARS: usize = 16;
-/// Longest UAV token accepted, characters.
+/// Longest token accepted (UAV or operator), characters.
 pub const MAX_TOKEN_CHARS: usize = 256;
 
-/// Why a UAV token is refused at registration.
+/// The form every token must have, the operator's and each UAV's:
+/// `MIN_TOKEN_CHARS..=MAX_TOKEN_CHARS` printable ASCII characters without spaces.
+pub fn check_token_form(token: &str) -> Result<(), TokenError> {
+    let chars = token.chars().count();
+    if !(MIN_TOKEN_CHARS..=MAX_TOKEN_CHARS).contains(&chars) {
+        return Err(TokenError::Length(chars));
+    }
+    if !token.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(TokenError::Characters);
+    }
+    Ok(())
+}
+
+/// Why a token is refused: a UAV's at registration, the operator's at start.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TokenError {
     /// Too short to resist guessing, or absurdly long.
-    #[error("a UAV token must be {MIN_TOKEN_CHARS}-{MAX_TOKEN_CHARS} characters (got {0})")]
+    #[error("a token must be {MIN_TOKEN_CHARS}-{MAX_TOKEN_CHARS} characters (got {0})")]
     Length(usize),
     /// Whitespace or control characters do not survive headers and copy-paste intact.
-    #[error("a UAV token must be printable ASCII without spaces")]
+    #[error("a token must be printable ASCII without spaces")]
     Characters,
     /// The operator's token: the UAV would hold operator rights.
     #[error("a UAV token must differ from the operator token")]

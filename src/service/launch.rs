@@ -17,7 +17,7 @@ use crate::ncs::learning::OnlineSettings;
 use crate::store::{LogWriter, Store, StoreError, WriterSettings};
 use crate::viz::{self, RerunTarget, VizError, VizSink};
 
-use super::auth::generate_token;
+use super::auth::{TokenError, check_token_form, generate_token};
 use super::error::ApiError;
 use super::learning::{LearningConfig, RefitPool};
 use super::limits::EdgeLimits;
@@ -51,9 +51,9 @@ pub struct ServerSettings {
 /// Why a server could not start or stop cleanly.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    /// The operator token is empty.
-    #[error("the operator token must not be empty")]
-    EmptyToken,
+    /// The operator token breaks the token rules (`auth::check_token_form`).
+    #[error("the operator token (--token or CLOUDPILOT_TOKEN): {0}")]
+    OperatorToken(TokenError),
     /// The visualisation target could not be opened.
     #[error("opening the visualisation stream: {0}")]
     Viz(#[source] VizError),
@@ -124,9 +124,7 @@ impl RunningServer {
     /// multi-threaded tokio runtime.
     pub async fn start(settings: &ServerSettings) -> Result<Self, LaunchError> {
         let token = settings.token.clone().unwrap_or_else(generate_token);
-        if token.trim().is_empty() {
-            return Err(LaunchError::EmptyToken);
-        }
+        check_token_form(&token).map_err(LaunchError::OperatorToken)?;
         // Before the store is opened for nothing: a bad target fails the start.
         let viz = viz::open(settings.rerun.as_ref()).map_err(LaunchError::Viz)?;
         let learning = LearningConfig {

@@ -25,7 +25,7 @@ use crate::{Nanos, nanos_to_secs, secs_to_nanos};
 
 use super::downlink::{
     CompensationMode, DownlinkCompensator, DownlinkEstimate, DownlinkSample, DownlinkSettings,
-    SampleOutcome,
+    InvalidDownlinkSetting, SampleOutcome,
 };
 use super::jitter_buffer::{Admission, JitterBuffer};
 use super::messages::{
@@ -98,6 +98,9 @@ pub enum SessionError {
         /// The rule it breaks.
         reason: &'static str,
     },
+    /// A downlink compensator setting (`SessionSettings::downlink`) is out of range.
+    #[error(transparent)]
+    Downlink(#[from] InvalidDownlinkSetting),
 }
 
 /// What the API shows about a session.
@@ -282,6 +285,7 @@ impl Session {
                 });
             }
         }
+        settings.downlink.validate()?;
         let dt = model.dt_secs();
         if !(dt.is_finite() && dt > 0.0) {
             return Err(SessionError::InvalidSetting {
@@ -525,7 +529,7 @@ impl Session {
             tau_d_secs: self.downlink.tau_d_secs(),
             failsafe: t.failsafe,
         };
-        let (admission, released) = self.jitter.push(stamp, (t, logged));
+        let (admission, released) = self.jitter.push(stamp, now_server_nanos, (t, logged));
         if admission == Admission::Late {
             self.telemetry_late += 1;
         }
@@ -556,12 +560,44 @@ impl Session {
     /// whatever the stamps say; the UAV's failsafe then takes over), or when planning
     /// failed. Equivalent to [`Session::prepare_plan`], solving the job with the
     /// session's planner, and [`Session::finish_plan`].
+    /// Telemetry the jitter buffer has held for its window is logged first
+    /// ([`Session::release_held`]), whether a horizon is sent or not.
     pub fn on_tick(&mut self, now_server_nanos: Nanos) -> SessionOutput {
+        let mut out = self.release_held(now_server_nanos);
         let Some(job) = self.prepare_plan(now_server_nanos) else {
-            return SessionOutput::default();
+            return out;
         };
         let plan = job.solve(self.planner.as_mut());
-        self.finish_plan(&job, plan)
+        let planned = self.finish_plan(&job, plan);
+        out.to_uav.extend(planned.to_uav);
+        out.events.extend(planned.events);
+        out
+    }
+
+    /// Logs the telemetry that arrived at least the jitter window before
+    /// `now_server_nanos` (and any stamped before it), so a UAV that goes quiet does not
+    /// leave its last samples held. When no telemetry was accepted for the window (and
+    /// the window is not 0), the last sample, which waits for its successor, is logged
+    /// too, with the command it reported, as at a disconnect. [`Session::on_tick`] calls
+    /// it; a caller that plans with [`Session::prepare_plan`] itself calls it on its tick.
+    pub fn release_held(&mut self, now_server_nanos: Nanos) -> SessionOutput {
+        let released = self.jitter.release_due(now_server_nanos);
+        let mut events = Vec::new();
+        self.log_in_order(released, &mut events);
+        let window_nanos = secs_to_nanos(self.settings.jitter_window_secs);
+        let quiet = window_nanos > 0
+            && self.jitter.is_empty()
+            && self
+                .last_accepted_server_nanos
+                .is_some_and(|t| now_server_nanos.saturating_sub(t) >= window_nanos);
+        if quiet && let Some(last) = self.pairing.flush() {
+            self.samples_logged += 1;
+            events.push(SessionEvent::Sample(last));
+        }
+        SessionOutput {
+            to_uav: Vec::new(),
+            events,
+        }
     }
 
     /// The first half of a tick: the compensated state and the reference, packaged so
