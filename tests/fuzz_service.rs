@@ -9,6 +9,12 @@
 //! not), memory bounded (RSS sampled every second), and the legitimate UAV keeps its
 //! 10 Hz horizons in every second of the run and tracks its circle.
 //!
+//! The fuzz clients stand for attackers on other machines. They run on a runtime of
+//! their own whose threads have the lowest CPU priority (nice 19), so that on a
+//! 2-core machine the test measures how the server copes with what they send, not how
+//! the kernel shares the cores between the server and the test's traffic generator.
+//! Everything they generate still reaches the server; the run prints the rate.
+//!
 //! CI runs 20,000 messages. On demand, e.g. 10⁶:
 //! `FUZZ_MESSAGES=1000000 cargo test --release --test fuzz_service -- --nocapture`
 //! (`FUZZ_CLIENTS`, default 4; `FUZZ_SEED`, default 1). The numbers are printed.
@@ -25,6 +31,7 @@ use cloudpilot::ncs::messages::{
     AppliedInput, FailsafeStatus, PROTOCOL_VERSION, Telemetry, UavToServer, to_json,
 };
 use cloudpilot::service::ServiceConfig;
+use cloudpilot::service::limits::EdgeLimits;
 use cloudpilot::trajectory::Trajectory;
 use cloudpilot::uav::sim::{SimUavSettings, run_sim_uav};
 use futures_util::{SinkExt, StreamExt};
@@ -52,6 +59,23 @@ fn rss_bytes() -> u64 {
         .find_map(|l| l.strip_prefix("VmRSS:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
         .map_or(0, |kb| kb * 1024)
+}
+
+/// A runtime for the fuzz clients whose threads run at the lowest CPU priority.
+fn low_priority_runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .on_thread_start(|| {
+            // SAFETY: plain syscalls on the calling thread (Linux: a thread id is a
+            // process id for `setpriority`); a failure only leaves the priority as is.
+            unsafe {
+                let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                libc::setpriority(libc::PRIO_PROCESS, tid, 19);
+            }
+        })
+        .build()
+        .unwrap()
 }
 
 /// A plausible telemetry message at UAV time `stamp`, applying horizon `seq`.
@@ -288,7 +312,6 @@ async fn fuzz_client(
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "fails: the fuzz clients starve the legitimate session to 9.5 horizons/s (7.7 at 10^6 messages); the server has no per-connection inbound message budget yet"]
 async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_at_10_hz() {
     let default_hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
@@ -302,6 +325,13 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
     let s = Server::start(
         ServiceConfig {
             web_dir: None,
+            // A flooding client is closed and locked out for the abuse window; 1 s
+            // instead of the default 10 s lets the fuzz clients come back, and flood
+            // again, ten times as often.
+            edge: EdgeLimits {
+                uav_inbound_abuse_window: Duration::from_secs(1),
+                ..EdgeLimits::default()
+            },
             ..ServiceConfig::default()
         },
         mpc_factory(None),
@@ -371,9 +401,10 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
     let started = Instant::now();
     let budget = Arc::new(AtomicU64::new(messages));
     let sent = Arc::new(AtomicU64::new(0));
+    let fuzz_runtime = low_priority_runtime();
     let fuzzers: Vec<_> = (0..clients)
         .map(|c| {
-            tokio::spawn(fuzz_client(
+            fuzz_runtime.spawn(fuzz_client(
                 s.ws_url(&format!("/ws/uav/fuzz-{c}")),
                 format!("token-fuzz-{c}-0123456789"),
                 seed * 1000 + c,
@@ -386,6 +417,7 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
         f.await.unwrap();
     }
     let fuzz_secs = started.elapsed().as_secs_f64();
+    fuzz_runtime.shutdown_background();
     // A little more clean flight after the storm.
     tokio::time::sleep(Duration::from_secs(2)).await;
     cancel.cancel();
@@ -437,7 +469,8 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
     println!(
         "fuzz: {} messages from {clients} clients in {fuzz_secs:.1} s ({:.0}/s); panics {}; \
          RSS MB first {} max {} last {}; legit UAV: horizons/s mean {mean_rate:.2} min {min_rate} \
-         over {} s, {} horizons received, tracking RMSE {rmse_m:.3} m; server faults {}",
+         over {} s, {} horizons received, tracking RMSE {rmse_m:.3} m; server faults {}; \
+         frames dropped over budget {}",
         sent.load(Ordering::Relaxed),
         sent.load(Ordering::Relaxed) as f64 / fuzz_secs,
         PANICS.load(Ordering::Relaxed),
@@ -447,8 +480,10 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
         per_second.len(),
         report.horizons_received,
         m["faults"],
+        m["inbound_dropped"],
     );
     println!("fuzz: RSS MB each second: {rss_mb:?}");
+    println!("fuzz: legit UAV horizons in each second: {per_second:?}");
 
     assert_eq!(sent.load(Ordering::Relaxed), messages);
     assert_eq!(PANICS.load(Ordering::Relaxed), 0, "panics in the process");

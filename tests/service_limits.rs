@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use cloudpilot::service::ServiceConfig;
 use cloudpilot::service::limits::EdgeLimits;
-use futures_util::StreamExt;
+use futures_util::{SinkExt, StreamExt};
 use service_support::stub::StubFactory;
 use service_support::*;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -332,5 +332,108 @@ async fn wrong_tokens_lock_out_their_address_only() {
     let fine = get_from([127, 0, 0, 4], s.addr, "/api/uavs", Some(OPERATOR)).await;
     assert_eq!(fine.status, 200);
     uav.close(None).await.unwrap();
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn frames_over_the_inbound_budget_are_dropped_counted_reported_and_abuse_is_closed() {
+    let s = server(EdgeLimits {
+        uav_inbound_rate_hz: 50.0,
+        uav_inbound_burst: 20,
+        uav_inbound_abuse_drops: 100,
+        // Wide, so however slowly this machine sends, the drops fall in one window.
+        uav_inbound_abuse_window: Duration::from_secs(600),
+        ..EdgeLimits::default()
+    })
+    .await;
+    let url = s.ws_url("/ws/uav/a");
+    let mut uav = ws_connect(&url, Some(TOKEN_A)).await.unwrap();
+    send_text(&mut uav, r#"{"type":"hello"}"#).await;
+    // A flood: far more frames than 20 + 50/s admit, as fast as they go out.
+    let state = r#"{"type":"state","state":[1,2,0,0]}"#;
+    let flood_started = std::time::Instant::now();
+    for _ in 0..3000 {
+        if uav.send(Message::Text(state.into())).await.is_err() {
+            break;
+        }
+    }
+    // The 101st dropped frame closes the socket (admitted frames were handed to the
+    // session; their answers may be cut off by the close).
+    let close = loop {
+        let frame = tokio::time::timeout(GUARD, uav.next())
+            .await
+            .expect("the server kept the flooding socket open");
+        match frame {
+            Some(Ok(Message::Close(c))) => break c.unwrap(),
+            Some(Ok(_)) => {}
+            None | Some(Err(_)) => panic!("closed without a close frame"),
+        }
+    };
+    assert_eq!(u16::from(close.code), 1008);
+    assert!(close.reason.contains("budget"), "{}", close.reason);
+
+    let m = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(m["inbound_dropped"], 101, "{m}");
+    // The session logged the drops as events, at most one a second plus the closing
+    // one, adding up to every dropped frame.
+    s.state.log().flush().await.unwrap();
+    let flight_id = s
+        .state
+        .fleet_status()
+        .into_iter()
+        .find(|u| u.id == "a")
+        .and_then(|u| u.flight_id)
+        .unwrap();
+    let events: Vec<_> = s
+        .state
+        .store()
+        .events(flight_id)
+        .await
+        .unwrap()
+        .into_iter()
+        .filter(|e| e.kind == "inbound_dropped")
+        .collect();
+    let total: u64 = events
+        .iter()
+        .map(|e| e.detail["dropped"].as_u64().unwrap())
+        .sum();
+    assert_eq!(total, 101, "{events:?}");
+    assert_eq!(events.last().unwrap().detail["closed"], true);
+    let bound = 2 + flood_started.elapsed().as_secs() as usize;
+    assert!(events.len() <= bound, "{events:?}");
+
+    // For the window after the close, the UAV's new sockets are refused (429 with
+    // Retry-After), before any work for its session.
+    assert_eq!(ws_connect(&url, Some(TOKEN_A)).await.err(), Some(429));
+    let m = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(m["inbound_dropped"], 101, "{m}");
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn a_uav_at_100_hz_is_never_dropped_by_the_default_budget() {
+    let s = server(EdgeLimits::default()).await;
+    let url = s.ws_url("/ws/uav/a");
+    let mut uav = ws_connect(&url, Some(TOKEN_A)).await.unwrap();
+    send_text(&mut uav, r#"{"type":"hello"}"#).await;
+    // 3 s of 100 Hz telemetry (a slow machine sends them later, in bunches: the burst
+    // takes those).
+    let mut every = tokio::time::interval(Duration::from_millis(10));
+    for _ in 0..300 {
+        every.tick().await;
+        send_text(&mut uav, r#"{"type":"state","state":[1,2,0,0]}"#).await;
+    }
+    let mut last = 0;
+    while last < 300 {
+        last = next_of_type(&mut uav, "ack").await["seq"].as_u64().unwrap();
+    }
+    let m = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(m["inbound_dropped"], 0, "{m}");
     s.stop().await;
 }

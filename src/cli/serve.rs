@@ -89,6 +89,18 @@ pub struct EdgeArgs {
     /// Largest REST request body, bytes; past it: 413.
     #[arg(long, default_value_t = EdgeLimits::default().max_body_bytes)]
     pub max_body_bytes: usize,
+    /// Frames per second a UAV may send, sustained; past it frames are dropped.
+    #[arg(long, value_name = "HZ", default_value_t = EdgeLimits::default().uav_inbound_rate_hz)]
+    pub uav_inbound_rate: f64,
+    /// Frames a UAV may send at once after a quiet spell.
+    #[arg(long, default_value_t = EdgeLimits::default().uav_inbound_burst)]
+    pub uav_inbound_burst: u32,
+    /// Dropped frames within `--uav-inbound-abuse-window` that close the socket (1008).
+    #[arg(long, default_value_t = EdgeLimits::default().uav_inbound_abuse_drops)]
+    pub uav_inbound_abuse_drops: u32,
+    /// Seconds the dropped frames are counted over.
+    #[arg(long, value_name = "SECS", value_parser = parse_secs, default_value = "10")]
+    pub uav_inbound_abuse_window: Duration,
 }
 
 impl EdgeArgs {
@@ -99,9 +111,18 @@ impl EdgeArgs {
             ("--max-sockets-per-uav", self.max_sockets_per_uav),
             ("--auth-failures", self.auth_failures as usize),
             ("--max-body-bytes", self.max_body_bytes),
+            ("--uav-inbound-burst", self.uav_inbound_burst as usize),
+            (
+                "--uav-inbound-abuse-drops",
+                self.uav_inbound_abuse_drops as usize,
+            ),
         ] {
             anyhow::ensure!(n > 0, "{flag} must be at least 1");
         }
+        anyhow::ensure!(
+            self.uav_inbound_rate.is_finite() && self.uav_inbound_rate > 0.0,
+            "--uav-inbound-rate must be a positive number of frames per second"
+        );
         Ok(EdgeLimits {
             max_body_bytes: self.max_body_bytes,
             max_connections: self.max_connections,
@@ -113,6 +134,10 @@ impl EdgeArgs {
             auth_failures: self.auth_failures,
             auth_failure_window: self.auth_failure_window,
             auth_lockout: self.auth_lockout,
+            uav_inbound_rate_hz: self.uav_inbound_rate,
+            uav_inbound_burst: self.uav_inbound_burst,
+            uav_inbound_abuse_drops: self.uav_inbound_abuse_drops,
+            uav_inbound_abuse_window: self.uav_inbound_abuse_window,
         })
     }
 }
@@ -126,6 +151,20 @@ fn parse_secs(text: &str) -> Result<Duration, String> {
         return Err("must be in (0, 86400] seconds".into());
     }
     Duration::try_from_secs_f64(secs).map_err(|e| e.to_string())
+}
+
+/// Longest `--duration` accepted, s (a year).
+const MAX_RUN_SECS: f64 = 365.0 * 86_400.0;
+
+/// A run time in seconds: positive, finite, at most a year.
+fn parse_run_secs(text: &str) -> Result<f64, String> {
+    let secs: f64 = text
+        .parse()
+        .map_err(|e| format!("not a number of seconds: {e}"))?;
+    if !(secs > 0.0 && secs <= MAX_RUN_SECS) {
+        return Err(format!("must be in (0, {MAX_RUN_SECS}] seconds"));
+    }
+    Ok(secs)
 }
 
 /// Arguments of `cloudpilot serve`.
@@ -161,7 +200,7 @@ pub struct UavArgs {
     #[arg(long, default_value = "none")]
     pub effects: EffectSet,
     /// Stop after this many seconds (default: run until Ctrl-C or SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_name = "SECS", value_parser = parse_run_secs)]
     pub duration: Option<f64>,
     /// Seed of the emulated links and the measurement noise.
     #[arg(long, default_value_t = 1)]
@@ -177,7 +216,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 3)]
     pub uavs: usize,
     /// Stop after this many seconds (default: run until Ctrl-C or SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_name = "SECS", value_parser = parse_run_secs)]
     pub duration: Option<f64>,
 }
 
@@ -305,5 +344,19 @@ mod edge_flag_tests {
         }
         let zero = Cli::try_parse_from(["serve", "--max-connections", "0"]).unwrap();
         assert!(zero.edge.limits().is_err());
+        for bad in ["0", "-5", "NaN", "inf"] {
+            let cli = Cli::try_parse_from(["serve", "--uav-inbound-rate", bad]).unwrap();
+            assert!(cli.edge.limits().is_err(), "--uav-inbound-rate {bad}");
+        }
+    }
+
+    /// `--duration` of `uav` and `demo`: a number that could not be waited for (it
+    /// would panic the timer) is refused by the parser.
+    #[test]
+    fn run_durations_are_positive_finite_and_bounded() {
+        assert_eq!(parse_run_secs("2.5"), Ok(2.5));
+        for bad in ["0", "-1", "nan", "inf", "1e300", "soon"] {
+            assert!(parse_run_secs(bad).is_err(), "{bad}");
+        }
     }
 }

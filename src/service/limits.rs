@@ -1,5 +1,6 @@
 //! Bookkeeping of the limits at the service's edge: open connections (in total and
-//! per client address), open sockets per UAV, and failed authentications per address.
+//! per client address), open sockets per UAV, and failed authentications per address;
+//! the settings of each UAV socket's inbound budget (`inbound_budget`).
 //! Each count is held by a guard that gives it back when dropped, so a connection
 //! that ends in any way (close, error, panic of its task) frees its place.
 //!
@@ -11,6 +12,8 @@ use std::hash::Hash;
 use std::net::IpAddr;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
+
+use super::inbound_budget::BudgetSettings;
 
 /// Most client addresses whose failed authentications are remembered at once; past it
 /// the ones not locked out are forgotten first, so an address flood costs bounded memory.
@@ -52,6 +55,34 @@ pub struct EdgeLimits {
     pub auth_failure_window: Duration,
     /// How long a locked-out address is answered 429 (with `Retry-After`). Default 60 s.
     pub auth_lockout: Duration,
+    /// Frames per second one UAV may send (over all its sockets), sustained; past it
+    /// (and past the burst) frames are dropped unread. Default 200 (a UAV at 100 Hz telemetry with
+    /// clock sync sends about 101).
+    pub uav_inbound_rate_hz: f64,
+    /// Frames one UAV may send at once after a quiet spell (a backlog after a
+    /// network stall). Default 400 (4 s of 100 Hz telemetry).
+    pub uav_inbound_burst: u32,
+    /// Dropped frames within `uav_inbound_abuse_window` past which the UAV's socket is
+    /// closed (1008). Default 1000.
+    pub uav_inbound_abuse_drops: u32,
+    /// Window the dropped frames are counted in. Default 10 s.
+    pub uav_inbound_abuse_window: Duration,
+}
+
+/// Shortest time between two `inbound_dropped` events of one UAV.
+pub const INBOUND_REPORT_EVERY: Duration = Duration::from_secs(1);
+
+impl EdgeLimits {
+    /// The inbound budget of each UAV.
+    pub fn inbound_budget(&self) -> BudgetSettings {
+        BudgetSettings {
+            rate_hz: self.uav_inbound_rate_hz,
+            burst: self.uav_inbound_burst,
+            abuse_drops: self.uav_inbound_abuse_drops,
+            abuse_window: self.uav_inbound_abuse_window,
+            report_every: INBOUND_REPORT_EVERY,
+        }
+    }
 }
 
 impl Default for EdgeLimits {
@@ -67,6 +98,10 @@ impl Default for EdgeLimits {
             auth_failures: 20,
             auth_failure_window: Duration::from_secs(60),
             auth_lockout: Duration::from_secs(60),
+            uav_inbound_rate_hz: 200.0,
+            uav_inbound_burst: 400,
+            uav_inbound_abuse_drops: 1000,
+            uav_inbound_abuse_window: Duration::from_secs(10),
         }
     }
 }

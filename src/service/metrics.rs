@@ -24,6 +24,7 @@ pub struct Metrics {
     ticks: AtomicU64,
     horizons: AtomicU64,
     late_ticks: AtomicU64,
+    inbound_dropped: AtomicU64,
     latencies_us: Mutex<VecDeque<u32>>,
 }
 
@@ -53,6 +54,8 @@ pub struct MetricsSnapshot {
     pub late_ticks: u64,
     /// Tick-to-horizon latency over the most recent ticks.
     pub tick_to_horizon: LatencySummary,
+    /// UAV frames dropped unread because their socket was over its inbound budget.
+    pub inbound_dropped: u64,
     /// Flight-log records written to SQLite since start.
     pub log_written: u64,
     /// Flight-log records dropped because the writer's queue was full.
@@ -84,6 +87,11 @@ impl Metrics {
         }
     }
 
+    /// Counts one UAV frame dropped over its socket's inbound budget.
+    pub fn record_inbound_dropped(&self) {
+        self.inbound_dropped.fetch_add(1, Ordering::Relaxed);
+    }
+
     /// Forgets the latencies kept so far (e.g. after a benchmark's warm-up).
     pub fn clear_latencies(&self) {
         if let Ok(mut l) = self.latencies_us.lock() {
@@ -104,6 +112,7 @@ impl Metrics {
             ticks: self.ticks.load(Ordering::Relaxed),
             horizons: self.horizons.load(Ordering::Relaxed),
             late_ticks: self.late_ticks.load(Ordering::Relaxed),
+            inbound_dropped: self.inbound_dropped.load(Ordering::Relaxed),
             tick_to_horizon: summarise(&v),
             ..MetricsSnapshot::default()
         }

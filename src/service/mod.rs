@@ -16,7 +16,8 @@
 //!   behind the wrong-token throttle; [`extract`]: extractors answering [`ApiError`]s;
 //!   [`error`]: [`ApiError`]; [`status`]: what they show about a UAV.
 //! - [`limits`]: the edge's limits ([`limits::EdgeLimits`]) and their bookkeeping;
-//!   `http_server`: the accept loop that applies them under the router.
+//!   `http_server`: the accept loop that applies them under the router;
+//!   [`inbound_budget`]: the token bucket each UAV socket's frames draw from.
 //! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
@@ -33,6 +34,7 @@ pub mod extract;
 pub mod faults;
 mod http_server;
 pub mod import;
+pub mod inbound_budget;
 pub mod launch;
 pub mod learning;
 pub mod limits;

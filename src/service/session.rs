@@ -85,6 +85,12 @@ pub(crate) enum SessionCmd {
         received_nanos: Nanos,
         text: String,
     },
+    /// Frames of this UAV dropped over its inbound budget since the last report;
+    /// `closed`: a socket of it is being closed for it.
+    InboundDropped {
+        dropped: u64,
+        closed: bool,
+    },
     SetTrajectory {
         trajectory: Trajectory,
         done: oneshot::Sender<()>,
@@ -353,6 +359,13 @@ impl Task {
                     let out = guarded(|| s.on_uav_text(received_nanos, now, &text))?;
                     self.emit(now, out);
                 }
+            }
+            SessionCmd::InboundDropped { dropped, closed } => {
+                self.recorder.event(
+                    now,
+                    "inbound_dropped",
+                    serde_json::json!({ "dropped": dropped, "closed": closed }),
+                );
             }
             SessionCmd::SetTrajectory { trajectory, done } => {
                 let detail = serde_json::to_value(&trajectory).unwrap_or_default();

@@ -17,6 +17,7 @@ use super::clock::Clock;
 use super::control::SessionFactory;
 use super::error::ApiError;
 use super::faults::Faults;
+use super::inbound_budget::InboundBudgets;
 use super::limits::{AuthThrottle, Connections, EdgeLimits, ThrottleSettings, UavSockets};
 use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::{OperatorMsg, Operators};
@@ -85,6 +86,8 @@ pub(crate) struct Shared {
     pub connections: Arc<Connections>,
     pub uav_sockets: UavSockets,
     pub throttle: AuthThrottle,
+    /// Each UAV's inbound budget between its sockets.
+    pub inbound_budgets: InboundBudgets,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -184,6 +187,7 @@ impl AppState {
                     window: config.edge.auth_failure_window,
                     lockout: config.edge.auth_lockout,
                 }),
+                inbound_budgets: InboundBudgets::default(),
                 config,
             }),
         }

@@ -22,6 +22,7 @@ use super::access::{UpgradeCredentials, UpgradeOperator};
 use super::control::Refusal;
 use super::error::ApiError;
 use super::extract::{ApiPath, ApiQuery};
+use super::inbound_budget::{self, SharedBudget, Verdict};
 use super::limits::Full;
 use super::operator::OperatorMsg;
 use super::session::SessionCmd;
@@ -31,7 +32,8 @@ use super::state::AppState;
 const CLOSE_NORMAL: u16 = 1000;
 /// WebSocket close code for "going away" (server shutdown).
 const CLOSE_GOING_AWAY: u16 = 1001;
-/// WebSocket close code for a policy violation (here: no `hello` in time).
+/// WebSocket close code for a policy violation (here: no `hello` in time, or frames
+/// over the inbound budget for too long).
 const CLOSE_POLICY: u16 = 1008;
 /// WebSocket close code for "message too big" (a frame over `max_frame_bytes`).
 const CLOSE_TOO_BIG: u16 = 1009;
@@ -85,6 +87,18 @@ pub async fn uav_ws(
     let ws = upgrade_or_400(ws)?;
     if state.shutdown_token().is_cancelled() {
         return Err(ApiError::Unavailable("the service is shutting down".into()));
+    }
+    if let Some(wait) = state
+        .shared
+        .inbound_budgets
+        .locked_out(&id, std::time::Instant::now())
+    {
+        return Err(ApiError::TooManyRequests {
+            message: "this UAV's socket was closed for sending over its inbound budget; \
+                      reconnect after Retry-After and send at most the budget's rate"
+                .into(),
+            retry_after_secs: wait.as_secs_f64().ceil() as u64,
+        });
     }
     let place = state.shared.uav_sockets.admit(&id).map_err(|full| {
         let n = match full {
@@ -141,6 +155,9 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
     let opened = tokio::time::Instant::now();
     let mut hello_due = Some(opened + config.edge.hello_timeout);
     let mut idle_due = opened + config.edge.uav_idle_timeout;
+    let budget = shared
+        .inbound_budgets
+        .of(&id, config.edge.inbound_budget(), opened.into_std());
     loop {
         let due = hello_due.map_or(idle_due, |h| h.min(idle_due));
         tokio::select! {
@@ -172,6 +189,25 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
             frame = stream.next() => {
                 let received_nanos = clock.now_nanos();
                 idle_due = tokio::time::Instant::now() + config.edge.uav_idle_timeout;
+                if matches!(frame, Some(Ok(Message::Text(_) | Message::Binary(_)))) {
+                    match draw_budget(&budget, &state, &handle.tx) {
+                        Verdict::Admit => {}
+                        Verdict::Drop => continue,
+                        Verdict::Close => {
+                            let dropped = take_unreported(&budget);
+                            let _ = handle.tx.send(SessionCmd::InboundDropped { dropped, closed: true }).await;
+                            tracing::warn!(uav = %id, dropped, "UAV socket closed: over its inbound budget");
+                            let _ = sink.send(close_frame(CLOSE_POLICY, format!(
+                                "more than {} frames over the budget of {} per second within {} s; \
+                                 send at most that rate and reconnect",
+                                config.edge.uav_inbound_abuse_drops,
+                                config.edge.uav_inbound_rate_hz,
+                                config.edge.uav_inbound_abuse_window.as_secs_f64()
+                            ))).await;
+                            break;
+                        }
+                    }
+                }
                 match frame {
                     None => break,
                     Some(Err(e)) => {
@@ -222,7 +258,53 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
             }
         }
     }
+    // Drops not reported yet (none was due) are reported as the socket ends.
+    let dropped = take_unreported(&budget);
+    if dropped > 0 {
+        let cmd = SessionCmd::InboundDropped {
+            dropped,
+            closed: false,
+        };
+        let _ = handle.tx.send(cmd).await;
+    }
     let _ = handle.tx.send(SessionCmd::Detach { conn_id }).await;
+}
+
+/// Draws one frame from the UAV's budget. A dropped frame is counted in the
+/// metrics and reported to the session when a report is due (never waiting: a full
+/// session queue delays the report, the count stays).
+fn draw_budget(
+    budget: &SharedBudget,
+    state: &AppState,
+    session: &mpsc::Sender<SessionCmd>,
+) -> Verdict {
+    let now = std::time::Instant::now();
+    let mut budget = inbound_budget::lock(budget);
+    let verdict = budget.on_frame(now);
+    if verdict == Verdict::Admit {
+        return verdict;
+    }
+    state.shared.tasks.metrics.record_inbound_dropped();
+    if verdict == Verdict::Drop
+        && let Some(dropped) = budget.report_due(now)
+        && session
+            .try_send(SessionCmd::InboundDropped {
+                dropped,
+                closed: false,
+            })
+            .is_ok()
+    {
+        budget.reported(dropped, now);
+    }
+    verdict
+}
+
+/// The drops not reported yet, marked reported.
+fn take_unreported(budget: &SharedBudget) -> u64 {
+    let mut budget = inbound_budget::lock(budget);
+    let dropped = budget.unreported();
+    budget.reported(dropped, std::time::Instant::now());
+    dropped
 }
 
 /// `GET /ws/operator`: every UAV's samples, horizons and events, live. Starts with
