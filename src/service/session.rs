@@ -176,8 +176,10 @@ impl Task {
         let period_secs = self.ctx.tick_period_secs;
         let period_us = (period_secs * 1e6) as u64;
         let mut interval = tokio::time::interval(Duration::from_secs_f64(period_secs));
-        // A slow solve delays the next tick instead of causing a burst of catch-up ticks.
-        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        // Ticks stay on the 10 Hz grid: a tick woken late (a loaded machine) does not
+        // shift every later one, and a slow solve skips the ticks it overran instead of
+        // causing a burst of catch-up ticks.
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let cancel = self.ctx.cancel.clone();
         loop {
             let ticking = self.ticking();
