@@ -23,6 +23,9 @@ enum Command {
     Serve(cloudpilot::cli::serve::ServeArgs),
     /// A simulated UAV (truth plant + UAV client + emulated delays) over a real WebSocket.
     Uav(cloudpilot::cli::serve::UavArgs),
+    /// Many simulated UAVs flown in shards against a server: the load generator
+    /// `bench --service` runs as a separate process.
+    Swarm(cloudpilot::cli::swarm::SwarmArgs),
     /// Fly the simulated truth UAV (with hidden effects) and record a flight CSV.
     Record(cloudpilot::cli::record::RecordArgs),
     /// Time the MPC solver on the standard circle scenario, next to a reference QP solver.
@@ -45,6 +48,7 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(args) => cloudpilot::cli::serve::demo(&args),
         Command::Serve(args) => cloudpilot::cli::serve::serve(&args),
         Command::Uav(args) => cloudpilot::cli::serve::uav(&args),
+        Command::Swarm(args) => cloudpilot::cli::swarm::run(&args),
         Command::Record(args) => cloudpilot::cli::record::run(&args),
         Command::Bench(args) => cloudpilot::cli::bench::run(&args),
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),

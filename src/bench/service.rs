@@ -2,41 +2,45 @@
 //! machine serves at 10 Hz.
 //!
 //! For each fleet size the real service (MPC sessions on the nominal model, a SQLite
-//! file in the temp directory) runs in this process with that many simulated UAVs
-//! connected over loopback WebSockets (10 ms emulated delay each way), each flying a
-//! circle. After a warm-up the service's own metrics (`GET /api/metrics`) are read
-//! twice, `--secs` apart: horizons per session per second, the tick-to-horizon latency
-//! (tick fired → horizon queued for the socket; solve plus scheduling) p50/p99, and the
-//! flight-log rows written per second. The simulated UAVs (100 Hz truth plant each)
-//! run on the same cores, so the capacity reported is a lower bound for the server
-//! alone. Separately, the log writer's own capacity is measured by writing samples
-//! as fast as it takes them.
+//! file in the temp directory) runs in this process; the simulated UAVs fly in a child
+//! process (`cloudpilot swarm`, [`crate::uav::swarm`]) over loopback WebSockets (10 ms
+//! emulated delay each way), each a circle. So this process's CPU time is the
+//! server's alone. After a warm-up the service is read twice, `--secs` apart: horizons
+//! per session per second (the mean and the worst session), the tick-to-horizon
+//! latency (tick fired → horizon queued for the socket; solve plus scheduling)
+//! p50/p99/max, late ticks, the flight-log rows written and dropped, and the server's
+//! CPU time per UAV-second and resident memory per UAV. The load generator shares the
+//! machine's cores, so the capacity reported is a lower bound for the server alone.
+//! Separately, the log writer's own capacity is measured by writing samples as fast as
+//! it takes them.
 
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use tokio_util::sync::CancellationToken;
 
 use crate::service::ApiError;
 use crate::service::launch::{LaunchError, RunningServer, ServerSettings};
-use crate::sim::network::LinkSettings;
+use crate::service::limits::EdgeLimits;
 use crate::store::writer::WriterStopped;
 use crate::store::{LogRecord, LogWriter, NewFlight, Sample, Store, StoreError, WriterSettings};
-use crate::trajectory::Trajectory;
-use crate::uav::sim::{SimUavSettings, run_sim_uav};
+use crate::uav::swarm::{SwarmReport, SwarmUav, fleet_circle, token_file};
 
 /// What to measure.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServiceBenchSettings {
-    /// The fleet sizes, each 1 to [`MAX_FLEET`]. Default 1, 5, 10, 20, 40.
+    /// The fleet sizes, each at least 1. Default 1, 5, 10, 20, 40.
     pub uavs: Vec<usize>,
     /// How long each fleet is measured, s. Default 10.
     pub secs: f64,
     /// How long each fleet flies before the measurement (connect, clock sync, the
-    /// first horizons), s. Default 5.
+    /// first horizons), s. Default 5; a fleet of more than 500 gets 1 s more per 250.
     pub warmup_secs: f64,
     /// Samples written to measure the log writer alone. Default 200 000.
     pub writer_rows: usize,
+    /// The `cloudpilot` executable that runs the load (`swarm`). Default: this
+    /// process's own executable.
+    pub swarm_exe: Option<PathBuf>,
 }
 
 impl Default for ServiceBenchSettings {
@@ -46,12 +50,13 @@ impl Default for ServiceBenchSettings {
             secs: 10.0,
             warmup_secs: 5.0,
             writer_rows: 200_000,
+            swarm_exe: None,
         }
     }
 }
 
-/// Largest fleet measured.
-pub const MAX_FLEET: usize = 500;
+/// A session counts as served at 10 Hz from this many horizons per second.
+pub const SERVED_HZ: f64 = 9.9;
 
 /// Why the benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -65,6 +70,9 @@ pub enum ServiceBenchError {
     /// A simulated UAV could not be registered or given its circle.
     #[error("setting up a simulated UAV: {0}")]
     Setup(#[from] ApiError),
+    /// The load generator could not be started or did not report.
+    #[error("the load generator (`swarm`): {0}")]
+    Load(String),
     /// The writer benchmark's database failed.
     #[error("the writer benchmark's database: {0}")]
     Store(#[from] StoreError),
@@ -90,18 +98,41 @@ pub enum ServiceBenchError {
 pub struct FleetRow {
     /// Simulated UAVs (= sessions).
     pub uavs: usize,
-    /// Horizons sent per session per second (10 when every tick makes one).
+    /// Horizons sent per session per second, mean over the sessions (10 when every
+    /// tick makes one).
     pub horizons_per_session_hz: f64,
+    /// The worst session's horizons per second.
+    pub worst_session_hz: f64,
     /// Tick-to-horizon latency median, µs.
     pub p50_us: f64,
     /// Tick-to-horizon latency 99th percentile, µs.
     pub p99_us: f64,
+    /// Tick-to-horizon latency maximum, µs.
+    pub max_us: f64,
     /// Ticks whose latency exceeded the 100 ms period.
     pub late_ticks: u64,
     /// Flight-log rows written per second.
     pub db_rows_per_sec: f64,
-    /// Flight-log rows dropped (queue full).
+    /// Flight-log rows written during the measurement.
+    pub db_rows_written: u64,
+    /// Flight-log rows dropped (queue full) during the measurement.
     pub db_rows_dropped: u64,
+    /// The server's CPU time (user + system) per UAV-second, µs; `null` where the
+    /// process's CPU time cannot be read.
+    pub server_cpu_us_per_uav_sec: Option<f64>,
+    /// The server's resident memory above the idle server's, per UAV, KiB; `null`
+    /// where it cannot be read.
+    pub server_rss_kib_per_uav: Option<f64>,
+    /// What the load generator reported (connections, horizons received, failures).
+    pub load: SwarmReport,
+}
+
+impl FleetRow {
+    /// Whether every session got at least [`SERVED_HZ`] horizons per second and no
+    /// flight-log row was dropped.
+    pub fn served_at_10hz(&self) -> bool {
+        self.worst_session_hz >= SERVED_HZ && self.db_rows_dropped == 0
+    }
 }
 
 /// The whole report.
@@ -109,8 +140,8 @@ pub struct FleetRow {
 pub struct ServiceBench {
     /// One row per fleet size.
     pub fleet: Vec<FleetRow>,
-    /// The largest fleet served at ≥ 9.5 horizons per session per second with p99
-    /// latency under the period.
+    /// The largest fleet in which every session got ≥ 9.9 horizons per second with no
+    /// flight-log row dropped.
     pub sessions_at_10hz: usize,
     /// Samples per second the log writer sustains on its own (batched transactions).
     pub writer_rows_per_sec: f64,
@@ -128,13 +159,50 @@ fn remove_db(path: &std::path::Path) {
     }
 }
 
+/// This process's CPU time (user + system), µs, from `/proc/self/stat` (in clock
+/// ticks of 10 ms, the fixed `USER_HZ` of Linux's ABI); `None` elsewhere.
+fn process_cpu_us() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command (which may hold spaces) start at the state, field 3.
+    let after = stat.rsplit_once(')')?.1;
+    let mut fields = after.split_whitespace();
+    let utime: f64 = fields.nth(11)?.parse().ok()?;
+    let stime: f64 = fields.next()?.parse().ok()?;
+    Some((utime + stime) * 10_000.0)
+}
+
+/// This process's resident memory, KiB, from `/proc/self/status`; `None` elsewhere.
+fn process_rss_kib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Horizons sent so far by each of the sessions `ids`.
+fn horizons_by_session(state: &crate::service::AppState, ids: &[String]) -> Vec<u64> {
+    ids.iter()
+        .map(|id| {
+            state
+                .uav_status(id)
+                .map_or(0, |s| s.session.horizons_sent)
+        })
+        .collect()
+}
+
 async fn fleet_row(
     uavs: usize,
     warmup_secs: f64,
     secs: f64,
+    swarm_exe: &std::path::Path,
 ) -> Result<FleetRow, ServiceBenchError> {
     let db = temp_db(&format!("fleet-{uavs}"));
     remove_db(&db);
+    // The whole fleet connects from loopback: the edge's caps are set above it.
+    let edge = EdgeLimits {
+        max_connections: 2 * uavs + 64,
+        max_connections_per_ip: 2 * uavs + 64,
+        ..EdgeLimits::default()
+    };
     let server = RunningServer::start(&ServerSettings {
         addr: ([127, 0, 0, 1], 0).into(),
         db: db.clone(),
@@ -144,58 +212,96 @@ async fn fleet_row(
         model: None,
         gp_learning: false,
         register: Vec::new(),
-        edge: Default::default(),
+        edge,
     })
     .await?;
     let state = server.state().clone();
     let addr = server.addr();
-    let cancel = CancellationToken::new();
-    let mut fleet = Vec::new();
+    let mut fleet = Vec::with_capacity(uavs);
     for n in 0..uavs {
-        let id = format!("bench-{n}");
-        let token = format!("bench-token-{n:08}");
-        state.register_uav(&id, &token).await?;
-        let phase = n as f64 * 0.37;
-        let circle = Trajectory::Circle {
-            center_x_m: 0.0,
-            center_y_m: 0.0,
-            radius_m: 0.5,
-            period_secs: 10.0,
-            phase_rad: phase,
+        let uav = SwarmUav {
+            id: format!("bench-{n}"),
+            token: format!("bench-token-{n:08}"),
         };
-        state.assign_trajectory(&id, circle).await?;
-        let link = LinkSettings::constant(0.01);
-        let settings = SimUavSettings {
-            server_url: format!("ws://{addr}"),
-            uav_id: id,
-            token,
-            uplink: link.clone(),
-            downlink: link,
-            initial_state: [0.5 * phase.cos(), 0.5 * phase.sin(), 0.0, 0.0],
-            seed: n as u64 + 1,
-            ..SimUavSettings::default()
-        };
-        fleet.push(tokio::spawn(run_sim_uav(settings, cancel.clone())));
+        state.register_uav(&uav.id, &uav.token).await?;
+        state.assign_trajectory(&uav.id, fleet_circle(n).0).await?;
+        fleet.push(uav);
     }
+    let ids: Vec<String> = fleet.iter().map(|u| u.id.clone()).collect();
+    let tokens = std::env::temp_dir().join(format!(
+        "cloudpilot-bench-{}-fleet-{uavs}.tokens",
+        std::process::id()
+    ));
+    std::fs::write(&tokens, token_file(&fleet))
+        .map_err(|e| ServiceBenchError::Load(format!("writing {}: {e}", tokens.display())))?;
+    let idle_rss_kib = process_rss_kib();
+    let flying_secs = warmup_secs + secs + 1.0;
+    let child = tokio::process::Command::new(swarm_exe)
+        .arg("swarm")
+        .arg("--server")
+        .arg(format!("ws://{addr}"))
+        .arg("--token-file")
+        .arg(&tokens)
+        .arg("--duration")
+        .arg(flying_secs.to_string())
+        .env("RUST_LOG", "warn")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .map_err(|e| ServiceBenchError::Load(format!("starting {}: {e}", swarm_exe.display())))?;
     tokio::time::sleep(Duration::from_secs_f64(warmup_secs)).await;
     let before = state.metrics();
+    let horizons_before = horizons_by_session(&state, &ids);
+    let cpu_before = process_cpu_us();
     state.clear_latencies();
+    let started = Instant::now();
     tokio::time::sleep(Duration::from_secs_f64(secs)).await;
     let after = state.metrics();
-    cancel.cancel();
-    for uav in fleet {
-        let _ = uav.await;
-    }
+    let horizons_after = horizons_by_session(&state, &ids);
+    let cpu_after = process_cpu_us();
+    let measured_secs = started.elapsed().as_secs_f64();
+    let loaded_rss_kib = process_rss_kib();
+    let output = child
+        .wait_with_output()
+        .await
+        .map_err(|e| ServiceBenchError::Load(e.to_string()))?;
+    let _ = std::fs::remove_file(&tokens);
     server.stop().await?;
     remove_db(&db);
+    let load: SwarmReport = serde_json::from_slice(&output.stdout).map_err(|e| {
+        ServiceBenchError::Load(format!(
+            "it exited with {} and no report ({e})",
+            output.status
+        ))
+    })?;
+    let rates: Vec<f64> = horizons_after
+        .iter()
+        .zip(&horizons_before)
+        .map(|(a, b)| a.saturating_sub(*b) as f64 / measured_secs)
+        .collect();
+    let mean_hz = rates.iter().sum::<f64>() / uavs as f64;
+    let worst_hz = rates.iter().copied().fold(f64::INFINITY, f64::min);
+    let uav_secs = uavs as f64 * measured_secs;
+    let written = after.log_written - before.log_written;
     Ok(FleetRow {
         uavs,
-        horizons_per_session_hz: (after.horizons - before.horizons) as f64 / (uavs as f64 * secs),
+        horizons_per_session_hz: mean_hz,
+        worst_session_hz: worst_hz,
         p50_us: after.tick_to_horizon.p50_us,
         p99_us: after.tick_to_horizon.p99_us,
+        max_us: after.tick_to_horizon.max_us,
         late_ticks: after.late_ticks - before.late_ticks,
-        db_rows_per_sec: (after.log_written - before.log_written) as f64 / secs,
+        db_rows_per_sec: written as f64 / measured_secs,
+        db_rows_written: written,
         db_rows_dropped: after.log_dropped - before.log_dropped,
+        server_cpu_us_per_uav_sec: cpu_before
+            .zip(cpu_after)
+            .map(|(b, a)| (a - b) / uav_secs),
+        server_rss_kib_per_uav: idle_rss_kib
+            .zip(loaded_rss_kib)
+            .map(|(idle, loaded)| (loaded - idle).max(0.0) / uavs as f64),
+        load,
     })
 }
 
@@ -268,20 +374,27 @@ pub async fn run(
             "the measurement time must be a positive number of seconds, the warm-up one not negative",
         ));
     }
-    if !settings.uavs.iter().all(|n| (1..=MAX_FLEET).contains(n)) {
+    if settings.uavs.contains(&0) {
         return Err(ServiceBenchError::Settings(
-            "fleet sizes must be from 1 to 500",
+            "a fleet needs at least one UAV",
         ));
     }
+    let swarm_exe = match &settings.swarm_exe {
+        Some(exe) => exe.clone(),
+        None => std::env::current_exe()
+            .map_err(|e| ServiceBenchError::Load(format!("finding this executable: {e}")))?,
+    };
     let mut fleet = Vec::new();
     for &n in &settings.uavs {
-        let row = fleet_row(n, settings.warmup_secs, settings.secs).await?;
+        // Connecting a large fleet takes longer than the warm-up of a small one.
+        let warmup_secs = settings.warmup_secs + n.saturating_sub(500) as f64 / 250.0;
+        let row = fleet_row(n, warmup_secs, settings.secs, &swarm_exe).await?;
         on_row(&row);
         fleet.push(row);
     }
     let sessions_at_10hz = fleet
         .iter()
-        .filter(|r| r.horizons_per_session_hz >= 9.5 && r.p99_us < 100_000.0)
+        .filter(|r| r.served_at_10hz())
         .map(|r| r.uavs)
         .max()
         .unwrap_or(0);

@@ -15,15 +15,25 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
     let report = super::runtime()?
         .block_on(run_bench(&settings, |row| {
             if !json {
+                let per_uav = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.0}"));
                 eprintln!(
-                    "{:>4} UAVs: {:.2} horizons/s per session, tick→horizon p50 {:.0} µs p99 {:.0} µs, {} late, {:.0} DB rows/s, {} dropped",
+                    "{:>5} UAVs: {:.2} horizons/s per session (worst {:.2}), tick→horizon p50 {:.0} µs p99 {:.0} µs max {:.0} µs, {} late, {:.0} DB rows/s, {} dropped, server {} CPU µs per UAV-s, {} KiB RSS per UAV{}",
                     row.uavs,
                     row.horizons_per_session_hz,
+                    row.worst_session_hz,
                     row.p50_us,
                     row.p99_us,
+                    row.max_us,
                     row.late_ticks,
                     row.db_rows_per_sec,
-                    row.db_rows_dropped
+                    row.db_rows_dropped,
+                    per_uav(row.server_cpu_us_per_uav_sec),
+                    per_uav(row.server_rss_kib_per_uav),
+                    if row.load.failed.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", {} simulated UAVs failed: {}", row.load.failed.len(), row.load.failed[0])
+                    }
                 );
             }
         }))
@@ -32,7 +42,7 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "served at 10 Hz (≥ 9.5 horizons/s per session, p99 < 100 ms): {} sessions, with the simulated UAVs on the same {} cores",
+            "served at 10 Hz (every session ≥ 9.9 horizons/s, no log row dropped): {} sessions, with the simulated UAVs (another process) on the same {} cores",
             report.sessions_at_10hz,
             std::thread::available_parallelism().map_or(1, |n| n.get())
         );

@@ -14,6 +14,7 @@ pub mod import;
 pub mod learn;
 pub mod record;
 pub mod serve;
+pub mod swarm;
 
 use std::path::Path;
 

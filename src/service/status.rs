@@ -41,6 +41,9 @@ pub struct SessionStatus {
     /// The delay-compensation mode.
     #[schema(schema_with = super::schema::compensation_mode)]
     pub compensation: CompensationMode,
+    /// Horizons the session has sent its UAV.
+    #[serde(default)]
+    pub horizons_sent: u64,
 }
 
 /// The outcome of the last live GP refit, as the status reports it.
@@ -83,6 +86,7 @@ impl SessionStatus {
             gp_learning,
             last_refit,
             compensation: stats.compensation,
+            horizons_sent: stats.horizons_sent,
         }
     }
 }
