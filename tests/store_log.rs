@@ -201,3 +201,124 @@ async fn a_non_finite_sample_is_refused_without_losing_its_batch() {
     drop(log);
     task.await.unwrap();
 }
+
+/// Holds the database's write lock from another connection: the disk is stalled for
+/// the writer until [`release`] (SQLite's busy wait, then the writer's retries).
+async fn stall(path: &std::path::Path) -> sqlx::SqliteConnection {
+    use sqlx::Connection;
+    let url = format!("sqlite://{}", path.display());
+    let mut other = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    sqlx::query("BEGIN EXCLUSIVE")
+        .execute(&mut other)
+        .await
+        .unwrap();
+    other
+}
+
+async fn release(mut other: sqlx::SqliteConnection) {
+    use sqlx::Connection;
+    sqlx::query("COMMIT").execute(&mut other).await.unwrap();
+    other.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_throttled_writer_loses_no_row_of_a_fleet_larger_than_its_queue() {
+    const FLEET: usize = 60;
+    const ROUNDS: usize = 30;
+    const ROWS_PER_ROUND: usize = 4;
+    const QUEUE: usize = 256;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("log.db");
+    let store = Store::open(&path).await.unwrap();
+    let mut flights = Vec::new();
+    for n in 0..FLEET {
+        flights.push(store.create_flight(&new_flight(&format!("u{n}"))).await.unwrap());
+    }
+    let (log, task) = LogWriter::spawn(
+        store.clone(),
+        WriterSettings {
+            queue_capacity: QUEUE,
+            ..WriterSettings::default()
+        },
+    );
+    // Every round the disk stalls while each UAV logs a few rows (a round's rows fit
+    // the queue), then it catches up. Over the run the fleet logs many times what
+    // the queue holds, and the writer's batches and busy retries keep every row.
+    assert!(FLEET * ROWS_PER_ROUND < QUEUE && FLEET * ROWS_PER_ROUND * ROUNDS > 20 * QUEUE);
+    for round in 0..ROUNDS {
+        let lock = stall(&path).await;
+        for k in 0..ROWS_PER_ROUND {
+            for &f in &flights {
+                assert!(log.log(LogRecord::Sample(sample(f, round * ROWS_PER_ROUND + k))));
+            }
+        }
+        release(lock).await;
+        log.flush().await.unwrap();
+    }
+    let rows = (FLEET * ROUNDS * ROWS_PER_ROUND) as u64;
+    assert_eq!((log.written(), log.dropped(), log.failed()), (rows, 0, 0));
+    for &f in &flights {
+        let stored = store.samples(f, None, None).await.unwrap();
+        let expected: Vec<Sample> = (0..ROUNDS * ROWS_PER_ROUND).map(|i| sample(f, i)).collect();
+        assert_eq!(stored, expected, "flight {f}");
+    }
+    drop(log);
+    task.await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_writer_that_cannot_keep_up_raises_the_dropped_rows_alarm() {
+    use cloudpilot::service::faults::{FaultKind, Faults, watch_log_writer};
+    const QUEUE: usize = 64;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("log.db");
+    let store = Store::open(&path).await.unwrap();
+    let flight = store.create_flight(&new_flight("a")).await.unwrap();
+    // The writer holds at most one batch of 16 while the disk is stalled.
+    let (log, task) = LogWriter::spawn(
+        store.clone(),
+        WriterSettings {
+            queue_capacity: QUEUE,
+            max_batch: 16,
+            ..WriterSettings::default()
+        },
+    );
+    let (announced_tx, mut announced) = tokio::sync::mpsc::unbounded_channel();
+    let faults = Faults::new(move |f| {
+        let _ = announced_tx.send(f.clone());
+    });
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let watch = tokio::spawn(watch_log_writer(
+        log.clone(),
+        faults.clone(),
+        std::time::Duration::from_millis(20),
+        cancel.clone(),
+    ));
+    // The disk stalls while more rows come than the queue (and the one batch the
+    // writer holds) can take: the rest are dropped, counted and announced.
+    let lock = stall(&path).await;
+    let accepted = (0..4 * QUEUE)
+        .filter(|&i| log.log(LogRecord::Sample(sample(flight, i))))
+        .count();
+    assert!(accepted < 4 * QUEUE, "all {accepted} rows accepted");
+    let dropped = log.dropped();
+    assert_eq!(dropped as usize, 4 * QUEUE - accepted);
+    let fault = announced.recv().await.unwrap();
+    assert_eq!(fault.kind, FaultKind::LogDropped, "{fault:?}");
+    assert!(
+        fault.detail.contains(&format!("{dropped} flight-log records dropped")),
+        "{}",
+        fault.detail
+    );
+    let (total, recent) = faults.snapshot();
+    assert_eq!((total, recent[0].kind), (1, FaultKind::LogDropped));
+    // What was accepted is written once the disk is back.
+    release(lock).await;
+    log.flush().await.unwrap();
+    assert_eq!(log.written() as usize, accepted);
+    assert_eq!(store.samples(flight, None, None).await.unwrap().len(), accepted);
+    cancel.cancel();
+    watch.await.unwrap();
+    drop(log);
+    task.await.unwrap();
+}

@@ -73,6 +73,12 @@ fn upgrade_or_400(
     ws.map_err(|e| ApiError::BadRequest(format!("expected a WebSocket upgrade: {e}")))
 }
 
+/// A UAV socket's read buffer, bytes. tungstenite zero-fills the free part of its read
+/// buffer on every read (128 KiB by default, most of a busy server's CPU); a UAV's
+/// messages are a few hundred bytes, and a larger frame still reads whole (the buffer
+/// grows for it, up to the frame limit).
+const UAV_READ_BUFFER_BYTES: usize = 4096;
+
 /// `GET /ws/uav/{id}`: the UAV endpoint. Authenticated with that UAV's own token
 /// before the upgrade (401 / 403 as JSON, no upgrade).
 pub async fn uav_ws(
@@ -101,6 +107,7 @@ pub async fn uav_ws(
     let config = state.config();
     let tracker = state.shared.tracker.clone();
     Ok(ws
+        .read_buffer_size(UAV_READ_BUFFER_BYTES)
         // Past the frame limit the WebSocket layer fails the read; the connection
         // task then sends the 1009 close itself.
         .max_message_size(config.max_frame_bytes)

@@ -18,6 +18,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use sqlx::QueryBuilder;
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 
@@ -39,10 +40,13 @@ pub enum LogRecord {
 /// Sizes of the writer's queue and batches.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WriterSettings {
-    /// Records the queue holds before `log` starts dropping. Default 8192: about
-    /// 80 s of samples+horizons for 5 UAVs if the disk stalls completely.
+    /// Records the queue holds before `log` starts dropping. Default 32 768: about
+    /// 0.5 s of samples+horizons of 2 000 UAVs (30 rows/s each) if the disk stalls
+    /// completely. The queue fills only while the writer lags; when it keeps up a
+    /// record waits at most for the transaction in progress and its own.
     pub queue_capacity: usize,
-    /// Largest number of records written in one transaction. Default 512.
+    /// Largest number of records written in one transaction. Default 4096: a few
+    /// tens of ms of multi-row inserts, so a crash loses well under 250 ms of rows.
     pub max_batch: usize,
     /// How long a batch refused with "database busy/locked" is retried, s. Default 60.
     pub retry_secs: f64,
@@ -51,12 +55,16 @@ pub struct WriterSettings {
 impl Default for WriterSettings {
     fn default() -> Self {
         Self {
-            queue_capacity: 8192,
-            max_batch: 512,
+            queue_capacity: 32_768,
+            max_batch: 4096,
             retry_secs: 60.0,
         }
     }
 }
+
+/// Rows per multi-row `INSERT` (at most 12 bound values each, far below SQLite's
+/// limit of 32 766).
+const ROWS_PER_STATEMENT: usize = 256;
 
 enum WriterMsg {
     Record(LogRecord),
@@ -345,29 +353,14 @@ async fn write_batch(
             }
         }
     }
+    // Each table's rows in multi-row statements (in the batch's order within the
+    // table): one statement per chunk instead of one round trip to SQLite per row.
+    let mut samples = Vec::new();
+    let mut horizons = Vec::new();
+    let mut events = Vec::new();
     for record in batch {
         match record {
-            LogRecord::Sample(s) => {
-                sqlx::query(
-                    "INSERT INTO samples (flight_id, t_secs, x, y, vx, vy, ux, uy,
-                                          tau_u_secs, tau_d_secs, desired_x, desired_y)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
-                )
-                .bind(s.flight_id)
-                .bind(s.t_secs)
-                .bind(s.x)
-                .bind(s.y)
-                .bind(s.vx)
-                .bind(s.vy)
-                .bind(s.ux)
-                .bind(s.uy)
-                .bind(s.tau_u_secs)
-                .bind(s.tau_d_secs)
-                .bind(s.desired_x)
-                .bind(s.desired_y)
-                .execute(&mut *tx)
-                .await?;
-            }
+            LogRecord::Sample(s) => samples.push(s),
             LogRecord::Horizon(h) => {
                 let inputs =
                     serde_json::to_string(&h.inputs).map_err(|source| StoreError::CorruptJson {
@@ -380,30 +373,53 @@ async fn write_batch(
                         source,
                     }
                 })?;
-                sqlx::query(
-                    "INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted)
-                     VALUES (?1, ?2, ?3, ?4, ?5)",
-                )
-                .bind(h.flight_id)
-                .bind(h.t_secs)
-                .bind(h.seq)
-                .bind(inputs)
-                .bind(predicted)
-                .execute(&mut *tx)
-                .await?;
+                horizons.push((h, inputs, predicted));
             }
-            LogRecord::Event(e) => {
-                sqlx::query(
-                    "INSERT INTO events (flight_id, t_secs, kind, detail) VALUES (?1, ?2, ?3, ?4)",
-                )
-                .bind(e.flight_id)
-                .bind(e.t_secs)
-                .bind(&e.kind)
-                .bind(e.detail.to_string())
-                .execute(&mut *tx)
-                .await?;
-            }
+            LogRecord::Event(e) => events.push(e),
         }
+    }
+    for chunk in samples.chunks(ROWS_PER_STATEMENT) {
+        let mut q = QueryBuilder::new(
+            "INSERT INTO samples (flight_id, t_secs, x, y, vx, vy, ux, uy,
+                                  tau_u_secs, tau_d_secs, desired_x, desired_y) ",
+        );
+        q.push_values(chunk, |mut row, s| {
+            row.push_bind(s.flight_id)
+                .push_bind(s.t_secs)
+                .push_bind(s.x)
+                .push_bind(s.y)
+                .push_bind(s.vx)
+                .push_bind(s.vy)
+                .push_bind(s.ux)
+                .push_bind(s.uy)
+                .push_bind(s.tau_u_secs)
+                .push_bind(s.tau_d_secs)
+                .push_bind(s.desired_x)
+                .push_bind(s.desired_y);
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    for chunk in horizons.chunks(ROWS_PER_STATEMENT) {
+        let mut q =
+            QueryBuilder::new("INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted) ");
+        q.push_values(chunk, |mut row, (h, inputs, predicted)| {
+            row.push_bind(h.flight_id)
+                .push_bind(h.t_secs)
+                .push_bind(h.seq)
+                .push_bind(inputs.as_str())
+                .push_bind(predicted.as_str());
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    for chunk in events.chunks(ROWS_PER_STATEMENT) {
+        let mut q = QueryBuilder::new("INSERT INTO events (flight_id, t_secs, kind, detail) ");
+        q.push_values(chunk, |mut row, e| {
+            row.push_bind(e.flight_id)
+                .push_bind(e.t_secs)
+                .push_bind(e.kind.as_str())
+                .push_bind(e.detail.to_string());
+        });
+        q.build().execute(&mut *tx).await?;
     }
     tx.commit().await?;
     Ok(())
