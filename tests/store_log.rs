@@ -232,7 +232,12 @@ async fn a_throttled_writer_loses_no_row_of_a_fleet_larger_than_its_queue() {
     let store = Store::open(&path).await.unwrap();
     let mut flights = Vec::new();
     for n in 0..FLEET {
-        flights.push(store.create_flight(&new_flight(&format!("u{n}"))).await.unwrap());
+        flights.push(
+            store
+                .create_flight(&new_flight(&format!("u{n}")))
+                .await
+                .unwrap(),
+        );
     }
     let (log, task) = LogWriter::spawn(
         store.clone(),
@@ -244,7 +249,7 @@ async fn a_throttled_writer_loses_no_row_of_a_fleet_larger_than_its_queue() {
     // Every round the disk stalls while each UAV logs a few rows (a round's rows fit
     // the queue), then it catches up. Over the run the fleet logs many times what
     // the queue holds, and the writer's batches and busy retries keep every row.
-    assert!(FLEET * ROWS_PER_ROUND < QUEUE && FLEET * ROWS_PER_ROUND * ROUNDS > 20 * QUEUE);
+    const { assert!(FLEET * ROWS_PER_ROUND < QUEUE && FLEET * ROWS_PER_ROUND * ROUNDS > 20 * QUEUE) };
     for round in 0..ROUNDS {
         let lock = stall(&path).await;
         for k in 0..ROWS_PER_ROUND {
@@ -306,7 +311,9 @@ async fn a_writer_that_cannot_keep_up_raises_the_dropped_rows_alarm() {
     let fault = announced.recv().await.unwrap();
     assert_eq!(fault.kind, FaultKind::LogDropped, "{fault:?}");
     assert!(
-        fault.detail.contains(&format!("{dropped} flight-log records dropped")),
+        fault
+            .detail
+            .contains(&format!("{dropped} flight-log records dropped")),
         "{}",
         fault.detail
     );
@@ -316,7 +323,10 @@ async fn a_writer_that_cannot_keep_up_raises_the_dropped_rows_alarm() {
     release(lock).await;
     log.flush().await.unwrap();
     assert_eq!(log.written() as usize, accepted);
-    assert_eq!(store.samples(flight, None, None).await.unwrap().len(), accepted);
+    assert_eq!(
+        store.samples(flight, None, None).await.unwrap().len(),
+        accepted
+    );
     cancel.cancel();
     watch.await.unwrap();
     drop(log);

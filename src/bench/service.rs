@@ -181,11 +181,7 @@ fn process_rss_kib() -> Option<f64> {
 /// Horizons sent so far by each of the sessions `ids`.
 fn horizons_by_session(state: &crate::service::AppState, ids: &[String]) -> Vec<u64> {
     ids.iter()
-        .map(|id| {
-            state
-                .uav_status(id)
-                .map_or(0, |s| s.session.horizons_sent)
-        })
+        .map(|id| state.uav_status(id).map_or(0, |s| s.session.horizons_sent))
         .collect()
 }
 
@@ -295,9 +291,7 @@ async fn fleet_row(
         db_rows_per_sec: written as f64 / measured_secs,
         db_rows_written: written,
         db_rows_dropped: after.log_dropped - before.log_dropped,
-        server_cpu_us_per_uav_sec: cpu_before
-            .zip(cpu_after)
-            .map(|(b, a)| (a - b) / uav_secs),
+        server_cpu_us_per_uav_sec: cpu_before.zip(cpu_after).map(|(b, a)| (a - b) / uav_secs),
         server_rss_kib_per_uav: idle_rss_kib
             .zip(loaded_rss_kib)
             .map(|(idle, loaded)| (loaded - idle).max(0.0) / uavs as f64),

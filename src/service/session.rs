@@ -4,9 +4,10 @@
 //! The task owns the session and is the only thing that touches it. It receives
 //! the UAV's messages (stamped with the server clock when they were *read*, so a
 //! busy session does not distort clock sync), operator commands and a 10 Hz tick.
-//! Each tick runs on the blocking pool (`spawn_blocking`): the MPC solve may take
-//! tens of ms, and the WebSocket reader/writer tasks and every other session keep
-//! running meanwhile; messages that arrive during a solve wait in the channel.
+//! A tick whose predecessor was fast (a solve of a few µs) runs on the task itself; a
+//! slow one (a large GP's solve may take tens of ms) runs on the blocking pool
+//! (`spawn_blocking`), and the WebSocket reader/writer tasks and every other session
+//! keep running meanwhile; messages that arrive during a solve wait in the channel.
 //! A UAV that reconnects attaches its new connection to the same task: the session,
 //! its estimates and its flight continue. A session whose UAV has had no connection
 //! for `idle_after_secs` stops ticking until the UAV returns.
@@ -163,6 +164,20 @@ struct Task {
 /// The control logic panicked.
 struct Panicked;
 
+/// A tick whose predecessor took less than this, µs, runs on the session's own task:
+/// a solve of a few µs costs less than handing it to the blocking pool and back. A
+/// slower one (a large GP) runs on the blocking pool, so the async threads keep
+/// serving sockets and other sessions meanwhile.
+const INLINE_TICK_US: u64 = 500;
+
+/// Why a tick gave no session back.
+enum TickLost {
+    /// The control logic panicked: the session is gone.
+    Panicked,
+    /// The runtime is shutting down.
+    Stopped,
+}
+
 impl Task {
     async fn run(mut self, session: Box<dyn ControlSession>, mut rx: mpsc::Receiver<SessionCmd>) {
         // `Option` so the tick can move the session to the blocking pool and back.
@@ -173,6 +188,8 @@ impl Task {
         // A slow solve delays the next tick instead of causing a burst of catch-up ticks.
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let cancel = self.ctx.cancel.clone();
+        // How long the last tick took: the first runs inline.
+        let mut last_tick_us = 0;
         loop {
             let ticking = self.ticking();
             tokio::select! {
@@ -187,11 +204,27 @@ impl Task {
                 _ = interval.tick(), if ticking => {
                     let Some(mut s) = session.take() else { break };
                     let now = self.ctx.clock.now_nanos();
-                    let joined = tokio::task::spawn_blocking(move || {
-                        let out = s.on_tick(now);
-                        (s, out)
-                    })
-                    .await;
+                    let joined = if last_tick_us < INLINE_TICK_US {
+                        let started = std::time::Instant::now();
+                        let out = guarded(|| s.on_tick(now));
+                        last_tick_us = started.elapsed().as_micros() as u64;
+                        out.map(|out| (s, out)).map_err(|Panicked| TickLost::Panicked)
+                    } else {
+                        let solved = tokio::task::spawn_blocking(move || {
+                            let started = std::time::Instant::now();
+                            let out = s.on_tick(now);
+                            (s, out, started.elapsed().as_micros() as u64)
+                        })
+                        .await;
+                        match solved {
+                            Ok((s, out, us)) => {
+                                last_tick_us = us;
+                                Ok((s, out))
+                            }
+                            Err(e) if e.is_panic() => Err(TickLost::Panicked),
+                            Err(_) => Err(TickLost::Stopped),
+                        }
+                    };
                     match joined {
                         Ok((s, out)) => {
                             let sent_horizon = out
@@ -206,12 +239,12 @@ impl Task {
                             self.publish(s.as_ref());
                             session = Some(s);
                         }
-                        Err(e) if e.is_panic() => {
-                            // The session panicked on the blocking pool: it is gone.
+                        Err(TickLost::Panicked) => {
+                            // The session panicked during its tick: it is gone.
                             session = self.replace_session("a control tick");
                         }
                         // The runtime is shutting down.
-                        Err(_) => break,
+                        Err(TickLost::Stopped) => break,
                     }
                 }
             }

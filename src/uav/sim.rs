@@ -440,10 +440,10 @@ pub async fn run_shard(
                         }
                     }
                 }
-                if step.disconnect {
-                    if let Some(mut sink) = m.sink.take() {
-                        let _ = sink.close().await;
-                    }
+                if step.disconnect
+                    && let Some(mut sink) = m.sink.take()
+                {
+                    let _ = sink.close().await;
                 }
             }
             if flying == 0 {

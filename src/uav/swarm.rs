@@ -126,7 +126,9 @@ pub fn parse_token_file(text: &str) -> Result<Vec<SwarmUav>, SwarmError> {
 
 /// The token file of `uavs`, as [`parse_token_file`] reads it.
 pub fn token_file(uavs: &[SwarmUav]) -> String {
-    uavs.iter().map(|u| format!("{} {}\n", u.id, u.token)).collect()
+    uavs.iter()
+        .map(|u| format!("{} {}\n", u.id, u.token))
+        .collect()
 }
 
 /// `host:port` of a `ws://host:port` URL.
@@ -299,7 +301,10 @@ mod tests {
 
     #[test]
     fn the_http_authority_is_read_from_a_ws_url_only() {
-        assert_eq!(http_authority("ws://127.0.0.1:80/").unwrap(), "127.0.0.1:80");
+        assert_eq!(
+            http_authority("ws://127.0.0.1:80/").unwrap(),
+            "127.0.0.1:80"
+        );
         assert!(http_authority("http://127.0.0.1:80").is_err());
         assert!(http_authority("ws://h:1/path").is_err());
     }
