@@ -13,8 +13,23 @@ use crate::sim::plant::PlantSettings;
 use crate::trajectory::Trajectory;
 use crate::uav::sim::{SimUavError, SimUavReport, SimUavSettings, run_sim_uav};
 
-/// Most UAVs a demo flies.
-pub const MAX_UAVS: usize = 50;
+/// Most UAVs a demo flies (the fleet size one node is built for).
+pub const MAX_UAVS: usize = 2000;
+
+/// Distance between neighbouring cells of the demo's grid, m. Every demo trajectory
+/// stays within 0.6 m of its cell's centre, so neighbours' paths are at least 1.3 m
+/// apart: the separation minimum (0.5 m) plus a tracking-error margin of 0.4 m each.
+pub const CELL_PITCH_M: f64 = 2.5;
+
+/// Farthest any demo trajectory goes from its cell's centre, m (the lemniscate's
+/// half-width).
+const TRAJECTORY_REACH_M: f64 = 0.6;
+
+/// The smallest geofence the demo uses, half-width in m (the server's default).
+const MIN_GEOFENCE_HALF_WIDTH_M: f64 = 5.0;
+
+/// Room left between the outermost paths and the geofence, m.
+const GEOFENCE_CLEARANCE_M: f64 = 1.0;
 
 /// What one demo UAV flies.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,18 +44,59 @@ pub struct DemoUav {
     pub trajectory: Trajectory,
 }
 
-/// What the demo's `n`-th UAV (from 0) flies: three kinds in turn, the thesis's UAV
-/// (its N(0.5, 0.1) s delays, its circle), a lemniscate on N(0.3, 0.05) s and a fast
-/// circle on N(0.1, 0.02) s; each further three one column to the right.
-pub fn demo_uav(n: usize) -> DemoUav {
-    let column = (n / 3) as f64 * 1.6;
+/// The demo's grid for `fleet` UAVs: columns, rows (as square as it gets) and where a
+/// cell's centre is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoGrid {
+    /// Cells per row.
+    pub columns: usize,
+    /// Rows.
+    pub rows: usize,
+}
+
+impl DemoGrid {
+    /// The grid for `fleet` UAVs (at least one cell).
+    pub fn for_fleet(fleet: usize) -> Self {
+        let fleet = fleet.max(1);
+        let columns = (1..=fleet).find(|c| c * c >= fleet).unwrap_or(fleet);
+        Self {
+            columns,
+            rows: fleet.div_ceil(columns),
+        }
+    }
+
+    /// The centre of cell `n` (row-major from the top left), m; the grid is centred on
+    /// the origin.
+    pub fn center_m(&self, n: usize) -> [f64; 2] {
+        let (column, row) = ((n % self.columns) as f64, (n / self.columns) as f64);
+        let x0 = (self.columns as f64 - 1.0) / 2.0;
+        let y0 = (self.rows as f64 - 1.0) / 2.0;
+        [(column - x0) * CELL_PITCH_M, (y0 - row) * CELL_PITCH_M]
+    }
+
+    /// The half-width of a square geofence around the origin holding every path with
+    /// [`GEOFENCE_CLEARANCE_M`] to spare, rounded up to a whole metre, at least the
+    /// server's default 5 m.
+    pub fn geofence_half_width_m(&self) -> f64 {
+        let extent = (self.columns.max(self.rows) as f64 - 1.0) / 2.0 * CELL_PITCH_M;
+        (extent + TRAJECTORY_REACH_M + GEOFENCE_CLEARANCE_M)
+            .ceil()
+            .max(MIN_GEOFENCE_HALF_WIDTH_M)
+    }
+}
+
+/// What the demo's `n`-th UAV (from 0) of a fleet laid out on `grid` flies, centred on
+/// its cell: three kinds in turn, the thesis's UAV (its N(0.5, 0.1) s delays, its
+/// circle), a lemniscate on N(0.3, 0.05) s and a fast circle on N(0.1, 0.02) s.
+pub fn demo_uav(n: usize, grid: &DemoGrid) -> DemoUav {
+    let [cx, cy] = grid.center_m(n);
     let (link, effects, trajectory) = match n % 3 {
         0 => (
             LinkSettings::thesis(),
             "quadratic_drag",
             Trajectory::Circle {
-                center_x_m: -1.4 + column,
-                center_y_m: 0.0,
+                center_x_m: cx,
+                center_y_m: cy,
                 radius_m: 0.5,
                 period_secs: 10.0,
                 phase_rad: 0.0,
@@ -50,9 +106,9 @@ pub fn demo_uav(n: usize) -> DemoUav {
             LinkSettings::normal(0.3, 0.05),
             "linear_drag,constant_wind",
             Trajectory::Lemniscate {
-                center_x_m: 0.2 + column,
-                center_y_m: 0.0,
-                half_width_m: 0.6,
+                center_x_m: cx,
+                center_y_m: cy,
+                half_width_m: TRAJECTORY_REACH_M,
                 period_secs: 16.0,
             },
         ),
@@ -60,8 +116,8 @@ pub fn demo_uav(n: usize) -> DemoUav {
             LinkSettings::normal(0.1, 0.02),
             "time_constant",
             Trajectory::Circle {
-                center_x_m: 1.8 + column,
-                center_y_m: 0.0,
+                center_x_m: cx,
+                center_y_m: cy,
                 radius_m: 0.4,
                 period_secs: 8.0,
                 phase_rad: std::f64::consts::FRAC_PI_2,
@@ -125,8 +181,11 @@ pub struct Demo {
 }
 
 impl Demo {
-    /// Starts the server, then registers `uavs` UAVs ([`demo_uav`]), assigns each its
-    /// trajectory and starts it flying, starting on its trajectory.
+    /// Starts the server, then registers `uavs` UAVs ([`demo_uav`] on
+    /// [`DemoGrid::for_fleet`]), assigns each its trajectory and starts it flying,
+    /// starting on its trajectory. The server's geofence must hold the grid
+    /// ([`DemoGrid::geofence_half_width_m`]); a smaller one refuses the first UAV
+    /// outside it.
     pub async fn start(settings: &ServerSettings, uavs: usize) -> Result<Self, DemoError> {
         if !(1..=MAX_UAVS).contains(&uavs) {
             return Err(DemoError::FleetSize(uavs));
@@ -138,8 +197,9 @@ impl Demo {
             cancel: CancellationToken::new(),
             fleet: Vec::new(),
         };
+        let grid = DemoGrid::for_fleet(uavs);
         for n in 0..uavs {
-            if let Err(e) = demo.launch(demo_uav(n), n as u64 + 1).await {
+            if let Err(e) = demo.launch(demo_uav(n, &grid), n as u64 + 1).await {
                 // Stopping is best effort here: the setup error is the one to report.
                 let _ = demo.stop().await;
                 return Err(e);
@@ -210,5 +270,112 @@ impl Demo {
         }
         let report = self.server.stop().await?;
         failed.map_or(Ok(report), Err)
+    }
+}
+
+#[cfg(test)]
+mod layout_tests {
+    use super::*;
+    use crate::core::separation::SeparationSettings;
+    use crate::core::separation::assignment::{Assigned, check_assignment};
+    use crate::trajectory::TrajectoryLimits;
+
+    fn fleet(n: usize) -> (DemoGrid, Vec<DemoUav>) {
+        let grid = DemoGrid::for_fleet(n);
+        (grid, (0..n).map(|i| demo_uav(i, &grid)).collect())
+    }
+
+    /// Every demo fleet up to the largest fits its geofence and keeps the speed limit,
+    /// and the small fleets keep the server's default 5 m geofence.
+    #[test]
+    fn every_fleet_size_fits_its_geofence() {
+        for n in [1, 2, 3, 9, 10, 50, 499, 500, 501, 1999, MAX_UAVS] {
+            let (grid, uavs) = fleet(n);
+            assert!(grid.columns * grid.rows >= n, "{n}: {grid:?}");
+            assert!(
+                grid.columns * (grid.rows - 1) < n,
+                "{n}: no empty row {grid:?}"
+            );
+            let limits = TrajectoryLimits {
+                geofence_half_width_m: grid.geofence_half_width_m(),
+                ..TrajectoryLimits::default()
+            };
+            for uav in &uavs {
+                uav.trajectory
+                    .validate(&limits)
+                    .unwrap_or_else(|e| panic!("{n} UAVs, {}: {e}", uav.id));
+            }
+        }
+        for n in 1..=9 {
+            assert_eq!(DemoGrid::for_fleet(n).geofence_half_width_m(), 5.0, "{n}");
+        }
+        assert!(DemoGrid::for_fleet(10).geofence_half_width_m() > 5.0);
+    }
+
+    /// The layout is conflict-free by the core's assignment check: every UAV's path
+    /// against every other's, with a 0.4 m tracking-error margin each on top of the
+    /// 0.5 m separation minimum, all started at once.
+    #[test]
+    fn the_layout_passes_the_separation_assignment_check() {
+        let settings = SeparationSettings::default();
+        for n in [3, 10, 500] {
+            let (_, uavs) = fleet(n);
+            let assigned: Vec<Assigned<'_>> = uavs
+                .iter()
+                .map(|u| Assigned {
+                    uav_id: &u.id,
+                    trajectory: &u.trajectory,
+                    start_server_nanos: 0,
+                    margin_m: 0.4,
+                })
+                .collect();
+            for new in &assigned {
+                check_assignment(new, &assigned, 0, &settings)
+                    .unwrap_or_else(|e| panic!("{n} UAVs, {}: {e}", new.uav_id));
+            }
+        }
+    }
+
+    /// The check above can fail: on a grid of half the pitch the neighbours conflict.
+    #[test]
+    fn a_grid_too_tight_fails_the_same_check() {
+        let grid = DemoGrid::for_fleet(4);
+        let mut uavs: Vec<DemoUav> = (0..4).map(|i| demo_uav(i, &grid)).collect();
+        for uav in &mut uavs {
+            if let Trajectory::Circle {
+                center_x_m,
+                center_y_m,
+                ..
+            }
+            | Trajectory::Lemniscate {
+                center_x_m,
+                center_y_m,
+                ..
+            } = &mut uav.trajectory
+            {
+                *center_x_m /= 2.0;
+                *center_y_m /= 2.0;
+            }
+        }
+        let assigned: Vec<Assigned<'_>> = uavs
+            .iter()
+            .map(|u| Assigned {
+                uav_id: &u.id,
+                trajectory: &u.trajectory,
+                start_server_nanos: 0,
+                margin_m: 0.4,
+            })
+            .collect();
+        let settings = SeparationSettings::default();
+        assert!(check_assignment(&assigned[0], &assigned, 0, &settings).is_err());
+    }
+
+    #[test]
+    fn cells_are_centred_and_a_pitch_apart() {
+        let grid = DemoGrid::for_fleet(9);
+        assert_eq!((grid.columns, grid.rows), (3, 3));
+        assert_eq!(grid.center_m(4), [0.0, 0.0]);
+        assert_eq!(grid.center_m(0), [-CELL_PITCH_M, CELL_PITCH_M]);
+        assert_eq!(grid.center_m(8), [CELL_PITCH_M, -CELL_PITCH_M]);
     }
 }

@@ -145,6 +145,7 @@ async fn fleet_row(
         gp_learning: false,
         register: Vec::new(),
         edge: Default::default(),
+        trajectory_limits: Default::default(),
     })
     .await?;
     let state = server.state().clone();

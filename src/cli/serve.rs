@@ -9,13 +9,14 @@ use std::time::Duration;
 use anyhow::Context;
 
 use super::{read_model_version, runtime};
-use crate::demo::Demo;
+use crate::demo::{CELL_PITCH_M, Demo, DemoGrid};
 use crate::physics::EffectSet;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
 use crate::service::limits::EdgeLimits;
 use crate::shutdown::stop_signal_or_after;
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::PlantSettings;
+use crate::trajectory::TrajectoryLimits;
 use crate::uav::sim::{SimUavSettings, fly_until};
 use crate::viz::RerunTarget;
 
@@ -52,6 +53,11 @@ pub struct ServerArgs {
     /// UAV). Default: off for `serve`, on for `demo`.
     #[arg(long, value_name = "true|false", action = clap::ArgAction::Set)]
     pub gp_learning: Option<bool>,
+    /// Half-width of the square geofence around the origin, m: every assigned
+    /// trajectory stays within |x|, |y| ≤ this. Default: 5 for `serve`; for `demo`,
+    /// sized to hold the fleet's grid.
+    #[arg(long, value_name = "HALF_WIDTH_M", value_parser = parse_geofence)]
+    pub geofence: Option<f64>,
     #[command(flatten)]
     pub edge: EdgeArgs,
 }
@@ -128,6 +134,17 @@ fn parse_secs(text: &str) -> Result<Duration, String> {
     Duration::try_from_secs_f64(secs).map_err(|e| e.to_string())
 }
 
+/// A geofence half-width: a positive, finite number of metres.
+fn parse_geofence(text: &str) -> Result<f64, String> {
+    let m: f64 = text
+        .parse()
+        .map_err(|e| format!("not a number of metres: {e}"))?;
+    if !(m > 0.0 && m <= 100_000.0) {
+        return Err("must be in (0, 100000] m".into());
+    }
+    Ok(m)
+}
+
 /// Arguments of `cloudpilot serve`.
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
@@ -183,10 +200,11 @@ pub struct DemoArgs {
 
 impl ServerArgs {
     /// The server these arguments ask for (reads `--model`); `gp_learning_default` when
-    /// `--gp-learning` is not given.
+    /// `--gp-learning` is not given, `geofence_default_m` when `--geofence` is not.
     fn settings(
         &self,
         gp_learning_default: bool,
+        geofence_default_m: f64,
         register: Vec<(String, String)>,
     ) -> anyhow::Result<ServerSettings> {
         Ok(ServerSettings {
@@ -199,6 +217,10 @@ impl ServerArgs {
             gp_learning: self.gp_learning.unwrap_or(gp_learning_default),
             register,
             edge: self.edge.limits()?,
+            trajectory_limits: TrajectoryLimits {
+                geofence_half_width_m: self.geofence.unwrap_or(geofence_default_m),
+                ..TrajectoryLimits::default()
+            },
         })
     }
 }
@@ -224,7 +246,11 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("--register {entry}: expected ID:TOKEN"))
         })
         .collect::<anyhow::Result<_>>()?;
-    let settings = args.server.settings(false, register)?;
+    let settings = args.server.settings(
+        false,
+        TrajectoryLimits::default().geofence_half_width_m,
+        register,
+    )?;
     runtime()?.block_on(async {
         let server = RunningServer::start(&settings)
             .await
@@ -262,16 +288,32 @@ pub fn uav(args: &UavArgs) -> anyhow::Result<()> {
 
 /// `cloudpilot demo`.
 pub fn demo(args: &DemoArgs) -> anyhow::Result<()> {
-    let settings = args.server.settings(true, Vec::new())?;
+    let grid = DemoGrid::for_fleet(args.uavs);
+    let settings = args
+        .server
+        .settings(true, grid.geofence_half_width_m(), Vec::new())?;
+    println!(
+        "{} UAVs on a {}×{} grid, {} m apart; geofence |x|, |y| ≤ {} m",
+        args.uavs,
+        grid.columns,
+        grid.rows,
+        CELL_PITCH_M,
+        settings.trajectory_limits.geofence_half_width_m
+    );
     runtime()?.block_on(async {
         let demo = Demo::start(&settings, args.uavs)
             .await
             .context("starting the demo")?;
-        for uav in demo.uavs() {
+        // A fleet's first UAVs show the three kinds; the rest repeat them.
+        const LISTED: usize = 9;
+        for uav in demo.uavs().iter().take(LISTED) {
             println!(
                 "{}: delay N({}, {}) s each way, hidden effects {}",
                 uav.id, uav.link.delay_mean_secs, uav.link.delay_std_secs, uav.effects
             );
+        }
+        if demo.uavs().len() > LISTED {
+            println!("... and {} more like them", demo.uavs().len() - LISTED);
         }
         println!("dashboard: {}", demo.server().dashboard_url());
         stop_signal_or_after(args.duration).await;

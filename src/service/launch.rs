@@ -15,6 +15,7 @@ use tokio_util::sync::CancellationToken;
 use crate::model::effects::ModelVersion;
 use crate::ncs::learning::OnlineSettings;
 use crate::store::{LogWriter, Store, StoreError, WriterSettings};
+use crate::trajectory::TrajectoryLimits;
 use crate::viz::{self, RerunTarget, VizError, VizSink};
 
 use super::auth::generate_token;
@@ -46,6 +47,8 @@ pub struct ServerSettings {
     pub register: Vec<(String, String)>,
     /// Limits at the edge (connections, timeouts, body size, wrong-token throttle).
     pub edge: EdgeLimits,
+    /// Limits every assigned trajectory must respect: the geofence and the speed limit.
+    pub trajectory_limits: TrajectoryLimits,
 }
 
 /// Why a server could not start or stop cleanly.
@@ -145,6 +148,7 @@ impl RunningServer {
         let config = ServiceConfig {
             web_dir: settings.web_dir.clone(),
             edge: settings.edge.clone(),
+            limits: settings.trajectory_limits,
             ..ServiceConfig::default()
         };
         let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());
