@@ -185,12 +185,18 @@ impl Demo {
     /// [`DemoGrid::for_fleet`]), assigns each its trajectory and starts it flying,
     /// starting on its trajectory. The server's geofence must hold the grid
     /// ([`DemoGrid::geofence_half_width_m`]); a smaller one refuses the first UAV
-    /// outside it.
+    /// outside it. The fleet connects from this machine, one socket per UAV, so the
+    /// connection caps (in total and per address) are raised to hold it with the
+    /// settings' caps to spare for operators.
     pub async fn start(settings: &ServerSettings, uavs: usize) -> Result<Self, DemoError> {
         if !(1..=MAX_UAVS).contains(&uavs) {
             return Err(DemoError::FleetSize(uavs));
         }
-        let server = RunningServer::start(settings).await?;
+        let mut settings = settings.clone();
+        let edge = &mut settings.edge;
+        edge.max_connections_per_ip = edge.max_connections_per_ip.saturating_add(uavs);
+        edge.max_connections = edge.max_connections.saturating_add(uavs);
+        let server = RunningServer::start(&settings).await?;
         let mut demo = Self {
             server,
             uavs: Vec::new(),
