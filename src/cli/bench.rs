@@ -1,6 +1,7 @@
 //! `cloudpilot bench`: the MPC's solve times next to a reference QP solver
 //! ([`crate::bench::mpc`]), or with `--service` the live service
-//! ([`super::bench_service`]); prints a table or JSON.
+//! ([`super::bench_service`]), or with `--operator-stream` what a dashboard receives
+//! ([`super::bench_operator`]); prints a table or JSON.
 
 use crate::bench::mpc::{
     BenchDetails, BenchReport, GP_FLIGHT_SECS, GP_INDUCING, measure, scenario,
@@ -22,15 +23,27 @@ pub struct BenchArgs {
     /// Fleet sizes to run with `--service`.
     #[arg(long, value_delimiter = ',', default_values_t = [1, 5, 10, 20, 40])]
     pub uavs: Vec<usize>,
-    /// Measured seconds per fleet size with `--service` (after a 5 s warm-up).
+    /// Measured seconds per fleet size with `--service` (after a 5 s warm-up), per
+    /// listener kind with `--operator-stream`.
     #[arg(long, default_value_t = 10.0)]
     pub secs: f64,
+    /// Benchmark the operator stream instead: bytes/s and messages/s one dashboard
+    /// receives (summary only, ten UAVs selected, the unsubscribed firehose) and its
+    /// latency beside a stalled listener.
+    #[arg(long, conflicts_with = "service")]
+    pub operator_stream: bool,
+    /// Fleet sizes to run with `--operator-stream`.
+    #[arg(long, value_delimiter = ',', default_values_t = [100, 500, 2000])]
+    pub stream_uavs: Vec<usize>,
 }
 
 /// Runs the benchmark and prints the report.
 pub fn run(options: &BenchArgs) -> anyhow::Result<()> {
     if options.service {
         return super::bench_service::run(&options.uavs, options.secs, options.json);
+    }
+    if options.operator_stream {
+        return super::bench_operator::run(&options.stream_uavs, options.secs, options.json);
     }
     let (report, details) = measure(options.flights)?;
     if options.json {

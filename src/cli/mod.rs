@@ -6,6 +6,7 @@
 //! `runtime` (the tokio runtime the async ones run on).
 
 pub mod bench;
+pub mod bench_operator;
 pub mod bench_service;
 pub mod discrepancy;
 pub mod experiment;

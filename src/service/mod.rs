@@ -17,7 +17,9 @@
 //!   [`error`]: [`ApiError`]; [`status`]: what they show about a UAV.
 //! - [`limits`]: the edge's limits ([`limits::EdgeLimits`]) and their bookkeeping;
 //!   `http_server`: the accept loop that applies them under the router.
-//! - [`operator`]: the operator stream's messages; [`openapi`]: the API document
+//! - [`operator`]: the operator stream's messages and fan-out;
+//!   [`operator_subscription`]: what a listener may subscribe to;
+//!   [`operator_summary`]: the compact fleet summary; [`openapi`]: the API document
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
@@ -40,6 +42,8 @@ pub mod metrics;
 pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
+pub mod operator_subscription;
+pub mod operator_summary;
 mod recorder;
 mod registry;
 pub mod rest;

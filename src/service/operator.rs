@@ -1,7 +1,13 @@
 //! The operator stream: what `/ws/operator` (live) and `/ws/replay/{flight_id}`
-//! (stored) send, one JSON message per WebSocket text frame.
+//! (stored) send, one JSON message per WebSocket text frame, and the fan-out to the
+//! live stream's listeners ([`Operators`]). docs/operator-stream.md describes the
+//! stream; a listener either takes every message (the firehose) or subscribes
+//! ([`super::operator_subscription`]): a fleet summary for all, samples and horizons for
+//! the UAVs it selected.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, RwLock};
 
 use serde::{Deserialize, Serialize};
 use tokio::sync::broadcast;
@@ -10,6 +16,7 @@ use utoipa::ToSchema;
 use crate::store::{Event, Horizon, Sample};
 
 use super::faults::Fault;
+use super::operator_summary::FleetSummary;
 use super::status::UavStatus;
 
 /// One message of the operator stream. Tagged by `type`.
@@ -57,6 +64,35 @@ pub enum OperatorMsg {
         /// How many messages were skipped.
         skipped: u64,
     },
+    /// Subscribed listeners, every summary period: every UAV, compactly.
+    Summary(FleetSummary),
+    /// Subscribed listeners, every summary period: the full status of the UAVs they
+    /// selected (those registered).
+    Status {
+        /// The selected UAVs' statuses, sorted by id.
+        uavs: Vec<UavStatus>,
+    },
+    /// The answer to a valid `subscribe`: what this listener now gets.
+    Subscribed {
+        /// The UAVs whose samples and horizons it gets, sorted.
+        uavs: Vec<String>,
+        /// Seconds between summaries.
+        summary_period_secs: f64,
+    },
+    /// A subscribed listener fell behind: its selection was dropped (summaries, events
+    /// and faults only) until it subscribes again.
+    Degraded {
+        /// How many messages it missed.
+        skipped: u64,
+    },
+    /// A message from the listener was refused; its subscription is unchanged.
+    Error {
+        /// `bad_message` (not a message this stream takes) or `bad_subscribe` (a
+        /// `subscribe` out of its limits).
+        code: String,
+        /// What was wrong.
+        message: String,
+    },
 }
 
 impl OperatorMsg {
@@ -89,29 +125,149 @@ impl OperatorMsg {
     }
 }
 
+/// One message on its way to the live stream's listeners, with what a listener's
+/// filter needs to know without parsing it.
+#[derive(Debug)]
+pub struct Outgoing {
+    /// The UAV of a sample or horizon: only listeners that take every message or
+    /// selected this UAV get it. `None`: every listener gets it (events, faults).
+    pub full_rate_uav: Option<String>,
+    /// The message as JSON text.
+    pub json: Arc<str>,
+}
+
+/// What the listeners want of the full-rate messages (samples, horizons): how many take
+/// everything, and how many selected each UAV. A sample nobody wants is not serialised.
+#[derive(Debug, Default)]
+struct Interest {
+    firehose: AtomicUsize,
+    selected: RwLock<HashMap<String, usize>>,
+}
+
+impl Interest {
+    fn wants(&self, uav_id: &str) -> bool {
+        self.firehose.load(Ordering::Relaxed) > 0
+            || self
+                .selected
+                .read()
+                .is_ok_and(|s| s.get(uav_id).is_some_and(|&n| n > 0))
+    }
+
+    fn select(&self, uav_id: &str, delta: isize) {
+        if let Ok(mut selected) = self.selected.write() {
+            let n = selected.entry(uav_id.to_owned()).or_default();
+            *n = n.saturating_add_signed(delta);
+            if *n == 0 {
+                selected.remove(uav_id);
+            }
+        }
+    }
+}
+
 /// Fan-out to every connected operator. Sending never waits: a slow operator
-/// socket falls behind and is told how much it missed ([`OperatorMsg::Lagged`]).
+/// socket falls behind and is told how much it missed ([`OperatorMsg::Lagged`], or
+/// [`OperatorMsg::Degraded`] for a subscribed one).
 #[derive(Debug, Clone)]
 pub struct Operators {
-    tx: broadcast::Sender<Arc<str>>,
+    tx: broadcast::Sender<Arc<Outgoing>>,
+    interest: Arc<Interest>,
 }
 
 impl Operators {
     /// A fan-out keeping up to `buffer` messages for slow subscribers.
     pub fn new(buffer: usize) -> Self {
         let (tx, _) = broadcast::channel(buffer.max(1));
-        Self { tx }
-    }
-
-    /// Sends to every subscriber (serialises only if there is one).
-    pub fn send(&self, msg: &OperatorMsg) {
-        if self.tx.receiver_count() > 0 {
-            let _ = self.tx.send(Arc::from(msg.to_json()));
+        Self {
+            tx,
+            interest: Arc::default(),
         }
     }
 
-    /// A new subscriber.
-    pub fn subscribe(&self) -> broadcast::Receiver<Arc<str>> {
-        self.tx.subscribe()
+    /// Sends to every listener that wants it (serialises only if one does).
+    pub fn send(&self, msg: &OperatorMsg) {
+        if self.tx.receiver_count() == 0 {
+            return;
+        }
+        let full_rate_uav = match msg {
+            OperatorMsg::Sample { uav_id, .. } | OperatorMsg::Horizon { uav_id, .. } => {
+                if !self.interest.wants(uav_id) {
+                    return;
+                }
+                Some(uav_id.clone())
+            }
+            _ => None,
+        };
+        let _ = self.tx.send(Arc::new(Outgoing {
+            full_rate_uav,
+            json: Arc::from(msg.to_json()),
+        }));
+    }
+
+    /// A new listener, taking every message until it selects
+    /// ([`Listener::select`]).
+    pub fn subscribe(&self) -> Listener {
+        self.interest.firehose.fetch_add(1, Ordering::Relaxed);
+        Listener {
+            rx: self.tx.subscribe(),
+            interest: self.interest.clone(),
+            selection: None,
+        }
+    }
+}
+
+/// One listener of the live stream: its receiver and what it selected. Dropping it
+/// withdraws its interest.
+#[derive(Debug)]
+pub struct Listener {
+    /// The messages sent since it subscribed (more than it wants when other listeners
+    /// want them: [`Listener::wants`] filters).
+    pub rx: broadcast::Receiver<Arc<Outgoing>>,
+    interest: Arc<Interest>,
+    /// `None`: every message (the firehose); else the UAVs whose samples and horizons
+    /// it takes.
+    selection: Option<std::collections::BTreeSet<String>>,
+}
+
+impl Listener {
+    /// Takes from now on only the full-rate messages of `uavs` (none: summaries,
+    /// events and faults only).
+    pub fn select(&mut self, uavs: std::collections::BTreeSet<String>) {
+        match self.selection.take() {
+            None => {
+                self.interest.firehose.fetch_sub(1, Ordering::Relaxed);
+            }
+            Some(old) => old.iter().for_each(|id| self.interest.select(id, -1)),
+        }
+        uavs.iter().for_each(|id| self.interest.select(id, 1));
+        self.selection = Some(uavs);
+    }
+
+    /// Whether it selected (else it takes every message).
+    pub fn is_subscribed(&self) -> bool {
+        self.selection.is_some()
+    }
+
+    /// The UAVs it selected (empty for the firehose).
+    pub fn selected(&self) -> impl Iterator<Item = &String> {
+        self.selection.iter().flatten()
+    }
+
+    /// Whether this listener takes `msg`.
+    pub fn wants(&self, msg: &Outgoing) -> bool {
+        match (&self.selection, &msg.full_rate_uav) {
+            (None, _) | (_, None) => true,
+            (Some(selected), Some(uav_id)) => selected.contains(uav_id),
+        }
+    }
+}
+
+impl Drop for Listener {
+    fn drop(&mut self) {
+        match self.selection.take() {
+            None => {
+                self.interest.firehose.fetch_sub(1, Ordering::Relaxed);
+            }
+            Some(old) => old.iter().for_each(|id| self.interest.select(id, -1)),
+        }
     }
 }

@@ -53,6 +53,9 @@ pub struct ServiceConfig {
     /// Limits at the service's edge: connections, timeouts, body size, the
     /// wrong-token throttle.
     pub edge: EdgeLimits,
+    /// Tracking RMSE above which the operator stream's summary flags a UAV, m.
+    /// Default 0.5 (the separation minimum).
+    pub tracking_alarm_m: f64,
 }
 
 impl Default for ServiceConfig {
@@ -68,6 +71,7 @@ impl Default for ServiceConfig {
             web_dir: Some("web".into()),
             idle_after_secs: 10.0,
             edge: EdgeLimits::default(),
+            tracking_alarm_m: 0.5,
         }
     }
 }

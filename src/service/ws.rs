@@ -19,11 +19,16 @@ use tokio::sync::mpsc;
 use crate::store::{Flight, LogRecord};
 
 use super::access::{UpgradeCredentials, UpgradeOperator};
+use super::clock::unix_ms;
 use super::control::Refusal;
 use super::error::ApiError;
 use super::extract::{ApiPath, ApiQuery};
 use super::limits::Full;
-use super::operator::OperatorMsg;
+use super::operator::{Listener, OperatorMsg};
+use super::operator_subscription::{
+    self, MAX_OPERATOR_MESSAGE_BYTES, SubscribeError, Subscription,
+};
+use super::operator_summary::FleetSummary;
 use super::session::SessionCmd;
 use super::state::AppState;
 
@@ -225,45 +230,154 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
     let _ = handle.tx.send(SessionCmd::Detach { conn_id }).await;
 }
 
-/// `GET /ws/operator`: every UAV's samples, horizons and events, live. Starts with
-/// a `fleet` message and repeats it every second (link stats change continuously).
+/// Query of `/ws/operator`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct OperatorQuery {
+    /// `all` (default): every message until the listener subscribes; `summary`: start
+    /// subscribed with nothing selected (summaries, events and faults).
+    pub stream: Option<String>,
+}
+
+/// `GET /ws/operator?stream=all|summary`: the live operator stream
+/// (docs/operator-stream.md). Unsubscribed, every UAV's samples, horizons and events,
+/// with a `fleet` message every second (link stats change continuously); after a
+/// `subscribe` (or with `stream=summary`), a compact `summary` of every UAV and the
+/// `status` of the selected ones every summary period, the selected UAVs' samples and
+/// horizons, and every event and fault.
 pub async fn operator_ws(
     _: UpgradeOperator,
     State(state): State<AppState>,
+    ApiQuery(query): ApiQuery<OperatorQuery>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
-    let ws = upgrade_or_400(ws)?;
+    let start = match query.stream.as_deref() {
+        None | Some("all") => None,
+        Some("summary") => Some(Subscription::default()),
+        Some(other) => {
+            return Err(ApiError::BadRequest(format!(
+                "`stream` = `{other}`: expected `all` or `summary`"
+            )));
+        }
+    };
+    let ws = upgrade_or_400(ws)?.max_message_size(MAX_OPERATOR_MESSAGE_BYTES * 2);
     let tracker = state.shared.tracker.clone();
-    Ok(ws.on_upgrade(move |socket| tracker.track_future(operator_connection(state, socket))))
+    Ok(
+        ws.on_upgrade(move |socket| {
+            tracker.track_future(operator_connection(state, socket, start))
+        }),
+    )
 }
 
-async fn operator_connection(state: AppState, socket: WebSocket) {
+/// The messages a listener gets every period: the fleet (firehose), or the summary and
+/// the selected UAVs' statuses (subscribed).
+fn periodic(state: &AppState, listener: &Listener) -> Vec<String> {
+    if !listener.is_subscribed() {
+        return vec![
+            OperatorMsg::Fleet {
+                uavs: state.fleet_status(),
+            }
+            .to_json(),
+        ];
+    }
+    let config = state.config();
+    let summary = FleetSummary::of(
+        &state.fleet_status(),
+        unix_ms(),
+        config.limits.geofence_half_width_m,
+        config.tracking_alarm_m,
+    );
+    let mut out = vec![OperatorMsg::Summary(summary).to_json()];
+    let selected: Vec<_> = listener
+        .selected()
+        .filter_map(|id| state.uav_status(id))
+        .collect();
+    if !selected.is_empty() {
+        out.push(OperatorMsg::Status { uavs: selected }.to_json());
+    }
+    out
+}
+
+fn summary_interval(period_secs: f64) -> tokio::time::Interval {
+    let mut every = tokio::time::interval(Duration::from_secs_f64(period_secs));
+    // A listener that was slow gets the next summary, not a burst of missed ones.
+    every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    every
+}
+
+/// Applies a subscription: the answer, and the new period's ticker (whose first tick,
+/// at once, sends a summary).
+fn subscribe(listener: &mut Listener, sub: Subscription) -> (String, tokio::time::Interval) {
+    let answer = OperatorMsg::Subscribed {
+        uavs: sub.uavs.iter().cloned().collect(),
+        summary_period_secs: sub.summary_period_secs,
+    }
+    .to_json();
+    listener.select(sub.uavs);
+    (answer, summary_interval(sub.summary_period_secs))
+}
+
+async fn operator_connection(state: AppState, socket: WebSocket, start: Option<Subscription>) {
     let cancel = state.shutdown_token();
-    let mut rx = state.operators().subscribe();
+    let mut listener = state.operators().subscribe();
     let (mut sink, mut stream) = socket.split();
-    let mut fleet_every = tokio::time::interval(Duration::from_secs(1));
+    let mut every = summary_interval(1.0);
+    if let Some(sub) = start {
+        let (answer, ticker) = subscribe(&mut listener, sub);
+        every = ticker;
+        if sink.send(Message::Text(answer.into())).await.is_err() {
+            return;
+        }
+    }
     loop {
-        let msg = tokio::select! {
+        let out = tokio::select! {
             _ = cancel.cancelled() => {
                 let _ = sink.send(going_away()).await;
                 break;
             }
-            _ = fleet_every.tick() => OperatorMsg::Fleet { uavs: state.fleet_status() }.to_json(),
-            got = rx.recv() => match got {
-                Ok(text) => text.to_string(),
-                Err(RecvError::Lagged(skipped)) => OperatorMsg::Lagged { skipped }.to_json(),
+            _ = every.tick() => periodic(&state, &listener),
+            got = listener.rx.recv() => match got {
+                Ok(msg) if listener.wants(&msg) => vec![msg.json.to_string()],
+                Ok(_) => continue,
+                // A subscribed listener that cannot keep up loses its selection, not
+                // the summaries: it is told, and may subscribe again.
+                Err(RecvError::Lagged(skipped)) if listener.is_subscribed() => {
+                    listener.select(Default::default());
+                    vec![OperatorMsg::Degraded { skipped }.to_json()]
+                }
+                Err(RecvError::Lagged(skipped)) => vec![OperatorMsg::Lagged { skipped }.to_json()],
                 Err(RecvError::Closed) => break,
             },
             frame = stream.next() => match frame {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
-                // Operators only listen here; commands go through REST.
+                // Commands go through REST; the stream takes only `subscribe`.
+                Some(Ok(Message::Text(text))) => match operator_subscription::parse(&text) {
+                    Ok(sub) => {
+                        let (answer, ticker) = subscribe(&mut listener, sub);
+                        every = ticker;
+                        vec![answer]
+                    }
+                    Err(e) => vec![refused(&e)],
+                },
+                Some(Ok(Message::Binary(_))) => vec![refused(&SubscribeError::BadMessage(
+                    "binary frames are not messages of this stream; send JSON text".into(),
+                ))],
                 Some(Ok(_)) => continue,
             },
         };
-        if sink.send(Message::Text(msg.into())).await.is_err() {
-            break;
+        for msg in out {
+            if sink.send(Message::Text(msg.into())).await.is_err() {
+                return;
+            }
         }
     }
+}
+
+fn refused(e: &SubscribeError) -> String {
+    OperatorMsg::Error {
+        code: e.code().into(),
+        message: e.to_string(),
+    }
+    .to_json()
 }
 
 /// Query of `/ws/replay/{flight_id}`.
