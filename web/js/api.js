@@ -126,9 +126,49 @@ function parseSample(s) {
   };
 }
 
+/** Alarm flags of a summary row (docs/operator-stream.md). */
+export const ALARM = { failsafe: 1, linkDown: 2, tracking: 4, refitRejected: 8 };
+
+/** One row of a `summary`, read by its `columns` (so added columns do not break it). */
+function parseSummaryRow(columns, row) {
+  const at = (name) => { const i = columns.indexOf(name); return i < 0 ? null : row[i]; };
+  const x = num(at('x_m'));
+  const y = num(at('y_m'));
+  const alarms = Number(at('alarms')) || 0;
+  return {
+    id: String(at('id')),
+    position: x === null || y === null ? null : [x, y],
+    connected: at('connected') === true,
+    failsafe: ['off', 'hold', 'landing'][Number(at('failsafe'))] || 'off',
+    trackingRmseM: num(at('tracking_rmse_m')),
+    alarms: {
+      failsafe: (alarms & ALARM.failsafe) !== 0,
+      linkDown: (alarms & ALARM.linkDown) !== 0,
+      tracking: (alarms & ALARM.tracking) !== 0,
+      refitRejected: (alarms & ALARM.refitRejected) !== 0,
+    },
+  };
+}
+
 /** One operator-stream message -> the dashboard's message shape (or null if unknown). */
 export function parseMessage(m) {
   switch (m && m.type) {
+    case 'summary': {
+      const columns = Array.isArray(m.columns) ? m.columns : [];
+      return {
+        type: 'summary', atUnixMs: m.t_unix_ms, geofenceHalfWidthM: num(m.geofence_half_width_m),
+        trackingAlarmM: num(m.tracking_alarm_m),
+        uavs: (m.rows || []).map((r) => parseSummaryRow(columns, r)),
+      };
+    }
+    case 'status':
+      return { type: 'status', uavs: (m.uavs || []).map(parseStatus) };
+    case 'subscribed':
+      return { type: 'subscribed', uavs: (m.uavs || []).map(String), summaryPeriodSecs: m.summary_period_secs };
+    case 'degraded':
+      return { type: 'degraded', skipped: m.skipped };
+    case 'error':
+      return { type: 'error', code: String(m.code), message: String(m.message) };
     case 'fleet':
       return { type: 'fleet', uavs: (m.uavs || []).map(parseStatus) };
     case 'sample':
@@ -236,7 +276,15 @@ export function createApi(token, base = window.location.origin) {
       if (m) onMessage(m);
     };
     ws.onclose = (ev) => onClose && onClose(ev);
-    return { close: () => ws.close() };
+    return {
+      close: () => ws.close(),
+      /** Live stream only: summaries for all, samples and horizons of `uavs` (docs/operator-stream.md). */
+      subscribe: (uavs, summaryPeriodSecs = 1) => {
+        if (ws.readyState !== WebSocket.OPEN) return false;
+        ws.send(JSON.stringify({ type: 'subscribe', uavs, summary_period_secs: summaryPeriodSecs }));
+        return true;
+      },
+    };
   }
 
   return {
@@ -259,8 +307,10 @@ export function createApi(token, base = window.location.origin) {
     /** Runs the model-discrepancy workflow on a stored flight (nominal start model). */
     flightDiscrepancy: async (id) => parseDiscrepancy(
       await request('POST', `/api/flights/${encodeURIComponent(id)}/discrepancy`, {})),
-    /** The live stream of every UAV. */
+    /** The live stream of every UAV (every message until it subscribes). */
     operatorStream: (handlers) => socket('/ws/operator', handlers),
+    /** The live stream, subscribed from the start: summaries, events and faults. */
+    operatorSummaryStream: (handlers) => socket('/ws/operator?stream=summary', handlers),
     /** A stored flight's stream at `speed`× real time. */
     replayStream: (flightId, speed, handlers) =>
       socket(`/ws/replay/${encodeURIComponent(flightId)}?speed=${encodeURIComponent(speed)}`, handlers),

@@ -94,3 +94,32 @@ test('operator-stream messages are read by their type tag', () => {
   assert.equal(parseMessage({ type: 'fleet', uavs: [] }).uavs.length, 0);
   assert.equal(parseMessage({ type: 'something_new' }), null);
 });
+
+test('the subscribed stream\'s messages are read as src/service/operator_summary.rs writes them', () => {
+  const summary = parseMessage({
+    type: 'summary', t_unix_ms: 10, geofence_half_width_m: 30, tracking_alarm_m: 0.5,
+    columns: ['id', 'x_m', 'y_m', 'connected', 'failsafe', 'tracking_rmse_m', 'alarms'],
+    rows: [['uav-1', 1.5, -2, true, 0, 0.03, 0], ['uav-2', null, null, false, 1, null, 1 | 2 | 8]],
+  });
+  assert.equal(summary.geofenceHalfWidthM, 30);
+  assert.deepEqual(summary.uavs[0], {
+    id: 'uav-1', position: [1.5, -2], connected: true, failsafe: 'off', trackingRmseM: 0.03,
+    alarms: { failsafe: false, linkDown: false, tracking: false, refitRejected: false },
+  });
+  assert.deepEqual(summary.uavs[1], {
+    id: 'uav-2', position: null, connected: false, failsafe: 'hold', trackingRmseM: null,
+    alarms: { failsafe: true, linkDown: true, tracking: false, refitRejected: true },
+  });
+  // Columns are read by name: a reordered summary reads the same.
+  const reordered = parseMessage({
+    type: 'summary', columns: ['alarms', 'id', 'y_m', 'x_m'], rows: [[4, 'uav-3', 2, 1]],
+  });
+  assert.deepEqual(reordered.uavs[0].position, [1, 2]);
+  assert.equal(reordered.uavs[0].alarms.tracking, true);
+  assert.deepEqual(parseMessage({ type: 'subscribed', uavs: ['b'], summary_period_secs: 1 }),
+    { type: 'subscribed', uavs: ['b'], summaryPeriodSecs: 1 });
+  assert.deepEqual(parseMessage({ type: 'degraded', skipped: 7 }), { type: 'degraded', skipped: 7 });
+  assert.deepEqual(parseMessage({ type: 'error', code: 'bad_subscribe', message: 'm' }),
+    { type: 'error', code: 'bad_subscribe', message: 'm' });
+  assert.equal(parseMessage({ type: 'status', uavs: [] }).uavs.length, 0);
+});
