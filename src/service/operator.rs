@@ -5,8 +5,7 @@
 //! ([`super::operator_subscription`]): a fleet summary for all, samples and horizons for
 //! the UAVs it selected.
 
-use std::collections::HashMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::collections::{BTreeSet, HashMap};
 use std::sync::{Arc, RwLock};
 
 use serde::{Deserialize, Serialize};
@@ -130,27 +129,24 @@ impl OperatorMsg {
 #[derive(Debug)]
 pub struct Outgoing {
     /// The UAV of a sample or horizon: only listeners that take every message or
-    /// selected this UAV get it. `None`: every listener gets it (events, faults).
+    /// selected this UAV get it. `None`: every listener gets it (events, faults, fleet).
     pub full_rate_uav: Option<String>,
     /// The message as JSON text.
     pub json: Arc<str>,
 }
 
-/// What the listeners want of the full-rate messages (samples, horizons): how many take
-/// everything, and how many selected each UAV. A sample nobody wants is not serialised.
+/// How many subscribed listeners selected each UAV: a sample or horizon of a UAV
+/// nobody selected does not go on the subscribed channel.
 #[derive(Debug, Default)]
 struct Interest {
-    firehose: AtomicUsize,
     selected: RwLock<HashMap<String, usize>>,
 }
 
 impl Interest {
-    fn wants(&self, uav_id: &str) -> bool {
-        self.firehose.load(Ordering::Relaxed) > 0
-            || self
-                .selected
-                .read()
-                .is_ok_and(|s| s.get(uav_id).is_some_and(|&n| n > 0))
+    fn selected(&self, uav_id: &str) -> bool {
+        self.selected
+            .read()
+            .is_ok_and(|s| s.get(uav_id).is_some_and(|&n| n > 0))
     }
 
     fn select(&self, uav_id: &str, delta: isize) {
@@ -167,48 +163,59 @@ impl Interest {
 /// Fan-out to every connected operator. Sending never waits: a slow operator
 /// socket falls behind and is told how much it missed ([`OperatorMsg::Lagged`], or
 /// [`OperatorMsg::Degraded`] for a subscribed one).
+///
+/// Two channels: the firehose carries every message, the subscribed channel only the
+/// events, faults and the full-rate messages of UAVs some subscribed listener selected,
+/// so that subscribed listeners never wade through the firehose's volume.
 #[derive(Debug, Clone)]
 pub struct Operators {
-    tx: broadcast::Sender<Arc<Outgoing>>,
+    firehose: broadcast::Sender<Arc<Outgoing>>,
+    subscribed: broadcast::Sender<Arc<Outgoing>>,
     interest: Arc<Interest>,
 }
 
 impl Operators {
-    /// A fan-out keeping up to `buffer` messages for slow subscribers.
+    /// A fan-out keeping up to `buffer` messages per channel for slow listeners.
     pub fn new(buffer: usize) -> Self {
-        let (tx, _) = broadcast::channel(buffer.max(1));
         Self {
-            tx,
+            firehose: broadcast::channel(buffer.max(1)).0,
+            subscribed: broadcast::channel(buffer.max(1)).0,
             interest: Arc::default(),
         }
     }
 
     /// Sends to every listener that wants it (serialises only if one does).
     pub fn send(&self, msg: &OperatorMsg) {
-        if self.tx.receiver_count() == 0 {
+        let to_firehose = self.firehose.receiver_count() > 0;
+        let to_subscribed = self.subscribed.receiver_count() > 0;
+        let (full_rate_uav, to_subscribed) = match msg {
+            OperatorMsg::Sample { uav_id, .. } | OperatorMsg::Horizon { uav_id, .. } => (
+                Some(uav_id.clone()),
+                to_subscribed && self.interest.selected(uav_id),
+            ),
+            _ => (None, to_subscribed),
+        };
+        if !(to_firehose || to_subscribed) {
             return;
         }
-        let full_rate_uav = match msg {
-            OperatorMsg::Sample { uav_id, .. } | OperatorMsg::Horizon { uav_id, .. } => {
-                if !self.interest.wants(uav_id) {
-                    return;
-                }
-                Some(uav_id.clone())
-            }
-            _ => None,
-        };
-        let _ = self.tx.send(Arc::new(Outgoing {
+        let out = Arc::new(Outgoing {
             full_rate_uav,
             json: Arc::from(msg.to_json()),
-        }));
+        });
+        if to_subscribed {
+            let _ = self.subscribed.send(out.clone());
+        }
+        if to_firehose {
+            let _ = self.firehose.send(out);
+        }
     }
 
     /// A new listener, taking every message until it selects
     /// ([`Listener::select`]).
     pub fn subscribe(&self) -> Listener {
-        self.interest.firehose.fetch_add(1, Ordering::Relaxed);
         Listener {
-            rx: self.tx.subscribe(),
+            rx: self.firehose.subscribe(),
+            subscribed: self.subscribed.clone(),
             interest: self.interest.clone(),
             selection: None,
         }
@@ -219,27 +226,32 @@ impl Operators {
 /// withdraws its interest.
 #[derive(Debug)]
 pub struct Listener {
-    /// The messages sent since it subscribed (more than it wants when other listeners
-    /// want them: [`Listener::wants`] filters).
+    /// The messages for it since it subscribed, and more when other listeners selected
+    /// other UAVs: [`Listener::wants`] filters.
     pub rx: broadcast::Receiver<Arc<Outgoing>>,
+    subscribed: broadcast::Sender<Arc<Outgoing>>,
     interest: Arc<Interest>,
     /// `None`: every message (the firehose); else the UAVs whose samples and horizons
     /// it takes.
-    selection: Option<std::collections::BTreeSet<String>>,
+    selection: Option<BTreeSet<String>>,
 }
 
 impl Listener {
     /// Takes from now on only the full-rate messages of `uavs` (none: summaries,
     /// events and faults only).
-    pub fn select(&mut self, uavs: std::collections::BTreeSet<String>) {
-        match self.selection.take() {
-            None => {
-                self.interest.firehose.fetch_sub(1, Ordering::Relaxed);
-            }
-            Some(old) => old.iter().for_each(|id| self.interest.select(id, -1)),
+    pub fn select(&mut self, uavs: BTreeSet<String>) {
+        if self.selection.is_none() {
+            self.rx = self.subscribed.subscribe();
         }
+        self.withdraw();
         uavs.iter().for_each(|id| self.interest.select(id, 1));
         self.selection = Some(uavs);
+    }
+
+    fn withdraw(&mut self) {
+        if let Some(old) = self.selection.take() {
+            old.iter().for_each(|id| self.interest.select(id, -1));
+        }
     }
 
     /// Whether it selected (else it takes every message).
@@ -263,11 +275,6 @@ impl Listener {
 
 impl Drop for Listener {
     fn drop(&mut self) {
-        match self.selection.take() {
-            None => {
-                self.interest.firehose.fetch_sub(1, Ordering::Relaxed);
-            }
-            Some(old) => old.iter().for_each(|id| self.interest.select(id, -1)),
-        }
+        self.withdraw();
     }
 }
