@@ -209,6 +209,7 @@ async fn fleet_row(
         gp_learning: false,
         register: Vec::new(),
         edge,
+        trajectory_limits: Default::default(),
     })
     .await?;
     let state = server.state().clone();
