@@ -58,6 +58,8 @@ fn short(n: EffectName) -> &'static str {
         EffectName::InputDelay => "delay",
         EffectName::InputSaturation => "sat",
         EffectName::AxisCoupling => "coupl",
+        EffectName::LoopGain => "gain",
+        EffectName::Feedforward => "ff",
     }
 }
 

@@ -573,3 +573,108 @@ fn rejects_bad_settings_and_arguments() {
         .is_err()
     );
 }
+
+#[test]
+fn loop_gain_step_settles_at_k_u_with_the_first_order_closed_form() {
+    let (kx, ky) = (0.8, 1.15);
+    let e = EffectSet::none().with(Effect::LoopGain { kx, ky });
+    let u = Input::new(0.5, -0.4);
+    let mut plant = Plant::new(exact_settings(e), State::zeros(), 0).unwrap();
+    let mut worst = 0.0f64;
+    for _ in 0..200 {
+        plant.advance(0.01, &u).unwrap();
+        let x = plant.true_state();
+        for (a, k) in [(0, kx), (1, ky)] {
+            let (p, v) = first_order_step(k * u[a], TAU, 0.0, plant.time_secs());
+            worst = worst.max((x[a] - p).abs()).max((x[a + 2] - v).abs());
+        }
+    }
+    assert!(worst < 1e-9, "worst deviation {worst}");
+    let v = steady_velocity(e, u, 5.0);
+    assert!((v[0] - kx * u[0]).abs() < 1e-6 && (v[1] - ky * u[1]).abs() < 1e-6);
+}
+
+/// Closed-form step response of `(1 + βτs)/(1 + τs)` from rest, step `u` at `t0`:
+/// `v = u(1 − (1 − β)e^{−s/τ})`, `p = u(s − (1 − β)τ(1 − e^{−s/τ}))`.
+fn feedforward_step(u: f64, beta: f64, tau: f64, t0: f64, t: f64) -> (f64, f64) {
+    if t < t0 {
+        return (0.0, 0.0);
+    }
+    let s = t - t0;
+    let decay = (-s / tau).exp();
+    (
+        u * (s - (1.0 - beta) * tau * (1.0 - decay)),
+        u * (1.0 - (1.0 - beta) * decay),
+    )
+}
+
+#[test]
+fn feedforward_step_matches_the_closed_form_through_a_delay() {
+    // The delayed switch falls inside a 10 ms step; the jump happens exactly there.
+    let (bx, by) = (0.6, 0.25);
+    let d = 0.083;
+    let t0 = 0.2;
+    let e = EffectSet::none()
+        .with(Effect::Feedforward {
+            beta_x: bx,
+            beta_y: by,
+        })
+        .with(Effect::InputDelay { delay_secs: d });
+    let u = Input::new(0.5, -0.25);
+    let mut plant = Plant::new(exact_settings(e), State::zeros(), 0).unwrap();
+    let mut worst = 0.0f64;
+    for k in 0..150 {
+        let cmd = if k < 20 { Input::zeros() } else { u };
+        plant.advance(0.01, &cmd).unwrap();
+        let x = plant.true_state();
+        for (a, b) in [(0, bx), (1, by)] {
+            let (p, v) = feedforward_step(u[a], b, TAU, t0 + d, plant.time_secs());
+            worst = worst.max((x[a] - p).abs()).max((x[a + 2] - v).abs());
+        }
+    }
+    assert!(worst < 1e-9, "worst deviation {worst}");
+}
+
+#[test]
+fn the_effects_model_rolls_out_the_plant_with_gain_feedforward_and_delay() {
+    use cloudpilot_core::model::Dynamics;
+    use cloudpilot_core::model::effects::EffectsModel;
+    let effects = EffectSet::none()
+        .with(Effect::LoopGain { kx: 0.85, ky: 1.1 })
+        .with(Effect::Feedforward {
+            beta_x: 0.5,
+            beta_y: 0.3,
+        })
+        .with(Effect::InputDelay { delay_secs: 0.035 })
+        .with(Effect::QuadraticDrag { c_per_m: 0.6 });
+    let dt = 0.01;
+    let inputs: Vec<Input> = (0..300)
+        .map(|k| Input::new(0.5 * ((k / 37) as f64).sin(), 0.4 * ((k / 23) as f64).cos()))
+        .collect();
+    let mut plant = Plant::new(exact_settings(effects), State::zeros(), 0).unwrap();
+    let mut states = vec![plant.true_state()];
+    for u in &inputs {
+        plant.advance(dt, u).unwrap();
+        states.push(plant.true_state());
+    }
+    let model = EffectsModel::new(NominalParams::default(), effects, dt).unwrap();
+    // From any logged state, the model driven by the log follows the plant.
+    for start in [0, 1, 57, 200] {
+        let sim = model.simulate_logged(&states[start], &inputs, start, 60);
+        let worst = sim
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (x - states[start + i + 1]).amax())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-6, "start {start}: worst {worst}");
+    }
+    // Without the feedforward the rollout is visibly off.
+    let without = EffectsModel::new(
+        NominalParams::default(),
+        effects.without(EffectName::Feedforward),
+        dt,
+    )
+    .unwrap();
+    let sim = without.simulate_logged(&states[57], &inputs, 57, 60);
+    assert!((sim[59] - states[117]).amax() > 1e-2);
+}

@@ -101,6 +101,12 @@ pub enum Regressor {
     /// The constant 1: a bias (constant wind). A constant has no correlation; the
     /// diagnostics test it by the mean residual over its standard error (a t-statistic).
     Constant,
+    /// `u`, m/s: a loop gain (the loop settles at `K·u`, not `u`).
+    Command,
+    /// `u(t₁) − u(t₀⁻)`, m/s: how much the command changed over the residual's window,
+    /// the switch at its start included: what a feedforward fraction moves the velocity by
+    /// at once.
+    CommandRise,
     /// `u(t − L) − u(t)` averaged over the residual's window, m/s, `L = lag_steps`
     /// samples: the command change an input delay of `L` hides.
     CommandChange {
@@ -112,12 +118,14 @@ pub enum Regressor {
 impl Regressor {
     /// The regressors whose Pearson correlation with the residual the diagnostics
     /// report, in report order (then [`Regressor::Constant`]'s t-statistic).
-    pub const CORRELATED: [Regressor; 5] = [
+    pub const CORRELATED: [Regressor; 7] = [
         Regressor::CommandMinusVelocity,
         Regressor::Velocity,
         Regressor::VelocityTimesSpeed,
         Regressor::OtherAxisCommand,
         Regressor::SaturationExcess,
+        Regressor::Command,
+        Regressor::CommandRise,
     ];
 
     /// The regressor of a named effect (an input delay's at its own delay, rounded to
@@ -133,6 +141,8 @@ impl Regressor {
             },
             Effect::InputSaturation { .. } => Self::SaturationExcess,
             Effect::AxisCoupling { .. } => Self::OtherAxisCommand,
+            Effect::LoopGain { .. } => Self::Command,
+            Effect::Feedforward { .. } => Self::CommandRise,
         }
     }
 
@@ -145,6 +155,8 @@ impl Regressor {
             Self::OtherAxisCommand => "u_other_axis",
             Self::SaturationExcess => "saturation_excess",
             Self::Constant => "constant",
+            Self::Command => "u",
+            Self::CommandRise => "command_rise",
             Self::CommandChange { .. } => "command_change",
         }
     }
@@ -158,6 +170,8 @@ impl Regressor {
             Self::OtherAxisCommand => EffectName::AxisCoupling,
             Self::SaturationExcess => EffectName::InputSaturation,
             Self::Constant => EffectName::ConstantWind,
+            Self::Command => EffectName::LoopGain,
+            Self::CommandRise => EffectName::Feedforward,
             Self::CommandChange { .. } => EffectName::InputDelay,
         }
     }
@@ -171,6 +185,8 @@ impl Regressor {
             Self::OtherAxisCommand => "other axis command (-u_y for x, u_x for y) (m/s)",
             Self::SaturationExcess => "command beyond the 75th percentile of |u| (m/s)",
             Self::Constant => "constant (a bias)",
+            Self::Command => "u (m/s)",
+            Self::CommandRise => "command change over the window (m/s)",
             Self::CommandChange { .. } => "u(t - d) - u(t) (m/s)",
         }
     }
@@ -193,6 +209,15 @@ impl Regressor {
                 (u.abs() - ctx.saturation_threshold_mps).max(0.0) * u.signum()
             }
             Self::Constant => 1.0,
+            Self::Command => u,
+            Self::CommandRise => {
+                let inputs = ctx.inputs;
+                let k0 = ((s.t_secs / ctx.dt_secs).round() as usize).min(inputs.len());
+                let k1 = (k0 + ctx.window_steps).min(inputs.len());
+                let before = if k0 == 0 { 0.0 } else { inputs[k0 - 1][axis] };
+                let last = if k1 == 0 { 0.0 } else { inputs[k1 - 1][axis] };
+                last - before
+            }
             Self::CommandChange { lag_steps } => {
                 let inputs = ctx.inputs;
                 let k0 = ((s.t_secs / ctx.dt_secs).round() as usize).min(inputs.len());
@@ -509,6 +534,12 @@ mod tests {
         let lag = Regressor::CommandChange { lag_steps: 3 };
         assert!((lag.value(&s, 0, &ctx) + 3.0).abs() < 1e-12);
         assert!((lag.value(&s, 1, &ctx) - 6.0).abs() < 1e-12);
+        // Window 30..40: u(39) − u(29) = 10 on x, −20 on y; the first window starts
+        // from the zero command before the log.
+        assert_eq!(Regressor::Command.value(&s, 1, &ctx), -8.0);
+        assert_eq!(Regressor::CommandRise.value(&s, 0, &ctx), 10.0);
+        assert_eq!(Regressor::CommandRise.value(&s, 1, &ctx), -20.0);
+        assert_eq!(Regressor::CommandRise.value(&series[0], 0, &ctx), 9.0);
         // An input delay's regressor is the command change at its delay.
         let delay = Effect::InputDelay { delay_secs: 0.031 };
         assert_eq!(Regressor::for_effect(&delay, 0.01), lag);

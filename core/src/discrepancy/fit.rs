@@ -344,7 +344,8 @@ pub fn fit(problem: &FitProblem<'_>, init: &[Effect], settings: &FitSettings) ->
 }
 
 /// A starting value for a new candidate `name` added to `current`: a 1-D grid search
-/// for the delay, the saturation limit and the time constants; neutral otherwise.
+/// for the delay, the saturation limit, the time constants, the drags, the loop gain and
+/// the feedforward fraction; neutral otherwise.
 pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectName) -> Effect {
     let neutral = Effect::neutral(name, &problem.nominal);
     let grid: Vec<Effect> = match neutral {
@@ -385,6 +386,19 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectN
             .map(|&f| Effect::TimeConstant {
                 tau_x_secs: tau_x_secs * f,
                 tau_y_secs: tau_y_secs * f,
+            })
+            .collect(),
+        // A gain below or above one; the grid is equal on both axes, LM separates them.
+        Effect::LoopGain { .. } => [0.6, 0.75, 0.9, 1.1, 1.3, 1.6]
+            .iter()
+            .map(|&k| Effect::LoopGain { kx: k, ky: k })
+            .collect(),
+        // The feedforward fraction starts off its neutral 0, the end of its range.
+        Effect::Feedforward { .. } => [0.05, 0.2, 0.4, 0.6, 0.8, 0.95]
+            .iter()
+            .map(|&b| Effect::Feedforward {
+                beta_x: b,
+                beta_y: b,
             })
             .collect(),
         // The drags start off their neutral 0 (where the log map is not defined): a

@@ -28,6 +28,16 @@
 //!   (`ncs::downlink::DownlinkCompensator::estimate`), so the first planned input meets
 //!   the state it will act on. That is exact for a delay up to the uplink delay plus
 //!   the telemetry's age; no state-augmented delayed model is needed for the MPC.
+//!
+//! # Feedforward
+//!
+//! A `feedforward` fraction moves the velocity by `β∘Δu` where the applied command
+//! switches, which also depends on the previous command. The same choice as for the
+//! delay: [`Dynamics::step`] and [`Dynamics::linearize`] leave it out, and
+//! [`Dynamics::simulate_logged`] applies the jumps along the log (what the discrepancy
+//! workflow and the prediction metrics use). The live MPC therefore plans without the
+//! feedforward term (a named `feedforward` makes its predictions lag the real
+//! response); flying it needs the previous command in the MPC's model.
 
 use serde::{Deserialize, Serialize};
 
@@ -198,6 +208,46 @@ impl EffectsModel {
     }
 }
 
+impl EffectsModel {
+    /// [`Dynamics::simulate_logged`] with the feedforward jumps: the measured state at
+    /// `start` is taken before that step's command switch (a controller samples, then
+    /// commands), so every switch from the applied command of step `start − 1` on moves
+    /// the velocity by `β∘Δu_applied`.
+    fn simulate_logged_with_feedforward(
+        &self,
+        x0: &State,
+        inputs: &[Input],
+        start: usize,
+        steps: usize,
+    ) -> Vec<State> {
+        let mut out = Vec::with_capacity(steps);
+        let split = self.delay.split_secs();
+        let range = logged_steps(inputs.len(), start, steps);
+        let mut applied = if range.start == 0 || inputs.is_empty() {
+            Input::zeros()
+        } else {
+            self.shaping
+                .apply(&self.delay.commands(inputs, range.start - 1).1)
+        };
+        let mut x = *x0;
+        for k in range {
+            let (before, after) = self.delay.commands(inputs, k);
+            if split > 0.0 {
+                let a = self.shaping.apply(&before);
+                x = self.dynamics.feedforward_jump(&x, &applied, &a);
+                x = self.integrate(&x, &before, split);
+                applied = a;
+            }
+            let a = self.shaping.apply(&after);
+            x = self.dynamics.feedforward_jump(&x, &applied, &a);
+            x = self.integrate(&x, &after, self.dt_secs - split);
+            applied = a;
+            out.push(x);
+        }
+        out
+    }
+}
+
 impl Dynamics for EffectsModel {
     fn dt_secs(&self) -> f64 {
         self.dt_secs
@@ -237,6 +287,9 @@ impl Dynamics for EffectsModel {
         start: usize,
         steps: usize,
     ) -> Vec<State> {
+        if self.dynamics.has_feedforward() {
+            return self.simulate_logged_with_feedforward(x0, inputs, start, steps);
+        }
         let mut out = Vec::with_capacity(steps);
         let split = self.delay.split_secs();
         let mut x = *x0;
@@ -284,6 +337,11 @@ mod tests {
             Effect::InputDelay { delay_secs: 0.07 },
             Effect::InputSaturation { limit_mps: 0.45 },
             Effect::AxisCoupling { angle_rad: 0.2 },
+            Effect::LoopGain { kx: 0.9, ky: 1.1 },
+            Effect::Feedforward {
+                beta_x: 0.4,
+                beta_y: 0.6,
+            },
         ]
     }
 
@@ -402,7 +460,7 @@ mod tests {
         }
         let back: ModelVersion = serde_json::from_str(&json).unwrap();
         assert_eq!(back, v);
-        assert_eq!(back.build(0.1).unwrap().effects().len(), 7);
+        assert_eq!(back.build(0.1).unwrap().effects().len(), EffectName::COUNT);
     }
 
     #[test]

@@ -1,11 +1,17 @@
 //! The continuous right-hand side of the velocity loop with every library effect:
 //!
 //! ```text
-//! p' = v,    v' = (u_applied − v)/τ − c_lin·v − c_quad·v∘|v| + w      (per axis)
+//! p' = v,    v' = (K·u_applied − v)/τ − c_lin·v − c_quad·v∘|v| + w      (per axis)
+//!            v⁺ = v + β∘Δu_applied at each change of the applied command
 //! ```
 //!
-//! with `u_applied` the pipeline's output ([`super::pipeline`]) and `τ` the
-//! `time_constant` effect's, else the nominal one. Each term is neutral when its effect
+//! with `u_applied` the pipeline's output ([`super::pipeline`]), `τ` the
+//! `time_constant` effect's, else the nominal one, `K` the `loop_gain` (1 without it) and
+//! `β` the `feedforward` fraction (0 without it). The feedforward is the term `β·u'` of
+//! `v' = (u − v)/τ + β·u'`; commands are held piecewise constant, so `u'` is a sum of
+//! impulses and the term is a jump of the velocity where the applied command switches
+//! ([`ContinuousDynamics::feedforward_jump`]), applied by whoever integrates across the
+//! switch (the truth plant, the effects model's logged rollout). Each term is neutral when its effect
 //! is absent. The coefficients are held per axis, so an effect that acts on one axis
 //! only sets one entry.
 
@@ -66,6 +72,8 @@ impl FieldJacobian for LoopJacobian {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContinuousDynamics {
     inv_tau_per_sec: [f64; 2],
+    gain: [f64; 2],
+    feedforward: [f64; 2],
     lin_drag_per_sec: [f64; 2],
     quad_drag_per_m: [f64; 2],
     wind_mps2: [f64; 2],
@@ -77,6 +85,8 @@ impl ContinuousDynamics {
     pub fn new(nominal: &NominalParams, effects: &EffectSet) -> Self {
         let mut d = Self {
             inv_tau_per_sec: [1.0 / nominal.tau_x_secs, 1.0 / nominal.tau_y_secs],
+            gain: [1.0; 2],
+            feedforward: [0.0; 2],
             lin_drag_per_sec: [0.0; 2],
             quad_drag_per_m: [0.0; 2],
             wind_mps2: [0.0; 2],
@@ -90,6 +100,8 @@ impl ContinuousDynamics {
                 Effect::LinearDrag { c_per_sec } => d.lin_drag_per_sec = [c_per_sec; 2],
                 Effect::QuadraticDrag { c_per_m } => d.quad_drag_per_m = [c_per_m; 2],
                 Effect::ConstantWind { ax_mps2, ay_mps2 } => d.wind_mps2 = [ax_mps2, ay_mps2],
+                Effect::LoopGain { kx, ky } => d.gain = [kx, ky],
+                Effect::Feedforward { beta_x, beta_y } => d.feedforward = [beta_x, beta_y],
                 Effect::InputDelay { .. }
                 | Effect::InputSaturation { .. }
                 | Effect::AxisCoupling { .. } => {}
@@ -101,7 +113,7 @@ impl ContinuousDynamics {
     /// `v'` on `axis` at velocity `v` under the applied command `a`.
     #[inline]
     pub fn acceleration(&self, axis: usize, v: f64, a: f64) -> f64 {
-        (a - v) * self.inv_tau_per_sec[axis]
+        (self.gain[axis] * a - v) * self.inv_tau_per_sec[axis]
             - self.lin_drag_per_sec[axis] * v
             - self.quad_drag_per_m[axis] * v * v.abs()
             + self.wind_mps2[axis]
@@ -132,9 +144,25 @@ impl ContinuousDynamics {
             dv_dv[axis] = -self.inv_tau_per_sec[axis]
                 - self.lin_drag_per_sec[axis]
                 - 2.0 * self.quad_drag_per_m[axis] * v.abs();
-            fa[(axis + 2, axis)] = self.inv_tau_per_sec[axis];
+            fa[(axis + 2, axis)] = self.gain[axis] * self.inv_tau_per_sec[axis];
         }
         (self.derivative(x, a), LoopJacobian { dv_dv }, fa)
+    }
+
+    /// Whether a `feedforward` term is present (else [`Self::feedforward_jump`] is zero).
+    pub fn has_feedforward(&self) -> bool {
+        self.feedforward != [0.0; 2]
+    }
+
+    /// The state after the applied command switches from `from` to `to`: the velocity
+    /// moves by `β∘(to − from)`, the position is continuous.
+    #[inline]
+    pub fn feedforward_jump(&self, x: &State, from: &Input, to: &Input) -> State {
+        let mut out = *x;
+        for axis in 0..2 {
+            out[axis + 2] += self.feedforward[axis] * (to[axis] - from[axis]);
+        }
+        out
     }
 }
 
@@ -183,5 +211,32 @@ mod tests {
         let d = ContinuousDynamics::new(&nominal, &input_only);
         let f = d.derivative(&State::new(1.0, 2.0, 0.2, -0.1), &Input::new(0.4, 0.3));
         assert!((f - State::new(0.2, -0.1, 0.8, 0.8)).amax() < 1e-15);
+        assert!(!d.has_feedforward());
+        let x = State::new(1.0, 2.0, 0.2, -0.1);
+        assert_eq!(
+            d.feedforward_jump(&x, &Input::zeros(), &Input::new(1.0, 1.0)),
+            x
+        );
+    }
+
+    #[test]
+    fn gain_scales_the_command_and_feedforward_jumps_by_a_fraction_of_its_change() {
+        let nominal = NominalParams {
+            tau_x_secs: 0.25,
+            tau_y_secs: 0.5,
+        };
+        let set = EffectSet::none()
+            .with(Effect::LoopGain { kx: 0.8, ky: 1.2 })
+            .with(Effect::Feedforward {
+                beta_x: 0.5,
+                beta_y: 0.25,
+            });
+        let d = ContinuousDynamics::new(&nominal, &set);
+        let x = State::new(1.0, 2.0, 0.2, -0.1);
+        let f = d.derivative(&x, &Input::new(0.4, 0.3));
+        // (0.8·0.4 − 0.2)/0.25 and (1.2·0.3 + 0.1)/0.5.
+        assert!((f - State::new(0.2, -0.1, 0.48, 0.92)).amax() < 1e-15);
+        let jumped = d.feedforward_jump(&x, &Input::new(0.4, 0.3), &Input::new(0.0, 0.7));
+        assert!((jumped - State::new(1.0, 2.0, 0.0, 0.0)).amax() < 1e-15);
     }
 }

@@ -72,6 +72,15 @@ impl Bounds {
         rule: "must be in (-pi/2, pi/2)",
     };
 
+    /// `0 <= x <= 1`: a fraction.
+    pub const FRACTION: Bounds = Bounds {
+        min: 0.0,
+        min_inclusive: true,
+        max: 1.0,
+        max_inclusive: true,
+        rule: "must be in [0, 1]",
+    };
+
     /// Whether `value` is inside.
     pub fn contains(&self, value: f64) -> bool {
         let above = value > self.min || (self.min_inclusive && value == self.min);
@@ -187,6 +196,32 @@ const fn wind(name: &'static str, realistic: f64) -> ParamSpec {
     }
 }
 
+const fn gain(name: &'static str, realistic: f64) -> ParamSpec {
+    ParamSpec {
+        name,
+        unit: "1",
+        physical: Bounds::POSITIVE,
+        search: (0.2, 3.0),
+        typical: 1.0,
+        realistic,
+        neutral: Neutral::Value(1.0),
+        scaling: Scaling::FromNeutral,
+    }
+}
+
+const fn fraction(name: &'static str, realistic: f64) -> ParamSpec {
+    ParamSpec {
+        name,
+        unit: "1",
+        physical: Bounds::FRACTION,
+        search: (0.0, 1.0),
+        typical: 0.1,
+        realistic,
+        neutral: Neutral::Value(0.0),
+        scaling: Scaling::FromNeutral,
+    }
+}
+
 /// The table, in [`EffectName::ALL`] order.
 const SPECS: [EffectSpec; EffectName::COUNT] = [
     EffectSpec {
@@ -246,6 +281,14 @@ const SPECS: [EffectSpec; EffectName::COUNT] = [
             neutral: Neutral::Value(0.0),
             scaling: Scaling::FromNeutral,
         }],
+    },
+    EffectSpec {
+        summary: "the velocity loop settles at K u per axis: v' = (K u - v)/tau",
+        params: &[gain("kx", 0.85), gain("ky", 0.9)],
+    },
+    EffectSpec {
+        summary: "a fraction beta of each change of the applied command reaches v at once: v' = (u - v)/tau + beta u'",
+        params: &[fraction("beta_x", 0.5), fraction("beta_y", 0.4)],
     },
 ];
 
@@ -307,6 +350,23 @@ pub enum Effect {
         /// `θ`, rad, counter-clockwise (|θ| < π/2; realistic |θ| ≤ 0.2).
         angle_rad: f64,
     },
+    /// `v' = (K·u − v)/τ` per axis: the loop settles at `K·u` (an integrator-free loop,
+    /// thrust limits, drag inside the loop).
+    LoopGain {
+        /// `K_x` (> 0; 1 is the nominal loop).
+        kx: f64,
+        /// `K_y` (> 0).
+        ky: f64,
+    },
+    /// `v' = (u − v)/τ + β·u'` per axis (setpoint feedforward, the transfer function
+    /// `(1 + βτs)/(1 + τs)`): with commands held over steps, each change `Δu` of the
+    /// applied command moves the velocity by `β·Δu` at once.
+    Feedforward {
+        /// `β_x` (in [0, 1]; 0 is no feedforward, 1 full).
+        beta_x: f64,
+        /// `β_y` (in [0, 1]).
+        beta_y: f64,
+    },
 }
 
 impl Effect {
@@ -320,6 +380,8 @@ impl Effect {
             Effect::InputDelay { .. } => EffectName::InputDelay,
             Effect::InputSaturation { .. } => EffectName::InputSaturation,
             Effect::AxisCoupling { .. } => EffectName::AxisCoupling,
+            Effect::LoopGain { .. } => EffectName::LoopGain,
+            Effect::Feedforward { .. } => EffectName::Feedforward,
         }
     }
 
@@ -336,6 +398,8 @@ impl Effect {
             Effect::InputDelay { delay_secs } => vec![delay_secs],
             Effect::InputSaturation { limit_mps } => vec![limit_mps],
             Effect::AxisCoupling { angle_rad } => vec![angle_rad],
+            Effect::LoopGain { kx, ky } => vec![kx, ky],
+            Effect::Feedforward { beta_x, beta_y } => vec![beta_x, beta_y],
         }
     }
 
@@ -356,6 +420,14 @@ impl Effect {
             EffectName::InputDelay => Effect::InputDelay { delay_secs: p(0) },
             EffectName::InputSaturation => Effect::InputSaturation { limit_mps: p(0) },
             EffectName::AxisCoupling => Effect::AxisCoupling { angle_rad: p(0) },
+            EffectName::LoopGain => Effect::LoopGain {
+                kx: p(0),
+                ky: p(1),
+            },
+            EffectName::Feedforward => Effect::Feedforward {
+                beta_x: p(0),
+                beta_y: p(1),
+            },
         }
     }
 
@@ -468,6 +540,15 @@ mod tests {
             Effect::InputDelay { delay_secs: -0.01 },
             Effect::InputSaturation { limit_mps: 0.0 },
             Effect::AxisCoupling { angle_rad: 1.6 },
+            Effect::LoopGain { kx: 0.0, ky: 1.0 },
+            Effect::Feedforward {
+                beta_x: 0.5,
+                beta_y: 1.2,
+            },
+            Effect::Feedforward {
+                beta_x: -0.1,
+                beta_y: 0.0,
+            },
             Effect::ConstantWind {
                 ax_mps2: f64::INFINITY,
                 ay_mps2: 0.0,

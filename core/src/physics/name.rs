@@ -24,11 +24,16 @@ pub enum EffectName {
     InputSaturation,
     /// The command is rotated by `θ` before the velocity loop (yaw misalignment).
     AxisCoupling,
+    /// The velocity loop settles at `K·u` per axis: `v' = (K·u − v)/τ`.
+    LoopGain,
+    /// A fraction `β` of each change of the applied command reaches the velocity at
+    /// once (setpoint feedforward): `v' = (u − v)/τ + β·u'`.
+    Feedforward,
 }
 
 impl EffectName {
     /// Every effect, in canonical order (the order of sets and specs, not the pipeline's).
-    pub const ALL: [EffectName; 7] = [
+    pub const ALL: [EffectName; 9] = [
         EffectName::TimeConstant,
         EffectName::LinearDrag,
         EffectName::QuadraticDrag,
@@ -36,6 +41,8 @@ impl EffectName {
         EffectName::InputDelay,
         EffectName::InputSaturation,
         EffectName::AxisCoupling,
+        EffectName::LoopGain,
+        EffectName::Feedforward,
     ];
 
     /// Number of effects.
@@ -56,6 +63,8 @@ impl EffectName {
             EffectName::InputDelay => "input_delay",
             EffectName::InputSaturation => "input_saturation",
             EffectName::AxisCoupling => "axis_coupling",
+            EffectName::LoopGain => "loop_gain",
+            EffectName::Feedforward => "feedforward",
         }
     }
 }
@@ -69,7 +78,7 @@ impl fmt::Display for EffectName {
 /// An effect name that is not one of the library's.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown effect `{0}` (known: time_constant, linear_drag, quadratic_drag, constant_wind, input_delay, input_saturation, axis_coupling)"
+    "unknown effect `{0}` (known: time_constant, linear_drag, quadratic_drag, constant_wind, input_delay, input_saturation, axis_coupling, loop_gain, feedforward)"
 )]
 pub struct UnknownEffect(pub String);
 

@@ -46,7 +46,9 @@ impl InputShaping {
                 | Effect::LinearDrag { .. }
                 | Effect::QuadraticDrag { .. }
                 | Effect::ConstantWind { .. }
-                | Effect::InputDelay { .. } => {}
+                | Effect::InputDelay { .. }
+                | Effect::LoopGain { .. }
+                | Effect::Feedforward { .. } => {}
             }
         }
         shaping

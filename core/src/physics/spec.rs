@@ -100,6 +100,8 @@ mod tests {
             "input_delay",
             "input_saturation",
             "axis_coupling",
+            "loop_gain",
+            "feedforward",
         ];
         for (name, text) in EffectName::ALL.into_iter().zip(expected) {
             assert_eq!(name.to_string(), text);

@@ -12,6 +12,8 @@
 //! exactly at `t_cmd + d`) and at every mocap sample, and each piece is integrated with
 //! equal RK4 sub-steps of at most `rk4_max_substep_secs`. Within a piece the right-hand
 //! side is smooth (up to `v|v|` at `v = 0`), so RK4 is accurate to ~1e-12 at 2 ms.
+//! Where the applied command switches, a `feedforward` effect moves the velocity by
+//! `β∘Δu` first (the impulse of its `β·u'` term).
 
 pub mod external;
 pub mod mocap;

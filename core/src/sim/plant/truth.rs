@@ -130,6 +130,9 @@ pub struct Plant {
     shaping: InputShaping,
     delay: DelayLine,
     external: Vec<Arc<dyn ExternalEffect>>,
+    /// The applied command the last segment was integrated with (a feedforward moves
+    /// the velocity where it switches).
+    applied: Input,
     state: State,
     time_secs: f64,
     mocap: mocap::Mocap,
@@ -156,6 +159,7 @@ impl Plant {
             shaping: InputShaping::new(&settings.effects),
             delay: DelayLine::new(settings.effects.delay_secs()),
             external: Vec::new(),
+            applied: Input::zeros(),
             state: initial_state,
             time_secs: 0.0,
             mocap: mocap::Mocap::new(settings.mocap, &initial_state, 0.0),
@@ -221,6 +225,10 @@ impl Plant {
                 next = next.min(s);
             }
             let u = self.applied_at(self.time_secs);
+            if self.dynamics.has_feedforward() && u != self.applied {
+                self.state = self.dynamics.feedforward_jump(&self.state, &self.applied, &u);
+            }
+            self.applied = u;
             self.integrate(next - self.time_secs, &u);
             self.time_secs = next;
             if let Some(s) = tick
