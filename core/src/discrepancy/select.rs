@@ -14,7 +14,9 @@
 //! stand-ins that fit the fit part's correlated residual and do not transfer. A proposal
 //! is therefore **adopted** only if it passes the adoption check ([`super::adopt`]):
 //! whole-flight out-of-fold losses, a Diebold–Mariano test against the current set, the
-//! effect-size floor, and the held-out veto. The first rejection ends the search (a
+//! effect-size floor, and the held-out veto. The first rejection is followed by one
+//! pair step ([`PairStep`]: the refused candidate together with each other one, the best
+//! pair proposed under the same rules); the next rejection ends the search (a short
 //! fixed sequence of tests, each at the full level); every rejected proposal is listed
 //! with its reason. When nothing is adopted the verdict is "no significant discrepancy".
 //!
@@ -103,6 +105,9 @@ pub struct RejectedCandidate {
     pub rss_reduction: f64,
     /// Held-out gap of the current model and of the candidate, m (`None`: not tested).
     pub held_out_m: Option<(f64, f64)>,
+    /// The candidate it was proposed together with (a pair step), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub with: Option<EffectName>,
 }
 
 /// The outcome of the selection.
@@ -157,6 +162,104 @@ fn is_neutral(effect: &Effect, problem: &FitProblem<'_>) -> bool {
         })
 }
 
+/// The pair step: when a round's best single candidate is refused, the best two-effect
+/// extension made of it and one other remaining candidate is proposed once, under the
+/// same fit-part rule and the same gate. Some effects only transfer together (a
+/// feedforward fraction and the time constant of the rest of the response: either alone
+/// is a stand-in for the pair), and a forward search that stops at the first refusal
+/// never reaches them.
+struct PairStep<'a, 'p> {
+    problem: &'a FitProblem<'p>,
+    settings: &'a SelectionSettings,
+    layout: &'a AdoptionLayout,
+    base_names: &'a [EffectName],
+}
+
+impl PairStep<'_, '_> {
+    /// The new current set, its out-of-fold losses and held-out gap, if the pair is
+    /// adopted; its round and any refusal are recorded either way.
+    fn run(
+        &self,
+        (current, current_oof, current_held_out): (&FitOutcome, &[f64], f64),
+        refused: &CandidateScore,
+        rounds: &mut Vec<SelectionRound>,
+        rejected: &mut Vec<RejectedCandidate>,
+    ) -> Option<(FitOutcome, Vec<f64>, f64)> {
+        let (problem, settings) = (self.problem, self.settings);
+        let first = *refused.effects.last()?;
+        let mut candidates: Vec<CandidateScore> = settings
+            .candidates
+            .iter()
+            .filter(|name| {
+                **name != refused.name
+                    && !self.base_names.contains(name)
+                    && !current.effects.iter().any(|e| e.name() == **name)
+            })
+            .map(|&name| {
+                let mut with_first = current.effects.clone();
+                with_first.push(first);
+                let guess = initial_guess(problem, &with_first, name);
+                with_first.push(guess);
+                score(name, fit(problem, &with_first, &settings.fit))
+            })
+            .collect();
+        candidates.sort_by(|a, b| a.bic.total_cmp(&b.bic));
+        let mut round = SelectionRound {
+            rss_before: current.rss,
+            bic_before: current.bic(),
+            candidates,
+            accepted: None,
+            check: None,
+        };
+        let best = round.candidates.first().cloned()?;
+        let reduction = (current.rss - best.rss) / current.rss;
+        let partner = *best.effects.last()?;
+        let refusal = |reason, check: Option<&AdoptionCheck>| RejectedCandidate {
+            name: best.name,
+            effect: partner,
+            reason,
+            p_value: check.map(|c| c.out_of_fold.p_value),
+            gain: check.map(|c| c.gain),
+            rss_reduction: reduction,
+            held_out_m: check.map(|c| (c.held_out_current_m, c.held_out_candidate_m)),
+            with: Some(refused.name),
+        };
+        if !(best.bic < current.bic() && reduction >= settings.min_rss_reduction) {
+            rejected.push(refusal(Rejection::InSample, None));
+            rounds.push(round);
+            return None;
+        }
+        let candidate_oof = self
+            .layout
+            .out_of_fold_losses(problem, &best.effects, &settings.fit);
+        let candidate_held_out = problem.model(&best.effects).map_or(f64::INFINITY, |m| {
+            self.layout.held_out_gap_m(&m, problem.flight)
+        });
+        let check = self.layout.check(
+            current_oof,
+            &candidate_oof,
+            current_held_out,
+            candidate_held_out,
+        );
+        round.check = Some(check.clone());
+        if let Some(reason) = check.rejection {
+            rejected.push(refusal(reason, Some(&check)));
+            rounds.push(round);
+            return None;
+        }
+        round.accepted = Some(best.name);
+        rounds.push(round);
+        let adopted = FitOutcome {
+            n_params: best.effects.iter().map(|e| e.params().len()).sum(),
+            effects: best.effects,
+            rss: best.rss,
+            n_residuals: current.n_residuals,
+            status: current.status,
+        };
+        Some((adopted, candidate_oof, candidate_held_out))
+    }
+}
+
 /// Runs the gated forward selection and the backward pass; `held_out` are the gap
 /// windows (of `gap_horizon` steps) of the held-out part.
 pub fn select(
@@ -185,6 +288,7 @@ pub fn select(
     let mut rounds = Vec::new();
     let mut rejected = Vec::new();
     let base_names = problem.base.enabled();
+    let mut pair_tried = false;
     while current.effects.len() < settings.max_effects {
         let mut candidates: Vec<CandidateScore> = settings
             .candidates
@@ -223,10 +327,32 @@ pub fn select(
                     gain: None,
                     rss_reduction: reduction,
                     held_out_m: None,
+                    with: None,
                 });
             }
             rounds.push(round);
-            break;
+            if pair_tried || current.effects.len() + 2 > settings.max_effects {
+                break;
+            }
+            pair_tried = true;
+            let ctx = PairStep {
+                problem,
+                settings,
+                layout: &layout,
+                base_names: &base_names,
+            };
+            match ctx.run(
+                (&current, &current_oof, current_held_out),
+                &best,
+                &mut rounds,
+                &mut rejected,
+            ) {
+                Some(next) => {
+                    (current, current_oof, current_held_out) = next;
+                    continue;
+                }
+                None => break,
+            }
         }
         let candidate_oof = layout.out_of_fold_losses(problem, &best.effects, &settings.fit);
         let candidate_held_out = held_out_of(&best.effects);
@@ -247,10 +373,32 @@ pub fn select(
                     gain: Some(check.gain),
                     rss_reduction: reduction,
                     held_out_m: Some((check.held_out_current_m, check.held_out_candidate_m)),
+                    with: None,
                 });
             }
             rounds.push(round);
-            break;
+            if pair_tried || current.effects.len() + 2 > settings.max_effects {
+                break;
+            }
+            pair_tried = true;
+            let ctx = PairStep {
+                problem,
+                settings,
+                layout: &layout,
+                base_names: &base_names,
+            };
+            match ctx.run(
+                (&current, &current_oof, current_held_out),
+                &best,
+                &mut rounds,
+                &mut rejected,
+            ) {
+                Some(next) => {
+                    (current, current_oof, current_held_out) = next;
+                    continue;
+                }
+                None => break,
+            }
         }
         round.accepted = Some(best.name);
         rounds.push(round);
