@@ -40,9 +40,7 @@ fn at_magnitude(name: EffectName, m: f64) -> Effect {
         },
         EffectName::InputDelay => Effect::InputDelay { delay_secs: m },
         // The limit is 0.6 m/s (the excitation's largest command) minus m.
-        EffectName::InputSaturation => Effect::InputSaturation {
-            limit_mps: 0.6 - m,
-        },
+        EffectName::InputSaturation => Effect::InputSaturation { limit_mps: 0.6 - m },
         EffectName::AxisCoupling => Effect::AxisCoupling { angle_rad: m },
         EffectName::LoopGain => Effect::LoopGain {
             kx: 1.0 - m,

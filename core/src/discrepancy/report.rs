@@ -197,9 +197,12 @@ pub fn text(r: &DiscrepancyReport, flight: &UniformSeries, source: &str) -> Stri
             (Some(p), Some(g)) => format!("p {p:.1e}, out-of-fold gain {:+.0} %", 100.0 * g),
             _ => format!("fit-part RSS {:+.1} %", -100.0 * c.rss_reduction),
         };
+        let with = c
+            .with
+            .map_or(String::new(), |w| format!(" together with {w}"));
         let _ = writeln!(
             s,
-            "   rejected: {} ({}): {} ({evidence})",
+            "   rejected: {} ({}){with}: {} ({evidence})",
             c.name,
             params.join(", "),
             c.reason.describe()

@@ -420,10 +420,7 @@ impl Effect {
             EffectName::InputDelay => Effect::InputDelay { delay_secs: p(0) },
             EffectName::InputSaturation => Effect::InputSaturation { limit_mps: p(0) },
             EffectName::AxisCoupling => Effect::AxisCoupling { angle_rad: p(0) },
-            EffectName::LoopGain => Effect::LoopGain {
-                kx: p(0),
-                ky: p(1),
-            },
+            EffectName::LoopGain => Effect::LoopGain { kx: p(0), ky: p(1) },
             EffectName::Feedforward => Effect::Feedforward {
                 beta_x: p(0),
                 beta_y: p(1),

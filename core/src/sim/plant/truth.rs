@@ -226,7 +226,9 @@ impl Plant {
             }
             let u = self.applied_at(self.time_secs);
             if self.dynamics.has_feedforward() && u != self.applied {
-                self.state = self.dynamics.feedforward_jump(&self.state, &self.applied, &u);
+                self.state = self
+                    .dynamics
+                    .feedforward_jump(&self.state, &self.applied, &u);
             }
             self.applied = u;
             self.integrate(next - self.time_secs, &u);
