@@ -218,3 +218,45 @@ fn rejects_bad_settings_and_too_short_flights() {
     };
     assert!(analyse(&flight, &nominal_start(), &bad).is_err());
 }
+
+#[test]
+fn names_a_slow_loop_with_setpoint_feedforward() {
+    // What the research found on PX4 position-control flights: most of a setpoint
+    // change reaches the velocity at once (β ≈ 0.85) and the rest follows slowly
+    // (τ ≈ 2 s). The feedforward is named with its β and the slow time constant with it;
+    // the τ of the small slow remainder is weakly identified (on seed 62 it comes out at
+    // 1.1 s with a loop gain of 0.94 alongside), so only β is held to 15 % here.
+    use cloudpilot_core::physics::Effect;
+    let truth = EffectSet::none()
+        .with(Effect::TimeConstant {
+            tau_x_secs: 2.0,
+            tau_y_secs: 1.6,
+        })
+        .with(Effect::Feedforward {
+            beta_x: 0.85,
+            beta_y: 0.8,
+        });
+    for seed in [61, 62] {
+        let flight = plant_flight(&truth, seed, FLIGHT_SECS);
+        let report = analyse(&flight, &nominal_start(), &DiscrepancySettings::default()).unwrap();
+        let named = names(&report.effects);
+        assert!(
+            named.contains(&EffectName::Feedforward) && named.contains(&EffectName::TimeConstant),
+            "seed {seed}: {}",
+            report.summary
+        );
+        let beta = report.effects.get(EffectName::Feedforward).unwrap();
+        let err = param_error(&truth.get(EffectName::Feedforward).unwrap(), &beta);
+        assert!(
+            err <= 0.15,
+            "seed {seed}: β error {err}: {}",
+            report.summary
+        );
+        assert!(
+            report.gap_reduction >= 0.6,
+            "seed {seed}: {:.4} -> {:.4}",
+            report.gap_before,
+            report.gap_after
+        );
+    }
+}
