@@ -31,16 +31,21 @@ pub struct DemoUav {
 
 /// What the demo's `n`-th UAV (from 0) flies: three kinds in turn, the thesis's UAV
 /// (its N(0.5, 0.1) s delays, its circle), a lemniscate on N(0.3, 0.05) s and a fast
-/// circle on N(0.1, 0.02) s; each further three one column to the right.
+/// circle on N(0.1, 0.02) s; each further three one row (2 m) up, then down
+/// (`y = 0, 2, −2, 4, −4`: fifteen inside the default geofence). Paths of a row are 1 m
+/// apart at their closest, rows 1 m too: more than the 0.9 m the separation check asks
+/// of two UAVs not yet flown, whenever each is assigned.
 pub fn demo_uav(n: usize) -> DemoUav {
-    let column = (n / 3) as f64 * 1.6;
+    let row = n / 3;
+    let side = if row % 2 == 1 { 1.0 } else { -1.0 };
+    let y_m = side * row.div_ceil(2) as f64 * 2.0;
     let (link, effects, trajectory) = match n % 3 {
         0 => (
             LinkSettings::thesis(),
             "quadratic_drag",
             Trajectory::Circle {
-                center_x_m: -1.4 + column,
-                center_y_m: 0.0,
+                center_x_m: -2.1,
+                center_y_m: y_m,
                 radius_m: 0.5,
                 period_secs: 10.0,
                 phase_rad: 0.0,
@@ -50,8 +55,8 @@ pub fn demo_uav(n: usize) -> DemoUav {
             LinkSettings::normal(0.3, 0.05),
             "linear_drag,constant_wind",
             Trajectory::Lemniscate {
-                center_x_m: 0.2 + column,
-                center_y_m: 0.0,
+                center_x_m: 0.0,
+                center_y_m: y_m,
                 half_width_m: 0.6,
                 period_secs: 16.0,
             },
@@ -60,8 +65,8 @@ pub fn demo_uav(n: usize) -> DemoUav {
             LinkSettings::normal(0.1, 0.02),
             "time_constant",
             Trajectory::Circle {
-                center_x_m: 1.8 + column,
-                center_y_m: 0.0,
+                center_x_m: 2.0,
+                center_y_m: y_m,
                 radius_m: 0.4,
                 period_secs: 8.0,
                 phase_rad: std::f64::consts::FRAC_PI_2,
@@ -210,5 +215,45 @@ impl Demo {
         }
         let report = self.server.stop().await?;
         failed.map_or(Ok(report), Err)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::separation::SeparationSettings;
+    use crate::separation::assignment::{Assigned, check_assignment};
+    use crate::separation::tracking::TrackingErrorSettings;
+
+    /// The demo assigns its UAVs one after another through the service's separation
+    /// check, milliseconds apart: its default fleet, and every fleet that fits in the
+    /// geofence, must pass it whatever those milliseconds are (each UAV with the margin
+    /// of a UAV not yet flown).
+    #[test]
+    fn the_default_layout_passes_the_separation_check() {
+        let settings = SeparationSettings::default();
+        let margin_m = TrackingErrorSettings::default().unknown_error_m;
+        let limits = crate::trajectory::TrajectoryLimits::default();
+        let fleet: Vec<DemoUav> = (0..15).map(demo_uav).collect();
+        for uav in &fleet {
+            assert_eq!(uav.trajectory.validate(&limits), Ok(()), "{}", uav.id);
+        }
+        for offset_ms in [0, 7, 50, 400, 2_500] {
+            let assigned: Vec<Assigned<'_>> = fleet
+                .iter()
+                .enumerate()
+                .map(|(i, uav)| Assigned {
+                    uav_id: &uav.id,
+                    trajectory: &uav.trajectory,
+                    start_server_nanos: i as i64 * offset_ms * 1_000_000,
+                    margin_m,
+                })
+                .collect();
+            for (i, new) in assigned.iter().enumerate() {
+                let now = new.start_server_nanos;
+                let result = check_assignment(new, &assigned[..i], now, &settings);
+                assert_eq!(result, Ok(()), "{} with offset {offset_ms} ms", new.uav_id);
+            }
+        }
     }
 }

@@ -26,7 +26,9 @@
 //! See `ARCHITECTURE.md` for the whole map and the rules that keep it in shape.
 
 pub use cloudpilot_core as core;
-pub use cloudpilot_core::{discrepancy, figure, flight, model, mpc, ncs, physics, sim, trajectory};
+pub use cloudpilot_core::{
+    discrepancy, figure, flight, model, mpc, ncs, physics, separation, sim, trajectory,
+};
 
 pub mod bench;
 pub mod charts;

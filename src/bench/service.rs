@@ -145,6 +145,7 @@ async fn fleet_row(
         gp_learning: false,
         register: Vec::new(),
         edge: Default::default(),
+        separation: Default::default(),
     })
     .await?;
     let state = server.state().clone();
@@ -163,7 +164,9 @@ async fn fleet_row(
             period_secs: 10.0,
             phase_rad: phase,
         };
-        state.assign_trajectory(&id, circle).await?;
+        // The fleet shares one circle on purpose (a load, not a traffic plan): its
+        // separation conflicts are accepted, and the live check sees every pair.
+        state.assign_trajectory_with(&id, circle, true).await?;
         let link = LinkSettings::constant(0.01);
         let settings = SimUavSettings {
             server_url: format!("ws://{addr}"),

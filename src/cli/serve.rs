@@ -11,8 +11,10 @@ use anyhow::Context;
 use super::{read_model_version, runtime};
 use crate::demo::Demo;
 use crate::physics::EffectSet;
+use crate::separation::SeparationSettings;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
 use crate::service::limits::EdgeLimits;
+use crate::service::separation::SeparationConfig;
 use crate::shutdown::stop_signal_or_after;
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::PlantSettings;
@@ -54,6 +56,14 @@ pub struct ServerArgs {
     pub gp_learning: Option<bool>,
     #[command(flatten)]
     pub edge: EdgeArgs,
+    /// Minimum separation between two UAVs before their tracking-error margins, m:
+    /// assignments that come closer are refused (409) and predicted losses raise alarms.
+    #[arg(long, value_name = "M", default_value_t = SeparationSettings::default().d_min_m)]
+    pub separation_m: f64,
+    /// Resolve predicted losses of separation: the lower-priority UAV of the pair holds
+    /// its position until the conflict clears, then resumes its trajectory.
+    #[arg(long)]
+    pub separation_resolve: bool,
 }
 
 /// The limits at the server's edge an operator sets (defaults: `EdgeLimits`).
@@ -199,7 +209,23 @@ impl ServerArgs {
             gp_learning: self.gp_learning.unwrap_or(gp_learning_default),
             register,
             edge: self.edge.limits()?,
+            separation: self.separation()?,
         })
+    }
+
+    fn separation(&self) -> anyhow::Result<SeparationConfig> {
+        let config = SeparationConfig {
+            settings: SeparationSettings {
+                d_min_m: self.separation_m,
+                ..SeparationSettings::default()
+            },
+            resolve: self.separation_resolve,
+            ..SeparationConfig::default()
+        };
+        config
+            .validate()
+            .with_context(|| format!("--separation-m {}", self.separation_m))?;
+        Ok(config)
     }
 }
 

@@ -78,14 +78,33 @@ pub trait ControlSession: Send + 'static {
     fn on_link(&mut self, now_nanos: Nanos, connected: bool) -> SessionOutput;
     /// The 10 Hz control tick (MPC solve).
     fn on_tick(&mut self, now_nanos: Nanos) -> SessionOutput;
-    /// Assigns a (validated) trajectory.
-    fn set_trajectory(&mut self, now_nanos: Nanos, trajectory: Trajectory) -> SessionOutput;
+    /// Assigns a (validated) trajectory whose `t = 0` is server time `start_nanos`: now
+    /// for an operator's assignment, later for a trajectory resumed after a hold.
+    fn set_trajectory(&mut self, start_nanos: Nanos, trajectory: Trajectory) -> SessionOutput;
     /// Applies an operator command; `Err` says why it was refused.
     fn command(&mut self, now_nanos: Nanos, command: &UavCommand) -> Result<SessionOutput, String>;
     /// The session's status.
     fn status(&self) -> SessionStatus;
     /// The session settings, recorded with the flight.
     fn settings_json(&self) -> serde_json::Value;
+    /// Where the UAV is predicted to be over the newest horizon, for the live
+    /// separation check; `None` (the default) if the session has not planned.
+    fn predicted_path(&self) -> Option<PredictedPath> {
+        None
+    }
+}
+
+/// A UAV's predicted path on the server clock: `positions_m[i]` at
+/// `t0_server_nanos + i·dt_secs`, position 0 the compensated estimate `x̂(k)` and the
+/// rest the MPC's predicted horizon `X(k)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictedPath {
+    /// Time of position 0 (the tick the horizon was planned at), server clock.
+    pub t0_server_nanos: Nanos,
+    /// Step between positions, s.
+    pub dt_secs: f64,
+    /// Horizontal positions `[x, y]`, m.
+    pub positions_m: Vec<[f64; 2]>,
 }
 
 /// Makes sessions, and the protocol's error messages for frames the service refuses.

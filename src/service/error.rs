@@ -11,6 +11,7 @@ use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::separation::assignment::Conflict;
 use crate::store::StoreError;
 
 /// An error answer of the API.
@@ -46,6 +47,14 @@ pub enum ApiError {
     /// 409: the request conflicts with the current state (e.g. UAV already exists).
     #[error("{0}")]
     Conflict(String),
+    /// 409: the trajectory loses separation with other UAVs' (the body lists them).
+    #[error("{message}")]
+    SeparationConflict {
+        /// What happened and how to accept it anyway.
+        message: String,
+        /// Each conflicting UAV with the closest approach, in order of time.
+        conflicts: Vec<Conflict>,
+    },
     /// 422: a well-formed request that breaks a rule (e.g. a trajectory outside the
     /// geofence); the message says which.
     #[error("{0}")]
@@ -63,13 +72,17 @@ pub enum ApiError {
 pub struct ErrorBody {
     /// Machine-readable code: `unauthorized`, `forbidden`, `not_found`, `bad_request`,
     /// `payload_too_large`, `unsupported_media_type`, `too_many_requests`, `conflict`,
-    /// `unprocessable`, `unavailable`, `internal`.
+    /// `separation_conflict`, `unprocessable`, `unavailable`, `internal`.
     pub error: String,
     /// What went wrong, for a human.
     pub message: String,
     /// For `internal`: the id the server log's line about this failure carries.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub request_id: Option<String>,
+    /// For `separation_conflict`: the UAVs the trajectory loses separation with.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(schema_with = super::schema::conflicts)]
+    pub conflicts: Vec<Conflict>,
 }
 
 /// A fresh id for one failed request: 16 random hex digits.
@@ -95,6 +108,7 @@ impl ApiError {
                 (StatusCode::TOO_MANY_REQUESTS, "too_many_requests")
             }
             ApiError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
+            ApiError::SeparationConflict { .. } => (StatusCode::CONFLICT, "separation_conflict"),
             ApiError::Unprocessable(_) => (StatusCode::UNPROCESSABLE_ENTITY, "unprocessable"),
             ApiError::Unavailable(_) => (StatusCode::SERVICE_UNAVAILABLE, "unavailable"),
             ApiError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
@@ -135,10 +149,15 @@ impl IntoResponse for ApiError {
             }
             other => (other.to_string(), None),
         };
+        let conflicts = match &self {
+            ApiError::SeparationConflict { conflicts, .. } => conflicts.clone(),
+            _ => Vec::new(),
+        };
         let body = ErrorBody {
             error: code.to_owned(),
             message,
             request_id,
+            conflicts,
         };
         let mut response = (status, Json(body)).into_response();
         if let ApiError::TooManyRequests {

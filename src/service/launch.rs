@@ -22,7 +22,9 @@ use super::error::ApiError;
 use super::learning::{LearningConfig, RefitPool};
 use super::limits::EdgeLimits;
 use super::ncs_session::{FactoryError, NcsFactory};
+use super::separation::SeparationConfig;
 use super::state::{AppState, ServiceConfig};
+use crate::separation::SeparationError;
 
 /// How to start a server.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,6 +48,8 @@ pub struct ServerSettings {
     pub register: Vec<(String, String)>,
     /// Limits at the edge (connections, timeouts, body size, wrong-token throttle).
     pub edge: EdgeLimits,
+    /// Separation between the UAVs: d_min, margins, resolution on or off.
+    pub separation: SeparationConfig,
 }
 
 /// Why a server could not start or stop cleanly.
@@ -54,6 +58,9 @@ pub enum LaunchError {
     /// The operator token is empty.
     #[error("the operator token must not be empty")]
     EmptyToken,
+    /// The separation settings are out of range.
+    #[error("separation settings: {0}")]
+    Separation(#[from] SeparationError),
     /// The visualisation target could not be opened.
     #[error("opening the visualisation stream: {0}")]
     Viz(#[source] VizError),
@@ -127,6 +134,7 @@ impl RunningServer {
         if token.trim().is_empty() {
             return Err(LaunchError::EmptyToken);
         }
+        settings.separation.validate()?;
         // Before the store is opened for nothing: a bad target fails the start.
         let viz = viz::open(settings.rerun.as_ref()).map_err(LaunchError::Viz)?;
         let learning = LearningConfig {
@@ -145,6 +153,7 @@ impl RunningServer {
         let config = ServiceConfig {
             web_dir: settings.web_dir.clone(),
             edge: settings.edge.clone(),
+            separation: settings.separation,
             ..ServiceConfig::default()
         };
         let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());

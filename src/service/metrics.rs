@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::faults::Fault;
+use super::separation::SeparationMetrics;
 
 /// Latencies kept for the percentiles.
 pub const LATENCY_WINDOW: usize = 20_000;
@@ -63,6 +64,9 @@ pub struct MetricsSnapshot {
     pub faults: u64,
     /// The most recent faults, oldest first.
     pub recent_faults: Vec<Fault>,
+    /// The separation checks: alarms, holds, refused and overridden assignments, the
+    /// live check's cost.
+    pub separation: SeparationMetrics,
 }
 
 impl Metrics {

@@ -22,6 +22,8 @@
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
 //!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
+//! - [`separation`]: keeping the fleet apart (the assignment check's 409, the live
+//!   monitor's alarms, opt-in resolution by holds).
 
 pub mod access;
 pub mod auth;
@@ -44,6 +46,7 @@ mod recorder;
 mod registry;
 pub mod rest;
 mod schema;
+pub mod separation;
 mod session;
 pub mod state;
 pub mod status;
@@ -157,6 +160,19 @@ pub async fn serve(
         std::time::Duration::from_secs(1),
         cancel.clone(),
     ));
+    if let Err(e) = state.separation() {
+        cancel.cancel();
+        let _ = forward.await;
+        let _ = watch.await;
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("separation settings: {e}"),
+        ));
+    }
+    state
+        .shared
+        .tracker
+        .spawn(separation::run_monitor(state.clone(), cancel.clone()));
     let config = state.config();
     let result = http_server::run(
         listener,

@@ -18,7 +18,9 @@ use crate::ncs::session::{Session, SessionSettings};
 use crate::ncs::session_events::{self as core_events, SessionEvent};
 use crate::trajectory::Trajectory;
 
-use super::control::{ControlSession, Refusal, SessionFactory, SessionOutput, UavCommand};
+use super::control::{
+    ControlSession, PredictedPath, Refusal, SessionFactory, SessionOutput, UavCommand,
+};
 use super::learning::{GpLearner, LearnerEvent, LearningConfig};
 use super::status::{RefitOutcome, SessionStatus};
 
@@ -243,9 +245,22 @@ impl ControlSession for NcsSession {
         out
     }
 
-    fn set_trajectory(&mut self, now_nanos: Nanos, trajectory: Trajectory) -> SessionOutput {
-        self.session.set_trajectory(trajectory, now_nanos);
+    fn set_trajectory(&mut self, start_nanos: Nanos, trajectory: Trajectory) -> SessionOutput {
+        self.session.set_trajectory(trajectory, start_nanos);
         SessionOutput::default()
+    }
+
+    fn predicted_path(&self) -> Option<PredictedPath> {
+        let horizon = self.session.last_horizon()?;
+        let estimate = self.session.last_estimate()?;
+        let x0 = [estimate.state[0], estimate.state[1]];
+        Some(PredictedPath {
+            t0_server_nanos: horizon.stamp_server_nanos,
+            dt_secs: horizon.dt_secs,
+            positions_m: std::iter::once(x0)
+                .chain(horizon.predicted.iter().map(|x| [x[0], x[1]]))
+                .collect(),
+        })
     }
 
     fn command(&mut self, now_nanos: Nanos, command: &UavCommand) -> Result<SessionOutput, String> {

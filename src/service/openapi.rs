@@ -12,6 +12,7 @@ use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
 use super::rest;
 use super::schema;
+use super::separation::{SeparationAlarm, SeparationMetrics};
 use super::status::{SessionStatus, UavStatus};
 use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
 
@@ -38,7 +39,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, SeparationAlarm, SeparationMetrics, rest::RegisterUav, rest::RegisteredUav
     )),
     modifiers(&BearerAuth)
 )]

@@ -10,6 +10,7 @@ use utoipa::ToSchema;
 use crate::store::{Event, Horizon, Sample};
 
 use super::faults::Fault;
+use super::separation::SeparationAlarm;
 use super::status::UavStatus;
 
 /// One message of the operator stream. Tagged by `type`.
@@ -46,6 +47,11 @@ pub enum OperatorMsg {
     Fault {
         /// What failed.
         fault: Fault,
+    },
+    /// A separation alarm was raised or cleared (live only).
+    Separation {
+        /// The change, with every UAV alarmed after it.
+        alarm: SeparationAlarm,
     },
     /// Replay only: the stored flight has been sent completely.
     ReplayEnd {

@@ -74,7 +74,7 @@ impl AppState {
             },
         )?;
         if let Some(trajectory) = record.trajectory.clone() {
-            self.hand_trajectory(&handle, trajectory).await?;
+            self.hand_trajectory(&handle, trajectory, None).await?;
         }
         let mut commands = Vec::new();
         commands.extend(

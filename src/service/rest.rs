@@ -18,7 +18,7 @@ use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiBytes, ApiJson, ApiPath, ApiQuery};
 use super::import::{ImportAnswer, ImportQuery, import_request};
 use super::metrics::MetricsSnapshot;
-use super::schema::TrajectorySchema;
+use super::schema::AssignRequestSchema;
 use super::state::AppState;
 use super::status::UavStatus;
 
@@ -99,20 +99,63 @@ pub async fn register_uav(
     ))
 }
 
+/// Body of `PUT /api/uavs/{id}/trajectory`: a trajectory, or
+/// `{"trajectory": ..., "override": true}`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssignTrajectory {
+    /// The trajectory.
+    pub trajectory: Trajectory,
+    /// Accept it although it loses separation with other UAVs.
+    pub override_conflicts: bool,
+}
+
+impl<'de> Deserialize<'de> for AssignTrajectory {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Wrapped {
+            trajectory: Trajectory,
+            #[serde(default, rename = "override")]
+            override_conflicts: bool,
+        }
+        let value = serde_json::Value::deserialize(d)?;
+        if value.get("trajectory").is_some() {
+            let w: Wrapped = serde_json::from_value(value).map_err(serde::de::Error::custom)?;
+            Ok(Self {
+                trajectory: w.trajectory,
+                override_conflicts: w.override_conflicts,
+            })
+        } else {
+            let trajectory = serde_json::from_value(value).map_err(serde::de::Error::custom)?;
+            Ok(Self {
+                trajectory,
+                override_conflicts: false,
+            })
+        }
+    }
+}
+
 /// Assign a trajectory. Validated (finite numbers, inside the geofence, within the
-/// speed limit); 422 with the reason otherwise.
+/// speed limit; 422 with the reason otherwise) and checked against every other UAV's
+/// trajectory: one that comes closer than d_min plus both UAVs' tracking-error margins
+/// is refused with 409 (`separation_conflict`, the body's `conflicts` name each other
+/// UAV with the time, place and distance of the closest approach), unless the body is
+/// `{"trajectory": ..., "override": true}`, which accepts it and records the conflicts
+/// as a `separation_override` event.
 #[utoipa::path(put, path = "/api/uavs/{id}/trajectory", tag = "uavs",
     params(("id" = String, Path, description = "UAV id")),
-    request_body(content = TrajectorySchema, description = "A trajectory (one of the `kind`s); unknown fields are refused (422)"),
-    responses((status = 204), (status = 400, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    request_body(content = AssignRequestSchema, description = "A trajectory (one of the `kind`s), or `{\"trajectory\", \"override\"}`; unknown fields are refused (422)"),
+    responses((status = 204), (status = 400, body = ErrorBody), (status = 409, body = ErrorBody, description = "The trajectory loses separation with other UAVs (`separation_conflict`, with `conflicts`)"), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
     security(("bearer" = [])))]
 pub async fn put_trajectory(
     _: Operator,
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
-    ApiJson(trajectory): ApiJson<Trajectory>,
+    ApiJson(body): ApiJson<AssignTrajectory>,
 ) -> Result<axum::http::StatusCode, ApiError> {
-    state.assign_trajectory(&id, trajectory).await?;
+    state
+        .assign_trajectory_with(&id, body.trajectory, body.override_conflicts)
+        .await?;
     Ok(axum::http::StatusCode::NO_CONTENT)
 }
 

@@ -166,18 +166,128 @@ pub fn trajectory_or_null() -> Schema {
     Schema::OneOf(one_of)
 }
 
-/// The trajectory schema as a type, for `request_body`.
-pub struct TrajectorySchema;
+fn xy(description: &str) -> Schema {
+    Schema::Array(
+        ArrayBuilder::new()
+            .items(RefOr::T(Schema::Object(
+                ObjectBuilder::new().schema_type(Type::Number).build(),
+            )))
+            .min_items(Some(2))
+            .max_items(Some(2))
+            .description(Some(description))
+            .build(),
+    )
+}
 
-impl utoipa::PartialSchema for TrajectorySchema {
+fn integer(description: &str) -> Object {
+    ObjectBuilder::new()
+        .schema_type(Type::Integer)
+        .description(Some(description))
+        .build()
+}
+
+/// The core's separation `Conflict` (its serde form): one UAV a new trajectory loses
+/// separation with, at its closest approach.
+/// `the_conflict_schema_matches_the_core_serde_form` checks it against the type.
+pub fn conflict() -> Object {
+    let fields: Vec<(&str, Schema)> = vec![
+        (
+            "other_uav_id",
+            ObjectBuilder::new()
+                .schema_type(Type::String)
+                .description(Some("The other UAV"))
+                .build()
+                .into(),
+        ),
+        (
+            "first_loss_server_nanos",
+            integer("When the distance first drops below `required_m`, server clock, ns").into(),
+        ),
+        (
+            "closest_server_nanos",
+            integer("Time of the closest approach, server clock, ns").into(),
+        ),
+        (
+            "closest_in_secs",
+            number("Time of the closest approach, s from the check").into(),
+        ),
+        (
+            "new_at_m",
+            xy("Where the UAV being assigned is then, `[x, y]` m"),
+        ),
+        ("other_at_m", xy("Where the other UAV is then, `[x, y]` m")),
+        ("distance_m", number("Their distance then, m").into()),
+        (
+            "required_m",
+            number("The separation they need: d_min plus both tracking-error margins, m").into(),
+        ),
+    ];
+    let mut b = ObjectBuilder::new()
+        .schema_type(Type::Object)
+        .description(Some(
+            "A predicted loss of separation between the new trajectory and another UAV's",
+        ))
+        .additional_properties(Some(AdditionalProperties::<Schema>::FreeForm(false)));
+    for (name, schema) in fields {
+        b = b.property(name, schema).required(name);
+    }
+    b.build()
+}
+
+/// A list of [`conflict`]s (the 409 body's `conflicts`).
+pub fn conflicts() -> Schema {
+    Schema::Array(
+        ArrayBuilder::new()
+            .items(RefOr::T(Schema::Object(conflict())))
+            .description(Some(
+                "`separation_conflict` only: every UAV the trajectory loses separation with, \
+                 in order of the closest approach",
+            ))
+            .build(),
+    )
+}
+
+/// The body of `PUT /api/uavs/{id}/trajectory`: a trajectory, or
+/// `{"trajectory": ..., "override": true}` to accept a separation conflict.
+pub fn assign_request() -> OneOf {
+    let wrapped = ObjectBuilder::new()
+        .schema_type(Type::Object)
+        .description(Some(
+            "A trajectory with options: `override: true` accepts it although it loses \
+             separation with other UAVs (recorded as a `separation_override` event)",
+        ))
+        .property("trajectory", Schema::OneOf(trajectory()))
+        .required("trajectory")
+        .property(
+            "override",
+            ObjectBuilder::new()
+                .schema_type(Type::Boolean)
+                .description(Some("Accept a separation conflict. Default false"))
+                .build(),
+        )
+        .additional_properties(Some(AdditionalProperties::<Schema>::FreeForm(false)))
+        .build();
+    OneOfBuilder::new()
+        .description(Some(
+            "A trajectory (one of the `kind`s), or `{\"trajectory\", \"override\"}`",
+        ))
+        .item(Schema::OneOf(trajectory()))
+        .item(wrapped)
+        .build()
+}
+
+/// The assignment body's schema as a type, for `request_body`.
+pub struct AssignRequestSchema;
+
+impl utoipa::PartialSchema for AssignRequestSchema {
     fn schema() -> RefOr<Schema> {
-        RefOr::T(Schema::OneOf(trajectory()))
+        RefOr::T(Schema::OneOf(assign_request()))
     }
 }
 
-impl utoipa::ToSchema for TrajectorySchema {
+impl utoipa::ToSchema for AssignRequestSchema {
     fn name() -> std::borrow::Cow<'static, str> {
-        "Trajectory".into()
+        "AssignTrajectory".into()
     }
 }
 
@@ -239,6 +349,28 @@ mod tests {
             assert!(serde_json::from_value::<Trajectory>(more).is_err());
             assert_eq!(variant["additionalProperties"], false);
         }
+    }
+
+    #[test]
+    fn the_conflict_schema_matches_the_core_serde_form() {
+        let c = crate::separation::assignment::Conflict {
+            other_uav_id: "b".into(),
+            first_loss_server_nanos: 1,
+            closest_server_nanos: 2,
+            closest_in_secs: 0.5,
+            new_at_m: [0.0, 1.0],
+            other_at_m: [0.2, 1.0],
+            distance_m: 0.2,
+            required_m: 0.9,
+        };
+        let json = serde_json::to_value(&c).unwrap();
+        let schema = serde_json::to_value(conflict()).unwrap();
+        let mut written: Vec<&String> = json.as_object().unwrap().keys().collect();
+        let mut listed: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+        written.sort();
+        listed.sort();
+        assert_eq!(written, listed);
+        assert_eq!(schema["required"].as_array().unwrap().len(), listed.len());
     }
 
     #[test]

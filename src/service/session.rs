@@ -30,12 +30,13 @@ use tokio_util::task::TaskTracker;
 
 use crate::core::Nanos;
 use crate::ncs::session_events::SessionEvent;
+use crate::separation::tracking::{TrackingErrorSettings, TrackingErrorTracker};
 use crate::store::{NewFlight, Store};
 use crate::trajectory::Trajectory;
 
 use super::clock::Clock;
 use super::clock::unix_ms;
-use super::control::{ControlSession, SessionFactory, SessionOutput, UavCommand};
+use super::control::{ControlSession, PredictedPath, SessionFactory, SessionOutput, UavCommand};
 use super::faults::{FaultKind, Faults};
 use super::metrics::Metrics;
 use super::recorder::{FlightRecorder, Outlets};
@@ -67,6 +68,8 @@ pub(crate) struct TaskContext {
     pub tick_period_secs: f64,
     /// Commands queued per session before senders wait.
     pub queue: usize,
+    /// How a UAV's recent tracking error (its separation margin) is measured.
+    pub tracking: TrackingErrorSettings,
     /// Stops the task (service shutdown).
     pub cancel: CancellationToken,
 }
@@ -87,7 +90,26 @@ pub(crate) enum SessionCmd {
     },
     SetTrajectory {
         trajectory: Trajectory,
+        /// Recorded as an event after the assignment (an accepted separation conflict).
+        note: Option<(String, serde_json::Value)>,
         done: oneshot::Sender<()>,
+    },
+    /// Separation resolution: hover at `at_m` until released; the trajectory flown so
+    /// far is kept for the release.
+    Hold {
+        at_m: [f64; 2],
+        detail: serde_json::Value,
+    },
+    /// The end of a hold: the kept trajectory again, its start `held_nanos` later.
+    Release {
+        held_nanos: Nanos,
+        detail: serde_json::Value,
+    },
+    /// An event recorded in the UAV's flight (a separation alarm).
+    Record {
+        at_nanos: Nanos,
+        kind: String,
+        detail: serde_json::Value,
     },
     Command {
         command: UavCommand,
@@ -102,6 +124,21 @@ pub(crate) struct Published {
     pub connected: bool,
     pub last_seen_nanos: Option<Nanos>,
     pub flight_id: Option<i64>,
+    pub separation: SeparationView,
+}
+
+/// What the separation checks read about a session.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub(crate) struct SeparationView {
+    /// The trajectory it flies (assigned, or the hover of a hold) and the server time
+    /// of its `t = 0`; `None` until one is assigned.
+    pub assigned: Option<(Trajectory, Nanos)>,
+    /// The UAV's recent tracking error (its separation margin), m.
+    pub margin_m: f64,
+    /// Its newest predicted path.
+    pub path: Option<PredictedPath>,
+    /// Whether it holds for a predicted conflict.
+    pub holding: bool,
 }
 
 /// The handle the fleet registry keeps for a session task.
@@ -121,8 +158,13 @@ pub(crate) fn spawn_session(
     failed_text: String,
 ) -> SessionHandle {
     let (tx, rx) = mpsc::channel(ctx.queue);
+    let errors = TrackingErrorTracker::new(ctx.tracking).ok();
     let (published, pub_rx) = watch::channel(Published {
         status: session.status(),
+        separation: SeparationView {
+            margin_m: errors.as_ref().map_or(0.0, TrackingErrorTracker::margin_m),
+            ..SeparationView::default()
+        },
         ..Published::default()
     });
     let task = Task {
@@ -135,6 +177,9 @@ pub(crate) fn spawn_session(
         detached_nanos: None,
         failed_text,
         trajectory: None,
+        held: None,
+        pending: Vec::new(),
+        tracker: errors,
         settings: Vec::new(),
     };
     tracker.spawn(task.run(session, rx));
@@ -154,10 +199,18 @@ struct Task {
     /// When the UAV's connection went away (`None` while connected).
     detached_nanos: Option<Nanos>,
     failed_text: String,
-    /// What a replacement session must be given again: the trajectory and the last
-    /// compensation / GP-learning commands.
-    trajectory: Option<Trajectory>,
+    /// What a replacement session must be given again: the trajectory (with the
+    /// server time of its `t = 0`) and the last compensation / GP-learning commands.
+    trajectory: Option<(Trajectory, Nanos)>,
     settings: Vec<UavCommand>,
+    /// The trajectory a separation hold interrupted, resumed at its release.
+    held: Option<(Trajectory, Nanos)>,
+    /// Events of assignments made before the UAV's first connection (an accepted
+    /// separation conflict), recorded at the start of its flight.
+    pending: Vec<(String, serde_json::Value)>,
+    /// The UAV's tracking errors since its assignment (`None` only with settings the
+    /// service refuses to start with).
+    tracker: Option<TrackingErrorTracker>,
 }
 
 /// The control logic panicked.
@@ -187,6 +240,9 @@ impl Task {
                 _ = interval.tick(), if ticking => {
                     let Some(mut s) = session.take() else { break };
                     let now = self.ctx.clock.now_nanos();
+                    if let Some(tracker) = self.tracker.as_mut() {
+                        tracker.expire(now);
+                    }
                     let joined = tokio::task::spawn_blocking(move || {
                         let out = s.on_tick(now);
                         (s, out)
@@ -284,8 +340,8 @@ impl Task {
         let settings = self.settings.clone();
         let restored = std::panic::catch_unwind(AssertUnwindSafe(|| {
             let mut outs = Vec::new();
-            if let Some(t) = trajectory {
-                outs.push(fresh.set_trajectory(now, t));
+            if let Some((t, start)) = trajectory {
+                outs.push(fresh.set_trajectory(start, t));
             }
             for command in &settings {
                 if let Ok(out) = fresh.command(now, command) {
@@ -354,15 +410,47 @@ impl Task {
                     self.emit(now, out);
                 }
             }
-            SessionCmd::SetTrajectory { trajectory, done } => {
-                let detail = serde_json::to_value(&trajectory).unwrap_or_default();
-                self.recorder.desired_path(now, &trajectory);
-                self.trajectory = Some(trajectory.clone());
-                let out = guarded(|| s.set_trajectory(now, trajectory))?;
-                self.emit(now, out);
-                self.recorder.event(now, "trajectory", detail);
+            SessionCmd::SetTrajectory {
+                trajectory,
+                note,
+                done,
+            } => {
+                self.held = None;
+                self.assign(s, now, now, trajectory)?;
+                if let Some((kind, detail)) = note {
+                    if self.recorder.flight_id().is_some() {
+                        self.recorder.event(now, &kind, detail);
+                    } else {
+                        self.pending.push((kind, detail));
+                    }
+                }
+                // Published before the caller hears back, so the next assignment's
+                // separation check sees this one.
+                self.publish(s);
                 let _ = done.send(());
             }
+            SessionCmd::Hold { at_m, detail } => {
+                if self.held.is_none() {
+                    self.held = self.trajectory.clone();
+                }
+                let hover = Trajectory::Hover {
+                    x_m: at_m[0],
+                    y_m: at_m[1],
+                };
+                self.assign(s, now, now, hover)?;
+                self.recorder.event(now, "separation_hold", detail);
+            }
+            SessionCmd::Release { held_nanos, detail } => {
+                if let Some((trajectory, start)) = self.held.take() {
+                    self.assign(s, now, start + held_nanos, trajectory)?;
+                    self.recorder.event(now, "separation_release", detail);
+                }
+            }
+            SessionCmd::Record {
+                at_nanos,
+                kind,
+                detail,
+            } => self.recorder.event(at_nanos, &kind, detail),
             SessionCmd::Command { command, done } => {
                 let result = guarded(|| s.command(now, &command))?.map(|out| {
                     self.emit(now, out);
@@ -376,6 +464,27 @@ impl Task {
             }
         }
         self.publish(s);
+        Ok(())
+    }
+
+    /// Hands the session a trajectory starting at `start_nanos` and records it; its
+    /// tracking errors start afresh, as the session's own do.
+    fn assign(
+        &mut self,
+        s: &mut dyn ControlSession,
+        now: Nanos,
+        start_nanos: Nanos,
+        trajectory: Trajectory,
+    ) -> Result<(), Panicked> {
+        let detail = serde_json::to_value(&trajectory).unwrap_or_default();
+        self.recorder.desired_path(now, &trajectory);
+        self.trajectory = Some((trajectory.clone(), start_nanos));
+        if let Some(tracker) = self.tracker.as_mut() {
+            tracker.clear();
+        }
+        let out = guarded(|| s.set_trajectory(start_nanos, trajectory))?;
+        self.emit(now, out);
+        self.recorder.event(now, "trajectory", detail);
         Ok(())
     }
 
@@ -401,7 +510,11 @@ impl Task {
         if !self.ctx.outlets.log.start_flight(id, flight) {
             tracing::error!(uav = %self.uav_id, flight_id = id, "could not record a new flight: the log writer has stopped");
         }
-        self.recorder.start(id, self.ctx.clock.now_nanos());
+        let now = self.ctx.clock.now_nanos();
+        self.recorder.start(id, now);
+        for (kind, detail) in std::mem::take(&mut self.pending) {
+            self.recorder.event(now, &kind, detail);
+        }
     }
 
     /// Sends the output's messages (never waiting: a UAV that does not read its
@@ -415,6 +528,14 @@ impl Task {
             }
         }
         for event in &out.events {
+            if let (SessionEvent::Sample(sample), Some(tracker)) = (event, self.tracker.as_mut())
+                && self.trajectory.is_some()
+            {
+                let error_m = (sample.state[0] - sample.desired[0])
+                    .hypot(sample.state[1] - sample.desired[1]);
+                // A non-finite error (refused by the tracker) leaves the margin as it was.
+                let _ = tracker.push(sample.stamp_server_nanos, error_m);
+            }
             self.recorder.session_event(event);
         }
         for (kind, detail) in out.other_events {
@@ -428,6 +549,12 @@ impl Task {
             connected: self.conn.is_some(),
             last_seen_nanos: self.last_seen_nanos,
             flight_id: self.recorder.flight_id(),
+            separation: SeparationView {
+                assigned: self.trajectory.clone(),
+                margin_m: self.tracker.as_ref().map_or(0.0, |t| t.margin_m()),
+                path: s.predicted_path(),
+                holding: self.held.is_some(),
+            },
         });
     }
 }

@@ -8,6 +8,8 @@ use std::sync::{Arc, RwLock};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
+use crate::separation::SeparationError;
+use crate::separation::assignment::{AssignmentError, Conflict};
 use crate::store::{LogWriter, Store};
 use crate::trajectory::TrajectoryLimits;
 use crate::viz::{NoViz, VizSink};
@@ -21,6 +23,7 @@ use super::limits::{AuthThrottle, Connections, EdgeLimits, ThrottleSettings, Uav
 use super::metrics::{Metrics, MetricsSnapshot};
 use super::operator::{OperatorMsg, Operators};
 use super::recorder::Outlets;
+use super::separation::{Separation, SeparationConfig};
 use super::session::{SessionCmd, SessionHandle, TaskContext};
 use super::status::UavStatus;
 
@@ -53,6 +56,9 @@ pub struct ServiceConfig {
     /// Limits at the service's edge: connections, timeouts, body size, the
     /// wrong-token throttle.
     pub edge: EdgeLimits,
+    /// Separation between the fleet's UAVs: the assignment check, the live alarms and
+    /// the opt-in resolution (docs/separation.md).
+    pub separation: SeparationConfig,
 }
 
 impl Default for ServiceConfig {
@@ -68,6 +74,7 @@ impl Default for ServiceConfig {
             web_dir: Some("web".into()),
             idle_after_secs: 10.0,
             edge: EdgeLimits::default(),
+            separation: SeparationConfig::default(),
         }
     }
 }
@@ -85,6 +92,11 @@ pub(crate) struct Shared {
     pub connections: Arc<Connections>,
     pub uav_sockets: UavSockets,
     pub throttle: AuthThrottle,
+    /// The separation checks (bad settings: the service refuses to start).
+    pub separation: Result<Separation, SeparationError>,
+    /// Assignments are checked and handed over one at a time, so two cannot both pass
+    /// a check that each would fail against the other.
+    pub assigning: tokio::sync::Mutex<()>,
 }
 
 /// Everything the handlers share. Cheap to clone.
@@ -164,6 +176,7 @@ impl AppState {
             metrics: Arc::new(Metrics::default()),
             tick_period_secs: config.tick_period_secs,
             queue: config.session_queue,
+            tracking: config.separation.tracking,
             cancel: CancellationToken::new(),
         };
         Self {
@@ -184,6 +197,8 @@ impl AppState {
                     window: config.edge.auth_failure_window,
                     lockout: config.edge.auth_lockout,
                 }),
+                separation: Separation::new(config.separation),
+                assigning: tokio::sync::Mutex::new(()),
                 config,
             }),
         }
@@ -222,39 +237,108 @@ impl AppState {
             .collect()
     }
 
-    /// Validates `trajectory` against the service's limits and hands it to the UAV's
-    /// session; returns once the session has taken it. The REST endpoint and the demo
-    /// both assign trajectories through here.
+    /// Validates `trajectory` against the service's limits and the other UAVs'
+    /// trajectories (separation) and hands it to the UAV's session; returns once the
+    /// session has taken it. A conflict is refused (409 with the conflicts). The REST
+    /// endpoint and the demo both assign trajectories through here.
     pub async fn assign_trajectory(
         &self,
         uav_id: &str,
         trajectory: crate::trajectory::Trajectory,
     ) -> Result<(), ApiError> {
+        self.assign_trajectory_with(uav_id, trajectory, false)
+            .await
+            .map(|_| ())
+    }
+
+    /// Like [`AppState::assign_trajectory`]; with `override_conflicts` a conflicting
+    /// trajectory is accepted anyway, its conflicts recorded as a
+    /// `separation_override` event and returned.
+    pub async fn assign_trajectory_with(
+        &self,
+        uav_id: &str,
+        trajectory: crate::trajectory::Trajectory,
+        override_conflicts: bool,
+    ) -> Result<Vec<Conflict>, ApiError> {
         let handle = self
             .handle(uav_id)
             .ok_or_else(|| ApiError::NotFound(format!("no UAV `{uav_id}` is registered")))?;
         trajectory
             .validate(&self.config().limits)
             .map_err(|e| ApiError::Unprocessable(e.to_string()))?;
+        let separation = self
+            .separation()
+            .map_err(|e| ApiError::Internal(e.to_string()))?;
+        let _one_at_a_time = self.shared.assigning.lock().await;
+        let now = self.clock().now_nanos();
+        let conflicts = separation
+            .check_assignment(
+                uav_id,
+                &trajectory,
+                &self.fleet_handles(),
+                now,
+                override_conflicts,
+            )
+            .map_err(|e| match e {
+                AssignmentError::Conflicts(ref conflicts) => ApiError::SeparationConflict {
+                    message: format!(
+                        "{e}; send {{\"trajectory\": ..., \"override\": true}} to accept it"
+                    ),
+                    conflicts: conflicts.clone(),
+                },
+                AssignmentError::Invalid(e) => ApiError::BadRequest(e.to_string()),
+            })?;
         // Kept first: an assignment the registry could not record is not made.
         self.store().set_uav_trajectory(uav_id, &trajectory).await?;
-        self.hand_trajectory(&handle, trajectory).await
+        let note = (!conflicts.is_empty()).then(|| {
+            (
+                "separation_override".to_owned(),
+                serde_json::json!({ "conflicts": conflicts }),
+            )
+        });
+        self.hand_trajectory(&handle, trajectory, note).await?;
+        separation.forget_hold(uav_id);
+        Ok(conflicts)
     }
 
-    /// Hands a trajectory to a session; returns once the session has taken it.
+    /// Hands a trajectory to a session (with an event to record after it); returns
+    /// once the session has taken it.
     pub(crate) async fn hand_trajectory(
         &self,
         handle: &SessionHandle,
         trajectory: crate::trajectory::Trajectory,
+        note: Option<(String, serde_json::Value)>,
     ) -> Result<(), ApiError> {
         let stopped = || ApiError::Unavailable("the UAV's session has stopped".into());
         let (done, wait) = tokio::sync::oneshot::channel();
         handle
             .tx
-            .send(SessionCmd::SetTrajectory { trajectory, done })
+            .send(SessionCmd::SetTrajectory {
+                trajectory,
+                note,
+                done,
+            })
             .await
             .map_err(|_| stopped())?;
         wait.await.map_err(|_| stopped())
+    }
+
+    /// Every registered UAV's session handle, sorted by id.
+    pub(crate) fn fleet_handles(&self) -> Vec<(String, SessionHandle)> {
+        self.shared.fleet.read().map_or_else(
+            |_| Vec::new(),
+            |f| f.iter().map(|(id, h)| (id.clone(), h.clone())).collect(),
+        )
+    }
+
+    /// The separation checks, or why the settings are refused.
+    pub(crate) fn separation(&self) -> Result<&Separation, &SeparationError> {
+        self.shared.separation.as_ref()
+    }
+
+    /// Whether `uav_id` is in a pair with a separation alarm up.
+    pub fn separation_alarmed(&self, uav_id: &str) -> bool {
+        self.separation().is_ok_and(|s| s.is_alarmed(uav_id))
     }
 
     pub(crate) fn handle(&self, uav_id: &str) -> Option<SessionHandle> {
@@ -272,6 +356,10 @@ impl AppState {
             log_failed: log.failed(),
             faults,
             recent_faults,
+            separation: self
+                .separation()
+                .map(Separation::metrics)
+                .unwrap_or_default(),
             ..self.shared.tasks.metrics.snapshot()
         }
     }

@@ -1,0 +1,512 @@
+//! Keeping the fleet apart, through the real service: the assignment check's 409
+//! against an independent brute-force computation, the override, the live alarm ahead
+//! of a real near-collision of two simulated UAVs flying with the MPC and the thesis's
+//! delays, and resolution (a hold) keeping them apart. The flights run in real time
+//! (~14 s each).
+
+#![allow(clippy::unwrap_used)] // test helpers below unwrap like the tests do
+
+mod service_support;
+
+use std::f64::consts::PI;
+
+use cloudpilot::service::ServiceConfig;
+use cloudpilot::service::separation::SeparationConfig;
+use cloudpilot::sim::network::LinkSettings;
+use cloudpilot::store::{Event, Sample, Store};
+use cloudpilot::trajectory::Trajectory;
+use cloudpilot::uav::sim::{SimUavSettings, run_sim_uav};
+use serde_json::{Value, json};
+use service_support::stub::StubFactory;
+use service_support::*;
+use tokio_util::sync::CancellationToken;
+
+const D_MIN_M: f64 = 0.5;
+/// The margin of a UAV without tracking errors yet (the tracker's default), m.
+const UNKNOWN_MARGIN_M: f64 = 0.2;
+const RADIUS_M: f64 = 0.8;
+const PERIOD_SECS: f64 = 10.0;
+/// When the two circles' UAVs meet at their crossing `(0, 0.693)`, s after assignment.
+const MEET_SECS: f64 = 7.0;
+
+/// Two circles of radius 0.8 m, centres 0.8 m apart, both counter-clockwise at 0.5 m/s:
+/// `a` reaches the upper crossing at angle π/3, `b` at 2π/3, both `MEET_SECS` after
+/// their start. They are 1.3–1.6 m apart for the first 4.5 s.
+fn crossing() -> (Trajectory, Trajectory) {
+    let phase_a = PI / 3.0 - 2.0 * PI * MEET_SECS / PERIOD_SECS;
+    let circle = |center_x_m: f64, phase_rad: f64| Trajectory::Circle {
+        center_x_m,
+        center_y_m: 0.0,
+        radius_m: RADIUS_M,
+        period_secs: PERIOD_SECS,
+        phase_rad,
+    };
+    (circle(-0.4, phase_a), circle(0.4, phase_a + PI / 3.0))
+}
+
+fn at(t: &Trajectory, secs: f64) -> [f64; 2] {
+    let s = t.sample(secs);
+    [s[0], s[1]]
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The independent reference: the first stretch below `required_m` of two
+/// trajectories started at `a_start_secs` and `b_start_secs` (on one axis), found by
+/// sampling every millisecond from `from_secs` over one common period; its minimum
+/// `(time, distance)`.
+fn brute_force_closest(
+    a: &Trajectory,
+    a_start_secs: f64,
+    b: &Trajectory,
+    b_start_secs: f64,
+    from_secs: f64,
+    required_m: f64,
+) -> Option<(f64, f64)> {
+    let mut best: Option<(f64, f64)> = None;
+    for i in 0..=(PERIOD_SECS * 1000.0) as usize {
+        let t = from_secs + i as f64 * 1e-3;
+        let d = dist(at(a, t - a_start_secs), at(b, t - b_start_secs));
+        if d < required_m {
+            if best.is_none_or(|(_, bd)| d < bd) {
+                best = Some((t, d));
+            }
+        } else if best.is_some() {
+            break;
+        }
+    }
+    best
+}
+
+fn put_body(trajectory: &Trajectory, override_conflicts: Option<bool>) -> String {
+    match override_conflicts {
+        None => serde_json::to_string(trajectory).unwrap(),
+        Some(o) => json!({ "trajectory": trajectory, "override": o }).to_string(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crossing_circle_is_refused_with_the_closest_approach_and_accepted_by_override() {
+    let s = Server::start(
+        ServiceConfig {
+            web_dir: None,
+            ..ServiceConfig::default()
+        },
+        std::sync::Arc::new(StubFactory),
+    )
+    .await;
+    for id in ["a", "b"] {
+        s.state
+            .register_uav(id, &format!("token-{id}-0123456789"))
+            .await
+            .unwrap();
+    }
+    let (circle_a, circle_b) = crossing();
+    let before = s.state.clock().now_nanos();
+    let put = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/a/trajectory",
+        Some(OPERATOR),
+        Some(&put_body(&circle_a, None)),
+    )
+    .await;
+    let after = s.state.clock().now_nanos();
+    assert_eq!(put.status, 204, "{put:?}");
+
+    let refused = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/b/trajectory",
+        Some(OPERATOR),
+        Some(&put_body(&circle_b, None)),
+    )
+    .await;
+    assert_eq!(refused.status, 409, "{refused:?}");
+    let body = refused.json();
+    assert_eq!(body["error"], "separation_conflict", "{body}");
+    assert!(body["message"].as_str().unwrap().contains("override"));
+    let conflicts = body["conflicts"].as_array().unwrap();
+    assert_eq!(conflicts.len(), 1, "{body}");
+    let c = &conflicts[0];
+    assert_eq!(c["other_uav_id"], "a");
+    let required_m = c["required_m"].as_f64().unwrap();
+    assert!(
+        (required_m - (D_MIN_M + 2.0 * UNKNOWN_MARGIN_M)).abs() < 1e-9,
+        "{required_m}"
+    );
+
+    // The check ran at `closest_server_nanos − closest_in_secs`; `a` started between
+    // `before` and `after` (a few ms apart, far inside the tolerance).
+    let secs = |n: i64| n as f64 * 1e-9;
+    let closest_in_secs = c["closest_in_secs"].as_f64().unwrap();
+    let check_secs = secs(c["closest_server_nanos"].as_i64().unwrap()) - closest_in_secs;
+    let a_start_secs = secs(before + (after - before) / 2);
+    assert!(secs(after - before) < 0.05, "{}", secs(after - before));
+    let (t_ref, d_ref) = brute_force_closest(
+        &circle_a,
+        a_start_secs,
+        &circle_b,
+        check_secs,
+        check_secs,
+        required_m,
+    )
+    .unwrap();
+    // Within one MPC step of the reference, and the two meet head-on at the crossing.
+    assert!(
+        (check_secs + closest_in_secs - t_ref).abs() < 0.1,
+        "closest approach in {closest_in_secs:.3} s; reference {:.3} s",
+        t_ref - check_secs
+    );
+    assert!(
+        (closest_in_secs - MEET_SECS).abs() < 0.1,
+        "{closest_in_secs}"
+    );
+    let distance_m = c["distance_m"].as_f64().unwrap();
+    assert!(
+        distance_m <= d_ref + 0.01 && distance_m < 0.05,
+        "{distance_m} vs {d_ref}"
+    );
+    let crossing_m = [0.0, (RADIUS_M * RADIUS_M - 0.16_f64).sqrt()];
+    for key in ["new_at_m", "other_at_m"] {
+        let p = [c[key][0].as_f64().unwrap(), c[key][1].as_f64().unwrap()];
+        assert!(dist(p, crossing_m) < 0.06, "{key}: {p:?}");
+    }
+    let first_loss = secs(c["first_loss_server_nanos"].as_i64().unwrap()) - check_secs;
+    assert!(
+        first_loss > 4.5 && first_loss < closest_in_secs,
+        "{first_loss}"
+    );
+
+    // The document describes the 409 it answers.
+    let doc = http(s.addr, "GET", "/api/openapi.json", None, None)
+        .await
+        .json();
+    let answers = &doc["paths"]["/api/uavs/{id}/trajectory"]["put"]["responses"];
+    assert!(answers["409"].is_object(), "{answers}");
+
+    // Nothing was assigned to `b`; a wrapped body without `override` is refused the
+    // same way, a typo in it is a 422, and `"override": true` accepts it.
+    let status = http(s.addr, "GET", "/api/uavs/b", Some(OPERATOR), None).await;
+    assert_eq!(
+        status.json()["session"]["trajectory"],
+        Value::Null,
+        "{status:?}"
+    );
+    let wrapped = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/b/trajectory",
+        Some(OPERATOR),
+        Some(&put_body(&circle_b, Some(false))),
+    )
+    .await;
+    assert_eq!(wrapped.status, 409, "{wrapped:?}");
+    let typo = json!({ "trajectory": circle_b, "overide": true }).to_string();
+    let typo = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/b/trajectory",
+        Some(OPERATOR),
+        Some(&typo),
+    )
+    .await;
+    assert_eq!(typo.status, 422, "{typo:?}");
+    assert!(typo.body.contains("overide"), "{typo:?}");
+    let accepted = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/b/trajectory",
+        Some(OPERATOR),
+        Some(&put_body(&circle_b, Some(true))),
+    )
+    .await;
+    assert_eq!(accepted.status, 204, "{accepted:?}");
+    let metrics = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(metrics["separation"]["assignments_refused"], 2, "{metrics}");
+    assert_eq!(
+        metrics["separation"]["assignments_overridden"], 1,
+        "{metrics}"
+    );
+
+    // A circle well clear of `a` passes.
+    let clear = Trajectory::Circle {
+        center_x_m: 3.0,
+        center_y_m: 0.0,
+        radius_m: 0.5,
+        period_secs: PERIOD_SECS,
+        phase_rad: 0.0,
+    };
+    let put = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/b/trajectory",
+        Some(OPERATOR),
+        Some(&put_body(&clear, None)),
+    )
+    .await;
+    assert_eq!(put.status, 204, "{put:?}");
+    s.stop().await;
+}
+
+/// What a crossing flight left in the flight log.
+struct Flown {
+    samples: [Vec<Sample>; 2],
+    events: [Vec<Event>; 2],
+    /// Each flight's start, Unix s.
+    start_secs: [f64; 2],
+    /// The separation messages of the operator stream.
+    stream: Vec<Value>,
+    metrics: Value,
+}
+
+/// Two straight lines crossing at right angles at the origin, flown at 0.5 m/s: `a`
+/// east along `y = 0`, `b` north along `x = 0`, both at the crossing 9 s after their
+/// start.
+fn crossing_lines() -> (Trajectory, Trajectory) {
+    let line = |points: Vec<[f64; 2]>| Trajectory::Waypoints {
+        points,
+        speed_mps: 0.5,
+    };
+    (
+        line(vec![[-4.5, 0.0], [3.0, 0.0]]),
+        line(vec![[0.0, -4.5], [0.0, 3.0]]),
+    )
+}
+
+fn put(s: &Server, id: &str, body: String) -> impl std::future::Future<Output = Answer> {
+    let addr = s.addr;
+    let path = format!("/api/uavs/{id}/trajectory");
+    async move { http(addr, "PUT", &path, Some(OPERATOR), Some(&body)).await }
+}
+
+/// Registers `a` and `b`, has them hover at their paths' start points until their
+/// links are up (clock sync takes a few seconds with the thesis's delays), then
+/// assigns `paths` (`b`'s with `"override": true`) and flies both for `secs` more with
+/// the MPC and the thesis's delays.
+async fn fly_crossing(resolve: bool, paths: (Trajectory, Trajectory), secs: f64) -> Flown {
+    let s = Server::start(
+        ServiceConfig {
+            web_dir: None,
+            separation: SeparationConfig {
+                resolve,
+                ..SeparationConfig::default()
+            },
+            ..ServiceConfig::default()
+        },
+        mpc_factory(None),
+    )
+    .await;
+    let (path_a, path_b) = paths;
+    let mut operator = ws_connect(&s.ws_url("/ws/operator"), Some(OPERATOR))
+        .await
+        .unwrap();
+    let cancel = CancellationToken::new();
+    let listener = {
+        let cancel = cancel.clone();
+        tokio::spawn(async move {
+            let mut seen = Vec::new();
+            loop {
+                tokio::select! {
+                    _ = cancel.cancelled() => break,
+                    msg = next_json(&mut operator) => {
+                        if msg["type"] == "separation" {
+                            seen.push(msg);
+                        }
+                    }
+                }
+            }
+            seen
+        })
+    };
+    let mut runs = Vec::new();
+    for (id, trajectory, seed) in [("a", &path_a, 1), ("b", &path_b, 2)] {
+        let token = format!("token-{id}-0123456789");
+        s.state.register_uav(id, &token).await.unwrap();
+        let start = trajectory.sample(0.0);
+        let hover = Trajectory::Hover {
+            x_m: start[0],
+            y_m: start[1],
+        };
+        let answer = put(&s, id, put_body(&hover, None)).await;
+        assert_eq!(answer.status, 204, "{answer:?}");
+        let settings = SimUavSettings {
+            server_url: format!("ws://{}", s.addr),
+            uav_id: id.to_string(),
+            token,
+            uplink: LinkSettings::thesis(),
+            downlink: LinkSettings::thesis(),
+            initial_state: [start[0], start[1], 0.0, 0.0],
+            seed,
+            ..SimUavSettings::default()
+        };
+        runs.push(tokio::spawn(run_sim_uav(settings, cancel.clone())));
+    }
+    // Liveness guard, not a timing assertion: both links synced and flying.
+    for _ in 0..200 {
+        let fleet = http(s.addr, "GET", "/api/uavs", Some(OPERATOR), None)
+            .await
+            .json();
+        let flying = fleet.as_array().unwrap().iter().all(|u| {
+            let session = &u["session"];
+            u["connected"] == true
+                && !session["state"].is_null()
+                && !session["clock_offset_secs"].is_null()
+                && session["failsafe"].is_null()
+        });
+        if flying {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    for (id, trajectory) in [("a", &path_a), ("b", &path_b)] {
+        let answer = put(&s, id, put_body(trajectory, Some(true))).await;
+        assert_eq!(answer.status, 204, "{answer:?}");
+    }
+    tokio::time::sleep(std::time::Duration::from_secs_f64(secs)).await;
+    let metrics = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None)
+        .await
+        .json();
+    cancel.cancel();
+    for r in runs {
+        r.await.unwrap().unwrap();
+    }
+    let stream = listener.await.unwrap();
+    s.state.log().flush().await.unwrap();
+    let (store, _dir, _path) = s.stop().await;
+    let flights = store.list_flights().await.unwrap();
+    let flight_of = |id: &str| flights.iter().find(|f| f.uav_id == id).unwrap();
+    let (fa, fb) = (flight_of("a"), flight_of("b"));
+    let read = |store: &Store, id: i64| {
+        let store = store.clone();
+        async move {
+            (
+                store.samples(id, None, None).await.unwrap(),
+                store.events(id).await.unwrap(),
+            )
+        }
+    };
+    let (sa, ea) = read(&store, fa.id).await;
+    let (sb, eb) = read(&store, fb.id).await;
+    Flown {
+        samples: [sa, sb],
+        events: [ea, eb],
+        start_secs: [
+            fa.started_at_unix_ms as f64 / 1000.0,
+            fb.started_at_unix_ms as f64 / 1000.0,
+        ],
+        stream,
+        metrics,
+    }
+}
+
+impl Flown {
+    /// The measured distance between the two UAVs over time (Unix s): `b`'s samples
+    /// interpolated at each of `a`'s.
+    fn distances(&self) -> Vec<(f64, f64)> {
+        let [sa, sb] = &self.samples;
+        let tb: Vec<f64> = sb.iter().map(|s| self.start_secs[1] + s.t_secs).collect();
+        sa.iter()
+            .filter_map(|s| {
+                let t = self.start_secs[0] + s.t_secs;
+                let i = tb.partition_point(|x| *x <= t);
+                if i == 0 || i >= tb.len() {
+                    return None;
+                }
+                let (p, q) = (&sb[i - 1], &sb[i]);
+                let w = (t - tb[i - 1]) / (tb[i] - tb[i - 1]);
+                let b = [p.x + w * (q.x - p.x), p.y + w * (q.y - p.y)];
+                Some((t, dist([s.x, s.y], b)))
+            })
+            .collect()
+    }
+
+    fn closest(&self) -> (f64, f64) {
+        self.distances()
+            .into_iter()
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap()
+    }
+
+    /// `(Unix s, detail)` of UAV `k`'s events of `kind`.
+    fn events_of(&self, k: usize, kind: &str) -> Vec<(f64, Value)> {
+        self.events[k]
+            .iter()
+            .filter(|e| e.kind == kind)
+            .map(|e| (self.start_secs[k] + e.t_secs, e.detail.clone()))
+            .collect()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_overridden_conflict_raises_the_live_alarm_ahead_of_the_closest_approach() {
+    let flown = fly_crossing(false, crossing(), 9.0).await;
+    // They really come close: the conflict was real.
+    let (t_closest, d_closest) = flown.closest();
+    assert!(d_closest < D_MIN_M, "closest {d_closest:.3} m");
+    // The override was recorded.
+    let overrides = flown.events_of(1, "separation_override");
+    assert_eq!(overrides.len(), 1, "{:?}", flown.events[1]);
+    assert_eq!(overrides[0].1["conflicts"][0]["other_uav_id"], "a");
+
+    // The alarm, in both flights' logs, raised at least 1 s before the closest approach.
+    for k in 0..2 {
+        let raised: Vec<f64> = flown
+            .events_of(k, "separation_alarm")
+            .into_iter()
+            .filter(|(_, d)| d["state"] == "raised")
+            .map(|(t, _)| t)
+            .filter(|t| *t < t_closest)
+            .collect();
+        let first = raised.first().copied().unwrap_or(f64::INFINITY);
+        assert!(
+            t_closest - first >= 1.0,
+            "UAV {k}: alarm {:.2} s before the closest approach ({d_closest:.3} m)",
+            t_closest - first
+        );
+    }
+    let msg = flown
+        .stream
+        .iter()
+        .find(|m| m["alarm"]["state"] == "raised")
+        .unwrap_or_else(|| panic!("no separation message: {:?}", flown.stream));
+    assert_eq!(msg["alarm"]["uav_a"], "a");
+    assert_eq!(msg["alarm"]["uav_b"], "b");
+    assert_eq!(msg["alarm"]["alarmed_uavs"], json!(["a", "b"]));
+    assert!(msg["alarm"]["closest_in_secs"].as_f64().unwrap() > 0.0);
+    let m = &flown.metrics["separation"];
+    assert!(m["alarms_raised"].as_u64().unwrap() >= 1, "{m}");
+    assert!(m["checks"].as_u64().unwrap() > 20, "{m}");
+    assert_eq!(m["holds"], 0, "{m}");
+    // Without resolution nobody holds.
+    assert!(flown.events_of(1, "separation_hold").is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_resolution_the_yielding_uav_holds_and_the_pair_stays_apart() {
+    let flown = fly_crossing(true, crossing_lines(), 15.0).await;
+    let (t_closest, d_closest) = flown.closest();
+    let t0 = flown.start_secs[0];
+    let seen: Vec<_> = flown.events[1]
+        .iter()
+        .map(|e| (flown.start_secs[1] + e.t_secs - t0, &e.kind, &e.detail))
+        .collect();
+    assert!(
+        d_closest >= D_MIN_M,
+        "measured minimum distance {d_closest:.3} m at {:.2} s; b's events {seen:?}",
+        t_closest - t0
+    );
+    // `b` (equal priorities: the id that sorts last) held and was released.
+    let holds = flown.events_of(1, "separation_hold");
+    assert!(!holds.is_empty(), "{:?}", flown.events[1]);
+    assert!(flown.events_of(0, "separation_hold").is_empty());
+    let releases = flown.events_of(1, "separation_release");
+    assert!(!releases.is_empty(), "{:?}", flown.events[1]);
+    assert!(releases[0].1["held_secs"].as_f64().unwrap() > 0.5);
+    assert!(flown.metrics["separation"]["holds"].as_u64().unwrap() >= 1);
+}
