@@ -280,6 +280,34 @@ async fn real_answers_validate_against_the_openapi_schemas() {
     )
     .await;
     assert_eq!(put.status, 204);
+    // The same circle for another UAV loses separation with `a`: a 409 with conflicts.
+    let reg_b = http(
+        s.addr,
+        "POST",
+        "/api/uavs",
+        Some(OPERATOR),
+        Some(r#"{"id":"b"}"#),
+    )
+    .await;
+    assert_eq!(reg_b.status, 201);
+    let conflict = http(
+        s.addr,
+        "PUT",
+        "/api/uavs/b/trajectory",
+        Some(OPERATOR),
+        Some(&circle.to_string()),
+    )
+    .await;
+    assert_eq!(conflict.status, 409, "{conflict:?}");
+    assert_eq!(conflict.json()["conflicts"][0]["other_uav_id"], "a");
+    assert_valid(
+        &doc,
+        response_schema(&doc, "/api/uavs/{id}/trajectory", "put", "409"),
+        &conflict.json(),
+        "409",
+    );
+    let wrapped = json!({ "trajectory": circle, "override": true });
+    assert!(violation(&doc, body, &wrapped, "body").is_none());
     // A UAV that reported once, then a status with every field set.
     let token = reg.json()["token"].as_str().unwrap().to_owned();
     let mut ws = ws_connect(&s.ws_url("/ws/uav/a"), Some(&token))

@@ -164,6 +164,10 @@ async fn a_crossing_circle_is_refused_with_the_closest_approach_and_accepted_by_
         (closest_in_secs - MEET_SECS).abs() < 0.1,
         "{closest_in_secs}"
     );
+    eprintln!(
+        "409: closest approach in {closest_in_secs:.4} s, reference {:.4} s",
+        t_ref - check_secs
+    );
     let distance_m = c["distance_m"].as_f64().unwrap();
     assert!(
         distance_m <= d_ref + 0.01 && distance_m < 0.05,
@@ -464,6 +468,11 @@ async fn an_overridden_conflict_raises_the_live_alarm_ahead_of_the_closest_appro
             .filter(|t| *t < t_closest)
             .collect();
         let first = raised.first().copied().unwrap_or(f64::INFINITY);
+        eprintln!(
+            "override: UAV {k} alarmed {:.2} s before the measured closest approach \
+             ({d_closest:.3} m)",
+            t_closest - first
+        );
         assert!(
             t_closest - first >= 1.0,
             "UAV {k}: alarm {:.2} s before the closest approach ({d_closest:.3} m)",
@@ -501,6 +510,7 @@ async fn with_resolution_the_yielding_uav_holds_and_the_pair_stays_apart() {
         "measured minimum distance {d_closest:.3} m at {:.2} s; b's events {seen:?}",
         t_closest - t0
     );
+    eprintln!("resolution: measured minimum distance {d_closest:.3} m");
     // `b` (equal priorities: the id that sorts last) held and was released.
     let holds = flown.events_of(1, "separation_hold");
     assert!(!holds.is_empty(), "{:?}", flown.events[1]);
@@ -508,5 +518,10 @@ async fn with_resolution_the_yielding_uav_holds_and_the_pair_stays_apart() {
     let releases = flown.events_of(1, "separation_release");
     assert!(!releases.is_empty(), "{:?}", flown.events[1]);
     assert!(releases[0].1["held_secs"].as_f64().unwrap() > 0.5);
+    eprintln!(
+        "resolution: {} hold(s), the first {:.2} s",
+        holds.len(),
+        releases[0].1["held_secs"].as_f64().unwrap()
+    );
     assert!(flown.metrics["separation"]["holds"].as_u64().unwrap() >= 1);
 }

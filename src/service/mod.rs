@@ -47,6 +47,7 @@ mod registry;
 pub mod rest;
 mod schema;
 pub mod separation;
+mod separation_live;
 mod session;
 pub mod state;
 pub mod status;
@@ -172,7 +173,7 @@ pub async fn serve(
     state
         .shared
         .tracker
-        .spawn(separation::run_monitor(state.clone(), cancel.clone()));
+        .spawn(separation_live::run_monitor(state.clone(), cancel.clone()));
     let config = state.config();
     let result = http_server::run(
         listener,
