@@ -376,6 +376,36 @@ mod layout_tests {
         assert!(check_assignment(&assigned[0], &assigned, 0, &settings).is_err());
     }
 
+    /// The demo assigns its UAVs one after another through the service's separation
+    /// check, milliseconds apart: its fleets must pass it whatever those milliseconds
+    /// are (each UAV with the margin of a UAV not yet flown).
+    #[test]
+    fn the_layout_passes_the_check_at_any_assignment_timing() {
+        let settings = SeparationSettings::default();
+        let margin_m =
+            crate::core::separation::tracking::TrackingErrorSettings::default().unknown_error_m;
+        for n in [3, 15, 100] {
+            let (_, uavs) = fleet(n);
+            for offset_ms in [0, 7, 50, 400, 2_500] {
+                let assigned: Vec<Assigned<'_>> = uavs
+                    .iter()
+                    .enumerate()
+                    .map(|(i, uav)| Assigned {
+                        uav_id: &uav.id,
+                        trajectory: &uav.trajectory,
+                        start_server_nanos: i as i64 * offset_ms * 1_000_000,
+                        margin_m,
+                    })
+                    .collect();
+                for (i, new) in assigned.iter().enumerate() {
+                    let now = new.start_server_nanos;
+                    let result = check_assignment(new, &assigned[..i], now, &settings);
+                    assert_eq!(result, Ok(()), "{n} UAVs, {} at {offset_ms} ms", new.uav_id);
+                }
+            }
+        }
+    }
+
     #[test]
     fn cells_are_centred_and_a_pitch_apart() {
         let grid = DemoGrid::for_fleet(9);

@@ -279,6 +279,7 @@ async fn fleet_row(uavs: usize, secs: f64) -> Result<FleetRow, OperatorBenchErro
         register: Vec::new(),
         edge: Default::default(),
         trajectory_limits: Default::default(),
+        separation: Default::default(),
     })
     .await?;
     let state = server.state().clone();

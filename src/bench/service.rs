@@ -210,6 +210,7 @@ async fn fleet_row(
         register: Vec::new(),
         edge,
         trajectory_limits: Default::default(),
+        separation: Default::default(),
     })
     .await?;
     let state = server.state().clone();
@@ -220,8 +221,12 @@ async fn fleet_row(
             id: format!("bench-{n}"),
             token: format!("bench-token-{n:08}"),
         };
+        // The fleet shares one circle on purpose (a load, not a traffic plan): its
+        // separation conflicts are accepted, and the live check sees every pair.
         state.register_uav(&uav.id, &uav.token).await?;
-        state.assign_trajectory(&uav.id, fleet_circle(n).0).await?;
+        state
+            .assign_trajectory_with(&uav.id, fleet_circle(n).0, true)
+            .await?;
         fleet.push(uav);
     }
     let ids: Vec<String> = fleet.iter().map(|u| u.id.clone()).collect();

@@ -11,8 +11,10 @@ use anyhow::Context;
 use super::{read_model_version, runtime};
 use crate::demo::{CELL_PITCH_M, Demo, DemoGrid};
 use crate::physics::EffectSet;
+use crate::separation::SeparationSettings;
 use crate::service::launch::{RunningServer, ServerSettings, StopReport};
 use crate::service::limits::EdgeLimits;
+use crate::service::separation::SeparationConfig;
 use crate::shutdown::stop_signal_or_after;
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::PlantSettings;
@@ -60,6 +62,14 @@ pub struct ServerArgs {
     pub geofence: Option<f64>,
     #[command(flatten)]
     pub edge: EdgeArgs,
+    /// Minimum separation between two UAVs before their tracking-error margins, m:
+    /// assignments that come closer are refused (409) and predicted losses raise alarms.
+    #[arg(long, value_name = "M", default_value_t = SeparationSettings::default().d_min_m)]
+    pub separation_m: f64,
+    /// Resolve predicted losses of separation: the lower-priority UAV of the pair holds
+    /// its position until the conflict clears, then resumes its trajectory.
+    #[arg(long)]
+    pub separation_resolve: bool,
 }
 
 /// The limits at the server's edge an operator sets (defaults: `EdgeLimits`).
@@ -260,7 +270,23 @@ impl ServerArgs {
                 geofence_half_width_m: self.geofence.unwrap_or(geofence_default_m),
                 ..TrajectoryLimits::default()
             },
+            separation: self.separation()?,
         })
+    }
+
+    fn separation(&self) -> anyhow::Result<SeparationConfig> {
+        let config = SeparationConfig {
+            settings: SeparationSettings {
+                d_min_m: self.separation_m,
+                ..SeparationSettings::default()
+            },
+            resolve: self.separation_resolve,
+            ..SeparationConfig::default()
+        };
+        config
+            .validate()
+            .with_context(|| format!("--separation-m {}", self.separation_m))?;
+        Ok(config)
     }
 }
 

@@ -23,7 +23,9 @@ use super::error::ApiError;
 use super::learning::{LearningConfig, RefitPool};
 use super::limits::EdgeLimits;
 use super::ncs_session::{FactoryError, NcsFactory};
+use super::separation::SeparationConfig;
 use super::state::{AppState, ServiceConfig};
+use crate::separation::SeparationError;
 
 /// How to start a server.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,6 +51,8 @@ pub struct ServerSettings {
     pub edge: EdgeLimits,
     /// Limits every assigned trajectory must respect: the geofence and the speed limit.
     pub trajectory_limits: TrajectoryLimits,
+    /// Separation between the UAVs: d_min, margins, resolution on or off.
+    pub separation: SeparationConfig,
 }
 
 /// Why a server could not start or stop cleanly.
@@ -57,6 +61,9 @@ pub enum LaunchError {
     /// The operator token breaks the token rules (`auth::check_token_form`).
     #[error("the operator token (--token or CLOUDPILOT_TOKEN): {0}")]
     OperatorToken(TokenError),
+    /// The separation settings are out of range.
+    #[error("separation settings: {0}")]
+    Separation(#[from] SeparationError),
     /// The visualisation target could not be opened.
     #[error("opening the visualisation stream: {0}")]
     Viz(#[source] VizError),
@@ -128,6 +135,7 @@ impl RunningServer {
     pub async fn start(settings: &ServerSettings) -> Result<Self, LaunchError> {
         let token = settings.token.clone().unwrap_or_else(generate_token);
         check_token_form(&token).map_err(LaunchError::OperatorToken)?;
+        settings.separation.validate()?;
         // Before the store is opened for nothing: a bad target fails the start.
         let viz = viz::open(settings.rerun.as_ref()).map_err(LaunchError::Viz)?;
         let learning = LearningConfig {
@@ -147,6 +155,7 @@ impl RunningServer {
             web_dir: settings.web_dir.clone(),
             edge: settings.edge.clone(),
             limits: settings.trajectory_limits,
+            separation: settings.separation,
             ..ServiceConfig::default()
         };
         let state = AppState::with_viz(config, store, log, &token, Arc::new(factory), viz.clone());

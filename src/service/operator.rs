@@ -16,6 +16,7 @@ use crate::store::{Event, Horizon, Sample};
 
 use super::faults::Fault;
 use super::operator_summary::FleetSummary;
+use super::separation_alarm::SeparationAlarm;
 use super::status::UavStatus;
 
 /// One message of the operator stream. Tagged by `type`.
@@ -52,6 +53,11 @@ pub enum OperatorMsg {
     Fault {
         /// What failed.
         fault: Fault,
+    },
+    /// A separation alarm was raised or cleared (live only).
+    Separation {
+        /// The change, with every UAV alarmed after it.
+        alarm: SeparationAlarm,
     },
     /// Replay only: the stored flight has been sent completely.
     ReplayEnd {

@@ -200,7 +200,9 @@ pub async fn register_fleet(
             .and_then(|v| v.get("token").and_then(|t| t.as_str()).map(str::to_owned))
             .ok_or_else(|| failed(format!("no token in the answer: {answer}")))?;
         let (circle, _) = fleet_circle(n);
-        let body = serde_json::to_string(&circle).map_err(|e| failed(e.to_string()))?;
+        // A load shares one circle on purpose: its separation conflicts are accepted
+        // (and recorded by the service as overrides).
+        let body = serde_json::json!({ "trajectory": circle, "override": true }).to_string();
         let path = format!("/api/uavs/{id}/trajectory");
         let (status, answer) = http_json(&authority, "PUT", &path, operator_token, &body)
             .await
