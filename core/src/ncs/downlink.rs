@@ -130,7 +130,7 @@ impl DownlinkSettings {
                 return invalid(field, "must be in (0, 60] s");
             }
         }
-        if !(self.initial_tau_u_secs >= 0.0 && self.initial_tau_u_secs <= MAX_DOWNLINK_SECS) {
+        if !(0.0..=MAX_DOWNLINK_SECS).contains(&self.initial_tau_u_secs) {
             return invalid("initial_tau_u_secs", "must be in [0, 60] s");
         }
         if !(1..=MAX_DELAY_WINDOW).contains(&self.delay_window) {
