@@ -35,9 +35,10 @@ pub struct ServerArgs {
     /// CLOUDPILOT_TOKEN environment variable, else a fresh one is generated and printed.
     #[arg(long, env = TOKEN_ENV, hide_env_values = true)]
     pub token: Option<String>,
-    /// Directory of the dashboard served at `/`.
-    #[arg(long, default_value = "web")]
-    pub web: PathBuf,
+    /// Serve the dashboard from this directory (e.g. the checkout's `web`, to see edits
+    /// on reload) instead of the copy built into the binary.
+    #[arg(long, value_name = "DIR")]
+    pub web: Option<PathBuf>,
     /// Stream every UAV's desired path, flown path, predicted horizon, delays and
     /// tracking error to rerun: `save:PATH.rrd` or `connect[:URL]` (needs a build with
     /// `--features rerun`).
@@ -193,7 +194,7 @@ impl ServerArgs {
             addr: self.addr,
             db: self.db.clone(),
             token: self.token.clone(),
-            web_dir: Some(self.web.clone()),
+            web_dir: self.web.clone(),
             rerun: self.rerun.clone(),
             model: self.model.as_deref().map(read_model_version).transpose()?,
             gp_learning: self.gp_learning.unwrap_or(gp_learning_default),

@@ -33,7 +33,7 @@ pub struct ServerSettings {
     pub db: PathBuf,
     /// The operator token; `None`: a fresh one is generated.
     pub token: Option<String>,
-    /// Directory of the dashboard served at `/`; `None`: nothing is served there.
+    /// Directory to serve the dashboard from; `None`: the copy built into the binary.
     pub web_dir: Option<PathBuf>,
     /// Where every UAV's frames and paths are streamed (rerun), if anywhere.
     pub rerun: Option<RerunTarget>,

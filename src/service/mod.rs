@@ -21,16 +21,21 @@
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
-//!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
+//!   [`viz_feed`]: the frames the visualisation sink (rerun) gets; [`dashboard`]: the
+//!   operator dashboard's files, built into the binary; [`prometheus`]: `GET /metrics`
+//!   ([`metrics`] and the fleet's statuses in Prometheus's text format; `histogram`: its
+//!   latency histograms).
 
 pub mod access;
 pub mod auth;
 mod clock;
 pub mod control;
+pub mod dashboard;
 pub mod discrepancy;
 pub mod error;
 pub mod extract;
 pub mod faults;
+pub mod histogram;
 mod http_server;
 pub mod import;
 pub mod launch;
@@ -40,6 +45,7 @@ pub mod metrics;
 pub mod ncs_session;
 pub mod openapi;
 pub mod operator;
+pub mod prometheus;
 mod recorder;
 mod registry;
 pub mod rest;
@@ -56,7 +62,6 @@ use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
-use tower_http::services::{ServeDir, ServeFile};
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 
@@ -68,7 +73,7 @@ pub use state::{AppState, ServiceConfig};
 pub use status::{SessionStatus, UavStatus};
 
 /// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's own files
-/// (`ServiceConfig::web_dir`) at `/`. Request bodies are limited to
+/// at `/` ([`dashboard`]: built in, or from `ServiceConfig::web_dir`). Request bodies are limited to
 /// `EdgeLimits::max_body_bytes` (413 past it); a route may set its own
 /// `DefaultBodyLimit` layer, which wins.
 pub fn app(state: AppState) -> Router {
@@ -81,6 +86,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}/trajectory", put(rest::put_trajectory))
         .route("/api/uavs/{id}/command", post(rest::post_command))
         .route("/api/metrics", get(rest::get_metrics))
+        .route("/metrics", get(prometheus::get_metrics))
         .route("/api/flights", get(rest::list_flights))
         .route(
             "/api/flights/import",
@@ -100,24 +106,7 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
         .layer(DefaultBodyLimit::max(max_body_bytes))
         .layer(TraceLayer::new_for_http());
-    let router = match web_dir {
-        Some(dir) => dashboard_files(router, &dir),
-        None => router,
-    };
-    router.fallback(not_found)
-}
-
-/// The dashboard's files only: `index.html` (also at `/`) and the `js/`, `css/` and
-/// `assets/` folders. The rest of the folder (its tests, `package.json`,
-/// `node_modules`) is not served.
-fn dashboard_files(router: Router, dir: &std::path::Path) -> Router {
-    let index = dir.join("index.html");
-    router
-        .route_service("/", ServeFile::new(&index))
-        .route_service("/index.html", ServeFile::new(&index))
-        .nest_service("/js", ServeDir::new(dir.join("js")))
-        .nest_service("/css", ServeDir::new(dir.join("css")))
-        .nest_service("/assets", ServeDir::new(dir.join("assets")))
+    dashboard::routes(router, web_dir.as_deref()).fallback(not_found)
 }
 
 async fn not_found() -> ApiError {

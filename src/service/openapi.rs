@@ -10,6 +10,7 @@ use super::faults::{Fault, FaultKind};
 use super::import::{ImportAnswer, StoredImport};
 use super::metrics::{LatencySummary, MetricsSnapshot};
 use super::operator::OperatorMsg;
+use super::prometheus;
 use super::rest;
 use super::schema;
 use super::status::{SessionStatus, UavStatus};
@@ -24,6 +25,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
     ),
     paths(
         rest::get_metrics,
+        prometheus::get_metrics,
         rest::list_uavs,
         rest::get_uav,
         rest::register_uav,

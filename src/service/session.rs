@@ -188,12 +188,13 @@ impl Task {
                     let Some(mut s) = session.take() else { break };
                     let now = self.ctx.clock.now_nanos();
                     let joined = tokio::task::spawn_blocking(move || {
+                        let started = std::time::Instant::now();
                         let out = s.on_tick(now);
-                        (s, out)
+                        (s, out, started.elapsed())
                     })
                     .await;
                     match joined {
-                        Ok((s, out)) => {
+                        Ok((s, out, solve)) => {
                             let sent_horizon = out
                                 .events
                                 .iter()
@@ -203,6 +204,10 @@ impl Task {
                                 (self.ctx.clock.now_nanos() - now).max(0) as u64 / 1000
                             });
                             self.ctx.metrics.record_tick(latency_us, period_us);
+                            if sent_horizon {
+                                let us = u64::try_from(solve.as_micros()).unwrap_or(u64::MAX);
+                                self.ctx.metrics.record_solve(us);
+                            }
                             self.publish(s.as_ref());
                             session = Some(s);
                         }
@@ -415,9 +420,18 @@ impl Task {
             }
         }
         for event in &out.events {
+            if let SessionEvent::Failsafe { status, .. } = event {
+                self.ctx.metrics.record_failsafe(*status);
+            }
             self.recorder.session_event(event);
         }
         for (kind, detail) in out.other_events {
+            // A finished live GP refit (`service::ncs_session`), adopted or not.
+            if kind == "gp_refit"
+                && let Some(adopted) = detail.get("adopted").and_then(|a| a.as_bool())
+            {
+                self.ctx.metrics.record_refit(adopted);
+            }
             self.recorder.event(now, &kind, detail);
         }
     }

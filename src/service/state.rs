@@ -18,7 +18,7 @@ use super::control::SessionFactory;
 use super::error::ApiError;
 use super::faults::Faults;
 use super::limits::{AuthThrottle, Connections, EdgeLimits, ThrottleSettings, UavSockets};
-use super::metrics::{Metrics, MetricsSnapshot};
+use super::metrics::{Metrics, MetricsSnapshot, Totals};
 use super::operator::{OperatorMsg, Operators};
 use super::recorder::Outlets;
 use super::session::{SessionCmd, SessionHandle, TaskContext};
@@ -44,8 +44,9 @@ pub struct ServiceConfig {
     pub uav_send_queue: usize,
     /// Operator-stream messages kept for slow operator sockets. Default 4096.
     pub operator_buffer: usize,
-    /// Directory of the dashboard: its `index.html`, `js/`, `css/` and `assets/` are
-    /// served at `/`, nothing else of it. `None`: nothing is served there.
+    /// Directory to serve the dashboard from instead of the copy built into the
+    /// binary (development): its `index.html`, `js/`, `css/` and `assets/` are served
+    /// at `/`, nothing else of it. Default `None`: the built-in copy.
     pub web_dir: Option<std::path::PathBuf>,
     /// A session whose UAV has had no connection for this long stops ticking until
     /// the UAV returns, s. Default 10.
@@ -65,7 +66,7 @@ impl Default for ServiceConfig {
             session_queue: 256,
             uav_send_queue: 64,
             operator_buffer: 4096,
-            web_dir: Some("web".into()),
+            web_dir: None,
             idle_after_secs: 10.0,
             edge: EdgeLimits::default(),
         }
@@ -274,6 +275,11 @@ impl AppState {
             recent_faults,
             ..self.shared.tasks.metrics.snapshot()
         }
+    }
+
+    /// The counters and histograms since start (`GET /metrics`).
+    pub fn metric_totals(&self) -> Totals {
+        self.shared.tasks.metrics.totals()
     }
 
     /// Forgets the tick latencies kept so far (the counters keep counting).

@@ -23,6 +23,7 @@ use super::control::Refusal;
 use super::error::ApiError;
 use super::extract::{ApiPath, ApiQuery};
 use super::limits::Full;
+use super::metrics::SocketKind;
 use super::operator::OperatorMsg;
 use super::session::SessionCmd;
 use super::state::AppState;
@@ -107,8 +108,9 @@ pub async fn uav_ws(
         .max_frame_size(config.max_frame_bytes)
         .on_upgrade(move |socket| {
             tracker.track_future(async move {
+                let open = state.shared.tasks.metrics.socket_opened(SocketKind::Uav);
                 uav_connection(state, id, socket).await;
-                drop(place);
+                drop((place, open));
             })
         }))
 }
@@ -234,7 +236,16 @@ pub async fn operator_ws(
 ) -> Result<Response, ApiError> {
     let ws = upgrade_or_400(ws)?;
     let tracker = state.shared.tracker.clone();
-    Ok(ws.on_upgrade(move |socket| tracker.track_future(operator_connection(state, socket))))
+    Ok(ws.on_upgrade(move |socket| {
+        tracker.track_future(async move {
+            let _open = state
+                .shared
+                .tasks
+                .metrics
+                .socket_opened(SocketKind::Operator);
+            operator_connection(state, socket).await;
+        })
+    }))
 }
 
 async fn operator_connection(state: AppState, socket: WebSocket) {
@@ -305,7 +316,10 @@ pub async fn replay_ws(
     let ws = upgrade_or_400(ws)?;
     let tracker = state.shared.tracker.clone();
     Ok(ws.on_upgrade(move |socket| {
-        tracker.track_future(replay_connection(state, flight, records, speed, socket))
+        tracker.track_future(async move {
+            let _open = state.shared.tasks.metrics.socket_opened(SocketKind::Replay);
+            replay_connection(state, flight, records, speed, socket).await;
+        })
     }))
 }
 
