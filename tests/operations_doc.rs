@@ -6,66 +6,32 @@
 #![cfg(unix)]
 #![allow(clippy::unwrap_used)] // test helpers below unwrap like the tests do
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
+mod binary_support;
+
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cloudpilot");
+use binary_support::{get, start};
+
 const TOKEN: &str = "operations-doc-operator-token";
 
-/// Kills the child if the test fails before it exits.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// `GET path` with the operator token: status and body.
-fn get(addr: &str, path: &str) -> (u16, String) {
-    let mut stream = TcpStream::connect(addr).unwrap();
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .unwrap();
-    write!(
-        stream,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {TOKEN}\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut raw = String::new();
-    stream.read_to_string(&mut raw).unwrap();
-    let (head, body) = raw.split_once("\r\n\r\n").unwrap();
-    (
-        head.split(' ').nth(1).unwrap().parse().unwrap(),
-        body.to_owned(),
-    )
+fn get_operator(addr: &str, path: &str) -> (u16, String) {
+    let a = get(addr, path, &[("Authorization", &format!("Bearer {TOKEN}"))]);
+    (a.status, a.text())
 }
 
-/// Starts the binary with `args`; the address from the first stdout line with `prefix`.
-fn start(args: &[&str], db: &Path, prefix: &str) -> (Guard, String) {
-    let child = Command::new(BIN)
-        .args(args)
-        .args(["--addr", "127.0.0.1:0", "--token", TOKEN])
-        .arg("--db")
-        .arg(db)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut child = Guard(child);
-    let mut lines = BufReader::new(child.0.stdout.take().unwrap()).lines();
-    let addr = loop {
-        let line = lines.next().expect("the binary is running").unwrap();
-        if let Some(url) = line.strip_prefix(prefix) {
-            break url.split_once('/').map_or(url, |(a, _)| a).to_owned();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    (child, addr)
+/// The binary with `args` on `db` and a free port; its address.
+fn start_on(args: &[&str], db: &Path, prefix: &str) -> (binary_support::Guard, String) {
+    let dir = db.parent().unwrap();
+    let db = db.to_str().unwrap();
+    let all: Vec<&str> = args
+        .iter()
+        .copied()
+        .chain(["--addr", "127.0.0.1:0", "--token", TOKEN, "--db", db])
+        .collect();
+    start(dir, &all, prefix)
 }
 
 /// The fenced block after `marker` in docs/operations.md.
@@ -93,12 +59,12 @@ fn the_documented_backup_of_a_live_database_restores_its_flights() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("live.db");
     let backup = dir.path().join("backup.db");
-    let (mut demo, addr) = start(&["demo", "--uavs", "1"], &db, "dashboard: http://");
+    let (mut demo, addr) = start_on(&["demo", "--uavs", "1"], &db, "dashboard: http://");
 
     // Until the flight log has rows, so the backup is taken while the writer writes.
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        let (status, text) = get(&addr, "/metrics");
+        let (status, text) = get_operator(&addr, "/metrics");
         assert_eq!(status, 200);
         let written = text
             .lines()
@@ -164,8 +130,8 @@ fn the_documented_backup_of_a_live_database_restores_its_flights() {
     assert!(status.success(), "{status:?}");
 
     // The restore: a server on the copy lists the flight.
-    let (_serve, addr) = start(&["serve"], &backup, "serving on http://");
-    let (status, body) = get(&addr, "/api/flights");
+    let (_serve, addr) = start_on(&["serve"], &backup, "serving on http://");
+    let (status, body) = get_operator(&addr, "/api/flights");
     assert_eq!(status, 200, "{body}");
     let flights: Vec<serde_json::Value> = serde_json::from_str(&body).unwrap();
     assert_eq!(flights.len(), 1, "{body}");

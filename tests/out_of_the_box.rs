@@ -7,117 +7,31 @@
 // The helpers below are test code too; clippy's allow-unwrap-in-tests covers only #[test] fns.
 #![allow(clippy::unwrap_used)]
 
+mod binary_support;
+
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
+use std::io::Write;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cloudpilot");
+use binary_support::{Guard, get, start};
+
 const TOKEN: &str = "out-of-the-box-operator-token";
-
-/// Kills the child if the test fails before it exits.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// One HTTP/1.1 answer: status, headers (names lower-cased), body.
-struct Answer {
-    status: u16,
-    headers: Vec<(String, String)>,
-    body: Vec<u8>,
-}
-
-impl Answer {
-    fn header(&self, name: &str) -> Option<&str> {
-        self.headers
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, v)| v.as_str())
-    }
-}
-
-/// `GET path` with extra request headers, `Connection: close`, the body by its
-/// `Content-Length` (the server's fixed-size answers have one).
-fn get(addr: &str, path: &str, extra: &[(&str, &str)]) -> Answer {
-    let mut stream = TcpStream::connect(addr).unwrap();
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .unwrap();
-    let mut request = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
-    for (name, value) in extra {
-        request.push_str(&format!("{name}: {value}\r\n"));
-    }
-    request.push_str("\r\n");
-    stream.write_all(request.as_bytes()).unwrap();
-    let mut raw = Vec::new();
-    stream.read_to_end(&mut raw).unwrap();
-    let split = raw.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    let head = String::from_utf8(raw[..split].to_vec()).unwrap();
-    let mut lines = head.lines();
-    let status = lines
-        .next()
-        .unwrap()
-        .split(' ')
-        .nth(1)
-        .unwrap()
-        .parse()
-        .unwrap();
-    let headers: Vec<(String, String)> = lines
-        .map(|l| {
-            let (n, v) = l.split_once(':').unwrap();
-            (n.trim().to_ascii_lowercase(), v.trim().to_owned())
-        })
-        .collect();
-    let body = raw[split + 4..].to_vec();
-    let answer = Answer {
-        status,
-        headers,
-        body,
-    };
-    if let Some(len) = answer.header("content-length") {
-        assert_eq!(answer.body.len(), len.parse::<usize>().unwrap(), "{path}");
-    }
-    answer
-}
 
 /// `cloudpilot demo` started in `dir` (its working directory) with nothing else; the
 /// address it serves on.
 fn start_demo(dir: &Path) -> (Guard, String) {
-    let demo = Command::new(BIN)
-        .current_dir(dir)
-        .args([
-            "demo",
-            "--uavs",
-            "2",
-            "--addr",
-            "127.0.0.1:0",
-            "--token",
-            TOKEN,
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut demo = Guard(demo);
-    let mut lines = BufReader::new(demo.0.stdout.take().unwrap()).lines();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let addr = loop {
-        assert!(Instant::now() < deadline, "demo did not print its address");
-        let line = lines.next().expect("demo is running").unwrap();
-        if let Some(url) = line.strip_prefix("dashboard: http://") {
-            break url.split_once('/').unwrap().0.to_owned();
-        }
-    };
-    // Keep reading its output so that it never blocks on a full pipe.
-    std::thread::spawn(move || for _ in lines {});
-    (demo, addr)
+    let args = [
+        "demo",
+        "--uavs",
+        "2",
+        "--addr",
+        "127.0.0.1:0",
+        "--token",
+        TOKEN,
+    ];
+    start(dir, &args, "dashboard: http://")
 }
 
 #[test]
@@ -216,7 +130,7 @@ fn demo_metrics_pass_promtool_and_count_the_flying_fleet() {
             a.header("content-type"),
             Some("text/plain; version=0.0.4; charset=utf-8")
         );
-        let text = String::from_utf8(a.body).unwrap();
+        let text = a.text();
         let values = samples(&text);
         let flying = values.get("cloudpilot_links_up") == Some(&2.0)
             && values["cloudpilot_horizons_sent_total"] >= 20.0

@@ -96,11 +96,8 @@ fn gauges<'a>(
     label: &str,
     values: impl IntoIterator<Item = (&'a str, f64)>,
 ) -> Encoded {
-    let mut m = enc.encode_descriptor(name, help, None, MetricType::Gauge)?;
-    for (key, value) in values {
-        ConstGauge::new(value).encode(m.encode_family(&[(label, key)])?)?;
-    }
-    Ok(())
+    let values = values.into_iter().map(|(k, v)| (k, ConstGauge::new(v)));
+    family(enc, name, help, MetricType::Gauge, label, values)
 }
 
 /// A family of counters by one label.
@@ -111,9 +108,22 @@ fn counters<'a>(
     label: &str,
     values: impl IntoIterator<Item = (&'a str, u64)>,
 ) -> Encoded {
-    let mut m = enc.encode_descriptor(name, help, None, MetricType::Counter)?;
-    for (key, value) in values {
-        ConstCounter::new(value).encode(m.encode_family(&[(label, key)])?)?;
+    let values = values.into_iter().map(|(k, v)| (k, ConstCounter::new(v)));
+    family(enc, name, help, MetricType::Counter, label, values)
+}
+
+/// One metric of `metric_type` by `label`: a sample per `(label value, metric)`.
+fn family<'a, M: EncodeMetric>(
+    enc: &mut DescriptorEncoder,
+    name: &str,
+    help: &str,
+    metric_type: MetricType,
+    label: &str,
+    values: impl Iterator<Item = (&'a str, M)>,
+) -> Encoded {
+    let mut m = enc.encode_descriptor(name, help, None, metric_type)?;
+    for (key, metric) in values {
+        metric.encode(m.encode_family(&[(label, key)])?)?;
     }
     Ok(())
 }
