@@ -28,15 +28,21 @@
 //! - [`separation`]: keeping the fleet apart (the assignment check's 409, the live
 //!   monitor's alarms, opt-in resolution by holds); [`separation_alarm`]: the alarms'
 //!   and checks' records the operator stream and the metrics show.
+//!   [`viz_feed`]: the frames the visualisation sink (rerun) gets; [`dashboard`]: the
+//!   operator dashboard's files, built into the binary; [`prometheus`]: `GET /metrics`
+//!   ([`metrics`] and the fleet's statuses in Prometheus's text format; `histogram`: its
+//!   latency histograms).
 
 pub mod access;
 pub mod auth;
 mod clock;
 pub mod control;
+pub mod dashboard;
 pub mod discrepancy;
 pub mod error;
 pub mod extract;
 pub mod faults;
+pub mod histogram;
 mod http_server;
 pub mod import;
 pub mod inbound_budget;
@@ -49,6 +55,7 @@ pub mod openapi;
 pub mod operator;
 pub mod operator_subscription;
 pub mod operator_summary;
+pub mod prometheus;
 mod recorder;
 mod registry;
 pub mod rest;
@@ -68,7 +75,6 @@ use axum::extract::DefaultBodyLimit;
 use axum::routing::{get, post, put};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
-use tower_http::services::{ServeDir, ServeFile};
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 
@@ -80,7 +86,7 @@ pub use state::{AppState, ServiceConfig};
 pub use status::{SessionStatus, UavStatus};
 
 /// The router: REST under `/api`, WebSockets under `/ws`, the dashboard's own files
-/// (`ServiceConfig::web_dir`) at `/`. Request bodies are limited to
+/// at `/` ([`dashboard`]: built in, or from `ServiceConfig::web_dir`). Request bodies are limited to
 /// `EdgeLimits::max_body_bytes` (413 past it); a route may set its own
 /// `DefaultBodyLimit` layer, which wins.
 pub fn app(state: AppState) -> Router {
@@ -93,6 +99,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}/trajectory", put(rest::put_trajectory))
         .route("/api/uavs/{id}/command", post(rest::post_command))
         .route("/api/metrics", get(rest::get_metrics))
+        .route("/metrics", get(prometheus::get_metrics))
         .route("/api/flights", get(rest::list_flights))
         .route(
             "/api/flights/import",
@@ -112,24 +119,7 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
         .layer(DefaultBodyLimit::max(max_body_bytes))
         .layer(TraceLayer::new_for_http());
-    let router = match web_dir {
-        Some(dir) => dashboard_files(router, &dir),
-        None => router,
-    };
-    router.fallback(not_found)
-}
-
-/// The dashboard's files only: `index.html` (also at `/`) and the `js/`, `css/` and
-/// `assets/` folders. The rest of the folder (its tests, `package.json`,
-/// `node_modules`) is not served.
-fn dashboard_files(router: Router, dir: &std::path::Path) -> Router {
-    let index = dir.join("index.html");
-    router
-        .route_service("/", ServeFile::new(&index))
-        .route_service("/index.html", ServeFile::new(&index))
-        .nest_service("/js", ServeDir::new(dir.join("js")))
-        .nest_service("/css", ServeDir::new(dir.join("css")))
-        .nest_service("/assets", ServeDir::new(dir.join("assets")))
+    dashboard::routes(router, web_dir.as_deref()).fallback(not_found)
 }
 
 async fn not_found() -> ApiError {

@@ -272,7 +272,8 @@ impl Task {
                         let started = std::time::Instant::now();
                         let out = guarded(|| s.on_tick(now));
                         last_tick_us = started.elapsed().as_micros() as u64;
-                        out.map(|out| (s, out)).map_err(|Panicked| TickLost::Panicked)
+                        out.map(|out| (s, out, last_tick_us))
+                            .map_err(|Panicked| TickLost::Panicked)
                     } else {
                         let solved = tokio::task::spawn_blocking(move || {
                             let started = std::time::Instant::now();
@@ -283,14 +284,14 @@ impl Task {
                         match solved {
                             Ok((s, out, us)) => {
                                 last_tick_us = us;
-                                Ok((s, out))
+                                Ok((s, out, us))
                             }
                             Err(e) if e.is_panic() => Err(TickLost::Panicked),
                             Err(_) => Err(TickLost::Stopped),
                         }
                     };
                     match joined {
-                        Ok((s, out)) => {
+                        Ok((s, out, solve_us)) => {
                             let sent_horizon = out
                                 .events
                                 .iter()
@@ -300,6 +301,9 @@ impl Task {
                                 (self.ctx.clock.now_nanos() - now).max(0) as u64 / 1000
                             });
                             self.ctx.metrics.record_tick(latency_us, period_us);
+                            if sent_horizon {
+                                self.ctx.metrics.record_solve(solve_us);
+                            }
                             self.publish(s.as_ref());
                             session = Some(s);
                         }
@@ -584,9 +588,18 @@ impl Task {
                 // A non-finite error (refused by the tracker) leaves the margin as it was.
                 let _ = tracker.push(sample.stamp_server_nanos, error_m);
             }
+            if let SessionEvent::Failsafe { status, .. } = event {
+                self.ctx.metrics.record_failsafe(*status);
+            }
             self.recorder.session_event(event);
         }
         for (kind, detail) in out.other_events {
+            // A finished live GP refit (`service::ncs_session`), adopted or not.
+            if kind == "gp_refit"
+                && let Some(adopted) = detail.get("adopted").and_then(|a| a.as_bool())
+            {
+                self.ctx.metrics.record_refit(adopted);
+            }
             self.recorder.event(now, &kind, detail);
         }
     }

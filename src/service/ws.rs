@@ -25,6 +25,7 @@ use super::error::ApiError;
 use super::extract::{ApiPath, ApiQuery};
 use super::inbound_budget::{self, SharedBudget, Verdict};
 use super::limits::Full;
+use super::metrics::SocketKind;
 use super::operator::{Listener, OperatorMsg};
 use super::operator_subscription::{
     self, MAX_OPERATOR_MESSAGE_BYTES, SubscribeError, Subscription,
@@ -133,8 +134,9 @@ pub async fn uav_ws(
         .max_frame_size(config.max_frame_bytes)
         .on_upgrade(move |socket| {
             tracker.track_future(async move {
+                let open = state.shared.tasks.metrics.socket_opened(SocketKind::Uav);
                 uav_connection(state, id, socket).await;
-                drop(place);
+                drop((place, open));
             })
         }))
 }
@@ -350,11 +352,16 @@ pub async fn operator_ws(
     };
     let ws = upgrade_or_400(ws)?.max_message_size(MAX_OPERATOR_MESSAGE_BYTES * 2);
     let tracker = state.shared.tracker.clone();
-    Ok(
-        ws.on_upgrade(move |socket| {
-            tracker.track_future(operator_connection(state, socket, start))
-        }),
-    )
+    Ok(ws.on_upgrade(move |socket| {
+        tracker.track_future(async move {
+            let _open = state
+                .shared
+                .tasks
+                .metrics
+                .socket_opened(SocketKind::Operator);
+            operator_connection(state, socket, start).await;
+        })
+    }))
 }
 
 /// The messages a listener gets every period: the fleet (firehose), or the summary and
@@ -508,7 +515,10 @@ pub async fn replay_ws(
     let ws = upgrade_or_400(ws)?;
     let tracker = state.shared.tracker.clone();
     Ok(ws.on_upgrade(move |socket| {
-        tracker.track_future(replay_connection(state, flight, records, speed, socket))
+        tracker.track_future(async move {
+            let _open = state.shared.tasks.metrics.socket_opened(SocketKind::Replay);
+            replay_connection(state, flight, records, speed, socket).await;
+        })
     }))
 }
 
