@@ -414,7 +414,8 @@ mod edge_flag_tests {
         let zero = Cli::try_parse_from(["serve", "--max-connections", "0"]).unwrap();
         assert!(zero.edge.limits().is_err());
         for bad in ["0", "-5", "NaN", "inf"] {
-            let cli = Cli::try_parse_from(["serve", "--uav-inbound-rate", bad]).unwrap();
+            let flag = format!("--uav-inbound-rate={bad}");
+            let cli = Cli::try_parse_from(["serve", flag.as_str()]).unwrap();
             assert!(cli.edge.limits().is_err(), "--uav-inbound-rate {bad}");
         }
     }

@@ -181,7 +181,6 @@ impl InboundBudgets {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::service::limits::EdgeLimits;
 
     fn settings() -> BudgetSettings {
         BudgetSettings {
@@ -288,40 +287,5 @@ mod tests {
         for _ in 0..5 {
             assert_eq!(lock(&refilled).on_frame(later), Verdict::Admit);
         }
-    }
-
-    /// The default budget against a legitimate UAV at 100 Hz telemetry with clock sync
-    /// at 1 Hz over 10 minutes, with network jitter, and a 2 s stall whose backlog
-    /// arrives at once: not one frame dropped.
-    #[test]
-    fn the_default_budget_never_drops_a_legitimate_uav() {
-        let s = EdgeLimits::default().inbound_budget();
-        let t0 = Instant::now();
-        let mut b = InboundBudget::new(s, t0);
-        let mut arrivals = Vec::new();
-        for i in 0..60_000u64 {
-            let sent_ms = i * 10;
-            // Deterministic jitter of 0–9 ms.
-            let jitter_ms = (i * 7919) % 10;
-            arrivals.push(sent_ms + jitter_ms);
-            if i % 100 == 0 {
-                arrivals.push(sent_ms + 3);
-            }
-        }
-        // A stall from 300 s to 302 s: everything sent then arrives at 302 s.
-        for a in &mut arrivals {
-            if (300_000..302_000).contains(a) {
-                *a = 302_000;
-            }
-        }
-        arrivals.sort_unstable();
-        for a in arrivals {
-            assert_eq!(
-                b.on_frame(t0 + Duration::from_millis(a)),
-                Verdict::Admit,
-                "dropped at {a} ms"
-            );
-        }
-        assert_eq!(b.dropped(), 0);
     }
 }

@@ -9,7 +9,7 @@
 //                     session: {state:[x,y,vx,vy]|null, tau_u_secs, tau_d_secs,
 //                               clock_offset_secs, failsafe, tracking_rmse_m,
 //                               model, trajectory, gp_learning, last_refit, compensation}}
-//   PUT  /api/uavs/{id}/trajectory  body = Trajectory -> 204 | 422 ErrorBody
+//   PUT  /api/uavs/{id}/trajectory  body = Trajectory | {trajectory, override} -> 204 | 409 | 422 ErrorBody
 //   POST /api/uavs/{id}/command     body = {"command":"hover"|"land"|"resume"} |
 //                                    {"command":"gp_learning","enabled":b} |
 //                                    {"command":"compensation","mode":"none"|"thesis"|"exact"} -> 204 | 422
@@ -31,13 +31,15 @@
 
 /** An error answer of the API, with the server's own message. */
 export class ApiError extends Error {
-  constructor(status, code, message) {
+  constructor(status, code, message, body = null) {
     super(message);
     this.name = 'ApiError';
     /** HTTP status (0 when the server could not be reached). */
     this.status = status;
     /** Machine-readable code (`unprocessable`, `unauthorized`, ...). */
     this.code = code;
+    /** The whole JSON error body (e.g. a 409's `conflicts`), or null. */
+    this.body = body;
   }
 }
 
@@ -260,7 +262,7 @@ export function createApi(token, base = window.location.origin) {
     if (!res.ok) {
       const message = (json && json.message) || text || res.statusText;
       const code = (json && json.error) || String(res.status);
-      throw new ApiError(res.status, code, message);
+      throw new ApiError(res.status, code, message, json);
     }
     return json;
   }
@@ -290,8 +292,10 @@ export function createApi(token, base = window.location.origin) {
   return {
     listUavs: async () => (await request('GET', '/api/uavs')).map(parseStatus),
     getUav: async (id) => parseStatus(await request('GET', `/api/uavs/${encodeURIComponent(id)}`)),
-    setTrajectory: (id, trajectory) =>
-      request('PUT', `/api/uavs/${encodeURIComponent(id)}/trajectory`, trajectoryBody(trajectory)),
+    // `override`: accept a separation conflict knowingly (the server records it).
+    setTrajectory: (id, trajectory, override = false) =>
+      request('PUT', `/api/uavs/${encodeURIComponent(id)}/trajectory`,
+        override ? { trajectory: trajectoryBody(trajectory), override: true } : trajectoryBody(trajectory)),
     hover: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'hover' }),
     land: (id) => request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'land' }),
     /** Leave a commanded land/hold and fly the server's horizons again. */

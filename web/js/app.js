@@ -19,6 +19,7 @@ const $ = (id) => document.getElementById(id);
 
 const app = {
   api: null,
+  conflict: null, // the last assignment refused for a separation conflict
   live: null, // the operator stream
   liveUp: false,
   uavs: new Map(), // id -> UAV view state
@@ -405,9 +406,11 @@ function showResult(ok, message) {
 function clearResult() {
   $('cmd-error').hidden = true;
   $('cmd-ok').hidden = true;
+  $('assign-override').hidden = true;
+  app.conflict = null;
 }
 
-async function runCommand(label, fn) {
+async function runCommand(label, fn, onRefused = null) {
   const id = $('cmd-uav').value;
   if (!id) { showResult(false, 'No UAV selected.'); return; }
   try {
@@ -417,11 +420,32 @@ async function runCommand(label, fn) {
   } catch (e) {
     if (e instanceof ApiError) {
       showResult(false, `${label} refused (${e.status} ${e.code}): ${e.message}`);
+      if (onRefused) onRefused(e);
     } else {
       showResult(false, `${label}: ${e.message}`);
     }
     return false;
   }
+}
+
+/** Assigns `t` to the selected UAV; a separation conflict (409) is shown with its
+ *  closest approach and can then be accepted knowingly ("Assign anyway"). */
+async function assignTrajectory(t, override) {
+  $('assign-override').hidden = true;
+  app.conflict = null;
+  const label = `Assign ${describeTrajectory(t)}${override ? ' despite the conflict' : ''}`;
+  const ok = await runCommand(label, (id) => app.api.setTrajectory(id, t, override), (e) => {
+    if (e.status !== 409 || e.code !== 'separation_conflict') return;
+    const conflicts = (e.body && Array.isArray(e.body.conflicts)) ? e.body.conflicts : [];
+    app.conflict = { trajectory: t, conflicts };
+    const c = conflicts[0];
+    if (c) {
+      const at = c.new_at_m.map((v) => v.toFixed(2)).join(', ');
+      $('cmd-error').textContent += ` — closest to ${c.other_uav_id} in ${c.closest_in_secs.toFixed(1)} s at (${at}) m: ${c.distance_m.toFixed(2)} m apart, ${c.required_m.toFixed(2)} m needed.`;
+    }
+    $('assign-override').hidden = false;
+  });
+  if (ok) app.previewOn = false;
 }
 
 function onMapClick(ev) {
@@ -705,8 +729,10 @@ function wire() {
     ev.preventDefault();
     let t;
     try { t = formTrajectory(); } catch (e) { showResult(false, e.message); return; }
-    const ok = await runCommand(`Assign ${describeTrajectory(t)}`, (id) => app.api.setTrajectory(id, t));
-    if (ok) app.previewOn = false;
+    await assignTrajectory(t, false);
+  });
+  $('assign-override').addEventListener('click', async () => {
+    if (app.conflict) await assignTrajectory(app.conflict.trajectory, true);
   });
   $('wp-clear').addEventListener('click', () => { $('p-points').value = ''; updateHint(); });
   $('cmd-hover').addEventListener('click', () => runCommand('Hover', (id) => app.api.hover(id)));

@@ -147,6 +147,14 @@ describe('operator dashboard', { timeout: 240000 }, () => {
 
     await page.fill('[data-testid="traj-speed"]', '0.3');
     await page.click('[data-testid="assign"]');
+    // Points around the map's centre may cross another UAV's path: the server refuses
+    // them (409), the dashboard names the closest approach, and "Assign anyway" sends
+    // them again with the override.
+    await poll(10000, 'an answer to the waypoints', async () => (await visible('cmd-ok')) || (await visible('assign-override')));
+    if (await visible('assign-override')) {
+      assert.match(await text('cmd-error'), /409 separation_conflict.*closest to \S+ in [\d.]+ s at \(-?[\d.]+, -?[\d.]+\) m/);
+      await page.click('[data-testid="assign-override"]');
+    }
     await poll(10000, 'the waypoints to be accepted', () => visible('cmd-ok'));
     const status = await api('GET', `/api/uavs/${id}`);
     assert.equal(status.json.session.trajectory.kind, 'waypoints');
