@@ -19,11 +19,13 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
+use crate::demo::DemoGrid;
 use crate::service::ApiError;
 use crate::service::launch::{LaunchError, RunningServer, ServerSettings};
 use crate::service::limits::EdgeLimits;
 use crate::store::writer::WriterStopped;
 use crate::store::{LogRecord, LogWriter, NewFlight, Sample, Store, StoreError, WriterSettings};
+use crate::trajectory::TrajectoryLimits;
 use crate::uav::swarm::{SwarmReport, SwarmUav, fleet_circle, token_file};
 
 /// What to measure.
@@ -209,7 +211,10 @@ async fn fleet_row(
         gp_learning: false,
         register: Vec::new(),
         edge,
-        trajectory_limits: Default::default(),
+        trajectory_limits: TrajectoryLimits {
+            geofence_half_width_m: DemoGrid::for_fleet(uavs).geofence_half_width_m(),
+            ..TrajectoryLimits::default()
+        },
         separation: Default::default(),
     })
     .await?;
@@ -221,11 +226,10 @@ async fn fleet_row(
             id: format!("bench-{n}"),
             token: format!("bench-token-{n:08}"),
         };
-        // The fleet shares one circle on purpose (a load, not a traffic plan): its
-        // separation conflicts are accepted, and the live check sees every pair.
+        // Each UAV on its own cell: a fleet that keeps its separation, as a real one.
         state.register_uav(&uav.id, &uav.token).await?;
         state
-            .assign_trajectory_with(&uav.id, fleet_circle(n).0, true)
+            .assign_trajectory(&uav.id, fleet_circle(n, uavs).0)
             .await?;
         fleet.push(uav);
     }

@@ -11,6 +11,7 @@
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_util::sync::CancellationToken;
 
+use crate::demo::DemoGrid;
 use crate::sim::network::LinkSettings;
 use crate::trajectory::Trajectory;
 use crate::uav::sim::{SimUavSettings, run_shard};
@@ -29,7 +30,7 @@ pub struct SwarmUav {
 pub struct SwarmSettings {
     /// Server base URL, `ws://host:port`.
     pub server_url: String,
-    /// The UAVs; UAV `n` starts where [`fleet_circle`]`(n)` starts.
+    /// The UAVs; UAV `n` starts where [`fleet_circle`]`(n, uavs.len())` starts.
     pub uavs: Vec<SwarmUav>,
     /// Emulated one-way delay of each link, s. Default 0.01.
     pub link_delay_secs: f64,
@@ -90,18 +91,24 @@ pub struct SwarmReport {
     pub failed: Vec<String>,
 }
 
-/// The circle UAV `n` of a swarm flies (radius 0.5 m, period 10 s, phase `0.37 n`)
-/// and the state it starts in (at rest on it).
-pub fn fleet_circle(n: usize) -> (Trajectory, [f64; 4]) {
+/// The circle UAV `n` of a swarm of `fleet` flies (radius 0.5 m, period 10 s, phase
+/// `0.37 n`), centred on its own cell of the demo's grid so that no two UAVs of the
+/// swarm come within the separation minimum, and the state it starts in (at rest on
+/// it). The grid's geofence ([`DemoGrid::geofence_half_width_m`]) holds every circle.
+pub fn fleet_circle(n: usize, fleet: usize) -> (Trajectory, [f64; 4]) {
+    let [cx, cy] = DemoGrid::for_fleet(fleet).center_m(n);
     let phase = n as f64 * 0.37;
     let circle = Trajectory::Circle {
-        center_x_m: 0.0,
-        center_y_m: 0.0,
+        center_x_m: cx,
+        center_y_m: cy,
         radius_m: 0.5,
         period_secs: 10.0,
         phase_rad: phase,
     };
-    (circle, [0.5 * phase.cos(), 0.5 * phase.sin(), 0.0, 0.0])
+    (
+        circle,
+        [cx + 0.5 * phase.cos(), cy + 0.5 * phase.sin(), 0.0, 0.0],
+    )
 }
 
 /// Reads a token file: one `ID TOKEN` per line (blank lines and `#` comments skipped).
@@ -199,10 +206,8 @@ pub async fn register_fleet(
             .ok()
             .and_then(|v| v.get("token").and_then(|t| t.as_str()).map(str::to_owned))
             .ok_or_else(|| failed(format!("no token in the answer: {answer}")))?;
-        let (circle, _) = fleet_circle(n);
-        // A load shares one circle on purpose: its separation conflicts are accepted
-        // (and recorded by the service as overrides).
-        let body = serde_json::json!({ "trajectory": circle, "override": true }).to_string();
+        let (circle, _) = fleet_circle(n, count);
+        let body = serde_json::to_string(&circle).map_err(|e| failed(e.to_string()))?;
         let path = format!("/api/uavs/{id}/trajectory");
         let (status, answer) = http_json(&authority, "PUT", &path, operator_token, &body)
             .await
@@ -241,7 +246,7 @@ pub async fn run_swarm(
             token: uav.token.clone(),
             uplink: link.clone(),
             downlink: link.clone(),
-            initial_state: fleet_circle(n).1,
+            initial_state: fleet_circle(n, settings.uavs.len()).1,
             seed: n as u64 + 1,
             ..SimUavSettings::default()
         })
@@ -312,11 +317,27 @@ mod tests {
     }
 
     #[test]
-    fn each_uav_starts_on_its_circle() {
-        for n in [0, 1, 7, 1999] {
-            let (circle, s0) = fleet_circle(n);
+    fn each_uav_starts_on_its_circle_in_its_own_cell() {
+        for (n, fleet) in [(0, 1), (1, 2), (7, 10), (1999, 2000)] {
+            let (circle, s0) = fleet_circle(n, fleet);
             let start = circle.sample(0.0);
             assert!((start[0] - s0[0]).abs() < 1e-9 && (start[1] - s0[1]).abs() < 1e-9);
+            let limits = crate::trajectory::TrajectoryLimits {
+                geofence_half_width_m: DemoGrid::for_fleet(fleet).geofence_half_width_m(),
+                ..crate::trajectory::TrajectoryLimits::default()
+            };
+            assert_eq!(circle.validate(&limits), Ok(()), "{n} of {fleet}");
         }
+        // Neighbours are a cell apart: their 0.5 m circles are 1.5 m apart at least.
+        let centre = |n| match fleet_circle(n, 9).0 {
+            Trajectory::Circle {
+                center_x_m,
+                center_y_m,
+                ..
+            } => [center_x_m, center_y_m],
+            _ => unreachable!(),
+        };
+        let (a, b) = (centre(0), centre(1));
+        assert!((a[0] - b[0]).hypot(a[1] - b[1]) >= crate::demo::CELL_PITCH_M - 1e-9);
     }
 }
