@@ -75,6 +75,27 @@ fn going_away() -> Message {
     close_frame(CLOSE_GOING_AWAY, "server shutting down".into())
 }
 
+/// How long a socket waits for the peer's Close after sending its own.
+const CLOSE_REPLY_WAIT: Duration = Duration::from_secs(1);
+
+/// The rest of the closing handshake after our Close frame: what the peer still sends
+/// is read (and dropped) until its Close answers ours, or [`CLOSE_REPLY_WAIT`] passes.
+/// A socket closed with unread data makes the kernel send a reset, which can reach the
+/// peer before our Close frame does.
+async fn await_close_reply<S>(stream: &mut S)
+where
+    S: futures_util::Stream<Item = Result<Message, axum::Error>> + Unpin,
+{
+    let _ = tokio::time::timeout(CLOSE_REPLY_WAIT, async {
+        while let Some(Ok(msg)) = stream.next().await {
+            if matches!(msg, Message::Close(_)) {
+                break;
+            }
+        }
+    })
+    .await;
+}
+
 fn upgrade_or_400(
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<WebSocketUpgrade, ApiError> {
@@ -176,7 +197,9 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
         let due = hello_due.map_or(idle_due, |h| h.min(idle_due));
         tokio::select! {
             _ = cancel.cancelled() => {
-                let _ = sink.send(going_away()).await;
+                if sink.send(going_away()).await.is_ok() {
+                    await_close_reply(&mut stream).await;
+                }
                 break;
             }
             _ = tokio::time::sleep_until(due) => {
@@ -427,7 +450,9 @@ async fn operator_connection(state: AppState, socket: WebSocket, start: Option<S
     loop {
         let out = tokio::select! {
             _ = cancel.cancelled() => {
-                let _ = sink.send(going_away()).await;
+                if sink.send(going_away()).await.is_ok() {
+                    await_close_reply(&mut stream).await;
+                }
                 break;
             }
             _ = every.tick() => periodic(&state, &listener),
@@ -563,7 +588,9 @@ async fn replay_connection(
         loop {
             tokio::select! {
                 _ = cancel.cancelled() => {
-                    let _ = sink.send(going_away()).await;
+                    if sink.send(going_away()).await.is_ok() {
+                        await_close_reply(&mut stream).await;
+                    }
                     return;
                 }
                 _ = &mut sleep => break,
