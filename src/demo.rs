@@ -286,6 +286,20 @@ mod layout_tests {
     use crate::core::separation::assignment::{Assigned, check_assignment};
     use crate::trajectory::TrajectoryLimits;
 
+    /// The fleet as the assignment check sees it: UAV `i` assigned at `i * step_nanos`,
+    /// each with `margin_m`.
+    fn assigned(uavs: &[DemoUav], margin_m: f64, step_nanos: i64) -> Vec<Assigned<'_>> {
+        uavs.iter()
+            .enumerate()
+            .map(|(i, u)| Assigned {
+                uav_id: &u.id,
+                trajectory: &u.trajectory,
+                start_server_nanos: i as i64 * step_nanos,
+                margin_m,
+            })
+            .collect()
+    }
+
     fn fleet(n: usize) -> (DemoGrid, Vec<DemoUav>) {
         let grid = DemoGrid::for_fleet(n);
         (grid, (0..n).map(|i| demo_uav(i, &grid)).collect())
@@ -326,15 +340,7 @@ mod layout_tests {
         let settings = SeparationSettings::default();
         for n in [3, 10, 500] {
             let (_, uavs) = fleet(n);
-            let assigned: Vec<Assigned<'_>> = uavs
-                .iter()
-                .map(|u| Assigned {
-                    uav_id: &u.id,
-                    trajectory: &u.trajectory,
-                    start_server_nanos: 0,
-                    margin_m: 0.4,
-                })
-                .collect();
+            let assigned = assigned(&uavs, 0.4, 0);
             for new in &assigned {
                 check_assignment(new, &assigned, 0, &settings)
                     .unwrap_or_else(|e| panic!("{n} UAVs, {}: {e}", new.uav_id));
@@ -363,15 +369,7 @@ mod layout_tests {
                 *center_y_m /= 2.0;
             }
         }
-        let assigned: Vec<Assigned<'_>> = uavs
-            .iter()
-            .map(|u| Assigned {
-                uav_id: &u.id,
-                trajectory: &u.trajectory,
-                start_server_nanos: 0,
-                margin_m: 0.4,
-            })
-            .collect();
+        let assigned = assigned(&uavs, 0.4, 0);
         let settings = SeparationSettings::default();
         assert!(check_assignment(&assigned[0], &assigned, 0, &settings).is_err());
     }
@@ -387,16 +385,7 @@ mod layout_tests {
         for n in [3, 15, 100] {
             let (_, uavs) = fleet(n);
             for offset_ms in [0, 7, 50, 400, 2_500] {
-                let assigned: Vec<Assigned<'_>> = uavs
-                    .iter()
-                    .enumerate()
-                    .map(|(i, uav)| Assigned {
-                        uav_id: &uav.id,
-                        trajectory: &uav.trajectory,
-                        start_server_nanos: i as i64 * offset_ms * 1_000_000,
-                        margin_m,
-                    })
-                    .collect();
+                let assigned = assigned(&uavs, margin_m, offset_ms * 1_000_000);
                 for (i, new) in assigned.iter().enumerate() {
                     let now = new.start_server_nanos;
                     let result = check_assignment(new, &assigned[..i], now, &settings);
