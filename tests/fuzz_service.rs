@@ -453,8 +453,24 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
     }
     let per_second = &per_second[first_secs..];
     let min_rate = per_second.iter().copied().min().unwrap_or(0);
-    let mean_rate =
-        per_second.iter().map(|&n| f64::from(n)).sum::<f64>() / per_second.len().max(1) as f64;
+    // The mean rate from the horizons' own times, (n − 1) intervals over their span. A
+    // mean of whole-second counts is quantised: a tick on a second's boundary lands in
+    // one second or the next, which over the CI run's 8 s moves the mean by 0.125.
+    let times: Vec<f64> = horizons
+        .iter()
+        .map(|h| h.t_secs)
+        .filter(|&t| t >= first_secs as f64)
+        .collect();
+    let mean_rate = match (times.first(), times.last()) {
+        (Some(first), Some(last)) if last > first => (times.len() - 1) as f64 / (last - first),
+        _ => 0.0,
+    };
+    // Ticks with no horizon: a gap of k control periods misses k − 1.
+    let missed_ticks: u64 = times
+        .windows(2)
+        .map(|w| (((w[1] - w[0]) / 0.1).round() as u64).saturating_sub(1))
+        .sum();
+    let max_gap_secs = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     let tracked: Vec<_> = samples.iter().filter(|x| x.t_secs >= 3.0).collect();
     let rmse_m = (tracked
         .iter()
@@ -484,6 +500,10 @@ async fn fuzzed_messages_cause_no_panic_no_memory_growth_and_leave_a_legit_uav_a
     );
     println!("fuzz: RSS MB each second: {rss_mb:?}");
     println!("fuzz: legit UAV horizons in each second: {per_second:?}");
+    println!(
+        "fuzz: legit UAV ticks with no horizon {missed_ticks} of {}, longest gap {max_gap_secs:.3} s",
+        times.len() as u64 + missed_ticks
+    );
 
     assert_eq!(sent.load(Ordering::Relaxed), messages);
     assert_eq!(PANICS.load(Ordering::Relaxed), 0, "panics in the process");
