@@ -37,6 +37,8 @@ enum Command {
     Discrepancy(cloudpilot::cli::discrepancy::DiscrepancyArgs),
     /// Store a real flight log (a PX4 ULog's stretches, or a flight CSV) as flights.
     Import(cloudpilot::cli::import::ImportArgs),
+    /// Write a stored flight as a rerun recording (.rrd), as the live stream logs it.
+    Export(cloudpilot::cli::export::ExportArgs),
     /// Reproduce the thesis's Experiments 1 and 2 in virtual time (MPC, delays, GP).
     Experiment(cloudpilot::cli::experiment::ExperimentArgs),
 }
@@ -54,6 +56,7 @@ fn main() -> anyhow::Result<()> {
         Command::Learn(args) => cloudpilot::cli::learn::run(&args),
         Command::Discrepancy(args) => cloudpilot::cli::discrepancy::run(&args),
         Command::Import(args) => cloudpilot::cli::import::run(&args),
+        Command::Export(args) => cloudpilot::cli::export::run(&args),
         Command::Experiment(args) => cloudpilot::cli::experiment::run(&args),
     }
 }

@@ -25,6 +25,7 @@ const FORBIDDEN_SOURCE: &[&str] = &[
     "axum::",
     "sqlx::",
     "rerun::",
+    "re_sdk",
     "Instant::now",
     "SystemTime",
     "std::thread",

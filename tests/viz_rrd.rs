@@ -1,5 +1,7 @@
 //! Writes an `.rrd` through `RerunSink` (as `--rerun save:PATH.rrd` does), then decodes
-//! the file with rerun's own decoder and checks what is in it.
+//! the file with rerun's own decoder and checks what is in it; and a stored flight
+//! exported (`GET /api/flights/{id}/export.rrd`, `cloudpilot export`) against the flight
+//! log's own rows.
 
 // Helpers in this file are test code too (allow-unwrap-in-tests covers only #[test] fns).
 #![allow(clippy::unwrap_used)]
@@ -9,9 +11,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::io::BufReader;
 use std::path::PathBuf;
 
+mod binary_support;
+
 use cloudpilot::viz::{self, DesiredPath, RerunTarget, UavFrame, VizError};
 use re_log_encoding::DecoderApp;
-use rerun::log::{Chunk, LogMsg};
+use re_sdk::log::{Chunk, LogMsg};
 
 const UAVS: [&str; 3] = ["uav1", "uav2", "uav3"];
 const FRAMES_PER_UAV: usize = 42;
@@ -66,12 +70,16 @@ struct Decoded {
 
 fn decode(path: &PathBuf) -> Decoded {
     let file = std::fs::File::open(path).expect("the sink wrote the file");
+    decode_from(BufReader::new(file))
+}
+
+fn decode_from(reader: impl std::io::BufRead) -> Decoded {
     let mut rows = BTreeMap::new();
     let mut times_nanos: BTreeMap<String, Vec<i64>> = BTreeMap::new();
     let mut tracking_error_values: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    let timeline = rerun::TimelineName::from(viz::TIMELINE);
-    let scalars = rerun::Scalars::descriptor_scalars().component;
-    for msg in DecoderApp::decode_lazy(BufReader::new(file)) {
+    let timeline = re_sdk::TimelineName::from(viz::TIMELINE);
+    let scalars = re_sdk_types::archetypes::Scalars::descriptor_scalars().component;
+    for msg in DecoderApp::decode_lazy(reader) {
         let msg = msg.expect("the file decodes");
         let LogMsg::ArrowMsg(_, arrow_msg) = msg else {
             continue;
@@ -89,7 +97,7 @@ fn decode(path: &PathBuf) -> Decoded {
                 .extend_from_slice(col.times_raw());
         }
         if entity.ends_with("/tracking_error_m") {
-            for row in chunk.iter_component::<rerun::components::Scalar>(scalars) {
+            for row in chunk.iter_component::<re_sdk_types::components::Scalar>(scalars) {
                 tracking_error_values
                     .entry(entity.clone())
                     .or_default()
@@ -269,5 +277,126 @@ fn rrd_written_by_the_demo_holds_every_uavs_entities() {
         let frames = decoded.rows[&format!("/uav/{id}/tracking_error_m")];
         assert!(frames > 60, "{id}: {frames} frames");
         assert_eq!(decoded.rows[&format!("/uav/{id}/desired_path")], 1);
+    }
+}
+
+/// A flight the demo flew, read back from its database three ways: the flight log's rows
+/// (the reference), `GET /api/flights/{id}/export.rrd` of `cloudpilot serve` on that
+/// database, and `cloudpilot export`. Both exports hold one frame per stored sample on the
+/// flight's own time axis, with the stored values.
+#[test]
+fn a_stored_flight_exports_by_rest_and_by_the_cli_with_every_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("flights.db");
+    let token = "export-test-operator-token";
+    let out = std::process::Command::new(binary_support::BIN)
+        .args([
+            "demo",
+            "--uavs",
+            "2",
+            "--duration",
+            "5",
+            "--addr",
+            "127.0.0.1:0",
+        ])
+        .args(["--token", token])
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let (flight, samples) = runtime.block_on(async {
+        let store = cloudpilot::store::Store::open(&db).await.unwrap();
+        let flights = store.list_flights().await.unwrap();
+        let flight = flights.into_iter().find(|f| f.uav_id == "uav-2").unwrap();
+        let samples = store.samples(flight.id, None, None).await.unwrap();
+        store.close().await;
+        (flight, samples)
+    });
+    assert!(samples.len() > 40, "{} samples", samples.len());
+
+    let (_serve, addr) = binary_support::start(
+        dir.path(),
+        &[
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--token",
+            token,
+            "--db",
+            "flights.db",
+        ],
+        "serving on http://",
+    );
+    let path = format!("/api/flights/{}/export.rrd", flight.id);
+    let auth = format!("Bearer {token}");
+    assert_eq!(binary_support::get(&addr, &path, &[]).status, 401);
+    assert_eq!(
+        binary_support::get(
+            &addr,
+            "/api/flights/999999/export.rrd",
+            &[("Authorization", &auth)]
+        )
+        .status,
+        404
+    );
+    let answer = binary_support::get(&addr, &path, &[("Authorization", &auth)]);
+    assert_eq!(answer.status, 200);
+    assert_eq!(
+        answer.header("content-type"),
+        Some("application/octet-stream")
+    );
+    let by_rest = decode_from(answer.body.as_slice());
+
+    let rrd = dir.path().join("flight.rrd");
+    let cli = std::process::Command::new(binary_support::BIN)
+        .args(["export", "--flight", &flight.id.to_string(), "--db"])
+        .arg(&db)
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        cli.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cli.stderr)
+    );
+    let by_cli = decode(&rrd);
+
+    let expected_nanos: Vec<i64> = samples
+        .iter()
+        .map(|s| (s.t_secs * 1e9).round() as i64)
+        .collect();
+    let mut expected_errors: Vec<f64> = samples
+        .iter()
+        .map(|s| (s.x - s.desired_x).hypot(s.y - s.desired_y))
+        .collect();
+    expected_errors.sort_by(f64::total_cmp);
+    for decoded in [&by_rest, &by_cli] {
+        let e = "/uav/uav-2/tracking_error_m";
+        assert_eq!(decoded.rows[e], samples.len());
+        assert_eq!(decoded.rows["/uav/uav-2/position"], samples.len());
+        assert_eq!(decoded.rows["/uav/uav-2/desired_path"], 1);
+        assert!(decoded.rows["/uav/uav-2/horizon"] == samples.len());
+        assert!(
+            decoded.rows.keys().all(|k| k.starts_with("/uav/uav-2/")),
+            "only the flight's UAV: {:?}",
+            decoded.rows.keys().collect::<Vec<_>>()
+        );
+        let mut nanos = decoded.times_nanos[e].clone();
+        nanos.sort_unstable();
+        // rerun stores durations in whole nanoseconds.
+        for (got, want) in nanos.iter().zip(&expected_nanos) {
+            assert!((got - want).abs() <= 1, "time {got} ns, stored {want} ns");
+        }
+        let mut errors = decoded.tracking_error_values[e].clone();
+        errors.sort_by(f64::total_cmp);
+        assert_eq!(errors, expected_errors);
     }
 }

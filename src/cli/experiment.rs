@@ -57,8 +57,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub exact: bool,
     /// Log every flight to rerun on the virtual-time timeline, one entity per flight
-    /// (`uav/s{seed}-{case}/…`): `save:PATH.rrd` or `connect[:URL]` (needs a build with
-    /// `--features rerun`).
+    /// (`uav/s{seed}-{case}/…`): `save:PATH.rrd` or `connect[:URL]` (not in a
+    /// `--no-default-features` build).
     #[arg(long, value_name = "TARGET")]
     pub rerun: Option<RerunTarget>,
 }

@@ -10,6 +10,7 @@ pub mod bench_operator;
 pub mod bench_service;
 pub mod discrepancy;
 pub mod experiment;
+pub mod export;
 pub mod flight_input;
 pub mod import;
 pub mod learn;

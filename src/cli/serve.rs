@@ -43,8 +43,8 @@ pub struct ServerArgs {
     #[arg(long, value_name = "DIR")]
     pub web: Option<PathBuf>,
     /// Stream every UAV's desired path, flown path, predicted horizon, delays and
-    /// tracking error to rerun: `save:PATH.rrd` or `connect[:URL]` (needs a build with
-    /// `--features rerun`).
+    /// tracking error to rerun: `save:PATH.rrd` or `connect[:URL]` (not in a
+    /// `--no-default-features` build).
     #[arg(long, value_name = "TARGET")]
     pub rerun: Option<RerunTarget>,
     /// Fly every session on a saved model version (nominal + named effects, as

@@ -24,7 +24,7 @@
 //!   (`schema`: the schemas of the core's enums it shows);
 //!   [`discrepancy`]: the model-discrepancy workflow on a stored flight;
 //!   [`import`]: real flight logs (PX4 ULog, flight CSV) into the flight log;
-//!   [`viz_feed`]: the frames the visualisation sink (rerun) gets.
+//!   [`flight_export`]: a stored flight as a rerun recording (`.rrd`).
 //! - [`separation`]: keeping the fleet apart (the assignment check's 409, the live
 //!   monitor's alarms, opt-in resolution by holds); [`separation_alarm`]: the alarms'
 //!   and checks' records the operator stream and the metrics show.
@@ -42,6 +42,7 @@ pub mod discrepancy;
 pub mod error;
 pub mod extract;
 pub mod faults;
+pub mod flight_export;
 pub mod histogram;
 mod http_server;
 pub mod import;
@@ -108,6 +109,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/flights/{id}", get(rest::get_flight))
         .route("/api/flights/{id}/samples", get(rest::get_samples))
         .route("/api/flights/{id}/export.csv", get(rest::export_csv))
+        .route("/api/flights/{id}/export.rrd", get(rest::export_rrd))
         .route(
             "/api/flights/{id}/discrepancy",
             post(rest::post_discrepancy),

@@ -36,6 +36,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
         rest::get_flight,
         rest::get_samples,
         rest::export_csv,
+        rest::export_rrd,
         rest::post_discrepancy,
         rest::post_import,
     ),

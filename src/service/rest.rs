@@ -2,13 +2,14 @@
 
 use axum::Json;
 use axum::extract::State;
-use axum::http::header::CONTENT_TYPE;
+use axum::http::header::{CONTENT_DISPOSITION, CONTENT_TYPE};
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use crate::store::{Flight, Sample};
 use crate::trajectory::Trajectory;
+use crate::viz::VizError;
 
 use super::access::Operator;
 use super::auth::generate_token;
@@ -16,6 +17,7 @@ use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiBytes, ApiJson, ApiPath, ApiQuery};
+use super::flight_export::{ExportError, flight_rrd};
 use super::import::{ImportAnswer, ImportQuery, import_request};
 use super::metrics::MetricsSnapshot;
 use super::schema::AssignRequestSchema;
@@ -254,6 +256,40 @@ pub async fn export_csv(
     flight_or_404(&state, id).await?;
     let csv = state.store().export_csv(id).await?;
     Ok(([(CONTENT_TYPE, "text/csv; charset=utf-8")], csv))
+}
+
+/// A stored flight as a rerun recording (`.rrd`): the frames the live `--rerun` stream
+/// sends (position, reference, predicted horizon, τu, τd, tracking error, failsafe, the
+/// flown and desired paths), on the same entity paths (`uav/{id}/…`) and the timeline
+/// `flight_time` (seconds since the flight started). Open it with the rerun viewer of the
+/// pinned version (docs/rerun.md); two exported flights open side by side.
+#[utoipa::path(get, path = "/api/flights/{id}/export.rrd", tag = "flights",
+    params(("id" = i64, Path, description = "Flight id")),
+    responses(
+        (status = 200, content_type = "application/octet-stream", body = Vec<u8>),
+        (status = 404, body = ErrorBody),
+        (status = 503, description = "this build has no rerun support", body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn export_rrd(
+    _: Operator,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<impl IntoResponse, ApiError> {
+    flight_or_404(&state, id).await?;
+    let bytes = flight_rrd(state.store(), id).await.map_err(|e| match e {
+        ExportError::NoFlight(_) => ApiError::NotFound(e.to_string()),
+        ExportError::Viz(VizError::NotBuilt) => ApiError::Unavailable(e.to_string()),
+        ExportError::Store(e) => e.into(),
+        e => ApiError::Internal(e.to_string()),
+    })?;
+    let disposition = format!("attachment; filename=\"flight-{id}.rrd\"");
+    Ok((
+        [
+            (CONTENT_TYPE, "application/octet-stream".to_owned()),
+            (CONTENT_DISPOSITION, disposition),
+        ],
+        bytes,
+    ))
 }
 
 /// Import a real flight log: a PX4 ULog (`Content-Type: application/octet-stream`;

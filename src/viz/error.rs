@@ -3,9 +3,9 @@
 /// Why a visualisation sink could not be opened or closed cleanly.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
-    /// This binary was built without the rerun SDK (cargo feature `rerun`).
+    /// This binary was built without the rerun SDK (cargo feature `rerun`, on by default).
     #[error(
-        "this build has no rerun support: rebuild with `cargo build --release --features rerun` to use --rerun"
+        "this build has no rerun support (built with --no-default-features): rebuild with the default features (`cargo build --release`) to use rerun"
     )]
     NotBuilt,
     /// Invalid rerun settings (`RerunSettings`).

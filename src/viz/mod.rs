@@ -34,6 +34,7 @@ mod queue;
 #[cfg(feature = "rerun")]
 pub mod rerun_sink;
 mod sink;
+pub mod stored_flight;
 mod target;
 
 use std::sync::Arc;
@@ -41,8 +42,9 @@ use std::sync::Arc;
 pub use error::VizError;
 pub use frame::{DesiredPath, UavFrame};
 #[cfg(feature = "rerun")]
-pub use rerun_sink::{APPLICATION_ID, RerunSettings, RerunSink, TIMELINE};
+pub use rerun_sink::{APPLICATION_ID, RerunSettings, RerunSink, TIMELINE, rrd_bytes};
 pub use sink::{MemoryViz, NoViz, VizSink};
+pub use stored_flight::{StoredFlightViz, stored_flight_viz};
 pub use target::{DEFAULT_CONNECT_URL, RerunTarget, RerunTargetError};
 
 /// Opens the sink for `--rerun TARGET` with default settings, or [`NoViz`] when there is

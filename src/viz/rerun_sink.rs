@@ -22,10 +22,9 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
-use rerun::{
-    Color, EntityPath, EntityPathPart, LineStrips2D, Points2D, RecordingStream,
-    RecordingStreamBuilder, Scalars,
-};
+use re_sdk::{EntityPath, EntityPathPart, RecordingStream, RecordingStreamBuilder};
+use re_sdk_types::archetypes::{LineStrips2D, Points2D, Scalars};
+use re_sdk_types::components::Color;
 
 use super::error::VizError;
 use super::frame::{DesiredPath, UavFrame};
@@ -114,7 +113,7 @@ impl RerunSink {
     /// rerun refuses. Connecting does not wait for a viewer: rerun buffers until one answers.
     pub fn open(target: &RerunTarget, settings: RerunSettings) -> Result<Self, VizError> {
         settings.validate()?;
-        let open_err = |err: rerun::RecordingStreamError| VizError::Open {
+        let open_err = |err: re_sdk::RecordingStreamError| VizError::Open {
             target: target.to_string(),
             reason: err.to_string(),
         };
@@ -155,6 +154,39 @@ impl VizSink for RerunSink {
     fn shutdown(&self) -> Result<(), VizError> {
         self.logger.shutdown()
     }
+}
+
+/// Records `paths`, then `frames`, into an `.rrd` held in memory and returns its bytes: a
+/// stored flight's export. The same backend as [`RerunSink`] (entity paths, timeline,
+/// colours, flown path), run on the calling thread (rerun's current time is per thread, so
+/// the caller must not be a task that can move between threads mid-call: use a blocking
+/// thread). `recording_name` is what the viewer lists the recording as.
+pub fn rrd_bytes(
+    recording_name: &str,
+    paths: Vec<DesiredPath>,
+    frames: Vec<UavFrame>,
+    settings: &RerunSettings,
+) -> Result<Vec<u8>, VizError> {
+    settings.validate()?;
+    let (rec, storage) = RecordingStreamBuilder::new(APPLICATION_ID)
+        .enabled(true)
+        .recording_name(recording_name)
+        .memory()
+        .map_err(|err| VizError::Open {
+            target: "memory".to_owned(),
+            reason: err.to_string(),
+        })?;
+    let mut backend = RerunBackend::new(rec, settings);
+    for p in paths {
+        backend.desired_path(p);
+    }
+    for f in frames {
+        backend.frame(f);
+    }
+    backend.finish()?;
+    storage
+        .drain_as_bytes()
+        .map_err(|err| VizError::Flush(err.to_string()))
 }
 
 /// The entity paths of one UAV, built once (ids are escaped by rerun, not by us).
@@ -271,14 +303,14 @@ impl RerunBackend {
     }
 
     /// Records the outcome of one log call (rerun fails only on serialisation problems).
-    fn note(&mut self, result: rerun::RecordingStreamResult<()>) {
+    fn note(&mut self, result: re_sdk::RecordingStreamResult<()>) {
         if let Err(err) = result {
             self.log_errors += 1;
             self.first_log_error.get_or_insert_with(|| err.to_string());
         }
     }
 
-    fn log_flown(rec: &RecordingStream, track: &UavTrack) -> rerun::RecordingStreamResult<()> {
+    fn log_flown(rec: &RecordingStream, track: &UavTrack) -> re_sdk::RecordingStreamResult<()> {
         let strip: Vec<[f32; 2]> = track.flown.iter().copied().collect();
         rec.log(
             track.paths.flown_path.clone(),

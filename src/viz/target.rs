@@ -14,7 +14,7 @@ pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 fn check_proxy_url(url: &str) -> Result<(), String> {
     #[cfg(feature = "rerun")]
     {
-        rerun::external::re_uri::ProxyUri::from_str(url)
+        re_sdk::external::re_uri::ProxyUri::from_str(url)
             .map(|_| ())
             .map_err(|e| e.to_string())
     }
@@ -180,7 +180,7 @@ mod tests {
     #[cfg(feature = "rerun")]
     #[test]
     fn the_default_url_is_the_pinned_sdks() {
-        assert_eq!(DEFAULT_CONNECT_URL, rerun::DEFAULT_CONNECT_URL);
+        assert_eq!(DEFAULT_CONNECT_URL, re_sdk::DEFAULT_CONNECT_URL);
     }
 
     #[test]
