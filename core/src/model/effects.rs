@@ -31,18 +31,20 @@
 //!
 //! # Feedforward
 //!
-//! A `feedforward` fraction moves the velocity by `β∘Δu` where the applied command
-//! switches, which also depends on the previous command. The same choice as for the
-//! delay: [`Dynamics::step`] and [`Dynamics::linearize`] leave it out, and
-//! [`Dynamics::simulate_logged`] applies the jumps along the log (what the discrepancy
-//! workflow and the prediction metrics use). The live MPC therefore plans without the
-//! feedforward term (a named `feedforward` makes its predictions lag the real
-//! response); flying it needs the previous command in the MPC's model.
+//! A `feedforward` fraction moves the velocity by `β∘Δu_applied` where the applied
+//! command switches, which also depends on the previous command. [`Dynamics::step`]
+//! and [`Dynamics::linearize`] integrate one held command without the jump;
+//! [`Dynamics::feedforward`] gives the jump's two halves, `j(u) = [0, 0, β∘u_applied]`
+//! and `∂j/∂u`, so the state after a switch from `u` to `u'` is `x + j(u') − j(u)`.
+//! The MPC plans through it (`crate::mpc::ilqr`: in the coordinates `z = x − j(u_prev)`
+//! the map is memoryless again), the downlink compensator applies it at every switch of
+//! the replayed commands, and [`Dynamics::simulate_logged`] applies it along a log (what
+//! the discrepancy workflow and the prediction metrics use).
 
 use serde::{Deserialize, Serialize};
 
 use super::nominal::NominalParams;
-use super::{Dynamics, Input, Linearization, ModelError, State, logged_steps};
+use super::{Dynamics, Input, InputJacobian, Linearization, ModelError, State, logged_steps};
 use crate::physics::{
     ContinuousDynamics, Effect, EffectSet, EffectsError, InputShaping, LoggedDelay, rk4,
 };
@@ -260,6 +262,21 @@ impl Dynamics for EffectsModel {
 
     fn input_delay_secs(&self) -> f64 {
         self.delay_secs()
+    }
+
+    fn feedforward(&self, u: &Input) -> Option<(State, InputJacobian)> {
+        if !self.dynamics.has_feedforward() {
+            return None;
+        }
+        let (a, da_du) = self.shaping.apply_with_jacobian(u);
+        let beta = self.dynamics.feedforward_fractions();
+        let mut jac = InputJacobian::zeros();
+        for axis in 0..2 {
+            for col in 0..2 {
+                jac[(axis + 2, col)] = beta[axis] * da_du[(axis, col)];
+            }
+        }
+        Some((self.dynamics.feedforward_offset(&a), jac))
     }
 
     fn linearize(&self, x: &State, u: &Input) -> Linearization {

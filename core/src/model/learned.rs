@@ -82,6 +82,11 @@ impl Dynamics for LearnedModel {
         self.base.input_delay_secs()
     }
 
+    /// The base model's: the GP corrects the step from the state after the jump.
+    fn feedforward(&self, u: &Input) -> Option<(State, crate::model::InputJacobian)> {
+        self.base.feedforward(u)
+    }
+
     fn name(&self) -> String {
         match self.gp {
             Some(_) => format!("{}+gp", self.base.name()),

@@ -53,6 +53,18 @@ pub trait Dynamics: Send + Sync {
         0.0
     }
 
+    /// The model's feedforward, for a command `u` held: `j(u)`, the offset of the state
+    /// that the command carries at once, and `∂j/∂u`. Where the applied command switches
+    /// from `u` to `u'` the state jumps by `j(u') − j(u)` before the step (a setpoint
+    /// feedforward, `feedforward` in the effect library). [`Dynamics::step`] does not
+    /// apply it (a memoryless map cannot); the MPC plans with it
+    /// ([`crate::mpc::MpcProblem::applied`]) and [`switch_command`] applies it. `None`
+    /// (the default) for a model without one.
+    fn feedforward(&self, u: &Input) -> Option<(State, InputJacobian)> {
+        let _ = u;
+        None
+    }
+
     /// Rolls the model for `steps` steps from `x0` at sample `start` of a logged input
     /// sequence (`inputs[k]` held over `[k·dt, (k+1)·dt)`), returning
     /// `x(start+1)..=x(start+steps)`, shorter if the log ends first. A model with an
@@ -87,6 +99,21 @@ fn step_through<D: Dynamics + ?Sized>(model: &D, x0: &State, inputs: &[Input]) -
             x
         })
         .collect()
+}
+
+/// `x` just after the applied command switches from `from` to `to`: moved by the
+/// model's feedforward jump `j(to) − j(from)` ([`Dynamics::feedforward`]), unchanged for
+/// a model without one.
+pub fn switch_command<D: Dynamics + ?Sized>(
+    model: &D,
+    x: &State,
+    from: &Input,
+    to: &Input,
+) -> State {
+    match (model.feedforward(from), model.feedforward(to)) {
+        (Some((j_from, _)), Some((j_to, _))) => x + j_to - j_from,
+        _ => *x,
+    }
 }
 
 /// Rolls a model forward from `x0` through `inputs`, returning `x(1)..=x(n)`.

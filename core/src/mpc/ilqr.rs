@@ -14,6 +14,21 @@
 //! KKT conditions of the box-constrained problem. On a linear model the problem is a
 //! convex QP and the fixed point is its optimum.
 //!
+//! # Feedforward
+//!
+//! A model with a feedforward ([`Dynamics::feedforward`]: the state jumps by
+//! `j(u_i) − j(u_{i−1})` where the command switches, then [`Dynamics::step`] holds
+//! `u_i`) is not memoryless in `x`: `x_{i+1} = f(x_i + j(u_i) − j(u_{i−1}), u_i)`. In the
+//! coordinates `z_i = x_i − j(u_{i−1})` it is again: `z_{i+1} = f(z_i + j(u_i), u_i) −
+//! j(u_i)`, with `z_0 = x(k) − j(applied)` from the command in force at `x(k)`
+//! ([`MpcProblem::applied`]). The solver iterates on `z` (linearisation, feedback
+//! `K (z − z̄)`, value function) while the cost stays on the real states
+//! `x_{i+1} = z_{i+1} + j(u_i)`: the cost of `x_{i+1}` depends on `u_i` directly through
+//! `D_i = ∂j/∂u_i`, which adds `D_iᵀW e_{i+1}` to `Q_u`, `D_iᵀW B_i + B_iᵀW D_i +
+//! D_iᵀW D_i` to `Q_uu` and `D_iᵀW A_i` to `Q_ux` (`W` the weight of `x_{i+1}`: `Q`, or
+//! `P` at the end; `B_i = ∂z_{i+1}/∂u_i`). That is the exact Gauss–Newton problem of the
+//! model with its jumps; without a feedforward `D = 0` and `z = x`, the plain solver.
+//!
 //! Internally the cost is `J/2` (so `l_xx = Q` without factors of 2); reported costs are `J`.
 //! All buffers are allocated in [`MpcSolver::new`]; a solve allocates nothing except the
 //! owned result of [`MpcSolver::solve`] ([`MpcSolver::solve_in_place`] avoids even that).
@@ -49,16 +64,24 @@ pub struct MpcSolver {
     r: Vector2<f64>,
     s: Vector2<f64>,
     u_max: Vector2<f64>,
-    /// Current trajectory: `x[0] = x(k)`, ..., `x[H]`; inputs and Jacobians per stage.
+    /// Current trajectory: `x[0] = x(k)`, ..., `x[H]`; inputs and Jacobians per stage
+    /// (of `z` with a feedforward, see the module docs).
     x: Vec<State>,
     u: Vec<Input>,
     a: Vec<StateJacobian>,
     b: Vec<InputJacobian>,
+    /// With a feedforward: `z_i = x_i − j(u_{i−1})` and `D_i = ∂j/∂u_i` (unused without).
+    z: Vec<State>,
+    d: Vec<InputJacobian>,
+    /// Whether this solve's model has a feedforward.
+    feedforward: bool,
     /// Candidate trajectory of the forward pass (swapped in when accepted).
     x_new: Vec<State>,
     u_new: Vec<Input>,
     a_new: Vec<StateJacobian>,
     b_new: Vec<InputJacobian>,
+    z_new: Vec<State>,
+    d_new: Vec<InputJacobian>,
     /// Feed-forward steps and feedback gains from the backward pass.
     k: Vec<Input>,
     gains: Vec<Matrix2x4<f64>>,
@@ -83,8 +106,10 @@ struct RiccatiCache {
     valid: bool,
     mu: f64,
     has_consistency: bool,
+    feedforward: bool,
     a: Vec<StateJacobian>,
     b: Vec<InputJacobian>,
+    d: Vec<InputJacobian>,
     free: Vec<[bool; 2]>,
     q_uu: Vec<Matrix2<f64>>,
     q_ux: Vec<Matrix2x4<f64>>,
@@ -99,8 +124,10 @@ impl RiccatiCache {
             valid: false,
             mu: 0.0,
             has_consistency: false,
+            feedforward: false,
             a: vec![StateJacobian::zeros(); h],
             b: vec![InputJacobian::zeros(); h],
+            d: vec![InputJacobian::zeros(); h],
             free: vec![[false; 2]; h],
             q_uu: vec![Matrix2::zeros(); h],
             q_ux: vec![Matrix2x4::zeros(); h],
@@ -125,10 +152,15 @@ impl MpcSolver {
             u: vec![Input::zeros(); h],
             a: vec![StateJacobian::zeros(); h],
             b: vec![InputJacobian::zeros(); h],
+            z: vec![State::zeros(); h + 1],
+            d: vec![InputJacobian::zeros(); h],
+            feedforward: false,
             x_new: vec![State::zeros(); h + 1],
             u_new: vec![Input::zeros(); h],
             a_new: vec![StateJacobian::zeros(); h],
             b_new: vec![InputJacobian::zeros(); h],
+            z_new: vec![State::zeros(); h + 1],
+            d_new: vec![InputJacobian::zeros(); h],
             k: vec![Input::zeros(); h],
             gains: vec![Matrix2x4::zeros(); h],
             consistency: vec![Input::zeros(); h],
@@ -254,6 +286,12 @@ impl MpcSolver {
 
         // Initial rollout: the open-loop inputs, no feedback.
         self.x[0] = problem.x0;
+        let applied = problem.applied.unwrap_or_else(Input::zeros);
+        self.feedforward = false;
+        if let Some((j, _)) = model.feedforward(&applied) {
+            self.feedforward = true;
+            self.z[0] = problem.x0 - j;
+        }
         let Some(mut cost) = self.rollout_initial(model, problem.reference) else {
             return SolveSummary {
                 status: MpcStatus::NumericalError,
@@ -303,6 +341,8 @@ impl MpcSolver {
                     std::mem::swap(&mut self.u, &mut self.u_new);
                     std::mem::swap(&mut self.a, &mut self.a_new);
                     std::mem::swap(&mut self.b, &mut self.b_new);
+                    std::mem::swap(&mut self.z, &mut self.z_new);
+                    std::mem::swap(&mut self.d, &mut self.d_new);
                     let decrease = cost - new_cost;
                     cost = new_cost;
                     mu = self.decrease(mu);
@@ -379,11 +419,16 @@ impl MpcSolver {
         let horizon = self.settings.horizon_steps;
         let mut cost = 0.0;
         for i in 0..horizon {
-            let lin = model.linearize(&self.x[i], &self.u[i]);
             cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
-            self.x[i + 1] = lin.next;
-            self.a[i] = lin.a;
-            self.b[i] = lin.b;
+            if self.feedforward {
+                let s = feedforward_stage(model, &self.z[i], &self.u[i]);
+                (self.x[i + 1], self.z[i + 1], self.a[i], self.b[i], self.d[i]) = s;
+            } else {
+                let lin = model.linearize(&self.x[i], &self.u[i]);
+                self.x[i + 1] = lin.next;
+                self.a[i] = lin.a;
+                self.b[i] = lin.b;
+            }
         }
         cost += self.terminal_cost(&self.x[horizon], reference);
         finite_cost(cost, &self.a, &self.b)
@@ -400,17 +445,33 @@ impl MpcSolver {
     ) -> Option<f64> {
         let horizon = self.settings.horizon_steps;
         self.x_new[0] = self.x[0];
+        self.z_new[0] = self.z[0];
         let mut cost = 0.0;
         for i in 0..horizon {
-            let dx = self.x_new[i] - self.x[i];
+            let dx = if self.feedforward {
+                self.z_new[i] - self.z[i]
+            } else {
+                self.x_new[i] - self.x[i]
+            };
             let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dx;
             let u = clamp_box(&u, &self.u_max);
-            let lin = model.linearize(&self.x_new[i], &u);
             cost += self.stage_cost(i, &self.x_new[i], &u, reference);
             self.u_new[i] = u;
-            self.x_new[i + 1] = lin.next;
-            self.a_new[i] = lin.a;
-            self.b_new[i] = lin.b;
+            if self.feedforward {
+                let s = feedforward_stage(model, &self.z_new[i], &u);
+                (
+                    self.x_new[i + 1],
+                    self.z_new[i + 1],
+                    self.a_new[i],
+                    self.b_new[i],
+                    self.d_new[i],
+                ) = s;
+            } else {
+                let lin = model.linearize(&self.x_new[i], &u);
+                self.x_new[i + 1] = lin.next;
+                self.a_new[i] = lin.a;
+                self.b_new[i] = lin.b;
+            }
         }
         cost += self.terminal_cost(&self.x_new[horizon], reference);
         finite_cost(cost, &self.a_new, &self.b_new)
@@ -431,9 +492,11 @@ impl MpcSolver {
             col
         });
         let (mut dv1, mut dv2, mut step_max) = (0.0, 0.0, 0.0f64);
+        let ff = self.feedforward;
         let cache_ok = self.riccati.valid
             && self.riccati.mu == mu
-            && self.riccati.has_consistency == self.has_consistency;
+            && self.riccati.has_consistency == self.has_consistency
+            && self.riccati.feedforward == ff;
         self.riccati.valid = false;
         // True while every stage after the current one was reused: then `v_xx` is the
         // cached input of the current stage too.
@@ -443,8 +506,15 @@ impl MpcSolver {
             let a: [[f64; 4]; 4] = self.a[i].data.0;
             let b: [[f64; 4]; 2] = self.b[i].data.0;
             let u = &self.u[i];
-            let same_jacobians =
-                chain && self.a[i] == self.riccati.a[i] && self.b[i] == self.riccati.b[i];
+            let same_jacobians = chain
+                && self.a[i] == self.riccati.a[i]
+                && self.b[i] == self.riccati.b[i]
+                && (!ff || self.d[i] == self.riccati.d[i]);
+            // With a feedforward, `W D_i` (`W` the weight of x_{i+1}); see the module docs.
+            let wd = ff.then(|| {
+                let w = if i + 1 < horizon { &self.q } else { &self.p };
+                InputJacobian::from_fn(|r, c| w[r] * self.d[i][(r, c)])
+            });
 
             let mut l_u = self.r.component_mul(u);
             let mut l_uu = self.r;
@@ -452,22 +522,31 @@ impl MpcSolver {
                 l_u += self.s.component_mul(&(u - self.consistency[i]));
                 l_uu += self.s;
             }
-            let q_u = l_u + Vector2::new(dot4(&b[0], &v_x), dot4(&b[1], &v_x));
+            let mut q_u = l_u + Vector2::new(dot4(&b[0], &v_x), dot4(&b[1], &v_x));
+            if let Some(wd) = &wd {
+                q_u += wd.tr_mul(&(self.x[i + 1] - reference[i]));
+            }
             let (q_uu, q_ux) = if same_jacobians {
                 (self.riccati.q_uu[i], self.riccati.q_ux[i])
             } else {
                 // V_xx B (V_xx symmetric), then Q_uu = l_uu + Bᵀ V_xx B, Q_ux = (V_xx B)ᵀ A.
                 let vb: [[f64; 4]; 2] = std::array::from_fn(|j| mul_sym_vec(&v_xx, &b[j]));
                 let q_uu_01 = dot4(&b[0], &vb[1]);
-                let q_uu = Matrix2::new(
+                let mut q_uu = Matrix2::new(
                     l_uu[0] + dot4(&b[0], &vb[0]),
                     q_uu_01,
                     q_uu_01,
                     l_uu[1] + dot4(&b[1], &vb[1]),
                 );
-                let q_ux = Matrix2x4::from_fn(|j, c| dot4(&vb[j], &a[c]));
+                let mut q_ux = Matrix2x4::from_fn(|j, c| dot4(&vb[j], &a[c]));
+                if let Some(wd) = &wd {
+                    let cross = wd.tr_mul(&self.b[i]);
+                    q_uu += cross + cross.transpose() + wd.tr_mul(&self.d[i]);
+                    q_ux += wd.tr_mul(&self.a[i]);
+                }
                 self.riccati.a[i] = self.a[i];
                 self.riccati.b[i] = self.b[i];
+                self.riccati.d[i] = self.d[i];
                 self.riccati.q_uu[i] = q_uu;
                 self.riccati.q_ux[i] = q_ux;
                 self.riccati.v_xx_in[i] = v_xx;
@@ -550,7 +629,31 @@ impl MpcSolver {
         self.riccati.valid = true;
         self.riccati.mu = mu;
         self.riccati.has_consistency = self.has_consistency;
+        self.riccati.feedforward = ff;
         Some((dv1, dv2, step_max))
+    }
+}
+
+/// One stage of a model with a feedforward from `z_i` under `u_i` (module docs):
+/// `(x_{i+1}, z_{i+1}, A_i, B_i = ∂z_{i+1}/∂u_i, D_i = ∂j/∂u_i)`. A model that reports no
+/// feedforward at `u` is stepped as it is.
+#[inline(always)]
+fn feedforward_stage(
+    model: &dyn Dynamics,
+    z: &State,
+    u: &Input,
+) -> (State, State, StateJacobian, InputJacobian, InputJacobian) {
+    match model.feedforward(u) {
+        Some((j, dj)) => {
+            let lin = model.linearize(&(z + j), u);
+            // x_{i+1} = f(z + j(u), u): ∂x_{i+1}/∂u = A D + B_f, and z_{i+1} = x_{i+1} − j(u).
+            let b_x = lin.b + lin.a * dj;
+            (lin.next, lin.next - j, lin.a, b_x - dj, dj)
+        }
+        None => {
+            let lin = model.linearize(z, u);
+            (lin.next, lin.next, lin.a, lin.b, InputJacobian::zeros())
+        }
     }
 }
 
@@ -595,7 +698,10 @@ fn clamp_box(u: &Input, u_max: &Vector2<f64>) -> Input {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::effects::EffectsModel;
     use crate::model::nominal::{NominalModel, NominalParams};
+    use crate::model::switch_command;
+    use crate::physics::Effect;
 
     /// The AVX2 build of the iterations does the same IEEE operations as the baseline
     /// build (no fused multiply-adds), so both return the same bits.
@@ -664,5 +770,106 @@ mod tests {
             prev = Some(a.inputs);
         }
         assert!(reused_stages > 0);
+    }
+
+    /// `J` of the module docs for `inputs` on `model` with its feedforward jumps, by a
+    /// rollout that shares nothing with the solver: switch, then step, per stage.
+    fn jumped_cost(
+        model: &dyn Dynamics,
+        settings: &MpcSettings,
+        problem: &MpcProblem<'_>,
+        inputs: &[Input],
+    ) -> (f64, Vec<State>) {
+        let h = settings.horizon_steps;
+        let w = |d: &[f64], e: &[f64]| d.iter().zip(e).map(|(w, e)| w * e * e).sum::<f64>();
+        let (mut x, mut applied, mut j, mut states) = (
+            problem.x0,
+            problem.applied.unwrap_or_else(Input::zeros),
+            0.0,
+            Vec::new(),
+        );
+        for (i, u) in inputs.iter().enumerate() {
+            x = model.step(&switch_command(model, &x, &applied, u), u);
+            applied = *u;
+            states.push(x);
+            let e = x - problem.reference[i];
+            let weights = if i + 1 < h {
+                &settings.q_diag
+            } else {
+                &settings.p_diag
+            };
+            j += w(weights, e.as_slice()) + w(&settings.r_diag, u.as_slice());
+            if let Some(prev) = problem.previous
+                && i + 1 < h
+            {
+                j += w(&settings.s_diag, (u - prev[i + 1]).as_slice());
+            }
+        }
+        (j, states)
+    }
+
+    /// With a feedforward the solver optimises the model with its jumps: its states are
+    /// those of an independent jumped rollout, its cost is that rollout's, the projected
+    /// gradient of that cost (central differences) vanishes at its solution, and the
+    /// plain plan (the same model flown as if β = 0) costs more on it.
+    #[test]
+    fn a_feedforward_model_is_solved_with_its_jumps() {
+        let settings = MpcSettings::default();
+        let p = NominalParams::default();
+        let drag = Effect::QuadraticDrag { c_per_m: 0.5 };
+        let ff = Effect::Feedforward {
+            beta_x: 0.6,
+            beta_y: 0.4,
+        };
+        let model = EffectsModel::new(p, vec![drag, ff], settings.dt_secs).unwrap();
+        let plain = EffectsModel::new(p, vec![drag], settings.dt_secs).unwrap();
+        let reference: Vec<State> = (1..=settings.horizon_steps)
+            .map(|i| {
+                let t = i as f64 * 0.1 * 0.6;
+                State::new(0.5 * t.cos(), 0.5 * t.sin(), -0.3 * t.sin(), 0.3 * t.cos())
+            })
+            .collect();
+        let previous = vec![Input::new(0.3, -0.2); settings.horizon_steps];
+        let problem = MpcProblem::new(State::new(0.9, -0.3, 0.1, 0.2), &reference)
+            .with_previous(&previous)
+            .with_applied(Input::new(0.3, -0.2));
+        let sol = MpcSolver::new(settings.clone())
+            .unwrap()
+            .solve(&model, &problem)
+            .unwrap();
+        assert_eq!(sol.status, MpcStatus::Converged);
+        let (j, states) = jumped_cost(&model, &settings, &problem, &sol.inputs);
+        assert!((sol.cost - j).abs() < 1e-9 * j, "{} vs {j}", sol.cost);
+        for (a, b) in sol.states.iter().zip(&states) {
+            assert!((a - b).amax() < 1e-12);
+        }
+        let h = 1e-6;
+        for i in 0..settings.horizon_steps {
+            for c in 0..2 {
+                let mut up = sol.inputs.clone();
+                let mut down = sol.inputs.clone();
+                up[i][c] += h;
+                down[i][c] -= h;
+                let g = (jumped_cost(&model, &settings, &problem, &up).0
+                    - jumped_cost(&model, &settings, &problem, &down).0)
+                    / (2.0 * h);
+                let u = sol.inputs[i][c];
+                let bound = settings.u_max_mps[c];
+                let ok = if u >= bound - 1e-9 {
+                    g <= 1e-5
+                } else if u <= -bound + 1e-9 {
+                    g >= -1e-5
+                } else {
+                    g.abs() <= 1e-5
+                };
+                assert!(ok, "stage {i} axis {c}: u {u}, dJ/du {g}");
+            }
+        }
+        let naive = MpcSolver::new(settings.clone())
+            .unwrap()
+            .solve(&plain, &problem)
+            .unwrap();
+        let j_naive = jumped_cost(&model, &settings, &problem, &naive.inputs).0;
+        assert!(j < 0.95 * j_naive, "{j} vs {j_naive}");
     }
 }

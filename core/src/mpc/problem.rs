@@ -20,6 +20,10 @@ pub struct MpcProblem<'a> {
     /// Inputs to start the iterations from (`H` inputs, clamped to the box), overriding
     /// the warm start. `None`: the shifted previous horizon, or zeros (hover) without one.
     pub initial_guess: Option<&'a [Input]>,
+    /// The command in force when `x0` was reached, which `u(k|k)` replaces. A model with
+    /// a feedforward ([`crate::model::Dynamics::feedforward`]) jumps by
+    /// `j(u(k|k)) − j(applied)` at the first step. `None`: zero (hover).
+    pub applied: Option<Input>,
 }
 
 impl<'a> MpcProblem<'a> {
@@ -30,7 +34,14 @@ impl<'a> MpcProblem<'a> {
             reference,
             previous: None,
             initial_guess: None,
+            applied: None,
         }
+    }
+
+    /// The same problem with the command in force at `x0`.
+    pub fn with_applied(mut self, applied: Input) -> Self {
+        self.applied = Some(applied);
+        self
     }
 
     /// The same problem with the previous horizon `U(k−1)`.
@@ -111,7 +122,7 @@ pub enum MpcError {
     /// A number in the problem data is NaN or infinite.
     #[error("`{what}` contains a non-finite number at index {index}")]
     NotFinite {
-        /// Which datum (`x0`, `reference`, `previous`, `initial_guess`).
+        /// Which datum (`x0`, `reference`, `previous`, `initial_guess`, `applied`).
         what: &'static str,
         /// Index of the offending element in the slice (0 for `x0`).
         index: usize,
@@ -138,6 +149,12 @@ pub(crate) fn validate_problem(problem: &MpcProblem<'_>, horizon: usize) -> Resu
         s.iter().all(|v| v.is_finite())
     })?;
     let input_ok = |u: &Input| u.iter().all(|v| v.is_finite());
+    if problem.applied.is_some_and(|u| !input_ok(&u)) {
+        return Err(MpcError::NotFinite {
+            what: "applied",
+            index: 0,
+        });
+    }
     if let Some(prev) = problem.previous {
         check_slice("previous", prev, horizon, input_ok)?;
     }

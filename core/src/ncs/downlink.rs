@@ -35,7 +35,7 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::model::nominal::{NominalModel, NominalParams};
-use crate::model::{Dynamics, Input, State};
+use crate::model::{Dynamics, Input, State, switch_command};
 use crate::{NANOS_PER_SEC, Nanos, nanos_to_secs, secs_to_nanos};
 
 use super::messages::{AppliedInput, Horizon};
@@ -215,6 +215,9 @@ pub struct DownlinkEstimate {
     pub sample_stamp_server_nanos: Nanos,
     /// `now − sample stamp`, s: the horizon of the roll-forward.
     pub age_secs: f64,
+    /// The command in force at the end of the roll-forward (the one the next planned
+    /// input replaces; a model's feedforward jumps by the difference).
+    pub command: Input,
 }
 
 /// Rolls delayed telemetry forward to now.
@@ -533,12 +536,17 @@ impl DownlinkCompensator {
             state,
             sample_stamp_server_nanos: sample.stamp_server_nanos,
             age_secs,
+            command: segments.last().map_or(sample.command, |s| s.input),
         })
     }
 }
 
 /// Rolls `x0` through piecewise-constant `segments`: whole steps with `model`, the
-/// remainder with the nominal flow plus the scaled residual (see the module docs).
+/// remainder with the nominal flow plus the scaled residual (see the module docs). At
+/// each change of the input a model's feedforward jump is applied
+/// ([`crate::model::switch_command`]); `x0` is taken with the first segment's input
+/// already in force (a sample taken just before a switch at its own instant misses
+/// that one jump).
 pub fn propagate(
     model: &dyn Dynamics,
     nominal_params: &NominalParams,
@@ -549,7 +557,10 @@ pub fn propagate(
     let dt_nanos = secs_to_nanos(dt).max(1);
     let nominal = NominalModel::new(*nominal_params, dt).ok();
     let mut x = *x0;
+    let mut applied = segments.first().map_or_else(Input::zeros, |s| s.input);
     for seg in segments {
+        x = switch_command(model, &x, &applied, &seg.input);
+        applied = seg.input;
         let duration = seg
             .end_server_nanos
             .saturating_sub(seg.start_server_nanos)

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::{Dynamics, Input, State};
+use crate::model::{Dynamics, Input, State, switch_command};
 
 /// One planning problem at MPC step `k`.
 #[derive(Clone, Copy)]
@@ -15,6 +15,9 @@ pub struct PlanRequest<'a> {
     pub reference: &'a [State],
     /// The model to plan with (nominal or learned). Its `dt_secs` is the MPC step.
     pub model: &'a dyn Dynamics,
+    /// The command in force at `x0`, which the first planned input replaces (a model
+    /// with a feedforward jumps by the difference).
+    pub applied: Input,
 }
 
 /// How a plan came out. A numerical outcome, not an error.
@@ -77,6 +80,7 @@ impl Planner for FeedbackPlanner {
     fn plan(&mut self, request: &PlanRequest<'_>) -> Plan {
         let h = request.reference.len().saturating_sub(1);
         let mut x = request.x0;
+        let mut applied = request.applied;
         let mut inputs = Vec::with_capacity(h);
         let mut predicted = Vec::with_capacity(h);
         for i in 0..h {
@@ -85,7 +89,9 @@ impl Planner for FeedbackPlanner {
                 (r[2] + self.gain_per_sec * (r[0] - x[0])).clamp(-self.u_max_mps, self.u_max_mps),
                 (r[3] + self.gain_per_sec * (r[1] - x[1])).clamp(-self.u_max_mps, self.u_max_mps),
             );
+            x = switch_command(request.model, &x, &applied, &u);
             x = request.model.step(&x, &u);
+            applied = u;
             inputs.push(u);
             predicted.push(x);
         }
@@ -130,7 +136,7 @@ impl Planner for MpcPlanner {
         use crate::mpc::{MpcProblem, MpcStatus};
         // The solver wants x_d(k+1..=k+H); the request carries x_d(k..=k+H).
         let reference = request.reference.get(1..).unwrap_or(&[]);
-        let mut problem = MpcProblem::new(request.x0, reference);
+        let mut problem = MpcProblem::new(request.x0, reference).with_applied(request.applied);
         if let Some(prev) = &self.previous {
             problem = problem.with_previous(prev);
         }

@@ -19,7 +19,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::model::nominal::NominalParams;
-use crate::model::{Dynamics, State};
+use crate::model::{Dynamics, Input, State};
 use crate::trajectory::Trajectory;
 use crate::{Nanos, nanos_to_secs, secs_to_nanos};
 
@@ -197,6 +197,8 @@ pub struct PlanJob {
     pub model: Arc<dyn Dynamics>,
     /// The compensation mode at the tick.
     pub compensation: CompensationMode,
+    /// The command in force at `x0` (the one `u(k|k)` replaces).
+    pub applied: Input,
 }
 
 impl PlanJob {
@@ -206,6 +208,7 @@ impl PlanJob {
             x0: self.x0,
             reference: &self.reference,
             model: self.model.as_ref(),
+            applied: self.applied,
         })
     }
 }
@@ -631,6 +634,7 @@ impl Session {
             reference,
             model: Arc::clone(&self.model),
             compensation: mode,
+            applied: estimate.command,
         })
     }
 

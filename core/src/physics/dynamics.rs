@@ -158,11 +158,25 @@ impl ContinuousDynamics {
     /// moves by `β∘(to − from)`, the position is continuous.
     #[inline]
     pub fn feedforward_jump(&self, x: &State, from: &Input, to: &Input) -> State {
-        let mut out = *x;
-        for axis in 0..2 {
-            out[axis + 2] += self.feedforward[axis] * (to[axis] - from[axis]);
-        }
-        out
+        x + self.feedforward_offset(&(to - from))
+    }
+
+    /// `[0, 0, β∘a]`: the part of the velocity the feedforward carries under the applied
+    /// command `a`, so a switch from `a` to `a'` jumps the state by the difference of
+    /// the two offsets.
+    #[inline]
+    pub fn feedforward_offset(&self, a: &Input) -> State {
+        State::new(
+            0.0,
+            0.0,
+            self.feedforward[0] * a[0],
+            self.feedforward[1] * a[1],
+        )
+    }
+
+    /// The feedforward fractions `β` per axis (0 without a `feedforward` effect).
+    pub fn feedforward_fractions(&self) -> [f64; 2] {
+        self.feedforward
     }
 }
 
