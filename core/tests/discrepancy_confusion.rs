@@ -60,6 +60,7 @@ fn short(n: EffectName) -> &'static str {
         EffectName::AxisCoupling => "coupl",
         EffectName::LoopGain => "gain",
         EffectName::Feedforward => "ff",
+        EffectName::AccelerationLimit => "acc",
     }
 }
 

@@ -50,6 +50,10 @@ fn at_magnitude(name: EffectName, m: f64) -> Effect {
             beta_x: m,
             beta_y: m,
         },
+        // The strength of a limit is its inverse: a = 1/m (no limit at m = 0).
+        EffectName::AccelerationLimit => Effect::AccelerationLimit {
+            limit_mps2: 1.0 / m,
+        },
     }
 }
 
@@ -65,6 +69,7 @@ fn magnitude_label(name: EffectName) -> &'static str {
         EffectName::AxisCoupling => "theta, rad",
         EffectName::LoopGain => "1 - K",
         EffectName::Feedforward => "beta",
+        EffectName::AccelerationLimit => "1/a, s^2/m",
     }
 }
 
@@ -80,6 +85,7 @@ fn magnitudes(name: EffectName) -> &'static [f64] {
         EffectName::AxisCoupling => &[0.002, 0.005, 0.01, 0.02, 0.05],
         EffectName::LoopGain => &[0.0025, 0.005, 0.01, 0.02, 0.05],
         EffectName::Feedforward => &[0.005, 0.01, 0.02, 0.05, 0.1],
+        EffectName::AccelerationLimit => &[0.2, 0.3, 0.35, 0.4, 0.5, 1.0],
     }
 }
 
@@ -182,4 +188,11 @@ fn a_loop_gain_above_its_limit_is_named_and_nothing_at_zero() {
 #[test]
 fn a_feedforward_above_its_limit_is_named_and_nothing_at_zero() {
     check_limit(EffectName::Feedforward, 0.05);
+}
+
+#[test]
+fn an_acceleration_limit_at_its_limit_is_named_and_nothing_at_zero() {
+    // 1/a = 0.5 s²/m: a = 2 m/s², what the excitation's loop demand |u − v|/τ exceeds
+    // on its larger command changes.
+    check_limit(EffectName::AccelerationLimit, 0.5);
 }

@@ -107,6 +107,9 @@ pub enum Regressor {
     /// the switch at its start included: what a feedforward fraction moves the velocity by
     /// at once.
     CommandRise,
+    /// `u − v` beyond the 75th percentile of `|u − v|`, m/s (signed): where the loop's
+    /// acceleration `(u − v)/τ` is largest, what an acceleration limit clips.
+    DemandExcess,
     /// `u(t − L) − u(t)` averaged over the residual's window, m/s, `L = lag_steps`
     /// samples: the command change an input delay of `L` hides.
     CommandChange {
@@ -118,7 +121,7 @@ pub enum Regressor {
 impl Regressor {
     /// The regressors whose Pearson correlation with the residual the diagnostics
     /// report, in report order (then [`Regressor::Constant`]'s t-statistic).
-    pub const CORRELATED: [Regressor; 7] = [
+    pub const CORRELATED: [Regressor; 8] = [
         Regressor::CommandMinusVelocity,
         Regressor::Velocity,
         Regressor::VelocityTimesSpeed,
@@ -126,6 +129,7 @@ impl Regressor {
         Regressor::SaturationExcess,
         Regressor::Command,
         Regressor::CommandRise,
+        Regressor::DemandExcess,
     ];
 
     /// The regressor of a named effect (an input delay's at its own delay, rounded to
@@ -143,6 +147,7 @@ impl Regressor {
             Effect::AxisCoupling { .. } => Self::OtherAxisCommand,
             Effect::LoopGain { .. } => Self::Command,
             Effect::Feedforward { .. } => Self::CommandRise,
+            Effect::AccelerationLimit { .. } => Self::DemandExcess,
         }
     }
 
@@ -157,6 +162,7 @@ impl Regressor {
             Self::Constant => "constant",
             Self::Command => "u",
             Self::CommandRise => "command_rise",
+            Self::DemandExcess => "demand_excess",
             Self::CommandChange { .. } => "command_change",
         }
     }
@@ -172,6 +178,7 @@ impl Regressor {
             Self::Constant => EffectName::ConstantWind,
             Self::Command => EffectName::LoopGain,
             Self::CommandRise => EffectName::Feedforward,
+            Self::DemandExcess => EffectName::AccelerationLimit,
             Self::CommandChange { .. } => EffectName::InputDelay,
         }
     }
@@ -187,6 +194,7 @@ impl Regressor {
             Self::Constant => "constant (a bias)",
             Self::Command => "u (m/s)",
             Self::CommandRise => "command change over the window (m/s)",
+            Self::DemandExcess => "u - v beyond the 75th percentile of |u - v| (m/s)",
             Self::CommandChange { .. } => "u(t - d) - u(t) (m/s)",
         }
     }
@@ -210,6 +218,10 @@ impl Regressor {
             }
             Self::Constant => 1.0,
             Self::Command => u,
+            Self::DemandExcess => {
+                let d = u - v;
+                (d.abs() - ctx.demand_threshold_mps).max(0.0) * d.signum()
+            }
             Self::CommandRise => {
                 let inputs = ctx.inputs;
                 let k0 = ((s.t_secs / ctx.dt_secs).round() as usize).min(inputs.len());
@@ -237,6 +249,7 @@ pub struct RegressorContext<'a> {
     dt_secs: f64,
     window_steps: usize,
     saturation_threshold_mps: f64,
+    demand_threshold_mps: f64,
 }
 
 impl<'a> RegressorContext<'a> {
@@ -248,11 +261,18 @@ impl<'a> RegressorContext<'a> {
             .flat_map(|s| [s.command[0].abs(), s.command[1].abs()])
             .collect();
         mags.sort_by(f64::total_cmp);
+        let mut demands: Vec<f64> = series
+            .iter()
+            .flat_map(|s| (0..2).map(|a| (s.command[a] - s.velocity[a]).abs()))
+            .collect();
+        demands.sort_by(f64::total_cmp);
+        let upper_quartile = |v: &[f64]| v.get(v.len() * 3 / 4).copied().unwrap_or(0.0);
         Self {
             inputs: flight.inputs(),
             dt_secs: flight.dt_secs(),
             window_steps,
-            saturation_threshold_mps: mags.get(mags.len() * 3 / 4).copied().unwrap_or(0.0),
+            saturation_threshold_mps: upper_quartile(&mags),
+            demand_threshold_mps: upper_quartile(&demands),
         }
     }
 

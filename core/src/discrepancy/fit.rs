@@ -401,6 +401,30 @@ pub fn initial_guess(problem: &FitProblem<'_>, current: &[Effect], name: EffectN
                 beta_y: b,
             })
             .collect(),
+        // The limit at quantiles of the loop's logged demand |u − v|/τ (τ in force), as
+        // the saturation's at quantiles of the logged commands.
+        Effect::AccelerationLimit { .. } => {
+            let taus = problem
+                .base
+                .merged(&EffectSet::new(current.iter().copied()).unwrap_or_default())
+                .time_constants(&problem.nominal);
+            let tau = [taus.tau_x_secs, taus.tau_y_secs];
+            let flight = problem.flight;
+            let mut demands: Vec<f64> = flight
+                .states()
+                .iter()
+                .zip(flight.inputs())
+                .flat_map(|(x, u)| (0..2).map(move |a| ((u[a] - x[a + 2]) / tau[a]).abs()))
+                .collect();
+            demands.sort_by(f64::total_cmp);
+            let q = |f: f64| demands[((demands.len() - 1) as f64 * f) as usize];
+            [0.5, 0.7, 0.8, 0.9, 0.95, 0.98, 0.99]
+                .iter()
+                .map(|&f| Effect::AccelerationLimit {
+                    limit_mps2: q(f).max(0.05),
+                })
+                .collect()
+        }
         // The drags start off their neutral 0 (where the log map is not defined): a
         // grid over the table's search box.
         Effect::LinearDrag { .. } | Effect::QuadraticDrag { .. } => {

@@ -148,6 +148,15 @@ fn is_neutral(effect: &Effect, problem: &FitProblem<'_>) -> bool {
         .iter()
         .map(|u| u[0].abs().max(u[1].abs()))
         .fold(0.0, f64::max);
+    // The largest loop demand |u − v|/τ of the flight under the nominal time constants.
+    let tau = [problem.nominal.tau_x_secs, problem.nominal.tau_y_secs];
+    let max_demand = problem
+        .flight
+        .states()
+        .iter()
+        .zip(problem.flight.inputs())
+        .flat_map(|(x, u)| (0..2).map(move |a| ((u[a] - x[a + 2]) / tau[a]).abs()))
+        .fold(0.0, f64::max);
     name.spec()
         .params
         .iter()
@@ -155,6 +164,7 @@ fn is_neutral(effect: &Effect, problem: &FitProblem<'_>) -> bool {
         .all(|(spec, v)| match name {
             EffectName::InputDelay => v < 0.5 * dt,
             EffectName::InputSaturation => v > max_input,
+            EffectName::AccelerationLimit => v > max_demand,
             _ => {
                 let n = spec.neutral.value(&problem.nominal);
                 (v - n).abs() < 0.01 * spec.typical.max(n.abs())

@@ -359,6 +359,7 @@ mod tests {
                 beta_x: 0.4,
                 beta_y: 0.6,
             },
+            Effect::AccelerationLimit { limit_mps2: 2.0 },
         ]
     }
 

@@ -422,7 +422,13 @@ impl MpcSolver {
             cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
             if self.feedforward {
                 let s = feedforward_stage(model, &self.z[i], &self.u[i]);
-                (self.x[i + 1], self.z[i + 1], self.a[i], self.b[i], self.d[i]) = s;
+                (
+                    self.x[i + 1],
+                    self.z[i + 1],
+                    self.a[i],
+                    self.b[i],
+                    self.d[i],
+                ) = s;
             } else {
                 let lin = model.linearize(&self.x[i], &self.u[i]);
                 self.x[i + 1] = lin.next;
@@ -869,7 +875,9 @@ mod tests {
             .unwrap()
             .solve(&plain, &problem)
             .unwrap();
+        // Strictly worse: the solution is the optimum of the jumped cost (the start's
+        // position error, which no plan removes at once, makes most of both costs).
         let j_naive = jumped_cost(&model, &settings, &problem, &naive.inputs).0;
-        assert!(j < 0.95 * j_naive, "{j} vs {j_naive}");
+        assert!(j < j_naive - 1e-3, "{j} vs {j_naive}");
     }
 }

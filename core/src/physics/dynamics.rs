@@ -1,13 +1,16 @@
 //! The continuous right-hand side of the velocity loop with every library effect:
 //!
 //! ```text
-//! p' = v,    v' = (K·u_applied − v)/τ − c_lin·v − c_quad·v∘|v| + w      (per axis)
+//! p' = v,    v' = clip((K·u_applied − v)/τ, ±a_max) − c_lin·v − c_quad·v∘|v| + w   (per axis)
 //!            v⁺ = v + β∘Δu_applied at each change of the applied command
 //! ```
 //!
 //! with `u_applied` the pipeline's output ([`super::pipeline`]), `τ` the
-//! `time_constant` effect's, else the nominal one, `K` the `loop_gain` (1 without it) and
-//! `β` the `feedforward` fraction (0 without it). The feedforward is the term `β·u'` of
+//! `time_constant` effect's, else the nominal one, `K` the `loop_gain` (1 without it),
+//! `a_max` the `acceleration_limit` (+∞ without it: the loop's own acceleration is
+//! clipped, drag and wind act on the airframe outside the loop) and `β` the
+//! `feedforward` fraction (0 without it). Where the clip is active the loop term does
+//! not depend on `v` or `u` (zero Jacobian entries, as for a clipped command). The feedforward is the term `β·u'` of
 //! `v' = (u − v)/τ + β·u'`; commands are held piecewise constant, so `u'` is a sum of
 //! impulses and the term is a jump of the velocity where the applied command switches
 //! ([`ContinuousDynamics::feedforward_jump`]), applied by whoever integrates across the
@@ -24,7 +27,8 @@ use crate::model::nominal::NominalParams;
 use crate::model::{Input, InputJacobian, State, StateJacobian};
 
 /// `∂ẋ/∂x` of the velocity loop: `ṗ = v` and a diagonal `∂v'/∂v`, so
-/// `[[0, I], [0, diag(d)]]` with `d = −1/τ − c_lin − 2·c_quad·|v|` per axis.
+/// `[[0, I], [0, diag(d)]]` with `d = −1/τ − c_lin − 2·c_quad·|v|` per axis (no `−1/τ`
+/// where the acceleration limit clips).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopJacobian {
     dv_dv: [f64; 2],
@@ -77,6 +81,7 @@ pub struct ContinuousDynamics {
     lin_drag_per_sec: [f64; 2],
     quad_drag_per_m: [f64; 2],
     wind_mps2: [f64; 2],
+    accel_limit_mps2: f64,
 }
 
 impl ContinuousDynamics {
@@ -90,6 +95,7 @@ impl ContinuousDynamics {
             lin_drag_per_sec: [0.0; 2],
             quad_drag_per_m: [0.0; 2],
             wind_mps2: [0.0; 2],
+            accel_limit_mps2: f64::INFINITY,
         };
         for effect in effects {
             match *effect {
@@ -102,6 +108,7 @@ impl ContinuousDynamics {
                 Effect::ConstantWind { ax_mps2, ay_mps2 } => d.wind_mps2 = [ax_mps2, ay_mps2],
                 Effect::LoopGain { kx, ky } => d.gain = [kx, ky],
                 Effect::Feedforward { beta_x, beta_y } => d.feedforward = [beta_x, beta_y],
+                Effect::AccelerationLimit { limit_mps2 } => d.accel_limit_mps2 = limit_mps2,
                 Effect::InputDelay { .. }
                 | Effect::InputSaturation { .. }
                 | Effect::AxisCoupling { .. } => {}
@@ -110,10 +117,22 @@ impl ContinuousDynamics {
         d
     }
 
+    /// The velocity loop's own acceleration on `axis` and whether the limit clips it.
+    #[inline]
+    fn loop_acceleration(&self, axis: usize, v: f64, a: f64) -> (f64, bool) {
+        let demand = (self.gain[axis] * a - v) * self.inv_tau_per_sec[axis];
+        let limit = self.accel_limit_mps2;
+        if demand.abs() > limit {
+            (limit.copysign(demand), true)
+        } else {
+            (demand, false)
+        }
+    }
+
     /// `v'` on `axis` at velocity `v` under the applied command `a`.
     #[inline]
     pub fn acceleration(&self, axis: usize, v: f64, a: f64) -> f64 {
-        (self.gain[axis] * a - v) * self.inv_tau_per_sec[axis]
+        self.loop_acceleration(axis, v, a).0
             - self.lin_drag_per_sec[axis] * v
             - self.quad_drag_per_m[axis] * v * v.abs()
             + self.wind_mps2[axis]
@@ -141,10 +160,17 @@ impl ContinuousDynamics {
         let mut dv_dv = [0.0; 2];
         for axis in 0..2 {
             let v = x[axis + 2];
-            dv_dv[axis] = -self.inv_tau_per_sec[axis]
-                - self.lin_drag_per_sec[axis]
-                - 2.0 * self.quad_drag_per_m[axis] * v.abs();
-            fa[(axis + 2, axis)] = self.gain[axis] * self.inv_tau_per_sec[axis];
+            let clipped = self.loop_acceleration(axis, v, a[axis]).1;
+            let loop_dv = if clipped {
+                0.0
+            } else {
+                -self.inv_tau_per_sec[axis]
+            };
+            dv_dv[axis] =
+                loop_dv - self.lin_drag_per_sec[axis] - 2.0 * self.quad_drag_per_m[axis] * v.abs();
+            if !clipped {
+                fa[(axis + 2, axis)] = self.gain[axis] * self.inv_tau_per_sec[axis];
+            }
         }
         (self.derivative(x, a), LoopJacobian { dv_dv }, fa)
     }
@@ -252,5 +278,40 @@ mod tests {
         assert!((f - State::new(0.2, -0.1, 0.48, 0.92)).amax() < 1e-15);
         let jumped = d.feedforward_jump(&x, &Input::new(0.4, 0.3), &Input::new(0.0, 0.7));
         assert!((jumped - State::new(1.0, 2.0, 0.0, 0.0)).amax() < 1e-15);
+    }
+
+    #[test]
+    fn an_acceleration_limit_clips_the_loop_but_not_drag_or_wind() {
+        let nominal = NominalParams::default();
+        let set = EffectSet::none()
+            .with(Effect::AccelerationLimit { limit_mps2: 1.0 })
+            .with(Effect::LinearDrag { c_per_sec: 0.5 })
+            .with(Effect::ConstantWind {
+                ax_mps2: 0.1,
+                ay_mps2: 0.0,
+            });
+        let d = ContinuousDynamics::new(&nominal, &set);
+        // x: demand (0.6 − 0.2)/0.3 = 1.33 is clipped to 1; y: (0.1 − 0)/0.3 = 0.33 is not.
+        let x = State::new(0.0, 0.0, 0.2, 0.0);
+        let a = Input::new(0.6, 0.1);
+        let f = d.derivative(&x, &a);
+        assert!((f[2] - (1.0 - 0.5 * 0.2 + 0.1)).abs() < 1e-15);
+        assert!((f[3] - 0.1 / 0.3).abs() < 1e-15);
+        let (_, jx, fa) = d.derivative_and_jacobians(&x, &a);
+        let h = 1e-6;
+        for j in 0..4 {
+            let mut e = State::zeros();
+            e[j] = h;
+            let col = (d.derivative(&(x + e), &a) - d.derivative(&(x - e), &a)) / (2.0 * h);
+            assert!((col - jx.to_matrix().column(j)).amax() < 1e-8, "x col {j}");
+        }
+        for j in 0..2 {
+            let mut e = Input::zeros();
+            e[j] = h;
+            let col = (d.derivative(&x, &(a + e)) - d.derivative(&x, &(a - e))) / (2.0 * h);
+            assert!((col - fa.column(j)).amax() < 1e-8, "a col {j}");
+        }
+        assert_eq!(fa[(2, 0)], 0.0);
+        assert!((jx.to_matrix()[(2, 2)] + 0.5).abs() < 1e-15);
     }
 }

@@ -290,6 +290,19 @@ const SPECS: [EffectSpec; EffectName::COUNT] = [
         summary: "a fraction beta of each change of the applied command reaches v at once: v' = (u - v)/tau + beta u'",
         params: &[fraction("beta_x", 0.5), fraction("beta_y", 0.4)],
     },
+    EffectSpec {
+        summary: "the velocity loop's acceleration is clipped to +-a per axis: v' = clip((u - v)/tau, +-a) (drag and wind act outside the loop)",
+        params: &[ParamSpec {
+            name: "limit_mps2",
+            unit: "m/s^2",
+            physical: Bounds::POSITIVE_OR_INFINITE,
+            search: (0.05, 20.0),
+            typical: 1.0,
+            realistic: 1.0,
+            neutral: Neutral::Value(f64::INFINITY),
+            scaling: Scaling::Reciprocal,
+        }],
+    },
 ];
 
 /// The table's side of [`EffectName`] (the names themselves are in [`super::name`]).
@@ -367,6 +380,12 @@ pub enum Effect {
         /// `β_y` (in [0, 1]).
         beta_y: f64,
     },
+    /// The velocity loop's acceleration `(K·u − v)/τ` is clipped to `±a` per axis (a
+    /// tilt or thrust limit, PX4's `MPC_ACC_HOR`); drag and wind act outside the loop.
+    AccelerationLimit {
+        /// `a`, m/s² (> 0; +∞ is no limit).
+        limit_mps2: f64,
+    },
 }
 
 impl Effect {
@@ -382,6 +401,7 @@ impl Effect {
             Effect::AxisCoupling { .. } => EffectName::AxisCoupling,
             Effect::LoopGain { .. } => EffectName::LoopGain,
             Effect::Feedforward { .. } => EffectName::Feedforward,
+            Effect::AccelerationLimit { .. } => EffectName::AccelerationLimit,
         }
     }
 
@@ -400,6 +420,7 @@ impl Effect {
             Effect::AxisCoupling { angle_rad } => vec![angle_rad],
             Effect::LoopGain { kx, ky } => vec![kx, ky],
             Effect::Feedforward { beta_x, beta_y } => vec![beta_x, beta_y],
+            Effect::AccelerationLimit { limit_mps2 } => vec![limit_mps2],
         }
     }
 
@@ -425,6 +446,7 @@ impl Effect {
                 beta_x: p(0),
                 beta_y: p(1),
             },
+            EffectName::AccelerationLimit => Effect::AccelerationLimit { limit_mps2: p(0) },
         }
     }
 
@@ -536,6 +558,8 @@ mod tests {
             },
             Effect::InputDelay { delay_secs: -0.01 },
             Effect::InputSaturation { limit_mps: 0.0 },
+            Effect::AccelerationLimit { limit_mps2: 0.0 },
+            Effect::AccelerationLimit { limit_mps2: -1.0 },
             Effect::AxisCoupling { angle_rad: 1.6 },
             Effect::LoopGain { kx: 0.0, ky: 1.0 },
             Effect::Feedforward {

@@ -6,7 +6,7 @@
 //!
 //! ```text
 //! u_cmd ─▶ input_delay (u(t − d)) ─▶ axis_coupling (rotate by θ) ─▶ input_saturation (clip ±s per axis)
-//!       ─▶ u_applied ─▶ v' = (K∘u_applied − v)/τ − c_lin·v − c_quad·v∘|v| + w,   p' = v
+//!       ─▶ u_applied ─▶ v' = clip((K∘u_applied − v)/τ, ±a_max) − c_lin·v − c_quad·v∘|v| + w,   p' = v
 //!                       v⁺ = v + β∘Δu_applied where u_applied switches (feedforward)
 //! ```
 //!

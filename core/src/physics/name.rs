@@ -29,11 +29,14 @@ pub enum EffectName {
     /// A fraction `β` of each change of the applied command reaches the velocity at
     /// once (setpoint feedforward): `v' = (u − v)/τ + β·u'`.
     Feedforward,
+    /// The velocity loop's acceleration is limited to `±a_max` per axis:
+    /// `v' = clip((u − v)/τ, ±a_max) + (drag, wind)`.
+    AccelerationLimit,
 }
 
 impl EffectName {
     /// Every effect, in canonical order (the order of sets and specs, not the pipeline's).
-    pub const ALL: [EffectName; 9] = [
+    pub const ALL: [EffectName; 10] = [
         EffectName::TimeConstant,
         EffectName::LinearDrag,
         EffectName::QuadraticDrag,
@@ -43,6 +46,7 @@ impl EffectName {
         EffectName::AxisCoupling,
         EffectName::LoopGain,
         EffectName::Feedforward,
+        EffectName::AccelerationLimit,
     ];
 
     /// Number of effects.
@@ -65,6 +69,7 @@ impl EffectName {
             EffectName::AxisCoupling => "axis_coupling",
             EffectName::LoopGain => "loop_gain",
             EffectName::Feedforward => "feedforward",
+            EffectName::AccelerationLimit => "acceleration_limit",
         }
     }
 }
@@ -78,7 +83,7 @@ impl fmt::Display for EffectName {
 /// An effect name that is not one of the library's.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown effect `{0}` (known: time_constant, linear_drag, quadratic_drag, constant_wind, input_delay, input_saturation, axis_coupling, loop_gain, feedforward)"
+    "unknown effect `{0}` (known: time_constant, linear_drag, quadratic_drag, constant_wind, input_delay, input_saturation, axis_coupling, loop_gain, feedforward, acceleration_limit)"
 )]
 pub struct UnknownEffect(pub String);
 

@@ -48,7 +48,8 @@ impl InputShaping {
                 | Effect::ConstantWind { .. }
                 | Effect::InputDelay { .. }
                 | Effect::LoopGain { .. }
-                | Effect::Feedforward { .. } => {}
+                | Effect::Feedforward { .. }
+                | Effect::AccelerationLimit { .. } => {}
             }
         }
         shaping

@@ -102,6 +102,7 @@ mod tests {
             "axis_coupling",
             "loop_gain",
             "feedforward",
+            "acceleration_limit",
         ];
         for (name, text) in EffectName::ALL.into_iter().zip(expected) {
             assert_eq!(name.to_string(), text);
