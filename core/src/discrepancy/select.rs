@@ -39,7 +39,7 @@ pub struct SelectionSettings {
     pub min_rss_reduction: f64,
     /// Most effects named (typical 4).
     pub max_effects: usize,
-    /// Candidate effects (default: all seven).
+    /// Candidate effects (default: the whole library).
     pub candidates: Vec<EffectName>,
     /// Minimiser settings.
     pub fit: FitSettings,

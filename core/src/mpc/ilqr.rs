@@ -341,8 +341,10 @@ impl MpcSolver {
                     std::mem::swap(&mut self.u, &mut self.u_new);
                     std::mem::swap(&mut self.a, &mut self.a_new);
                     std::mem::swap(&mut self.b, &mut self.b_new);
-                    std::mem::swap(&mut self.z, &mut self.z_new);
-                    std::mem::swap(&mut self.d, &mut self.d_new);
+                    if self.feedforward {
+                        std::mem::swap(&mut self.z, &mut self.z_new);
+                        std::mem::swap(&mut self.d, &mut self.d_new);
+                    }
                     let decrease = cost - new_cost;
                     cost = new_cost;
                     mu = self.decrease(mu);
@@ -418,9 +420,9 @@ impl MpcSolver {
     fn rollout_initial(&mut self, model: &dyn Dynamics, reference: &[State]) -> Option<f64> {
         let horizon = self.settings.horizon_steps;
         let mut cost = 0.0;
-        for i in 0..horizon {
-            cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
-            if self.feedforward {
+        if self.feedforward {
+            for i in 0..horizon {
+                cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
                 let s = feedforward_stage(model, &self.z[i], &self.u[i]);
                 (
                     self.x[i + 1],
@@ -429,8 +431,11 @@ impl MpcSolver {
                     self.b[i],
                     self.d[i],
                 ) = s;
-            } else {
+            }
+        } else {
+            for i in 0..horizon {
                 let lin = model.linearize(&self.x[i], &self.u[i]);
+                cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
                 self.x[i + 1] = lin.next;
                 self.a[i] = lin.a;
                 self.b[i] = lin.b;
@@ -451,29 +456,28 @@ impl MpcSolver {
     ) -> Option<f64> {
         let horizon = self.settings.horizon_steps;
         self.x_new[0] = self.x[0];
-        self.z_new[0] = self.z[0];
         let mut cost = 0.0;
-        for i in 0..horizon {
-            let dx = if self.feedforward {
-                self.z_new[i] - self.z[i]
-            } else {
-                self.x_new[i] - self.x[i]
-            };
-            let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dx;
-            let u = clamp_box(&u, &self.u_max);
-            cost += self.stage_cost(i, &self.x_new[i], &u, reference);
-            self.u_new[i] = u;
-            if self.feedforward {
+        if self.feedforward {
+            self.z_new[0] = self.z[0];
+            for i in 0..horizon {
+                // The feedback acts on z, the state the jumped model is memoryless in.
+                let dz = self.z_new[i] - self.z[i];
+                let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dz;
+                let u = clamp_box(&u, &self.u_max);
+                cost += self.stage_cost(i, &self.x_new[i], &u, reference);
+                self.u_new[i] = u;
                 let s = feedforward_stage(model, &self.z_new[i], &u);
-                (
-                    self.x_new[i + 1],
-                    self.z_new[i + 1],
-                    self.a_new[i],
-                    self.b_new[i],
-                    self.d_new[i],
-                ) = s;
-            } else {
+                (self.x_new[i + 1], self.z_new[i + 1]) = (s.0, s.1);
+                (self.a_new[i], self.b_new[i], self.d_new[i]) = (s.2, s.3, s.4);
+            }
+        } else {
+            for i in 0..horizon {
+                let dx = self.x_new[i] - self.x[i];
+                let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dx;
+                let u = clamp_box(&u, &self.u_max);
                 let lin = model.linearize(&self.x_new[i], &u);
+                cost += self.stage_cost(i, &self.x_new[i], &u, reference);
+                self.u_new[i] = u;
                 self.x_new[i + 1] = lin.next;
                 self.a_new[i] = lin.a;
                 self.b_new[i] = lin.b;
@@ -552,7 +556,9 @@ impl MpcSolver {
                 }
                 self.riccati.a[i] = self.a[i];
                 self.riccati.b[i] = self.b[i];
-                self.riccati.d[i] = self.d[i];
+                if ff {
+                    self.riccati.d[i] = self.d[i];
+                }
                 self.riccati.q_uu[i] = q_uu;
                 self.riccati.q_ux[i] = q_ux;
                 self.riccati.v_xx_in[i] = v_xx;
