@@ -418,28 +418,37 @@ impl MpcSolver {
     /// returns non-finite numbers.
     #[inline(always)]
     fn rollout_initial(&mut self, model: &dyn Dynamics, reference: &[State]) -> Option<f64> {
+        if self.feedforward {
+            return self.rollout_initial_feedforward(model, reference);
+        }
         let horizon = self.settings.horizon_steps;
         let mut cost = 0.0;
-        if self.feedforward {
-            for i in 0..horizon {
-                cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
-                let s = feedforward_stage(model, &self.z[i], &self.u[i]);
-                (
-                    self.x[i + 1],
-                    self.z[i + 1],
-                    self.a[i],
-                    self.b[i],
-                    self.d[i],
-                ) = s;
-            }
-        } else {
-            for i in 0..horizon {
-                let lin = model.linearize(&self.x[i], &self.u[i]);
-                cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
-                self.x[i + 1] = lin.next;
-                self.a[i] = lin.a;
-                self.b[i] = lin.b;
-            }
+        for i in 0..horizon {
+            let lin = model.linearize(&self.x[i], &self.u[i]);
+            cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
+            self.x[i + 1] = lin.next;
+            self.a[i] = lin.a;
+            self.b[i] = lin.b;
+        }
+        cost += self.terminal_cost(&self.x[horizon], reference);
+        finite_cost(cost, &self.a, &self.b)
+    }
+
+    /// [`Self::rollout_initial`] for a model with a feedforward, from `z[0]`. Kept out
+    /// of line so the plain solver's inlined loop stays as small as it was.
+    #[inline(never)]
+    fn rollout_initial_feedforward(
+        &mut self,
+        model: &dyn Dynamics,
+        reference: &[State],
+    ) -> Option<f64> {
+        let horizon = self.settings.horizon_steps;
+        let mut cost = 0.0;
+        for i in 0..horizon {
+            cost += self.stage_cost(i, &self.x[i], &self.u[i], reference);
+            let s = feedforward_stage(model, &self.z[i], &self.u[i]);
+            (self.x[i + 1], self.z[i + 1]) = (s.0, s.1);
+            (self.a[i], self.b[i], self.d[i]) = (s.2, s.3, s.4);
         }
         cost += self.terminal_cost(&self.x[horizon], reference);
         finite_cost(cost, &self.a, &self.b)
@@ -454,34 +463,50 @@ impl MpcSolver {
         reference: &[State],
         alpha: f64,
     ) -> Option<f64> {
+        if self.feedforward {
+            return self.forward_pass_feedforward(model, reference, alpha);
+        }
         let horizon = self.settings.horizon_steps;
         self.x_new[0] = self.x[0];
         let mut cost = 0.0;
-        if self.feedforward {
-            self.z_new[0] = self.z[0];
-            for i in 0..horizon {
-                // The feedback acts on z, the state the jumped model is memoryless in.
-                let dz = self.z_new[i] - self.z[i];
-                let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dz;
-                let u = clamp_box(&u, &self.u_max);
-                cost += self.stage_cost(i, &self.x_new[i], &u, reference);
-                self.u_new[i] = u;
-                let s = feedforward_stage(model, &self.z_new[i], &u);
-                (self.x_new[i + 1], self.z_new[i + 1]) = (s.0, s.1);
-                (self.a_new[i], self.b_new[i], self.d_new[i]) = (s.2, s.3, s.4);
-            }
-        } else {
-            for i in 0..horizon {
-                let dx = self.x_new[i] - self.x[i];
-                let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dx;
-                let u = clamp_box(&u, &self.u_max);
-                let lin = model.linearize(&self.x_new[i], &u);
-                cost += self.stage_cost(i, &self.x_new[i], &u, reference);
-                self.u_new[i] = u;
-                self.x_new[i + 1] = lin.next;
-                self.a_new[i] = lin.a;
-                self.b_new[i] = lin.b;
-            }
+        for i in 0..horizon {
+            let dx = self.x_new[i] - self.x[i];
+            let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dx;
+            let u = clamp_box(&u, &self.u_max);
+            let lin = model.linearize(&self.x_new[i], &u);
+            cost += self.stage_cost(i, &self.x_new[i], &u, reference);
+            self.u_new[i] = u;
+            self.x_new[i + 1] = lin.next;
+            self.a_new[i] = lin.a;
+            self.b_new[i] = lin.b;
+        }
+        cost += self.terminal_cost(&self.x_new[horizon], reference);
+        finite_cost(cost, &self.a_new, &self.b_new)
+    }
+
+    /// [`Self::forward_pass`] for a model with a feedforward: the feedback acts on `z`,
+    /// the state the jumped model is memoryless in. Out of line, as
+    /// [`Self::rollout_initial_feedforward`].
+    #[inline(never)]
+    fn forward_pass_feedforward(
+        &mut self,
+        model: &dyn Dynamics,
+        reference: &[State],
+        alpha: f64,
+    ) -> Option<f64> {
+        let horizon = self.settings.horizon_steps;
+        self.x_new[0] = self.x[0];
+        self.z_new[0] = self.z[0];
+        let mut cost = 0.0;
+        for i in 0..horizon {
+            let dz = self.z_new[i] - self.z[i];
+            let u = self.u[i] + self.k[i] * alpha + self.gains[i] * dz;
+            let u = clamp_box(&u, &self.u_max);
+            cost += self.stage_cost(i, &self.x_new[i], &u, reference);
+            self.u_new[i] = u;
+            let s = feedforward_stage(model, &self.z_new[i], &u);
+            (self.x_new[i + 1], self.z_new[i + 1]) = (s.0, s.1);
+            (self.a_new[i], self.b_new[i], self.d_new[i]) = (s.2, s.3, s.4);
         }
         cost += self.terminal_cost(&self.x_new[horizon], reference);
         finite_cost(cost, &self.a_new, &self.b_new)
