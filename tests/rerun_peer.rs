@@ -11,10 +11,10 @@ mod binary_support;
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use binary_support::{BIN, Guard};
+use binary_support::{BIN, Guard, run_ok as run};
 
 const TOKEN: &str = "rerun-peer-operator-token";
 const UAVS: [&str; 3] = ["uav-1", "uav-2", "uav-3"];
@@ -39,17 +39,6 @@ fn rerun_cli() -> &'static str {
         "rerun CLI {version:?} is not {RERUN_VERSION}"
     );
     "rerun"
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd.stdin(Stdio::null()).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
 }
 
 /// Rows per entity path, as `rerun rrd print` lists the file's chunks

@@ -240,28 +240,23 @@ fn rrd_written_by_the_demo_holds_every_uavs_entities() {
     let _ = std::fs::remove_file(&path);
     let db = rrd_path("viz_rrd_demo.db");
     let _ = std::fs::remove_file(&db);
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_cloudpilot"))
-        .args([
-            "demo",
-            "--uavs",
-            "3",
-            "--duration",
-            "8",
-            "--addr",
-            "127.0.0.1:0",
-            "--token",
-            "viz-test-operator-token",
-        ])
-        .arg("--db")
-        .arg(&db)
-        .arg("--rerun")
-        .arg(format!("save:{}", path.display()))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    binary_support::run_ok(
+        &mut std::process::Command::new(env!("CARGO_BIN_EXE_cloudpilot"))
+            .args([
+                "demo",
+                "--uavs",
+                "3",
+                "--duration",
+                "8",
+                "--addr",
+                "127.0.0.1:0",
+                "--token",
+                "viz-test-operator-token",
+            ])
+            .arg("--db")
+            .arg(&db)
+            .arg("--rerun")
+            .arg(format!("save:{}", path.display())),
     );
     let decoded = decode(&path);
     for id in ["uav-1", "uav-2", "uav-3"] {
@@ -289,25 +284,20 @@ fn a_stored_flight_exports_by_rest_and_by_the_cli_with_every_sample() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("flights.db");
     let token = "export-test-operator-token";
-    let out = std::process::Command::new(binary_support::BIN)
-        .args([
-            "demo",
-            "--uavs",
-            "2",
-            "--duration",
-            "5",
-            "--addr",
-            "127.0.0.1:0",
-        ])
-        .args(["--token", token])
-        .arg("--db")
-        .arg(&db)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    binary_support::run_ok(
+        &mut std::process::Command::new(binary_support::BIN)
+            .args([
+                "demo",
+                "--uavs",
+                "2",
+                "--duration",
+                "5",
+                "--addr",
+                "127.0.0.1:0",
+            ])
+            .args(["--token", token])
+            .arg("--db")
+            .arg(&db),
     );
 
     let runtime = tokio::runtime::Runtime::new().unwrap();
@@ -355,17 +345,12 @@ fn a_stored_flight_exports_by_rest_and_by_the_cli_with_every_sample() {
     let by_rest = decode_from(answer.body.as_slice());
 
     let rrd = dir.path().join("flight.rrd");
-    let cli = std::process::Command::new(binary_support::BIN)
-        .args(["export", "--flight", &flight.id.to_string(), "--db"])
-        .arg(&db)
-        .arg("--rrd")
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    assert!(
-        cli.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cli.stderr)
+    binary_support::run_ok(
+        &mut std::process::Command::new(binary_support::BIN)
+            .args(["export", "--flight", &flight.id.to_string(), "--db"])
+            .arg(&db)
+            .arg("--rrd")
+            .arg(&rrd),
     );
     let by_cli = decode(&rrd);
 

@@ -17,12 +17,8 @@ use cloudpilot_core::discrepancy::{DiscrepancySettings, analyse};
 use cloudpilot_core::model::Dynamics;
 use cloudpilot_core::model::effects::{EffectsModel, ModelVersion};
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
-use cloudpilot_core::ncs::CompensationMode;
 use cloudpilot_core::physics::{Effect, EffectName, EffectSet};
-use cloudpilot_core::sim::experiment::thesis::ThesisSettings;
-use cloudpilot_core::sim::experiment::{FlightSpec, fly};
-use cloudpilot_core::sim::plant::PlantSettings;
-use discrepancy_support::plant_flight;
+use discrepancy_support::{closed_loop_xy_rmse, plant_flight};
 
 const BETA: f64 = 0.6;
 
@@ -32,16 +28,6 @@ fn hidden() -> EffectSet {
         beta_y: BETA,
     }])
     .unwrap()
-}
-
-fn xy_rmse(model: Arc<dyn Dynamics>, seed: u64) -> f64 {
-    let plant = PlantSettings::with_effects(hidden());
-    let spec = FlightSpec::thesis(CompensationMode::Exact, plant, seed);
-    let planner = ThesisSettings::default().planner().unwrap();
-    fly(&spec, NominalParams::default(), model, planner)
-        .unwrap()
-        .rmse
-        .xy_rmse
 }
 
 #[test]
@@ -68,8 +54,8 @@ fn a_fitted_feedforward_tracks_better_than_the_nominal_model() {
     let fitted: Arc<dyn Dynamics> =
         Arc::new(EffectsModel::new(p, report.effects.to_vec(), 0.1).unwrap());
     for seed in [1, 2, 3] {
-        let without = xy_rmse(Arc::clone(&nominal), seed);
-        let with = xy_rmse(Arc::clone(&fitted), seed);
+        let without = closed_loop_xy_rmse(hidden(), Arc::clone(&nominal), seed);
+        let with = closed_loop_xy_rmse(hidden(), Arc::clone(&fitted), seed);
         eprintln!("seed {seed}: XY RMSE nominal {without:.4} m, fitted feedforward {with:.4} m");
         assert!(
             with < 0.8 * without,

@@ -6,32 +6,24 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod discrepancy_support;
+
 use std::sync::Arc;
+
+use discrepancy_support::closed_loop_xy_rmse;
 
 use cloudpilot_core::model::Dynamics;
 use cloudpilot_core::model::effects::EffectsModel;
 use cloudpilot_core::model::nominal::{NominalModel, NominalParams};
-use cloudpilot_core::ncs::CompensationMode;
 use cloudpilot_core::physics::{Effect, EffectSet};
-use cloudpilot_core::sim::experiment::thesis::ThesisSettings;
-use cloudpilot_core::sim::experiment::{FlightSpec, fly};
-use cloudpilot_core::sim::plant::PlantSettings;
 
 const DELAY_SECS: f64 = 0.15;
 
-fn xy_rmse(model: Arc<dyn Dynamics>, seed: u64) -> f64 {
-    let plant = PlantSettings::with_effects(
-        EffectSet::new([Effect::InputDelay {
-            delay_secs: DELAY_SECS,
-        }])
-        .unwrap(),
-    );
-    let spec = FlightSpec::thesis(CompensationMode::Exact, plant, seed);
-    let planner = ThesisSettings::default().planner().unwrap();
-    fly(&spec, NominalParams::default(), model, planner)
-        .unwrap()
-        .rmse
-        .xy_rmse
+fn hidden() -> EffectSet {
+    EffectSet::new([Effect::InputDelay {
+        delay_secs: DELAY_SECS,
+    }])
+    .unwrap()
 }
 
 #[test]
@@ -50,8 +42,8 @@ fn a_named_input_delay_tracks_better_than_the_nominal_model() {
     );
     assert_eq!(named.input_delay_secs(), DELAY_SECS);
     for seed in [1, 2, 3] {
-        let without = xy_rmse(Arc::clone(&nominal), seed);
-        let with = xy_rmse(Arc::clone(&named), seed);
+        let without = closed_loop_xy_rmse(hidden(), Arc::clone(&nominal), seed);
+        let with = closed_loop_xy_rmse(hidden(), Arc::clone(&named), seed);
         eprintln!("seed {seed}: XY RMSE nominal {without:.4} m, named delay {with:.4} m");
         assert!(
             with < 0.8 * without,

@@ -3,13 +3,31 @@
 //! its mocap + Kalman filter. The workflow only ever sees the resulting `UniformSeries`.
 #![allow(dead_code)]
 
+use std::sync::Arc;
+
 use cloudpilot_core::flight::UniformSeries;
-use cloudpilot_core::model::State;
 use cloudpilot_core::model::nominal::NominalParams;
+use cloudpilot_core::model::{Dynamics, State};
+use cloudpilot_core::ncs::CompensationMode;
 use cloudpilot_core::physics::{Effect, EffectName, EffectSet};
+use cloudpilot_core::sim::experiment::thesis::ThesisSettings;
+use cloudpilot_core::sim::experiment::{FlightSpec, fly};
 use cloudpilot_core::sim::plant::{
     MocapSettings, PlantSettings, excitation_commands, record_flight,
 };
+
+/// XY tracking RMSE, m, of the thesis's networked flight (N(0.5, 0.1) s links, exact
+/// compensation, the MPC) of a UAV whose plant hides `effects`, its session planning on
+/// `model`: how the live MPC flies a model version.
+pub fn closed_loop_xy_rmse(effects: EffectSet, model: Arc<dyn Dynamics>, seed: u64) -> f64 {
+    let plant = PlantSettings::with_effects(effects);
+    let spec = FlightSpec::thesis(CompensationMode::Exact, plant, seed);
+    let planner = ThesisSettings::default().planner().unwrap();
+    fly(&spec, NominalParams::default(), model, planner)
+        .unwrap()
+        .rmse
+        .xy_rmse
+}
 
 /// Sample rate of the recorded flights, Hz (the mocap rate).
 pub const RATE_HZ: f64 = 100.0;
