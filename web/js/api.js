@@ -26,7 +26,15 @@
 //        event {uav_id, event:{t_secs, kind, detail}}, replay_end {flight_id},
 //        lagged {skipped},
 //        fault {fault:{kind:"log_write_failed"|"log_dropped"|"session_panicked",
-//                      uav_id|null, detail, at_unix_ms}}
+//                      uav_id|null, detail, at_unix_ms}},
+//        separation {alarm:{state:"raised"|"cleared", uav_a, uav_b, closest_in_secs,
+//                    first_loss_in_secs, min_distance_m, required_m, a_at_m, b_at_m,
+//                    alarmed_uavs}},
+//        subscribed: summary {t_unix_ms, geofence_half_width_m, tracking_alarm_m, columns, rows},
+//        status {uavs}, subscribed {uavs, summary_period_secs}, degraded {skipped},
+//        error {code, message}   (docs/operator-stream.md)
+//   409 separation_conflict body: {error, message, conflicts:[{other_uav_id,
+//        closest_in_secs, new_at_m, other_at_m, distance_m, required_m, ...}]}
 //   ErrorBody = {error: code, message}
 
 /** An error answer of the API, with the server's own message. */
@@ -185,6 +193,17 @@ export function parseMessage(m) {
         type: 'event', uavId: String(m.uav_id), t: m.event.t_secs, kind: m.event.kind,
         detail: m.event.detail,
       };
+    case 'separation': {
+      const a = m.alarm || {};
+      const at = (p) => (Array.isArray(p) && p.length === 2 ? [Number(p[0]), Number(p[1])] : null);
+      return {
+        type: 'separation', state: String(a.state), uavA: String(a.uav_a), uavB: String(a.uav_b),
+        closestInSecs: num(a.closest_in_secs), firstLossInSecs: num(a.first_loss_in_secs),
+        minDistanceM: num(a.min_distance_m), requiredM: num(a.required_m),
+        aAtM: at(a.a_at_m), bAtM: at(a.b_at_m),
+        alarmedUavs: (a.alarmed_uavs || []).map(String),
+      };
+    }
     case 'replay_end':
       return { type: 'replay_end', flightId: m.flight_id };
     case 'lagged':
@@ -197,6 +216,20 @@ export function parseMessage(m) {
     default:
       return null;
   }
+}
+
+/** The conflicts of a 409 `separation_conflict` answer, in the dashboard's terms. */
+export function parseConflicts(body) {
+  const list = body && Array.isArray(body.conflicts) ? body.conflicts : [];
+  const at = (p) => (Array.isArray(p) && p.length === 2 ? [Number(p[0]), Number(p[1])] : null);
+  return list.map((c) => ({
+    otherUavId: String(c.other_uav_id),
+    closestInSecs: num(c.closest_in_secs),
+    newAtM: at(c.new_at_m),
+    otherAtM: at(c.other_at_m),
+    distanceM: num(c.distance_m),
+    requiredM: num(c.required_m),
+  }));
 }
 
 function parseFlight(f) {

@@ -1,7 +1,18 @@
-// The dashboard: sign-in, the live fleet (table, map, plots, events), commands and
-// replay. Server contact goes through api.js only.
+// The dashboard: sign-in, the live fleet (table, alarms, map, plots, events), commands
+// for one UAV or a group, and replay. Server contact goes through api.js only.
+//
+// The live view is the operator stream's subscription (docs/operator-stream.md): a
+// summary of every UAV each second, and full-rate samples and horizons only for the
+// UAVs subscribed here: the selected one, the group, and those in a zoomed-in map's
+// view. The table's other columns (delays, model, trajectory) come from the full
+// status: at sign-in for all, every second for the subscribed ones, every few seconds
+// for the rows in view.
 
-import { ApiError, createApi, parseTrajectory } from './api.js';
+import { ApiError, createApi, parseConflicts, parseTrajectory } from './api.js';
+import { AlarmList } from './alarms.js';
+import { COLORS, STATES, newUavView, orderFleet, subscriptionSet, uavState } from './fleet.js';
+import { FleetTable, escapeHtml } from './fleet_table.js';
+import { describeResults, runForEach } from './group.js';
 import { FleetMap } from './map.js';
 import { TimePlot } from './plot.js';
 import { Replay } from './replay.js';
@@ -10,20 +21,38 @@ import {
 } from './trajectory.js';
 
 const TOKEN_KEY = 'cloudpilot.operatorToken';
-const COLORS = ['#2563eb', '#dc2626', '#059669', '#d97706', '#7c3aed', '#0891b2', '#db2777', '#4d7c0f'];
 const TRAIL_SAMPLES = 1200; // one sample per telemetry: 60 s at the default 20 Hz
 const PLOT_WINDOW_SECS = 30;
 const FRAME_MS = 66; // ~15 frames/s: smooth enough, light on shared CPUs
+const TABLE_MS = 250; // table, alarms and header refresh
+/** Up to this many UAVs, every one is drawn in detail and subscribed. */
+const SMALL_FLEET = 12;
+/** Most UAVs subscribed at full rate (the server allows 256; each costs ~30 msg/s). */
+const SUBSCRIBE_CAP = 48;
+/** A zoomed-in view with at most this many UAVs subscribes them and labels them. */
+const IN_VIEW_CAP = 24;
+/** How often the rows in the table's view refresh their full status, ms. */
+const VISIBLE_STATUS_MS = 5000;
+/** A UAV's position comes from its samples while they are this fresh, ms. */
+const SAMPLE_FRESH_MS = 1500;
 
 const $ = (id) => document.getElementById(id);
 
 const app = {
   api: null,
-  conflict: null, // the last assignment refused for a separation conflict
+  conflict: null, // a refused assignment: {uavId, trajectory, conflicts, overridable}
   live: null, // the operator stream
   liveUp: false,
-  uavs: new Map(), // id -> UAV view state
+  uavs: new Map(), // id -> UAV view (fleet.js)
   selected: null,
+  group: new Set(), // UAVs ticked for group commands
+  lastClicked: null, // for shift-click ranges
+  pendingGroup: null, // {label, ids, send} awaiting confirmation
+  subscribed: [], // ids asked of the server, in order
+  subscribedKey: null,
+  subscribeAt: 0,
+  geofence: null,
+  idsDirty: false,
   replay: null,
   flights: [],
   events: [],
@@ -75,7 +104,7 @@ async function signIn(token) {
   $('login').hidden = true;
   $('dashboard').hidden = false;
   $('logout').hidden = false;
-  onFleet(uavs);
+  onStatuses(uavs);
   connectLive();
   refreshFlights();
 }
@@ -106,8 +135,13 @@ function connectLive() {
   if (!app.api) return;
   setLink('connecting');
   const api = app.api;
-  app.live = api.operatorStream({
-    onOpen: () => { app.liveUp = true; setLink('live'); },
+  app.live = api.operatorSummaryStream({
+    onOpen: () => {
+      app.liveUp = true;
+      setLink('live');
+      app.subscribedKey = null; // a new connection starts with nothing selected
+      updateSubscription(true);
+    },
     onMessage: onLiveMessage,
     onClose: () => {
       app.liveUp = false;
@@ -121,35 +155,62 @@ function connectLive() {
 function uavView(id) {
   let u = app.uavs.get(id);
   if (!u) {
-    u = {
-      id,
-      color: COLORS[app.uavs.size % COLORS.length],
-      status: null,
-      position: null,
-      velocity: null,
-      desired: null,
-      trail: [],
-      horizon: null,
-      errNow: null,
-      lastSampleAt: null,
-      series: { tauU: [], tauD: [], err: [] },
-    };
+    u = newUavView(id, app.uavs.size);
     app.uavs.set(id, u);
     if (!app.selected) app.selected = id;
-    rebuildFleetRows();
+    app.idsDirty = true;
   }
   return u;
 }
 
-function onFleet(statuses) {
+const sampleFresh = (u) => u.lastSampleAt && performance.now() - u.lastSampleAt < SAMPLE_FRESH_MS;
+
+/** Full statuses (REST, or the stream's `status`): the table's every column. */
+function onStatuses(statuses) {
   for (const s of statuses) {
     const u = uavView(s.id);
     u.status = s;
-    // Positions come from the samples (one per telemetry); the 1 Hz status is the
-    // fallback when no sample arrived lately (stream just opened, or samples dropped).
-    const stale = !u.lastSampleAt || performance.now() - u.lastSampleAt > 1500;
-    if (stale && s.position) { u.position = s.position; u.velocity = s.velocity; }
+    if (s.connected) u.everConnected = true;
+    if (!sampleFresh(u) && s.position) { u.position = s.position; u.velocity = s.velocity; }
   }
+}
+
+/** The fleet summary: positions, links, failsafes, alarm flags; their edges are alarms. */
+function onSummary(m) {
+  if (m.geofenceHalfWidthM !== null) app.geofence = m.geofenceHalfWidthM;
+  for (const row of m.uavs) {
+    const u = uavView(row.id);
+    const was = u.summary;
+    u.summary = row;
+    if (row.connected) u.everConnected = true;
+    if (!sampleFresh(u) && row.position) { u.position = row.position; u.velocity = null; }
+    const edge = (key, up, kind, detail) => {
+      if (up && !alarms.isUp(key)) alarms.raise(key, kind, [row.id], detail());
+      else if (!up && alarms.isUp(key)) alarms.clear(key);
+    };
+    edge(`failsafe:${row.id}`, row.failsafe !== 'off', 'failsafe', () => `the UAV reports failsafe ${row.failsafe}`);
+    // A UAV that never connected is not an alarm (a fleet being brought up), a lost one is.
+    edge(`link:${row.id}`, !row.connected && (u.everConnected || (was && was.connected)), 'link',
+      () => 'no UAV connection attached');
+    edge(`tracking:${row.id}`, row.alarms.tracking, 'tracking',
+      () => `tracking RMSE ${row.trackingRmseM === null ? '?' : row.trackingRmseM.toFixed(2)} m over ${m.trackingAlarmM ?? '?'} m`);
+    edge(`refit:${row.id}`, row.alarms.refitRejected, 'refit', () => 'the last live GP refit was rejected: the model stayed');
+  }
+}
+
+/** A separation alarm raised or cleared by the service's live check. */
+function onSeparation(m) {
+  const alarmed = new Set(m.alarmedUavs);
+  for (const u of app.uavs.values()) u.separation = alarmed.has(u.id);
+  for (const id of alarmed) uavView(id).separation = true;
+  const key = `separation:${m.uavA}:${m.uavB}`;
+  if (m.state === 'raised') {
+    const parts = [];
+    if (m.minDistanceM !== null) parts.push(`predicted ${m.minDistanceM.toFixed(2)} m apart`);
+    if (m.requiredM !== null) parts.push(`${m.requiredM.toFixed(2)} m needed`);
+    if (m.closestInSecs !== null) parts.push(`closest in ${m.closestInSecs.toFixed(1)} s`);
+    alarms.raise(key, 'separation', [m.uavA, m.uavB], parts.join(', '));
+  } else alarms.clear(key);
 }
 
 function pushCapped(list, item, cap) {
@@ -159,8 +220,12 @@ function pushCapped(list, item, cap) {
 
 function onLiveMessage(m) {
   switch (m.type) {
+    case 'summary':
+      onSummary(m);
+      break;
+    case 'status':
     case 'fleet':
-      onFleet(m.uavs);
+      onStatuses(m.uavs);
       break;
     case 'sample': {
       const u = uavView(m.uavId);
@@ -183,6 +248,19 @@ function onLiveMessage(m) {
     case 'event':
       addEvent(m);
       break;
+    case 'separation':
+      onSeparation(m);
+      break;
+    case 'subscribed':
+      break;
+    case 'degraded':
+      // This dashboard fell behind: the server dropped its selection; ask again.
+      addEvent({ uavId: '—', t: null, kind: 'degraded', detail: `fell behind by ${m.skipped} messages: full-rate data paused` });
+      app.subscribedKey = null;
+      break;
+    case 'error':
+      addEvent({ uavId: '—', t: null, kind: `stream ${m.code}`, detail: m.message });
+      break;
     case 'lagged':
       addEvent({ uavId: '—', t: null, kind: 'lagged', detail: `skipped ${m.skipped} messages` });
       break;
@@ -194,13 +272,14 @@ function onLiveMessage(m) {
   }
 }
 
-/** A fault inside the service: counted in the header, listed with the events. */
+/** A fault inside the service: counted in the header, listed with the alarms and events. */
 function onFault(f) {
   app.faults += 1;
   const el = $('fault-status');
   el.hidden = false;
   el.textContent = `${app.faults} fault${app.faults === 1 ? '' : 's'}`;
   el.title = `${f.kind}: ${f.detail}`;
+  alarms.raise(null, 'fault', f.uavId ? [f.uavId] : [], `${f.kind}: ${f.detail}`);
   addEvent({ uavId: f.uavId ?? '—', t: null, kind: `fault ${f.kind}`, detail: f.detail });
 }
 
@@ -234,105 +313,208 @@ function addEvent(e) {
   while (ol.children.length > 100) ol.lastChild.remove();
 }
 
-// ---------------------------------------------------------------- fleet table
+// ---------------------------------------------------------------- subscription
 
-const fmtMs = (secs) => (secs === null ? '—' : (secs * 1000).toFixed(0));
-const fmtM = (m, d = 2) => (m === null || m === undefined ? '—' : m.toFixed(d));
-
-function rebuildFleetRows() {
-  const body = $('fleet-body');
-  body.textContent = '';
-  const sel = $('cmd-uav');
-  const keep = sel.value;
-  sel.textContent = '';
-  for (const u of [...app.uavs.values()].sort((a, b) => a.id.localeCompare(b.id, undefined, { numeric: true }))) {
-    const tr = document.createElement('tr');
-    tr.dataset.testid = `uav-row-${u.id}`;
-    tr.dataset.uav = u.id;
-    tr.tabIndex = 0;
-    const cells = ['id', 'link', 'pos', 'tauU', 'tauD', 'clock', 'failsafe', 'err', 'rmse', 'model', 'traj', 'gp'];
-    for (const c of cells) {
-      const td = document.createElement('td');
-      td.dataset.col = c;
-      td.dataset.testid = `uav-${c}-${u.id}`;
-      if (['pos', 'tauU', 'tauD', 'clock', 'err', 'rmse'].includes(c)) td.className = 'num';
-      tr.append(td);
+/** UAVs in the map's view, nearest its centre first, if the view is zoomed in far
+ *  enough to hold at most IN_VIEW_CAP of them; else none. */
+function uavsInView() {
+  if (!mapView.manual || app.uavs.size <= SMALL_FLEET) return [];
+  const box = mapView.viewBox();
+  if (!box) return [];
+  const cx = (box.x0 + box.x1) / 2; const cy = (box.y0 + box.y1) / 2;
+  const inside = [];
+  for (const u of app.uavs.values()) {
+    const p = u.position;
+    if (p && p[0] >= box.x0 && p[0] <= box.x1 && p[1] >= box.y0 && p[1] <= box.y1) {
+      inside.push([Math.hypot(p[0] - cx, p[1] - cy), u.id]);
+      if (inside.length > IN_VIEW_CAP) return [];
     }
-    tr.children[0].innerHTML = '<span class="uav-id"><i class="swatch"></i><span></span></span>';
-    tr.children[0].querySelector('.swatch').style.background = u.color;
-    tr.children[0].querySelector('span span').textContent = u.id;
-    const select = () => selectUav(u.id);
-    tr.addEventListener('click', select);
-    tr.addEventListener('keydown', (ev) => { if (ev.key === 'Enter' || ev.key === ' ') { ev.preventDefault(); select(); } });
-    body.append(tr);
-    const opt = document.createElement('option');
-    opt.value = u.id; opt.textContent = u.id;
-    sel.append(opt);
   }
-  sel.value = keep && app.uavs.has(keep) ? keep : app.selected;
-  updateFleetRows();
+  return inside.sort((a, b) => a[0] - b[0]).map(([, id]) => id);
 }
 
-function updateFleetRows() {
-  let linked = 0;
-  for (const u of app.uavs.values()) {
-    const tr = document.querySelector(`tr[data-uav="${CSS.escape(u.id)}"]`);
-    if (!tr) continue;
-    const s = u.status;
-    const cell = (c) => tr.querySelector(`td[data-col="${c}"]`);
-    tr.classList.toggle('selected', u.id === app.selected);
-    tr.setAttribute('aria-selected', String(u.id === app.selected));
-    if (s && s.connected) linked += 1;
-    const link = cell('link');
-    if (!s) link.innerHTML = '<span class="pill pill-muted">unknown</span>';
-    else if (s.connected) {
-      const ago = s.lastSeenSecsAgo === null ? '' : ` · ${s.lastSeenSecsAgo.toFixed(1)} s`;
-      link.innerHTML = `<span class="pill pill-ok">up${ago}</span>`;
-    } else link.innerHTML = '<span class="pill pill-bad">down</span>';
-    const pos = cell('pos');
-    if (u.position) {
-      pos.textContent = `${u.position[0].toFixed(2)}, ${u.position[1].toFixed(2)}`;
-      pos.dataset.x = String(u.position[0]);
-      pos.dataset.y = String(u.position[1]);
-    } else pos.textContent = '—';
-    cell('tauU').textContent = s ? fmtMs(s.tauUSecs) : '—';
-    cell('tauD').textContent = s ? fmtMs(s.tauDSecs) : '—';
-    cell('clock').textContent = s ? fmtMs(s.clockOffsetSecs) : '—';
-    const fs = cell('failsafe');
-    if (s && s.failsafe) fs.innerHTML = `<span class="pill pill-bad">${escapeHtml(s.failsafe)}</span>`;
-    else fs.innerHTML = '<span class="dim">none</span>';
-    cell('err').textContent = fmtM(u.errNow, 3);
-    cell('rmse').textContent = s ? fmtM(s.trackingRmseM, 3) : '—';
-    cell('model').innerHTML = s && s.model ? `<span class="tag">${escapeHtml(s.model)}</span>` : '—';
-    const traj = cell('traj');
-    traj.textContent = s ? describeTrajectory(s.trajectory) : '—';
-    traj.dataset.kind = s && s.trajectory ? s.trajectory.kind : '';
-    const gp = cell('gp');
-    gp.innerHTML = s && s.gpLearning ? '<span class="pill pill-ok pill-none">on</span>' : '<span class="pill pill-muted pill-none">off</span>';
-    // The last live refit: adopted (flying) or rejected (the model stayed), and why.
-    const refit = s && s.lastRefit;
-    if (refit) {
-      const [cls, word] = refit.adopted ? ['pill-ok', 'adopted'] : ['pill-muted', 'rejected'];
-      gp.insertAdjacentHTML('beforeend', ` <span class="pill ${cls} refit">refit ${word}</span>`);
-      gp.title = `last refit ${word}: ${refit.reason} (${refit.refitsAdopted} adopted, ${refit.refitsRejected} rejected)`;
-    } else gp.title = '';
+/** Subscribes what should be at full rate now (unless it is already). */
+function updateSubscription(force = false) {
+  if (!app.live || !app.liveUp) return;
+  const ids = app.uavs.size <= SMALL_FLEET
+    ? [...app.uavs.keys()]
+    : subscriptionSet(app.selected, app.group, uavsInView(), SUBSCRIBE_CAP);
+  const key = [...ids].sort().join(',');
+  if (!force && key === app.subscribedKey) return;
+  if (!app.live.subscribe(ids, 1)) return;
+  const dropped = app.subscribed.filter((id) => !ids.includes(id));
+  for (const id of dropped) {
+    // Its full-rate data stops: drop what would go stale (the summary moves its dot).
+    const u = app.uavs.get(id);
+    if (!u) continue;
+    u.trail = []; u.horizon = null; u.desired = null; u.errNow = null; u.lastSampleAt = null;
+    u.series = { tauU: [], tauD: [], err: [] };
   }
-  $('fleet-count').textContent = `${app.uavs.size} UAV${app.uavs.size === 1 ? '' : 's'} · ${linked} linked`;
+  app.subscribed = ids;
+  app.subscribedKey = key;
+  app.subscribeAt = performance.now();
+}
+
+/** Refreshes the full status of the table rows in view that are not subscribed. */
+async function refreshVisibleStatuses() {
+  if (!app.api || document.hidden) return;
+  const subscribed = new Set(app.subscribed);
+  const ids = table.visibleIds().filter((id) => !subscribed.has(id));
+  const api = app.api;
+  const results = await runForEach(ids, async (id) => {
+    const s = await api.getUav(id);
+    if (app.api === api) onStatuses([s]);
+  });
+  return results;
+}
+
+// ---------------------------------------------------------------- fleet table
+
+const table = new FleetTable($('fleet-scroll'), $('fleet-body'), {
+  onSelect: (id, ev) => onRowClick(id, ev),
+  onCheck: (id, on, ev) => {
+    if (ev.shiftKey && app.lastClicked) checkRange(app.lastClicked, id, on);
+    else setInGroup(id, on);
+    app.lastClicked = id;
+  },
+});
+
+const alarms = new AlarmList($('alarms'), { onSelect: (id) => selectUav(id, { reveal: true }) });
+
+function shownRows() {
+  return orderFleet(app.uavs.values(), $('fleet-search').value, $('fleet-attention').checked);
+}
+
+function onRowClick(id, ev) {
+  if (ev.shiftKey && app.lastClicked) checkRange(app.lastClicked, id, true);
+  else if (ev.ctrlKey || ev.metaKey) setInGroup(id, !app.group.has(id));
+  else selectUav(id);
+  app.lastClicked = id;
+}
+
+function setInGroup(id, on) {
+  if (on) app.group.add(id); else app.group.delete(id);
+  refreshGroupBar();
+  refreshTable();
+}
+
+/** Ticks (or unticks) every row between `a` and `b` in the table's order. */
+function checkRange(a, b, on) {
+  const ids = table.rows.map((u) => u.id);
+  const i = ids.indexOf(a); const j = ids.indexOf(b);
+  if (i < 0 || j < 0) { setInGroup(b, on); return; }
+  for (const id of ids.slice(Math.min(i, j), Math.max(i, j) + 1)) {
+    if (on) app.group.add(id); else app.group.delete(id);
+  }
+  refreshGroupBar();
+  refreshTable();
+}
+
+function rebuildUavOptions() {
+  const sel = $('cmd-uav');
+  const ids = [...app.uavs.keys()].sort((a, b) => a.localeCompare(b, undefined, { numeric: true }));
+  sel.innerHTML = ids.map((id) => `<option value="${escapeHtml(id)}">${escapeHtml(id)}</option>`).join('');
+  if (app.selected) sel.value = app.selected;
+}
+
+function refreshTable() {
+  if (app.idsDirty) { app.idsDirty = false; rebuildUavOptions(); }
+  table.selected = app.selected;
+  table.group = app.group;
+  const rows = shownRows();
+  const q = $('fleet-search').value.trim();
+  table.setRows(rows, q ? `No UAV matches “${q}”.` : 'Waiting for UAVs…');
+  let linked = 0;
+  let attention = 0;
+  for (const u of app.uavs.values()) {
+    if (u.summary ? u.summary.connected : (u.status && u.status.connected)) linked += 1;
+    if (uavState(u) !== 'ok') attention += 1;
+  }
+  const n = app.uavs.size;
+  $('fleet-count').textContent = `${n} UAV${n === 1 ? '' : 's'} · ${linked} linked`;
+  $('fleet-shown').textContent = rows.length === n
+    ? `${attention} need${attention === 1 ? 's' : ''} attention`
+    : `${rows.length} of ${n} shown · ${attention} need${attention === 1 ? 's' : ''} attention`;
+  const all = $('group-all');
+  all.checked = rows.length > 0 && rows.every((u) => app.group.has(u.id));
+  all.indeterminate = !all.checked && rows.some((u) => app.group.has(u.id));
+  alarms.render();
+  const up = alarms.activeCount();
+  const pill = $('alarm-status');
+  pill.textContent = `${up} alarm${up === 1 ? '' : 's'}`;
+  pill.className = `pill ${up ? 'pill-bad' : 'pill-muted'}`;
+  $('alarm-count').textContent = up ? `${up} up` : 'none up';
   const sel = app.uavs.get(app.selected);
   if (sel && sel.status && document.activeElement !== $('cmd-gp')) $('cmd-gp').checked = sel.status.gpLearning;
   if (sel && sel.status && sel.status.compensation && document.activeElement !== $('cmd-comp')) {
     $('cmd-comp').value = sel.status.compensation;
   }
+  $('sel-name').textContent = app.selected ? `· ${app.selected}` : '';
 }
 
-function escapeHtml(s) {
-  return String(s).replace(/[&<>"']/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;' }[c]));
-}
-
-function selectUav(id) {
+function selectUav(id, { reveal = false } = {}) {
+  if (!id) return;
   app.selected = id;
   $('cmd-uav').value = id;
-  updateFleetRows();
+  if (reveal) {
+    // Make sure the row is in the table: clear a search that hides it.
+    if (!shownRows().some((u) => u.id === id)) { $('fleet-search').value = ''; $('fleet-attention').checked = false; }
+  }
+  refreshTable();
+  if (reveal) table.reveal(id);
+  updateSubscription();
+  // Its full status now, not at the next summary.
+  const api = app.api;
+  if (api) api.getUav(id).then((s) => { if (app.api === api) onStatuses([s]); }).catch(() => {});
+}
+
+// ---------------------------------------------------------------- group commands
+
+const GROUP_COMMANDS = {
+  hover: { label: 'Hover', send: (id) => app.api.hover(id) },
+  land: { label: 'Land', send: (id) => app.api.land(id) },
+  resume: { label: 'Resume', send: (id) => app.api.resume(id) },
+};
+
+function refreshGroupBar() {
+  const n = app.group.size;
+  $('group-bar').hidden = n === 0;
+  $('group-count').textContent = `${n} UAV${n === 1 ? '' : 's'} in the group`;
+  if (n === 0) cancelGroup();
+}
+
+function askGroup(kind) {
+  const ids = [...app.group].sort((a, b) => a.localeCompare(b, undefined, { numeric: true }));
+  if (!ids.length) return;
+  const c = GROUP_COMMANDS[kind];
+  app.pendingGroup = { kind, ids };
+  const names = ids.length <= 6 ? ids.join(', ') : `${ids.slice(0, 5).join(', ')} and ${ids.length - 5} more`;
+  $('group-confirm-text').textContent = `${c.label} ${ids.length} UAV${ids.length === 1 ? '' : 's'} (${names})?`;
+  $('group-confirm').hidden = false;
+  $('group-confirm-yes').textContent = `${c.label} ${ids.length}`;
+  $('group-confirm-yes').focus();
+}
+
+function cancelGroup() {
+  app.pendingGroup = null;
+  $('group-confirm').hidden = true;
+}
+
+async function confirmGroup() {
+  const p = app.pendingGroup;
+  if (!p) return;
+  cancelGroup();
+  const c = GROUP_COMMANDS[p.kind];
+  const out = $('group-result');
+  out.hidden = false;
+  out.className = 'group-result';
+  out.textContent = `${c.label} → ${p.ids.length} UAVs: sending…`;
+  const results = await runForEach(p.ids, c.send);
+  const refused = results.filter((r) => !r.ok);
+  out.className = `group-result ${refused.length ? 'error' : 'ok'}`;
+  out.textContent = describeResults(c.label, results);
+  out.dataset.accepted = results.filter((r) => r.ok).map((r) => r.id).join(',');
+  out.dataset.refused = refused.map((r) => r.id).join(',');
 }
 
 // ---------------------------------------------------------------- commands
@@ -407,7 +589,32 @@ function clearResult() {
   $('cmd-error').hidden = true;
   $('cmd-ok').hidden = true;
   $('assign-override').hidden = true;
+  // The conflict stays on the map until dismissed; "Assign anyway" is for the
+  // trajectory that was refused, not for an edited one.
+  if (app.conflict) app.conflict.overridable = false;
+}
+
+/** Removes a refused assignment's conflict from the map. */
+function dismissConflict() {
   app.conflict = null;
+  $('assign-override').hidden = true;
+  $('map-conflict').hidden = true;
+}
+
+/** Shows a refused assignment's first conflict over the map. */
+function showConflict() {
+  const c = app.conflict && app.conflict.conflicts[0];
+  const el = $('map-conflict');
+  if (!c || !c.newAtM || !c.otherAtM) { el.hidden = true; return; }
+  const mid = [(c.newAtM[0] + c.otherAtM[0]) / 2, (c.newAtM[1] + c.otherAtM[1]) / 2];
+  el.dataset.uavs = `${app.conflict.uavId},${c.otherUavId}`;
+  el.dataset.x = String(mid[0]);
+  el.dataset.y = String(mid[1]);
+  el.dataset.distance = String(c.distanceM);
+  $('map-conflict-text').textContent = `Refused: ${app.conflict.uavId} would pass ${c.otherUavId} at `
+    + `${c.distanceM.toFixed(2)} m (${c.requiredM.toFixed(2)} m needed) in ${c.closestInSecs.toFixed(1)} s, `
+    + `near (${mid[0].toFixed(2)}, ${mid[1].toFixed(2)}) m`;
+  el.hidden = false;
 }
 
 async function runCommand(label, fn, onRefused = null) {
@@ -416,6 +623,8 @@ async function runCommand(label, fn, onRefused = null) {
   try {
     await fn(id);
     showResult(true, `${label} → ${id}: accepted`);
+    const api = app.api;
+    api.getUav(id).then((st) => { if (app.api === api) onStatuses([st]); }).catch(() => {});
     return true;
   } catch (e) {
     if (e instanceof ApiError) {
@@ -428,28 +637,29 @@ async function runCommand(label, fn, onRefused = null) {
   }
 }
 
-/** Assigns `t` to the selected UAV; a separation conflict (409) is shown with its
- *  closest approach and can then be accepted knowingly ("Assign anyway"). */
+/** Assigns `t` to the selected UAV; a separation conflict (409) is drawn on the map
+ *  (closest approach, both UAVs, distance) until dismissed, and can be accepted
+ *  knowingly ("Assign anyway"). */
 async function assignTrajectory(t, override) {
   $('assign-override').hidden = true;
-  app.conflict = null;
   const label = `Assign ${describeTrajectory(t)}${override ? ' despite the conflict' : ''}`;
   const ok = await runCommand(label, (id) => app.api.setTrajectory(id, t, override), (e) => {
     if (e.status !== 409 || e.code !== 'separation_conflict') return;
-    const conflicts = (e.body && Array.isArray(e.body.conflicts)) ? e.body.conflicts : [];
-    app.conflict = { trajectory: t, conflicts };
+    const conflicts = parseConflicts(e.body);
+    app.conflict = { uavId: $('cmd-uav').value, trajectory: t, conflicts, overridable: true };
     const c = conflicts[0];
-    if (c) {
-      const at = c.new_at_m.map((v) => v.toFixed(2)).join(', ');
-      $('cmd-error').textContent += ` — closest to ${c.other_uav_id} in ${c.closest_in_secs.toFixed(1)} s at (${at}) m: ${c.distance_m.toFixed(2)} m apart, ${c.required_m.toFixed(2)} m needed.`;
+    if (c && c.newAtM) {
+      const at = c.newAtM.map((v) => v.toFixed(2)).join(', ');
+      $('cmd-error').textContent += ` — closest to ${c.otherUavId} in ${c.closestInSecs.toFixed(1)} s at (${at}) m: ${c.distanceM.toFixed(2)} m apart, ${c.requiredM.toFixed(2)} m needed.`;
     }
     $('assign-override').hidden = false;
+    showConflict();
   });
-  if (ok) app.previewOn = false;
+  if (ok) { app.previewOn = false; dismissConflict(); }
 }
 
 function onMapClick(ev) {
-  if (app.replay) return;
+  if (app.replay || mapView.takePan()) return;
   const rect = ev.currentTarget.getBoundingClientRect();
   const p = mapView.toWorld(ev.clientX - rect.left, ev.clientY - rect.top);
   if (!p) return;
@@ -638,26 +848,63 @@ const mapView = new FleetMap($('map'));
 const delayPlot = new TimePlot($('plot-delay'), { scale: 1000, minSpan: 50 });
 const errorPlot = new TimePlot($('plot-error'), { minSpan: 0.1 });
 
+// A trajectory's drawn path, computed once per trajectory object.
+const paths = new WeakMap();
+function pathOf(t) {
+  if (!t) return [];
+  let p = paths.get(t);
+  if (!p) { p = trajectoryPath(t); paths.set(t, p); }
+  return p;
+}
+
+function conflictScene() {
+  const k = app.conflict;
+  const c = k && k.conflicts[0];
+  if (!c || !c.newAtM || !c.otherAtM) return null;
+  return {
+    a: { id: k.uavId, at: c.newAtM }, b: { id: c.otherUavId, at: c.otherAtM },
+    distanceM: c.distanceM, requiredM: c.requiredM, inSecs: c.closestInSecs, path: trajectoryPath(k.trajectory),
+  };
+}
+
 function drawLive() {
   const pv = preview();
-  const uavs = [...app.uavs.values()].map((u) => ({
-    id: u.id,
-    color: u.color,
-    selected: u.id === app.selected,
-    desiredPath: u.status ? trajectoryPath(u.status.trajectory) : [],
-    trail: u.trail,
-    horizon: u.horizon,
-    position: u.position,
-    velocity: u.velocity,
-    desired: u.desired,
-  }));
+  const small = app.uavs.size <= SMALL_FLEET;
+  // Level of detail: a small fleet is drawn whole; a large one as dots, with the
+  // selected, grouped and (zoomed in) in-view UAVs in detail.
+  const detailed = new Set(small ? app.uavs.keys() : [app.selected, ...app.group, ...uavsInView()]);
+  const uavs = [];
+  const dots = [];
+  for (const u of app.uavs.values()) {
+    const state = uavState(u);
+    if (detailed.has(u.id)) {
+      uavs.push({
+        id: u.id,
+        color: u.color,
+        selected: u.id === app.selected,
+        alarmed: state !== 'ok' && state !== 'down',
+        desiredPath: u.status ? pathOf(u.status.trajectory) : [],
+        trail: u.trail,
+        horizon: u.horizon,
+        position: u.position,
+        velocity: u.velocity,
+        desired: u.desired,
+      });
+    } else dots.push({ id: u.id, position: u.position, color: STATES[state].color, alarmed: state !== 'ok' });
+  }
   if (pv.path.length) uavs.push({ id: 'preview', color: '#111827', selected: false, desiredPath: pv.path, trail: [], horizon: null, position: null });
-  mapView.draw({ uavs, draft: pv.draft, marker: pv.marker });
+  const labels = !small && mapView.manual && uavsInView().length > 0;
+  mapView.draw({
+    uavs, dots, labels, geofence: app.geofence, conflict: conflictScene(), draft: pv.draft, marker: pv.marker,
+  });
+  $('map-lod').textContent = small ? '' : `${dots.length} as dots · ${uavs.length} in detail`;
   const t1 = Math.max(nowSecs(), PLOT_WINDOW_SECS);
   const t0 = t1 - PLOT_WINDOW_SECS;
   const delays = [];
   const errs = [];
-  for (const u of app.uavs.values()) {
+  for (const id of app.subscribed) {
+    const u = app.uavs.get(id);
+    if (!u || !u.series.tauU.length) continue;
     delays.push({ color: u.color, points: u.series.tauU });
     delays.push({ color: u.color, points: u.series.tauD, dash: [5, 4] });
     errs.push({ color: u.color, points: u.series.err });
@@ -684,6 +931,8 @@ function drawReplay() {
       velocity: s ? [s.vx, s.vy] : null,
       desired: s ? s.desired : null,
     }],
+    dots: [],
+    geofence: app.geofence,
     draft: null,
     marker: null,
   });
@@ -700,6 +949,7 @@ function drawReplay() {
 
 let lastFrame = 0;
 let lastTable = 0;
+let lastVisibleRefresh = 0;
 function frame(ts) {
   requestAnimationFrame(frame);
   if (!app.api || ts - lastFrame < FRAME_MS) return;
@@ -710,7 +960,15 @@ function frame(ts) {
     drawReplay();
     updateReplayUi();
   } else drawLive();
-  if (ts - lastTable > 250) { lastTable = ts; updateFleetRows(); }
+  if (ts - lastTable > TABLE_MS) {
+    lastTable = ts;
+    refreshTable();
+    updateSubscription();
+  }
+  if (ts - lastVisibleRefresh > VISIBLE_STATUS_MS) {
+    lastVisibleRefresh = ts;
+    refreshVisibleStatuses().catch(() => {});
+  }
 }
 
 // ---------------------------------------------------------------- wiring
@@ -722,7 +980,7 @@ function wire() {
     if (token) signIn(token);
   });
   $('logout').addEventListener('click', signOut);
-  $('cmd-uav').addEventListener('change', () => selectUav($('cmd-uav').value));
+  $('cmd-uav').addEventListener('change', () => selectUav($('cmd-uav').value, { reveal: true }));
   $('traj-kind').addEventListener('change', () => { showKindFields(); app.previewOn = true; clearResult(); });
   $('cmd-form').addEventListener('input', () => { app.previewOn = true; clearResult(); updateHint(); });
   $('cmd-form').addEventListener('submit', async (ev) => {
@@ -732,8 +990,9 @@ function wire() {
     await assignTrajectory(t, false);
   });
   $('assign-override').addEventListener('click', async () => {
-    if (app.conflict) await assignTrajectory(app.conflict.trajectory, true);
+    if (app.conflict && app.conflict.overridable) await assignTrajectory(app.conflict.trajectory, true);
   });
+  $('map-conflict-dismiss').addEventListener('click', dismissConflict);
   $('wp-clear').addEventListener('click', () => { $('p-points').value = ''; updateHint(); });
   $('cmd-hover').addEventListener('click', () => runCommand('Hover', (id) => app.api.hover(id)));
   $('cmd-land').addEventListener('click', () => runCommand('Land', (id) => app.api.land(id)));
@@ -746,6 +1005,31 @@ function wire() {
     const mode = ev.target.value;
     runCommand(`Delay compensation ${mode}`, (id) => app.api.setCompensation(id, mode));
   });
+
+  // Fleet table: search, attention filter, group selection.
+  $('fleet-search').addEventListener('input', () => { $('fleet-scroll').scrollTop = 0; refreshTable(); });
+  $('fleet-search').addEventListener('keydown', (ev) => {
+    if (ev.key !== 'Enter') return;
+    ev.preventDefault();
+    const first = shownRows()[0];
+    if (first) { selectUav(first.id); table.reveal(first.id, true); }
+  });
+  $('fleet-attention').addEventListener('change', () => { $('fleet-scroll').scrollTop = 0; refreshTable(); });
+  $('group-all').addEventListener('change', (ev) => {
+    for (const u of shownRows()) { if (ev.target.checked) app.group.add(u.id); else app.group.delete(u.id); }
+    refreshGroupBar();
+    refreshTable();
+  });
+  for (const kind of Object.keys(GROUP_COMMANDS)) $(`group-${kind}`).addEventListener('click', () => askGroup(kind));
+  $('group-confirm-yes').addEventListener('click', confirmGroup);
+  $('group-confirm-no').addEventListener('click', cancelGroup);
+  $('group-clear').addEventListener('click', () => {
+    app.group.clear();
+    $('group-result').hidden = true;
+    refreshGroupBar();
+    refreshTable();
+  });
+
   const canvas = $('map');
   canvas.addEventListener('click', onMapClick);
   canvas.addEventListener('mousemove', (ev) => {
@@ -754,6 +1038,9 @@ function wire() {
     $('map-coords').textContent = p ? `x ${p[0].toFixed(2)} m · y ${p[1].toFixed(2)} m` : '';
   });
   canvas.addEventListener('mouseleave', () => { $('map-coords').textContent = ''; });
+  $('map-zoom-in').addEventListener('click', () => mapView.zoom(1 / 1.6));
+  $('map-zoom-out').addEventListener('click', () => mapView.zoom(1.6));
+  $('map-fit').addEventListener('click', () => mapView.fit());
 
   $('flights-refresh').addEventListener('click', refreshFlights);
   $('replay-play').addEventListener('click', () => {

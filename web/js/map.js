@@ -1,20 +1,82 @@
-// The 2-D map: metres, equal axes, auto-fit to what is drawn, a grid with labels.
-// Per UAV: desired trajectory (dashed), flown path (solid), predicted horizon X(k)
-// (dots), the current position and the desired point.
+// The 2-D map: metres, equal axes, a grid with labels, the geofence. It fits what is
+// drawn until the operator zooms (wheel) or pans (drag); "Fit" goes back. Detailed
+// UAVs (the selected ones, or all of a small fleet) get their desired trajectory
+// (dashed), flown path (solid), predicted horizon X(k) (dots), position and desired
+// point; every other UAV is a dot coloured by its state. A refused assignment's
+// conflict (closest approach of both UAVs) is drawn on top until dismissed.
 
 import { fitCanvas, niceStep } from './plot.js';
+
+/** Pointer travel that turns a press into a pan instead of a click, px. */
+const DRAG_PX = 5;
 
 export class FleetMap {
   constructor(canvas) {
     this.canvas = canvas;
-    this.view = null; // smoothed {cx, cy, span}
-    this.transform = null; // {ox, oy, s, h} of the last frame
+    this.view = null; // smoothed {cx, cy, span} (span: world metres across the width)
+    this.manual = false; // the operator zoomed or panned: no auto-fit
+    this.transform = null; // {ox, oy, s, w, h} of the last frame
     // While the pointer is over the map the view holds still, so that a click lands
     // where the operator aimed (auto-fit would otherwise drift under the cursor).
     this.hold = false;
+    this.press = null; // {x, y, view, panned} while a button is down
+    this.justPanned = false;
     canvas.addEventListener('pointerenter', () => { this.hold = true; });
     canvas.addEventListener('pointerleave', () => { this.hold = false; });
+    canvas.addEventListener('wheel', (ev) => {
+      ev.preventDefault();
+      const [px, py] = this.local(ev);
+      this.zoomAt(px, py, Math.exp(ev.deltaY * 0.0015));
+    }, { passive: false });
+    canvas.addEventListener('pointerdown', (ev) => {
+      if (ev.button !== 0 || !this.view) return;
+      this.press = { x: ev.clientX, y: ev.clientY, view: { ...this.view }, panned: false };
+    });
+    canvas.addEventListener('pointermove', (ev) => {
+      const p = this.press;
+      if (!p || !this.transform) return;
+      const dx = ev.clientX - p.x; const dy = ev.clientY - p.y;
+      if (!p.panned && Math.hypot(dx, dy) < DRAG_PX) return;
+      if (!p.panned) { p.panned = true; canvas.setPointerCapture(ev.pointerId); }
+      this.manual = true;
+      const s = this.transform.s;
+      this.view = { cx: p.view.cx - dx / s, cy: p.view.cy + dy / s, span: p.view.span };
+    });
+    const release = () => { if (this.press) this.justPanned = this.press.panned; this.press = null; };
+    canvas.addEventListener('pointerup', release);
+    canvas.addEventListener('pointercancel', release);
   }
+
+  local(ev) {
+    const r = this.canvas.getBoundingClientRect();
+    return [ev.clientX - r.left, ev.clientY - r.top];
+  }
+
+  /** Whether the click that follows a press was a pan (true once per pan). */
+  takePan() {
+    const p = this.justPanned;
+    this.justPanned = false;
+    return p;
+  }
+
+  /** Zooms by `factor` (< 1: in) keeping the world point under (px, py) in place. */
+  zoomAt(px, py, factor) {
+    const at = this.toWorld(px, py);
+    if (!at || !this.view) return;
+    const span = Math.min(1e4, Math.max(0.5, this.view.span * factor));
+    const k = span / this.view.span;
+    this.manual = true;
+    this.view = { cx: at[0] + (this.view.cx - at[0]) * k, cy: at[1] + (this.view.cy - at[1]) * k, span };
+  }
+
+  /** Zooms about the centre (buttons). */
+  zoom(factor) {
+    if (!this.transform) return;
+    this.zoomAt(this.transform.w / 2, this.transform.h / 2, factor);
+  }
+
+  /** Back to fitting what is drawn. */
+  fit() { this.manual = false; }
 
   /** Screen px (CSS, relative to the canvas) -> world metres. */
   toWorld(px, py) {
@@ -23,13 +85,24 @@ export class FleetMap {
     return [(px - tr.ox) / tr.s, (tr.oy - py) / tr.s];
   }
 
+  /** The world box in view, {x0, x1, y0, y1} m, or null before the first frame. */
+  viewBox() {
+    const tr = this.transform;
+    if (!tr) return null;
+    return { x0: -tr.ox / tr.s, x1: (tr.w - tr.ox) / tr.s, y0: (tr.oy - tr.h) / tr.s, y1: tr.oy / tr.s };
+  }
+
   /**
    * scene = {uavs: [{id, color, selected, desiredPath, trail, horizon, position,
-   *          velocity, desired}], draft: [[x,y]...] | null, marker: [x,y] | null}
+   *          velocity, desired}] (drawn in detail), dots: [{id, position, color,
+   *          alarmed}] (drawn as dots), labels: bool (label the dots), geofence: half
+   *          width m | null, conflict: {a: {id, at}, b: {id, at}, distanceM, requiredM,
+   *          inSecs, path} | null, draft: [[x,y]...] | null, marker: [x,y] | null}
    */
   draw(scene) {
     const [ctx, w, h] = fitCanvas(this.canvas);
     ctx.clearRect(0, 0, w, h);
+    const dots = scene.dots || [];
 
     // Bounds of everything drawn (at least 2 m across), padded, smoothed so the view
     // does not jump with every sample.
@@ -43,16 +116,20 @@ export class FleetMap {
       u.desiredPath.forEach(grow); u.trail.forEach(grow); (u.horizon || []).forEach(grow);
       grow(u.position);
     }
+    for (const d of dots) grow(d.position);
+    const g = scene.geofence;
+    // A large fleet is framed by its airspace; a small one by where it flies.
+    if (g && dots.length) { grow([-g, -g]); grow([g, g]); }
     // The operator's draft is drawn but does not move the view (a mistyped centre
     // 100 m away must not shrink the fleet to a dot).
     if (!Number.isFinite(x0)) { x0 = -1; x1 = 1; y0 = -1; y1 = 1; }
     const target = {
       cx: (x0 + x1) / 2,
       cy: (y0 + y1) / 2,
-      span: Math.max(2, (x1 - x0) * 1.15 + 0.4, ((y1 - y0) * 1.15 + 0.4) * (w / h)),
+      span: Math.max(2, (x1 - x0) * 1.08 + 0.4, ((y1 - y0) * 1.08 + 0.4) * (w / h)),
     };
     if (!this.view) this.view = target;
-    else if (!this.hold) {
+    else if (!this.hold && !this.manual) {
       const a = 0.15;
       this.view = {
         cx: this.view.cx + a * (target.cx - this.view.cx),
@@ -63,7 +140,7 @@ export class FleetMap {
     const s = w / this.view.span;
     const ox = w / 2 - this.view.cx * s;
     const oy = h / 2 + this.view.cy * s;
-    this.transform = { ox, oy, s, h };
+    this.transform = { ox, oy, s, w, h };
     const X = (x) => ox + x * s;
     const Y = (y) => oy - y * s;
 
@@ -95,6 +172,16 @@ export class FleetMap {
     ctx.textAlign = 'right'; ctx.textBaseline = 'top';
     ctx.fillText(`${Number(step.toFixed(3))} m`, w - 16, 22);
 
+    // The geofence: every trajectory stays inside it.
+    if (g) {
+      ctx.strokeStyle = '#ef4444'; ctx.lineWidth = 1.5; ctx.setLineDash([8, 5]); ctx.globalAlpha = 0.7;
+      ctx.strokeRect(X(-g), Y(g), 2 * g * s, 2 * g * s);
+      ctx.setLineDash([]); ctx.globalAlpha = 1;
+      ctx.fillStyle = '#ef4444'; ctx.textAlign = 'left'; ctx.textBaseline = 'bottom';
+      ctx.font = '600 11px Inter, system-ui, "DejaVu Sans", sans-serif';
+      ctx.fillText(`geofence ±${Number(g.toFixed(2))} m`, X(-g) + 4, Y(g) - 3);
+    }
+
     const line = (pts, color, width, dash) => {
       if (pts.length < 2) return;
       ctx.strokeStyle = color; ctx.lineWidth = width; ctx.setLineDash(dash);
@@ -105,6 +192,43 @@ export class FleetMap {
       ctx.setLineDash([]);
     };
     ctx.lineJoin = 'round'; ctx.lineCap = 'round';
+    const label = (text, px, py, color = '#111827') => {
+      ctx.font = '600 12px Inter, "Segoe UI", system-ui, "DejaVu Sans", sans-serif';
+      ctx.textAlign = 'left'; ctx.textBaseline = 'middle';
+      const tw = ctx.measureText(text).width;
+      ctx.fillStyle = 'rgba(255,255,255,.9)';
+      ctx.fillRect(px + 10, py - 17, tw + 8, 16);
+      ctx.fillStyle = color;
+      ctx.fillText(text, px + 14, py - 9);
+    };
+
+    // The fleet at a glance: one dot per UAV, batched by colour; alarmed ones ringed.
+    const r = Math.max(2.2, Math.min(5, s * 0.25));
+    const byColor = new Map();
+    for (const d of dots) {
+      if (!d.position) continue;
+      if (!byColor.has(d.color)) byColor.set(d.color, []);
+      byColor.get(d.color).push(d);
+    }
+    for (const [color, list] of byColor) {
+      ctx.fillStyle = color;
+      ctx.beginPath();
+      for (const d of list) {
+        const px = X(d.position[0]); const py = Y(d.position[1]);
+        if (px < -10 || px > w + 10 || py < -10 || py > h + 10) continue;
+        ctx.moveTo(px + r, py); ctx.arc(px, py, r, 0, 2 * Math.PI);
+      }
+      ctx.fill();
+    }
+    ctx.lineWidth = 2;
+    for (const d of dots) {
+      if (!d.alarmed || !d.position) continue;
+      ctx.strokeStyle = d.color;
+      ctx.beginPath(); ctx.arc(X(d.position[0]), Y(d.position[1]), r + 4, 0, 2 * Math.PI); ctx.stroke();
+    }
+    if (scene.labels) {
+      for (const d of dots) if (d.position) label(d.id, X(d.position[0]), Y(d.position[1]), '#374151');
+    }
 
     // Unselected UAVs first so the selected one is on top.
     const ordered = [...scene.uavs].sort((a, b) => Number(a.selected) - Number(b.selected));
@@ -151,15 +275,44 @@ export class FleetMap {
         }
         ctx.fillStyle = u.color; ctx.strokeStyle = '#fff'; ctx.lineWidth = 2;
         ctx.beginPath(); ctx.arc(px, py, u.selected ? 7.5 : 6.5, 0, 2 * Math.PI); ctx.fill(); ctx.stroke();
-        ctx.font = '600 12px Inter, "Segoe UI", system-ui, "DejaVu Sans", sans-serif';
-        ctx.textAlign = 'left'; ctx.textBaseline = 'middle';
-        const label = u.id;
-        const tw = ctx.measureText(label).width;
-        ctx.fillStyle = 'rgba(255,255,255,.9)';
-        ctx.fillRect(px + 10, py - 17, tw + 8, 16);
-        ctx.fillStyle = '#111827';
-        ctx.fillText(label, px + 14, py - 9);
+        if (u.alarmed) {
+          ctx.strokeStyle = '#dc2626'; ctx.lineWidth = 2.5;
+          ctx.beginPath(); ctx.arc(px, py, 12, 0, 2 * Math.PI); ctx.stroke();
+        }
+        label(u.id, px, py);
       }
+    }
+
+    // A refused assignment: the trajectory refused, both UAVs at the closest
+    // approach, the gap between them and the distance.
+    const c = scene.conflict;
+    if (c) {
+      ctx.globalAlpha = 0.8;
+      line(c.path || [], '#dc2626', 2, [3, 4]);
+      ctx.globalAlpha = 1;
+      const [ax, ay] = [X(c.a.at[0]), Y(c.a.at[1])];
+      const [bx, by] = [X(c.b.at[0]), Y(c.b.at[1])];
+      ctx.strokeStyle = '#dc2626'; ctx.lineWidth = 2;
+      ctx.beginPath(); ctx.moveTo(ax, ay); ctx.lineTo(bx, by); ctx.stroke();
+      const mx = (ax + bx) / 2; const my = (ay + by) / 2;
+      const ring = Math.max(14, (c.requiredM * s) / 2);
+      ctx.fillStyle = 'rgba(220, 38, 38, .12)';
+      ctx.beginPath(); ctx.arc(mx, my, ring, 0, 2 * Math.PI); ctx.fill();
+      ctx.setLineDash([4, 3]); ctx.stroke(); ctx.setLineDash([]);
+      for (const [px, py, id] of [[ax, ay, c.a.id], [bx, by, c.b.id]]) {
+        ctx.fillStyle = '#fff'; ctx.strokeStyle = '#dc2626'; ctx.lineWidth = 2.5;
+        ctx.beginPath(); ctx.arc(px, py, 6, 0, 2 * Math.PI); ctx.fill(); ctx.stroke();
+        label(id, px, py, '#b91c1c');
+      }
+      const text = `${c.distanceM.toFixed(2)} m apart (${c.requiredM.toFixed(2)} m needed) in ${c.inSecs.toFixed(1)} s`;
+      ctx.font = '600 12px Inter, "Segoe UI", system-ui, "DejaVu Sans", sans-serif';
+      const tw = ctx.measureText(text).width;
+      const tx = Math.min(Math.max(8, mx - tw / 2 - 6), w - tw - 20);
+      const ty = Math.max(8, my - ring - 30);
+      ctx.fillStyle = '#b91c1c';
+      ctx.fillRect(tx, ty, tw + 12, 20);
+      ctx.fillStyle = '#fff'; ctx.textAlign = 'left'; ctx.textBaseline = 'middle';
+      ctx.fillText(text, tx + 6, ty + 10.5);
     }
 
     // The operator's draft (waypoints being placed, or the point/centre chosen).

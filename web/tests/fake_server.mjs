@@ -21,7 +21,14 @@ const DT = 0.1;
 const H = 20;
 const U_MAX = 0.6;
 const TAU = 0.3;
-const GEOFENCE = 5;
+// The demo's grid (src/demo.rs): cells 2.5 m apart, as square as it gets, centred.
+const PITCH = 2.5;
+const COLUMNS = Math.max(1, Math.ceil(Math.sqrt(opts_uavs())));
+const GEOFENCE = Math.max(5, Math.ceil(((COLUMNS - 1) / 2) * PITCH + 0.6 + 1));
+function opts_uavs() {
+  const i = process.argv.indexOf('--uavs');
+  return i >= 0 ? Number(process.argv[i + 1]) : 3;
+}
 
 function parseArgs(argv) {
   const o = { uavs: 3, duration: 120, addr: '127.0.0.1:0', token: crypto.randomBytes(12).toString('hex') };
@@ -130,13 +137,15 @@ const uavs = [];
 const delayMeans = [0.05, 0.15, 0.5, 0.1, 0.3];
 for (let i = 0; i < opts.uavs; i++) {
   const id = `uav-${i + 1}`;
-  const angle = (2 * Math.PI * i) / Math.max(1, opts.uavs);
+  const rows = Math.ceil(opts.uavs / COLUMNS);
+  const cx = ((i % COLUMNS) - (COLUMNS - 1) / 2) * PITCH;
+  const cy = ((rows - 1) / 2 - Math.floor(i / COLUMNS)) * PITCH;
   const flight = { id: i + 1, uav_id: id, started_at_unix_ms: startMs, ended_at_unix_ms: null, model: i === 2 ? 'nominal+gp' : 'nominal', settings: {}, samples: [], horizons: [], events: [] };
   flights.push(flight);
   uavs.push({
     id, flight,
-    x: [2 * Math.cos(angle), 2 * Math.sin(angle), 0, 0],
-    trajectory: { kind: 'circle', center_x_m: 2 * Math.cos(angle), center_y_m: 2 * Math.sin(angle), radius_m: 0.8, period_secs: 12, phase_rad: 0 },
+    x: [cx + 0.5, cy, 0, 0],
+    trajectory: { kind: 'circle', center_x_m: cx, center_y_m: cy, radius_m: 0.5, period_secs: 10, phase_rad: 0 },
     trajStart: 0,
     delayMean: delayMeans[i % delayMeans.length],
     clockOffset: 0.02 * (i + 1) - 0.03,
@@ -175,10 +184,45 @@ function status(u) {
   };
 }
 
+// Listeners: `ws.sub` is null for the firehose, else {uavs: Set} (docs/operator-stream.md).
 const operators = new Set();
-function broadcast(msg) {
-  const text = JSON.stringify(msg);
-  for (const ws of operators) ws.send(text);
+function broadcast(msg, fullRateOf = null) {
+  let text = null;
+  for (const ws of operators) {
+    if (ws.sub && (msg.type === 'fleet' || (fullRateOf !== null && !ws.sub.uavs.has(fullRateOf)))) continue;
+    text ??= JSON.stringify(msg);
+    ws.send(text);
+  }
+}
+
+const ALARM_FAILSAFE = 1; const ALARM_LINK_DOWN = 2; const ALARM_TRACKING = 4;
+function summary() {
+  return {
+    type: 'summary', t_unix_ms: Date.now(), geofence_half_width_m: GEOFENCE, tracking_alarm_m: 0.5,
+    columns: ['id', 'x_m', 'y_m', 'connected', 'failsafe', 'tracking_rmse_m', 'alarms'],
+    rows: uavs.map((u) => {
+      const rmse = u.n ? Math.sqrt(u.errSq / u.n) : null;
+      const fs = u.failsafe === 'hold' ? 1 : u.failsafe === 'landing' ? 2 : 0;
+      const alarms = (fs ? ALARM_FAILSAFE : 0) | (u.connected === false ? ALARM_LINK_DOWN : 0) | (rmse > 0.5 ? ALARM_TRACKING : 0);
+      return [u.id, Math.round(u.x[0] * 1000) / 1000, Math.round(u.x[1] * 1000) / 1000, u.connected !== false, fs, rmse, alarms];
+    }),
+  };
+}
+
+function onOperatorText(ws, text) {
+  let m;
+  try { m = JSON.parse(text); } catch { m = null; }
+  if (!m || m.type !== 'subscribe' || !Array.isArray(m.uavs)) {
+    ws.send(JSON.stringify({ type: 'error', code: 'bad_message', message: 'expected {"type": "subscribe", "uavs": [...]}' }));
+    return;
+  }
+  if (m.uavs.length > 256) {
+    ws.send(JSON.stringify({ type: 'error', code: 'bad_subscribe', message: `${m.uavs.length} UAVs selected, at most 256` }));
+    return;
+  }
+  ws.sub = { uavs: new Set(m.uavs.map(String)) };
+  ws.send(JSON.stringify({ type: 'subscribed', uavs: [...ws.sub.uavs].sort(), summary_period_secs: 1 }));
+  ws.send(JSON.stringify(summary()));
 }
 
 function event(u, kind, detail) {
@@ -202,7 +246,7 @@ function tick() {
     };
     u.flight.samples.push(sample);
     u.flight.ended_at_unix_ms = null;
-    broadcast({ type: 'sample', uav_id: u.id, sample });
+    broadcast({ type: 'sample', uav_id: u.id, sample }, u.id);
     const inputs = [], predicted = [];
     let xp = u.x;
     for (let k = 1; k <= H; k++) {
@@ -212,7 +256,7 @@ function tick() {
     }
     const horizon = { flight_id: u.flight.id, t_secs: t, seq: ++u.seq, inputs, predicted };
     u.flight.horizons.push(horizon);
-    broadcast({ type: 'horizon', uav_id: u.id, horizon });
+    broadcast({ type: 'horizon', uav_id: u.id, horizon }, u.id);
   }
 }
 
@@ -239,7 +283,28 @@ function upgrade(req, socket) {
       socket.write(b); this.open = false; socket.end(); this.onclose();
     },
   };
-  socket.on('data', (buf) => { if ((buf[0] & 0x0f) === 0x8) ws.close(); });
+  // Client frames are masked; text frames go to `ws.ontext`, a close closes.
+  let pending = Buffer.alloc(0);
+  socket.on('data', (buf) => {
+    pending = Buffer.concat([pending, buf]);
+    for (;;) {
+      if (pending.length < 2) return;
+      const op = pending[0] & 0x0f;
+      let len = pending[1] & 0x7f;
+      let at = 2;
+      if (len === 126) { if (pending.length < 4) return; len = pending.readUInt16BE(2); at = 4; }
+      else if (len === 127) { if (pending.length < 10) return; len = Number(pending.readBigUInt64BE(2)); at = 10; }
+      const masked = (pending[1] & 0x80) !== 0;
+      const need = at + (masked ? 4 : 0) + len;
+      if (pending.length < need) return;
+      const mask = masked ? pending.subarray(at, at + 4) : null;
+      const payload = Buffer.from(pending.subarray(need - len, need));
+      if (mask) for (let i = 0; i < payload.length; i++) payload[i] ^= mask[i & 3];
+      pending = pending.subarray(need);
+      if (op === 0x8) { ws.close(); return; }
+      if (op === 0x1 && ws.ontext) ws.ontext(payload.toString('utf8'));
+    }
+  });
   socket.on('close', () => { if (ws.open) { ws.open = false; ws.onclose(); } });
   socket.on('error', () => {});
   return ws;
@@ -279,6 +344,24 @@ const server = http.createServer(async (req, res) => {
     if (req.method === 'POST' && p === '/api/__test/fault') {
       const body = await readJson(req);
       broadcast({ type: 'fault', fault: { kind: body.kind, uav_id: body.uav_id ?? null, detail: body.detail, at_unix_ms: Date.now() } });
+      return send(res, 204);
+    }
+    // Test hook (not in the real API): a separation alarm between two UAVs, shaped as
+    // the real server's `separation` message.
+    if (req.method === 'POST' && p === '/api/__test/separation') {
+      const body = await readJson(req);
+      const [a, b] = [body.uav_a, body.uav_b].sort();
+      const raised = body.state !== 'cleared';
+      broadcast({
+        type: 'separation',
+        alarm: {
+          state: raised ? 'raised' : 'cleared', uav_a: a, uav_b: b,
+          closest_in_secs: raised ? 2.5 : null, first_loss_in_secs: raised ? 1.5 : null,
+          min_distance_m: raised ? 0.12 : null, required_m: raised ? 0.9 : null,
+          a_at_m: raised ? [0, 0] : null, b_at_m: raised ? [0.12, 0] : null,
+          alarmed_uavs: raised ? [a, b] : [],
+        },
+      });
       return send(res, 204);
     }
     if ((m = p.match(/^\/api\/uavs\/([^/]+)(\/trajectory|\/command)?$/))) {
@@ -327,7 +410,7 @@ const server = http.createServer(async (req, res) => {
         flight_id: f.id,
         analysed: { from_secs: t[0], to_secs: t[t.length - 1], dt_secs: 0.05, samples: t.length },
         effects: [{ name: 'linear_drag', params: { c_per_sec: 0.4 } }],
-        gap_before: 0.05, gap_after: 0.01, verdict: 'effects_named',
+        gap_before: 0.05, gap_after: 0.01, verdict: 'effects_named', selection: { rejected: [] }, unexplained: null,
         summary: 'named: linear_drag (c_per_sec=0.4000)',
       });
     }
@@ -351,9 +434,12 @@ server.on('upgrade', (req, socket) => {
   }
   if (url.pathname === '/ws/operator') {
     const ws = upgrade(req, socket);
+    ws.sub = url.searchParams.get('stream') === 'summary' ? { uavs: new Set() } : null;
     operators.add(ws);
     ws.onclose = () => operators.delete(ws);
-    ws.send(JSON.stringify({ type: 'fleet', uavs: uavs.map(status) }));
+    ws.ontext = (text) => onOperatorText(ws, text);
+    if (ws.sub) ws.send(JSON.stringify(summary()));
+    else ws.send(JSON.stringify({ type: 'fleet', uavs: uavs.map(status) }));
     return;
   }
   const m = url.pathname.match(/^\/ws\/replay\/(\d+)$/);
@@ -386,7 +472,17 @@ server.listen(port, host, () => {
   process.stdout.write(`dashboard: http://${a.address}:${a.port}/?token=${opts.token}\n`);
 });
 const ticker = setInterval(tick, DT * 1000);
-const fleetTimer = setInterval(() => broadcast({ type: 'fleet', uavs: uavs.map(status) }), 1000);
+const fleetTimer = setInterval(() => {
+  broadcast({ type: 'fleet', uavs: uavs.map(status) });
+  let text = null;
+  for (const ws of operators) {
+    if (!ws.sub) continue;
+    text ??= JSON.stringify(summary());
+    ws.send(text);
+    const selected = uavs.filter((u) => ws.sub.uavs.has(u.id));
+    if (selected.length) ws.send(JSON.stringify({ type: 'status', uavs: selected.map(status) }));
+  }
+}, 1000);
 
 function shutdown() {
   clearInterval(ticker); clearInterval(fleetTimer);
