@@ -381,8 +381,8 @@ const server = http.createServer(async (req, res) => {
       }
       if (m[2] === '/command' && req.method === 'POST') {
         if (body.command === 'hover') { u.trajectory = { kind: 'hover', x_m: u.x[0], y_m: u.x[1] }; u.mode = 'track'; }
-        else if (body.command === 'land') u.mode = 'land';
-        else if (body.command === 'resume') u.mode = 'track';
+        else if (body.command === 'land') { u.mode = 'land'; u.failsafe = 'landing'; }
+        else if (body.command === 'resume') { u.mode = 'track'; u.failsafe = null; }
         else if (body.command === 'gp_learning' && typeof body.enabled === 'boolean') u.gp = body.enabled;
         else if (body.command === 'compensation' && ['none', 'thesis', 'exact'].includes(body.mode)) u.mode_comp = body.mode;
         else return err(res, 422, 'unprocessable', `unknown command ${JSON.stringify(body.command)}`);

@@ -1,0 +1,282 @@
+// The dashboard at fleet scale: 500 UAVs of the real `cloudpilot demo` (or the fake
+// with FAKE=1). The table is virtualised, search finds a UAV, selecting it subscribes
+// its full-rate stream (checked on the page's own WebSocket frames), a separation
+// alarm is at the top of the alarm list, a group land/resume/hover reaches every UAV of
+// the group (checked on the server's state) and its failsafes head the alarm list, and
+// the page fits a 390 px phone. Frame times,
+// the JS heap, the stream's bytes/s and the demo's start-up time are reported (as
+// `fleet:` lines in the report), not asserted: speed is for benchmarks.
+
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import path from 'node:path';
+import { after, before, describe, test } from 'node:test';
+
+import { OUT_DIR, launchBrowser, poll, rest, startServer, within } from './harness.mjs';
+
+const UAVS = 500;
+const FAKE = process.env.FAKE === '1';
+
+let server;
+let browser;
+let page;
+let api;
+const frames = []; // [arrival ms, operator-stream message] as the page received them
+
+const report = (what) => console.log(`fleet: ${what}`);
+const text = (testid) => page.textContent(`[data-testid="${testid}"]`);
+const visible = (testid) => page.isVisible(`[data-testid="${testid}"]`);
+const domRows = () => page.$$eval('[data-testid^="uav-row-"]', (rows) => rows.map((r) => r.dataset.uav));
+
+/** Operator-stream messages of `type` (and for `uav`) received since `sinceMs`. */
+function received(type, uav, sinceMs) {
+  return frames.filter(([at, m]) => at >= sinceMs && m.type === type && (uav === undefined || m.uav_id === uav));
+}
+
+async function search(q) {
+  await page.fill('[data-testid="fleet-search"]', q);
+  await poll(5000, `the table to show only matches of ${q}`, async () => (await domRows()).every((id) => id.includes(q)));
+}
+
+/** The server's speed of `id`, m/s. */
+async function speed(id) {
+  const s = (await api('GET', `/api/uavs/${id}`)).json.session.state;
+  return s ? Math.hypot(s[2], s[3]) : null;
+}
+
+describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
+  before(async () => {
+    fs.mkdirSync(OUT_DIR, { recursive: true });
+    const t0 = Date.now();
+    server = await startServer({ uavs: UAVS, durationSecs: 300 });
+    report(`demo --uavs ${UAVS} printed its dashboard URL after ${((Date.now() - t0) / 1000).toFixed(1)} s`);
+    api = rest(server);
+    try {
+      browser = await launchBrowser({ viewport: { width: 1280, height: 1000 } });
+      page = browser.context.pages()[0] || (await browser.context.newPage());
+      page.setDefaultTimeout(15000);
+      const errors = [];
+      page.on('pageerror', (e) => errors.push(e));
+      page.errors = errors;
+      page.on('websocket', (ws) => {
+        if (!ws.url().includes('/ws/operator')) return;
+        ws.on('framereceived', (f) => {
+          try { frames.push([Date.now(), JSON.parse(f.payload), f.payload.length]); } catch { /* not JSON */ }
+        });
+      });
+      await within(30000, 'the dashboard to load', page.goto(server.url));
+    } catch (e) {
+      await server.stop();
+      throw e;
+    }
+  });
+
+  after(async () => {
+    if (page && process.exitCode) {
+      await page.screenshot({ path: path.join(OUT_DIR, 'fleet-failure.png'), fullPage: true }).catch(() => {});
+    }
+    if (browser) await browser.close();
+    if (server) await server.stop();
+  });
+
+  test('lists every UAV in a virtualised table: far fewer rows in the DOM than UAVs', async () => {
+    const t0 = Date.now();
+    await poll(90000, `${UAVS} UAVs linked in the header`, async () =>
+      (await text('fleet-count')).trim() === `${UAVS} UAVs · ${UAVS} linked`, 500);
+    report(`every UAV linked ${((Date.now() - t0) / 1000).toFixed(1)} s after the page opened`);
+    const listed = (await api('GET', '/api/uavs')).json;
+    assert.equal(listed.length, UAVS);
+    const rows = await domRows();
+    assert.ok(rows.length > 5 && rows.length < 60, `${rows.length} rows in the DOM for ${UAVS} UAVs`);
+    // Scrolled to the end, the last UAVs are there and the first ones are gone.
+    await page.$eval('[data-testid="fleet-scroll"]', (el) => { el.scrollTop = el.scrollHeight; });
+    await poll(5000, 'the last rows after scrolling', async () => (await domRows()).includes(`uav-${UAVS}`));
+    const end = await domRows();
+    assert.ok(!end.includes('uav-1') && end.length < 60, `after scrolling: ${end.join(' ')}`);
+    await page.$eval('[data-testid="fleet-scroll"]', (el) => { el.scrollTop = 0; });
+  });
+
+  test('uses the subscription: summaries for the fleet, no samples of unselected UAVs', async () => {
+    const since = Date.now();
+    await page.waitForTimeout(3000);
+    const summaries = received('summary', undefined, since);
+    assert.ok(summaries.length >= 2, `${summaries.length} summaries in 3 s`);
+    assert.equal(summaries.at(-1)[1].rows.length, UAVS);
+    const selected = new Set(received('subscribed', undefined, 0).at(-1)[1].uavs);
+    assert.ok(selected.size >= 1 && selected.size <= 48, `subscribed ${[...selected]}`);
+    const strays = received('sample', undefined, since).filter(([, m]) => !selected.has(m.uav_id));
+    assert.equal(strays.length, 0, `samples of unsubscribed UAVs: ${strays.slice(0, 3).map(([, m]) => m.uav_id)}`);
+    const bytes = frames.filter(([at]) => at >= since).reduce((n, f) => n + f[2], 0);
+    report(`operator stream to the page: ${(bytes / 3 / 1000).toFixed(1)} kB/s, ${(frames.filter(([at]) => at >= since).length / 3).toFixed(0)} messages/s with ${selected.size} UAV(s) subscribed`);
+  });
+
+  test('search finds a UAV by id, and selecting it streams its full-rate data', async () => {
+    const id = 'uav-377';
+    await search(id);
+    assert.deepEqual(await domRows(), [id]);
+    assert.match(await text('fleet-shown'), /^1 of 500 shown/);
+    await page.press('[data-testid="fleet-search"]', 'Enter');
+    await poll(5000, `${id} selected`, async () => (await page.inputValue('[data-testid="cmd-uav"]')) === id);
+    // Its samples arrive at the telemetry rate (20 Hz), not the summary's 1 Hz.
+    const since = Date.now();
+    await poll(10000, `${id} in the subscription`, async () =>
+      received('subscribed', undefined, 0).at(-1)[1].uavs.includes(id));
+    await poll(10000, `samples of ${id}`, async () => received('sample', id, since).length >= 20);
+    const t1 = Date.now();
+    await page.waitForTimeout(2000);
+    const rate = received('sample', id, t1).length / 2;
+    assert.ok(rate >= 10, `${rate} samples/s of ${id}`);
+    // The table shows what only the full-rate stream carries (the error now), and
+    // a position the server agrees with.
+    await poll(5000, `${id}'s error column`, async () => /^\d+\.\d{3}$/.test((await text(`uav-err-${id}`)).trim()));
+    const shown = await page.$eval(`[data-testid="uav-pos-${id}"]`, (c) => [Number(c.dataset.x), Number(c.dataset.y)]);
+    const [x, y] = (await api('GET', `/api/uavs/${id}`)).json.session.state;
+    assert.ok(Math.hypot(shown[0] - x, shown[1] - y) < 0.5, `UI (${shown}) vs REST (${x}, ${y})`);
+    await search('');
+  });
+
+  test('a refused assignment draws its conflict; overridden, its separation alarm is at the top of the alarm list', async () => {
+    const [a, b] = ['uav-1', 'uav-2'];
+    const center = (await api('GET', `/api/uavs/${a}`)).json.session.trajectory;
+    if (!FAKE) {
+      // b hovers on a's circle's centre, 0.5 m from a's path: less than d_min + margins.
+      await page.selectOption('[data-testid="cmd-uav"]', b);
+      await page.selectOption('[data-testid="traj-kind"]', 'hover');
+      await page.fill('[data-testid="traj-x"]', String(center.center_x_m));
+      await page.fill('[data-testid="traj-y"]', String(center.center_y_m));
+      await page.click('[data-testid="assign"]');
+      await poll(10000, 'the conflict on the map', () => visible('map-conflict'));
+      assert.match(await text('cmd-error'), /409 separation_conflict/);
+      const c = await page.$eval('[data-testid="map-conflict"]', (el) => ({ ...el.dataset }));
+      assert.equal(c.uavs, `${b},${a}`);
+      // The closest approach is between b's hover point and a's circle, near a's centre.
+      assert.ok(Math.hypot(Number(c.x) - center.center_x_m, Number(c.y) - center.center_y_m) < 0.6, JSON.stringify(c));
+      assert.ok(Number(c.distance) < 0.9 && Number(c.distance) > 0.3, JSON.stringify(c));
+      await page.screenshot({ path: path.join(OUT_DIR, 'fleet-conflict.png') });
+      await page.click('[data-testid="assign-override"]');
+      await poll(10000, 'the override accepted', () => visible('cmd-ok'));
+      await page.click('[data-testid="map-conflict-dismiss"]');
+      assert.equal(await visible('map-conflict'), false);
+    } else {
+      const r = await api('POST', '/api/__test/separation', { uav_a: a, uav_b: b });
+      assert.equal(r.status, 204);
+    }
+    const first = () => page.$eval('[data-testid="alarms"] li', (li) => ({ ...li.dataset }));
+    await poll(30000, 'a separation alarm at the top of the alarm list', async () => {
+      const top = await first();
+      return top.kind === 'separation' && top.state === 'up' && top.uavs === `${a},${b}` && top;
+    }, 250);
+    assert.match(await text('alarm-status'), /^[1-9]\d* alarms?$/);
+    // Alarmed UAVs head the table.
+    const rows = await domRows();
+    assert.deepEqual(rows.slice(0, 2).sort(), [a, b], `first rows: ${rows.slice(0, 4)}`);
+    // A click on the alarm selects its UAV.
+    await page.selectOption('[data-testid="cmd-uav"]', 'uav-100');
+    await page.click('[data-testid="alarms"] li');
+    await poll(5000, `${a} selected from the alarm`, async () => (await page.inputValue('[data-testid="cmd-uav"]')) === a);
+  });
+
+  test('a group land reaches every UAV of the group, its failsafes head the alarm list, a group resume clears them', async () => {
+    const group = ['uav-10', 'uav-11', 'uav-12'];
+    const control = 'uav-13';
+    const failsafe = async (id) => (await api('GET', `/api/uavs/${id}`)).json.session.failsafe;
+    for (const id of group) {
+      await search(id);
+      await page.check(`[data-testid="uav-check-${id}"] input`);
+    }
+    await search('');
+    assert.match(await text('group-count'), /^3 UAVs in the group/);
+    await page.click('[data-testid="group-land"]');
+    assert.match(await text('group-confirm'), /Land 3 UAVs \(uav-10, uav-11, uav-12\)\?/);
+    await page.click('[data-testid="group-confirm-yes"]');
+    await poll(10000, 'the group result', async () => (await text('group-result')).startsWith('Land → 3 UAVs: 3 accepted'));
+    assert.equal(await page.getAttribute('[data-testid="group-result"]', 'data-accepted'), group.join(','));
+    // Every UAV of the group reports the landing failsafe to the server ...
+    await poll(15000, 'every grouped UAV to report landing', async () =>
+      (await Promise.all(group.map(failsafe))).every((f) => f === 'landing'), 100);
+    const reported = Date.now();
+    // ... and the dashboard lists the three failsafes first (newest first).
+    const topFailsafes = async () => {
+      const top = await page.$$eval('[data-testid="alarms"] li', (lis) => lis.slice(0, 3).map((li) => ({ ...li.dataset })));
+      return top.every((a) => a.kind === 'failsafe' && a.state === 'up')
+        && top.map((a) => a.uav).sort().join(',') === group.join(',');
+    };
+    await poll(10000, 'the three failsafes at the top of the alarm list', topFailsafes, 100);
+    report(`group land: the failsafes were at the top of the alarm list ${((Date.now() - reported) / 1000).toFixed(2)} s after the server reported them`);
+    assert.equal(await failsafe(control), null, `${control} (not in the group) is in failsafe`);
+    await page.click('[data-testid="group-resume"]');
+    await page.click('[data-testid="group-confirm-yes"]');
+    await poll(10000, 'the resume result', async () => (await text('group-result')).startsWith('Resume → 3 UAVs: 3 accepted'));
+    await poll(15000, 'every grouped UAV out of failsafe', async () =>
+      (await Promise.all(group.map(failsafe))).every((f) => f === null), 200);
+    await poll(10000, 'the failsafe alarms cleared', async () => {
+      const states = await page.$$eval('[data-testid="alarms"] li[data-kind="failsafe"]', (lis) => lis.map((li) => li.dataset.state));
+      return states.length >= 3 && states.every((st) => st === 'cleared');
+    });
+    await poll(20000, 'every grouped UAV to fly again', async () =>
+      (await Promise.all(group.map(speed))).every((v) => v > 0.1), 500);
+    // A group hover: each UAV is assigned a hover where it is.
+    await page.click('[data-testid="group-hover"]');
+    await page.click('[data-testid="group-confirm-yes"]');
+    await poll(10000, 'the hover result', async () => (await text('group-result')).startsWith('Hover → 3 UAVs: 3 accepted'));
+    for (const id of group) {
+      assert.equal((await api('GET', `/api/uavs/${id}`)).json.session.trajectory.kind, 'hover', id);
+    }
+    assert.notEqual((await api('GET', `/api/uavs/${control}`)).json.session.trajectory.kind, 'hover');
+    await page.click('[data-testid="group-clear"]');
+    assert.equal(await visible('group-bar'), false);
+  });
+
+  test('stays responsive: frame times and the JS heap over 20 s (reported)', async () => {
+    const m = await page.evaluate(async () => {
+      const heap = () => (performance.memory ? performance.memory.usedJSHeapSize : null);
+      const heap0 = heap();
+      const gaps = [];
+      await new Promise((done) => {
+        let last = performance.now();
+        const end = last + 20000;
+        const step = (t) => { gaps.push(t - last); last = t; if (t < end) requestAnimationFrame(step); else done(); };
+        requestAnimationFrame(step);
+      });
+      gaps.sort((a, b) => a - b);
+      const q = (p) => gaps[Math.min(gaps.length - 1, Math.floor(p * gaps.length))];
+      return { n: gaps.length, p50: q(0.5), p95: q(0.95), max: gaps[gaps.length - 1], heap0, heap1: heap() };
+    });
+    report(`animation-frame gaps over 20 s: ${m.n} frames, p50 ${m.p50.toFixed(1)} ms, p95 ${m.p95.toFixed(1)} ms, max ${m.max.toFixed(0)} ms; JS heap ${(m.heap0 / 1e6).toFixed(1)} → ${(m.heap1 / 1e6).toFixed(1)} MB`);
+    assert.ok(m.n > 0);
+  });
+
+  test('saves screenshots at 1280 px and 390 px; at 390 px nothing scrolls sideways and the header holds', async () => {
+    await page.setViewportSize({ width: 1280, height: 1000 });
+    await page.waitForTimeout(1000);
+    await page.screenshot({ path: path.join(OUT_DIR, 'fleet-1280.png'), fullPage: true });
+    await page.setViewportSize({ width: 390, height: 844 });
+    await page.waitForTimeout(1000);
+    const layout = await page.evaluate(() => {
+      const box = (sel) => { const r = document.querySelector(sel).getBoundingClientRect(); return { l: r.left, r: r.right, t: r.top, b: r.bottom }; };
+      return {
+        scrollWidth: document.documentElement.scrollWidth,
+        width: window.innerWidth,
+        bar: box('.topbar'),
+        brand: box('.brand'),
+        right: box('.topbar-right'),
+        items: [...document.querySelectorAll('.topbar-right > *')].filter((e) => e.offsetParent !== null).map((e) => {
+          const r = e.getBoundingClientRect(); return { l: r.left, r: r.right, t: r.top, b: r.bottom };
+        }),
+      };
+    });
+    assert.ok(layout.scrollWidth <= layout.width, `the page is ${layout.scrollWidth} px wide in a ${layout.width} px viewport`);
+    assert.ok(layout.brand.r <= layout.right.l, `brand ${JSON.stringify(layout.brand)} overlaps ${JSON.stringify(layout.right)}`);
+    assert.ok(layout.right.r <= layout.width, `the header's right side ends at ${layout.right.r} px`);
+    for (const it of [layout.brand, ...layout.items]) {
+      assert.ok(it.t >= layout.bar.t && it.b <= layout.bar.b, `header item ${JSON.stringify(it)} outside the bar ${JSON.stringify(layout.bar)}`);
+    }
+    layout.items.slice(1).forEach((it, i) => assert.ok(layout.items[i].r <= it.l, `header items ${i} and ${i + 1} overlap`));
+    await page.screenshot({ path: path.join(OUT_DIR, 'fleet-390.png'), fullPage: false });
+    await page.setViewportSize({ width: 1280, height: 1000 });
+  });
+
+  test('raised no script errors', () => {
+    assert.deepEqual(page.errors.map((e) => e.message), []);
+  });
+});
