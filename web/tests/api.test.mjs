@@ -5,7 +5,7 @@
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
 
-import { parseMessage, parseStatus, parseTrajectory, trajectoryBody } from '../js/api.js';
+import { parseConflicts, parseMessage, parseStatus, parseTrajectory, trajectoryBody } from '../js/api.js';
 
 // The four trajectory forms of `PUT /api/uavs/{id}/trajectory` (the core's serde form).
 const TRAJECTORIES = [
@@ -122,4 +122,41 @@ test('the subscribed stream\'s messages are read as src/service/operator_summary
   assert.deepEqual(parseMessage({ type: 'error', code: 'bad_subscribe', message: 'm' }),
     { type: 'error', code: 'bad_subscribe', message: 'm' });
   assert.equal(parseMessage({ type: 'status', uavs: [] }).uavs.length, 0);
+});
+
+test('a separation alarm and a 409\'s conflicts are read as src/service/separation_alarm.rs and core/src/separation/assignment.rs write them', () => {
+  const raised = parseMessage({
+    type: 'separation',
+    alarm: {
+      state: 'raised', uav_a: 'uav-1', uav_b: 'uav-2', closest_in_secs: 1.9, first_loss_in_secs: 1.2,
+      min_distance_m: 0.31, required_m: 0.9, a_at_m: [1, 2], b_at_m: [1.2, 2.1], alarmed_uavs: ['uav-1', 'uav-2'],
+    },
+  });
+  assert.deepEqual(raised, {
+    type: 'separation', state: 'raised', uavA: 'uav-1', uavB: 'uav-2', closestInSecs: 1.9, firstLossInSecs: 1.2,
+    minDistanceM: 0.31, requiredM: 0.9, aAtM: [1, 2], bAtM: [1.2, 2.1], alarmedUavs: ['uav-1', 'uav-2'],
+  });
+  const cleared = parseMessage({
+    type: 'separation',
+    alarm: {
+      state: 'cleared', uav_a: 'uav-1', uav_b: 'uav-2', closest_in_secs: null, first_loss_in_secs: null,
+      min_distance_m: null, required_m: null, a_at_m: null, b_at_m: null, alarmed_uavs: [],
+    },
+  });
+  assert.equal(cleared.state, 'cleared');
+  assert.equal(cleared.minDistanceM, null);
+  assert.equal(cleared.aAtM, null);
+  assert.deepEqual(cleared.alarmedUavs, []);
+  const conflicts = parseConflicts({
+    error: 'separation_conflict', message: 'm',
+    conflicts: [{
+      other_uav_id: 'uav-1', first_loss_server_nanos: 1, closest_server_nanos: 2, closest_in_secs: 7,
+      new_at_m: [0.5, 0.8], other_at_m: [0.4, 0.9], distance_m: 0.14, required_m: 0.9,
+    }],
+  });
+  assert.deepEqual(conflicts, [{
+    otherUavId: 'uav-1', closestInSecs: 7, newAtM: [0.5, 0.8], otherAtM: [0.4, 0.9], distanceM: 0.14, requiredM: 0.9,
+  }]);
+  assert.deepEqual(parseConflicts(null), []);
+  assert.deepEqual(parseConflicts({ error: 'unprocessable' }), []);
 });

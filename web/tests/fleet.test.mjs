@@ -3,9 +3,9 @@
 // its full-rate stream (checked on the page's own WebSocket frames), a separation
 // alarm is at the top of the alarm list, a group land/resume/hover reaches every UAV of
 // the group (checked on the server's state) and its failsafes head the alarm list, and
-// the page fits a 390 px phone. Frame times,
-// the JS heap, the stream's bytes/s and the demo's start-up time are reported (as
-// `fleet:` lines in the report), not asserted: speed is for benchmarks.
+// the page fits a 390 px phone. Frame times, the JS heap, the stream's bytes/s and the
+// demo's start-up time are reported (`fleet:` lines in the report), not asserted:
+// speed is for benchmarks.
 
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
