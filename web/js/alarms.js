@@ -21,7 +21,7 @@ export class AlarmList {
   /** `list`: the <ol>; `onSelect(uavId)`: an alarm was clicked. */
   constructor(list, { onSelect }) {
     this.list = list;
-    this.alarms = []; // newest first: {key, kind, uavs, detail, raisedAt, clearedAt}
+    this.alarms = []; // newest first: {key, kind, uavs, detail, raisedAt, lastAt, clearedAt, count}
     this.seq = 0;
     this.dirty = true;
     list.addEventListener('click', (ev) => {
@@ -39,12 +39,15 @@ export class AlarmList {
     return this.alarms.filter((a) => a.clearedAt === null).length;
   }
 
-  /** Raises alarm `key` (unless it is up already): `kind` of ALARM_KINDS, the UAVs it
-   *  concerns (the first is selected on a click), a detail line. */
+  /** Raises alarm `key` (if it is up already, counts it again): `kind` of ALARM_KINDS,
+   *  the UAVs it concerns (the first is selected on a click), a detail line. A null
+   *  key raises a new alarm each time. */
   raise(key, kind, uavs, detail) {
+    // A condition that repeats while up (a fault every second) is one alarm with a
+    // count, not a new entry each time: it must not push the others off the top.
     const up = key && this.alarms.find((a) => a.key === key && a.clearedAt === null);
-    if (up) { up.detail = detail; this.dirty = true; return; }
-    this.alarms.unshift({ key: key || `once-${++this.seq}`, kind, uavs, detail, raisedAt: new Date(), clearedAt: null });
+    if (up) { up.detail = detail; up.count += 1; up.lastAt = new Date(); this.dirty = true; return; }
+    this.alarms.unshift({ key: key || `once-${++this.seq}`, kind, uavs, detail, raisedAt: new Date(), lastAt: null, clearedAt: null, count: 1 });
     if (this.alarms.length > MAX_ALARMS) this.alarms.length = MAX_ALARMS;
     this.dirty = true;
   }
@@ -71,7 +74,8 @@ export class AlarmList {
       return `<li class="alarm alarm-${k.cls} alarm-${state}" data-testid="alarm" data-kind="${a.kind}" data-state="${state}"`
         + ` data-uav="${escapeHtml(a.uavs[0] || '')}" data-uavs="${escapeHtml(a.uavs.join(','))}"${a.uavs.length ? ' tabindex="0" role="button"' : ''}>`
         + `<span class="alarm-kind">${escapeHtml(k.label)}</span><span class="alarm-who">${who}</span>`
-        + `<span class="alarm-time">${time(a.raisedAt)}${a.clearedAt ? ` · cleared ${time(a.clearedAt)}` : ''}</span>`
+        + `<span class="alarm-time">${time(a.raisedAt)}${a.count > 1 ? ` · ×${a.count}, last ${time(a.lastAt)}` : ''}`
+        + `${a.clearedAt ? ` · cleared ${time(a.clearedAt)}` : ''}</span>`
         + `<span class="alarm-detail">${escapeHtml(a.detail)}</span></li>`;
     }).join('');
   }

@@ -279,7 +279,7 @@ function onFault(f) {
   el.hidden = false;
   el.textContent = `${app.faults} fault${app.faults === 1 ? '' : 's'}`;
   el.title = `${f.kind}: ${f.detail}`;
-  alarms.raise(null, 'fault', f.uavId ? [f.uavId] : [], `${f.kind}: ${f.detail}`);
+  alarms.raise(`fault:${f.kind}:${f.uavId ?? ''}`, 'fault', f.uavId ? [f.uavId] : [], `${f.kind}: ${f.detail}`);
   addEvent({ uavId: f.uavId ?? '—', t: null, kind: `fault ${f.kind}`, detail: f.detail });
 }
 

@@ -35,6 +35,7 @@ export class FleetMap {
     canvas.addEventListener('pointermove', (ev) => {
       const p = this.press;
       if (!p || !this.transform) return;
+      if (ev.buttons === 0) { this.press = null; return; } // released outside the map
       const dx = ev.clientX - p.x; const dy = ev.clientY - p.y;
       if (!p.panned && Math.hypot(dx, dy) < DRAG_PX) return;
       if (!p.panned) { p.panned = true; canvas.setPointerCapture(ev.pointerId); }

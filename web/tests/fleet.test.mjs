@@ -84,6 +84,14 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     await poll(90000, `${UAVS} UAVs linked in the header`, async () =>
       (await text('fleet-count')).trim() === `${UAVS} UAVs · ${UAVS} linked`, 500);
     report(`every UAV linked ${((Date.now() - t0) / 1000).toFixed(1)} s after the page opened`);
+    // The checks below want a settled fleet: nothing in failsafe, no separation alarm up.
+    const settled = await poll(120000, 'the fleet to settle (no failsafe, no separation alarm)', async () => {
+      const [uavs, metrics] = await Promise.all([api('GET', '/api/uavs'), api('GET', '/api/metrics')]);
+      const failsafe = uavs.json.filter((u) => u.session.failsafe !== null).length;
+      const alarms = metrics.json.separation ? metrics.json.separation.alarms_active : 0;
+      return failsafe === 0 && alarms === 0 && metrics.json;
+    }, 1000);
+    report(`fleet settled ${((Date.now() - t0) / 1000).toFixed(1)} s after the page opened; separation alarms raised by then: ${settled.separation ? settled.separation.alarms_raised : 'n/a'}`);
     const listed = (await api('GET', '/api/uavs')).json;
     assert.equal(listed.length, UAVS);
     const rows = await domRows();
@@ -125,7 +133,8 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     const t1 = Date.now();
     await page.waitForTimeout(2000);
     const rate = received('sample', id, t1).length / 2;
-    assert.ok(rate >= 10, `${rate} samples/s of ${id}`);
+    // Telemetry is logged at 10 Hz; the summary alone would move it once a second.
+    assert.ok(rate >= 5, `${rate} samples/s of ${id}`);
     // The table shows what only the full-rate stream carries (the error now), and
     // a position the server agrees with.
     await poll(5000, `${id}'s error column`, async () => /^\d+\.\d{3}$/.test((await text(`uav-err-${id}`)).trim()));

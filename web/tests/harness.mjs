@@ -50,6 +50,9 @@ export async function startServer({ uavs = 3, durationSecs = 120 } = {}) {
   const token = crypto.randomBytes(16).toString('hex');
   const args = ['demo', '--uavs', String(uavs), '--duration', String(durationSecs),
     '--addr', '127.0.0.1:0', '--db', path.join(tmp, 't.db'), '--token', token];
+  // CLOUDPILOT_WEB=web serves the dashboard from disk instead of the binary's copy
+  // (edit the page, rerun the tests, no rebuild).
+  if (process.env.CLOUDPILOT_WEB) args.push('--web', process.env.CLOUDPILOT_WEB);
   let cmd;
   let argv;
   if (process.env.FAKE === '1') {
