@@ -5,9 +5,10 @@
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
-use crate::service::ApiError;
 use crate::service::auth::generate_token;
 use crate::service::launch::{LaunchError, RunningServer, ServerSettings, StopReport};
+use crate::service::status::UavStatus;
+use crate::service::{ApiError, AppState};
 use crate::sim::network::LinkSettings;
 use crate::sim::plant::PlantSettings;
 use crate::trajectory::Trajectory;
@@ -178,12 +179,72 @@ pub struct Demo {
     uavs: Vec<DemoUav>,
     cancel: CancellationToken,
     fleet: Vec<Flying>,
+    take_off: Option<JoinHandle<()>>,
+}
+
+/// How often the take-off looks for UAVs ready for their trajectory.
+const TAKE_OFF_POLL: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Where a demo UAV waits for its link: hovering at its trajectory's start point.
+fn start_hover(trajectory: &Trajectory) -> Trajectory {
+    let start = trajectory.sample(0.0);
+    Trajectory::Hover {
+        x_m: start[0],
+        y_m: start[1],
+    }
+}
+
+/// Whether a UAV flies the server's horizons: linked, its state and clock offset
+/// known, no failsafe (clock sync takes a few seconds with the thesis's delays).
+fn flying(status: &UavStatus) -> bool {
+    let s = &status.session;
+    status.connected && s.state.is_some() && s.clock_offset_secs.is_some() && s.failsafe.is_none()
+}
+
+/// Gives the UAVs that fly their trajectories, a batch per poll, until every UAV has
+/// its own (or an operator assigned it something else first) or `cancel`.
+async fn take_off(state: AppState, mut waiting: Vec<DemoUav>, cancel: CancellationToken) {
+    while !waiting.is_empty() {
+        tokio::select! {
+            () = cancel.cancelled() => return,
+            () = tokio::time::sleep(TAKE_OFF_POLL) => {}
+        }
+        let mut ready = Vec::new();
+        waiting.retain(|uav| {
+            let Some(status) = state.uav_status(&uav.id) else {
+                return false;
+            };
+            if status.session.trajectory.as_ref() != Some(&start_hover(&uav.trajectory)) {
+                return false; // an operator took over
+            }
+            if flying(&status) {
+                ready.push((uav.id.as_str().to_owned(), uav.trajectory.clone()));
+                return false;
+            }
+            true
+        });
+        if ready.is_empty() {
+            continue;
+        }
+        let batch: Vec<(&str, Trajectory)> = ready
+            .iter()
+            .map(|(id, t)| (id.as_str(), t.clone()))
+            .collect();
+        if let Err(e) = state.assign_trajectories(&batch).await {
+            tracing::warn!(uavs = batch.len(), error = %e, "the demo could not give UAVs their trajectories; they keep hovering");
+        }
+    }
 }
 
 impl Demo {
     /// Starts the server, then registers `uavs` UAVs ([`demo_uav`] on
-    /// [`DemoGrid::for_fleet`]), assigns each its trajectory and starts it flying,
-    /// starting on its trajectory. The server's geofence must hold the grid
+    /// [`DemoGrid::for_fleet`]) in one database transaction, has each hover at its
+    /// trajectory's start point, and only then starts them flying; a take-off task
+    /// gives each its trajectory once its link is up (in batches, one transaction
+    /// each; not a UAV an operator assigned something else first). Nothing flies
+    /// while the fleet is set up: a flying UAV's flight log keeps SQLite's write lock
+    /// busy, and registrations queued behind it one by one timed out at a few hundred
+    /// UAVs. The server's geofence must hold the grid
     /// ([`DemoGrid::geofence_half_width_m`]); a smaller one refuses the first UAV
     /// outside it. The fleet connects from this machine, one socket per UAV, so the
     /// connection caps (in total and per address) are raised to hold it with the
@@ -202,30 +263,56 @@ impl Demo {
             uavs: Vec::new(),
             cancel: CancellationToken::new(),
             fleet: Vec::new(),
+            take_off: None,
         };
         let grid = DemoGrid::for_fleet(uavs);
-        for n in 0..uavs {
-            if let Err(e) = demo.launch(demo_uav(n, &grid), n as u64 + 1).await {
-                // Stopping is best effort here: the setup error is the one to report.
+        let fleet: Vec<(DemoUav, String)> = (0..uavs)
+            .map(|n| (demo_uav(n, &grid), generate_token()))
+            .collect();
+        if let Err(e) = demo.set_up(&fleet).await {
+            // Stopping is best effort here: the setup error is the one to report.
+            let _ = demo.stop().await;
+            return Err(e);
+        }
+        for (n, (uav, token)) in fleet.into_iter().enumerate() {
+            if let Err(e) = demo.launch(uav, token, n as u64 + 1) {
                 let _ = demo.stop().await;
                 return Err(e);
             }
         }
+        demo.take_off = Some(tokio::spawn(take_off(
+            demo.server.state().clone(),
+            demo.uavs.clone(),
+            demo.cancel.clone(),
+        )));
         Ok(demo)
     }
 
-    async fn launch(&mut self, uav: DemoUav, seed: u64) -> Result<(), DemoError> {
+    /// Registers the whole fleet, then has every UAV hover at its trajectory's start
+    /// point (one transaction each, while nothing flies): a trajectory assigned
+    /// before its UAV flies runs on without it, and the UAV would start seconds
+    /// behind, a catch-up whose tracking error inflates its neighbours' separation
+    /// margins (at 500 UAVs: hundreds of separation alarms in the first 30 s).
+    async fn set_up(&self, fleet: &[(DemoUav, String)]) -> Result<(), DemoError> {
+        let state = self.server.state();
         let setup = |source| DemoError::Setup {
-            id: uav.id.clone(),
+            id: format!("the fleet ({} UAVs)", fleet.len()),
             source,
         };
-        let token = generate_token();
-        let state = self.server.state();
-        state.register_uav(&uav.id, &token).await.map_err(setup)?;
-        state
-            .assign_trajectory(&uav.id, uav.trajectory.clone())
-            .await
-            .map_err(setup)?;
+        let ids: Vec<(&str, &str)> = fleet
+            .iter()
+            .map(|(u, token)| (u.id.as_str(), token.as_str()))
+            .collect();
+        state.register_uavs(&ids).await.map_err(setup)?;
+        let hovers: Vec<(&str, Trajectory)> = fleet
+            .iter()
+            .map(|(u, _)| (u.id.as_str(), start_hover(&u.trajectory)))
+            .collect();
+        state.assign_trajectories(&hovers).await.map_err(setup)
+    }
+
+    /// Starts a registered, assigned UAV flying.
+    fn launch(&mut self, uav: DemoUav, token: String, seed: u64) -> Result<(), DemoError> {
         let effects = uav.effects.parse().map_err(|e| DemoError::Effects {
             spec: uav.effects,
             reason: format!("{e}"),
@@ -261,6 +348,9 @@ impl Demo {
     /// Lands the fleet (stops the simulated UAVs), then stops the server.
     pub async fn stop(self) -> Result<StopReport, DemoError> {
         self.cancel.cancel();
+        if let Some(take_off) = self.take_off {
+            take_off.await?;
+        }
         // The first failure is reported, after everything has stopped.
         let mut failed = None;
         for (uav, flying) in self.uavs.iter().zip(self.fleet) {

@@ -165,3 +165,62 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
     }
     s.stop().await;
 }
+
+/// A fleet registered in one batch: every UAV is in the database and its token opens
+/// its socket; a batch with one bad entry (another UAV's token) registers none of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_batch_registers_every_uav_or_none() {
+    let s = Server::start(config(), feedback_factory()).await;
+    let tokens: Vec<(String, String)> = (0..40)
+        .map(|n| (format!("f{n}"), format!("token-f{n}-0123456789")))
+        .collect();
+    let batch: Vec<(&str, &str)> = tokens
+        .iter()
+        .map(|(id, t)| (id.as_str(), t.as_str()))
+        .collect();
+    s.state.register_uavs(&batch).await.unwrap();
+    let stored = s.state.store().registered_uavs().await.unwrap();
+    assert_eq!(stored.len(), 40);
+    assert!(
+        ws_connect(&s.ws_url("/ws/uav/f17"), Some("token-f17-0123456789"))
+            .await
+            .is_ok()
+    );
+    assert_eq!(
+        ws_connect(&s.ws_url("/ws/uav/f17"), Some("token-f18-0123456789"))
+            .await
+            .err(),
+        Some(403)
+    );
+
+    // g1 would take f3's token (and g2 g1's, within the batch): refused, nothing kept.
+    for bad in [
+        vec![("g0", "token-g0-0123456789"), ("g1", "token-f3-0123456789")],
+        vec![("g1", "token-g1-0123456789"), ("g2", "token-g1-0123456789")],
+        vec![
+            ("g3", "token-g3-0123456789"),
+            ("../g4", "token-g4-0123456789"),
+        ],
+    ] {
+        let refused = s.state.register_uavs(&bad).await.unwrap_err();
+        assert!(
+            matches!(
+                refused,
+                cloudpilot::service::ApiError::Conflict(_)
+                    | cloudpilot::service::ApiError::BadRequest(_)
+            ),
+            "{refused:?}"
+        );
+    }
+    let stored = s.state.store().registered_uavs().await.unwrap();
+    assert_eq!(
+        stored.len(),
+        40,
+        "a refused batch registered some of its UAVs"
+    );
+    let listed = http(s.addr, "GET", "/api/uavs", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(listed.as_array().unwrap().len(), 40, "{listed}");
+    s.stop().await;
+}

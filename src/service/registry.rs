@@ -30,27 +30,50 @@ impl AppState {
     /// with the same token for different UAVs can both pass the check; each token
     /// still opens only the UAV it identifies first.
     pub async fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
-        if !valid_uav_id(uav_id) {
-            return Err(ApiError::BadRequest(
-                "UAV ids are 1-64 characters of [A-Za-z0-9_-] starting with a letter or digit"
-                    .into(),
-            ));
+        self.register_uavs(&[(uav_id, token)]).await
+    }
+
+    /// Registers many UAVs (`(id, token)` each) as [`Self::register_uav`] does one, in
+    /// one database transaction: every one is checked first, and if any is refused, or
+    /// the database refuses the batch, none is registered. A fleet brought up at once
+    /// (the demo) waits for SQLite's write lock once, not once per UAV.
+    pub async fn register_uavs(&self, uavs: &[(&str, &str)]) -> Result<(), ApiError> {
+        for (uav_id, _) in uavs {
+            if !valid_uav_id(uav_id) {
+                return Err(ApiError::BadRequest(format!(
+                    "`{uav_id}`: UAV ids are 1-64 characters of [A-Za-z0-9_-] starting with a letter or digit"
+                )));
+            }
         }
         if self.shared.tasks.cancel.is_cancelled() {
             return Err(ApiError::Unavailable("the service is shutting down".into()));
         }
-        self.shared
-            .tokens
-            .read()
-            .map_err(|_| ApiError::Internal("token table poisoned".into()))?
-            .check_uav(uav_id, token)
-            .map_err(token_refusal)?;
-        let stored = StoredToken::new(token);
-        self.store()
-            .register_uav(uav_id, &stored.salt, &stored.hash, unix_ms())
-            .await?;
-        self.start_session(uav_id)?;
-        self.set_token(uav_id, stored)
+        {
+            let tokens = self
+                .shared
+                .tokens
+                .read()
+                .map_err(|_| ApiError::Internal("token table poisoned".into()))?;
+            for (i, (uav_id, token)) in uavs.iter().enumerate() {
+                tokens.check_uav(uav_id, token).map_err(token_refusal)?;
+                // Within the batch too: one token opens one UAV.
+                if uavs[..i].iter().any(|(id, t)| t == token && id != uav_id) {
+                    return Err(token_refusal(super::auth::TokenError::Duplicate));
+                }
+            }
+        }
+        let stored: Vec<StoredToken> = uavs.iter().map(|(_, t)| StoredToken::new(t)).collect();
+        let rows: Vec<(&str, &[u8; 16], &[u8; 32])> = uavs
+            .iter()
+            .zip(&stored)
+            .map(|((id, _), s)| (*id, &s.salt, &s.hash))
+            .collect();
+        self.store().register_uavs(&rows, unix_ms()).await?;
+        for ((uav_id, _), stored) in uavs.iter().zip(stored) {
+            self.start_session(uav_id)?;
+            self.set_token(uav_id, stored)?;
+        }
+        Ok(())
     }
 
     /// Loads every UAV the database knows (with its token, trajectory, compensation

@@ -310,6 +310,57 @@ impl AppState {
         Ok(conflicts)
     }
 
+    /// Assigns many UAVs their trajectories as [`AppState::assign_trajectory`] does one,
+    /// with one database transaction for all (a fleet taking off at once would
+    /// otherwise wait for the flight log's write lock once per UAV). Each is checked
+    /// against the fleet as it stands, not against the other new trajectories of the
+    /// batch: for trajectories known to keep apart (the demo's grid cells,
+    /// `demo::layout_tests`). The first refusal refuses the whole batch; nothing is
+    /// assigned then.
+    pub(crate) async fn assign_trajectories(
+        &self,
+        batch: &[(&str, crate::trajectory::Trajectory)],
+    ) -> Result<(), ApiError> {
+        let mut handles = Vec::with_capacity(batch.len());
+        for (uav_id, trajectory) in batch {
+            handles.push(
+                self.handle(uav_id).ok_or_else(|| {
+                    ApiError::NotFound(format!("no UAV `{uav_id}` is registered"))
+                })?,
+            );
+            trajectory
+                .validate(&self.config().limits)
+                .map_err(|e| ApiError::Unprocessable(format!("`{uav_id}`: {e}")))?;
+        }
+        let separation = self
+            .separation()
+            .map_err(|e| ApiError::Internal(e.to_string()))?;
+        let _one_at_a_time = self.shared.assigning.lock().await;
+        let now = self.clock().now_nanos();
+        let fleet = self.fleet_handles();
+        for (uav_id, trajectory) in batch {
+            separation
+                .check_assignment(uav_id, trajectory, &fleet, now, false)
+                .map_err(|e| match e {
+                    AssignmentError::Conflicts(ref conflicts) => ApiError::SeparationConflict {
+                        message: format!("`{uav_id}`: {e}"),
+                        conflicts: conflicts.clone(),
+                    },
+                    AssignmentError::Invalid(e) => ApiError::BadRequest(e.to_string()),
+                })?;
+        }
+        let records: Vec<(&str, &crate::trajectory::Trajectory)> =
+            batch.iter().map(|(id, t)| (*id, t)).collect();
+        // Kept first: an assignment the registry could not record is not made.
+        self.store().set_uav_trajectories(&records).await?;
+        for ((uav_id, trajectory), handle) in batch.iter().zip(&handles) {
+            self.hand_trajectory(handle, trajectory.clone(), None)
+                .await?;
+            separation.forget_hold(uav_id);
+        }
+        Ok(())
+    }
+
     /// Hands a trajectory to a session (with an event to record after it); returns
     /// once the session has taken it.
     pub(crate) async fn hand_trajectory(

@@ -99,17 +99,34 @@ impl Store {
         token_hash: &[u8; 32],
         registered_at_unix_ms: i64,
     ) -> Result<(), StoreError> {
-        sqlx::query(
-            "INSERT INTO uavs (id, token_salt, token_hash, registered_at_unix_ms)
-             VALUES (?1, ?2, ?3, ?4)
-             ON CONFLICT (id) DO UPDATE SET token_salt = ?2, token_hash = ?3",
-        )
-        .bind(id)
-        .bind(token_salt.as_slice())
-        .bind(token_hash.as_slice())
-        .bind(registered_at_unix_ms)
-        .execute(self.pool())
-        .await?;
+        self.register_uavs(&[(id, token_salt, token_hash)], registered_at_unix_ms)
+            .await
+    }
+
+    /// Registers many UAVs (`(id, token salt, token hash)` each) in one transaction:
+    /// all or none, and one wait for SQLite's write lock instead of one per UAV (a
+    /// fleet registered one statement at a time queues each statement behind the
+    /// flight log's writer).
+    pub async fn register_uavs(
+        &self,
+        uavs: &[(&str, &[u8; 16], &[u8; 32])],
+        registered_at_unix_ms: i64,
+    ) -> Result<(), StoreError> {
+        let mut tx = self.pool().begin().await?;
+        for (id, token_salt, token_hash) in uavs {
+            sqlx::query(
+                "INSERT INTO uavs (id, token_salt, token_hash, registered_at_unix_ms)
+                 VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT (id) DO UPDATE SET token_salt = ?2, token_hash = ?3",
+            )
+            .bind(id)
+            .bind(token_salt.as_slice())
+            .bind(token_hash.as_slice())
+            .bind(registered_at_unix_ms)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
         Ok(())
     }
 
@@ -131,11 +148,24 @@ impl Store {
         id: &str,
         trajectory: &Trajectory,
     ) -> Result<(), StoreError> {
-        sqlx::query("UPDATE uavs SET trajectory = ?1 WHERE id = ?2")
-            .bind(to_json("trajectory", trajectory)?)
-            .bind(id)
-            .execute(self.pool())
-            .await?;
+        self.set_uav_trajectories(&[(id, trajectory)]).await
+    }
+
+    /// Records the trajectories assigned to many UAVs in one transaction (all or
+    /// none; one wait for the write lock the flight log keeps busy).
+    pub async fn set_uav_trajectories(
+        &self,
+        assigned: &[(&str, &Trajectory)],
+    ) -> Result<(), StoreError> {
+        let mut tx = self.pool().begin().await?;
+        for (id, trajectory) in assigned {
+            sqlx::query("UPDATE uavs SET trajectory = ?1 WHERE id = ?2")
+                .bind(to_json("trajectory", trajectory)?)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
         Ok(())
     }
 

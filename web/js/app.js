@@ -10,7 +10,9 @@
 
 import { ApiError, createApi, parseConflicts, parseTrajectory } from './api.js';
 import { AlarmList } from './alarms.js';
-import { COLORS, STATES, newUavView, orderFleet, subscriptionSet, uavState } from './fleet.js';
+import {
+  COLORS, STATES, compareIds, newUavView, orderFleet, subscriptionSet, uavState,
+} from './fleet.js';
 import { FleetTable, escapeHtml } from './fleet_table.js';
 import { describeResults, runForEach } from './group.js';
 import { FleetMap } from './map.js';
@@ -412,7 +414,7 @@ function checkRange(a, b, on) {
 
 function rebuildUavOptions() {
   const sel = $('cmd-uav');
-  const ids = [...app.uavs.keys()].sort((a, b) => a.localeCompare(b, undefined, { numeric: true }));
+  const ids = [...app.uavs.keys()].sort(compareIds);
   sel.innerHTML = ids.map((id) => `<option value="${escapeHtml(id)}">${escapeHtml(id)}</option>`).join('');
   if (app.selected) sel.value = app.selected;
 }
@@ -484,7 +486,7 @@ function refreshGroupBar() {
 }
 
 function askGroup(kind) {
-  const ids = [...app.group].sort((a, b) => a.localeCompare(b, undefined, { numeric: true }));
+  const ids = [...app.group].sort(compareIds);
   if (!ids.length) return;
   const c = GROUP_COMMANDS[kind];
   app.pendingGroup = { kind, ids };

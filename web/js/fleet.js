@@ -70,7 +70,12 @@ export function alarmWords(u) {
   return words;
 }
 
-const byId = (a, b) => a.id.localeCompare(b.id, undefined, { numeric: true });
+// One collator for every sort (localeCompare with options builds one per call,
+// which dominates sorting a fleet of thousands four times a second).
+const collator = new Intl.Collator(undefined, { numeric: true });
+/** Compares UAV ids so that uav-2 comes before uav-10. */
+export const compareIds = (a, b) => collator.compare(a, b);
+const byId = (a, b) => compareIds(a.id, b.id);
 
 /**
  * The table's rows: the UAVs whose id contains `query` (case-insensitive; all when

@@ -153,14 +153,23 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
       await page.selectOption('[data-testid="traj-kind"]', 'hover');
       await page.fill('[data-testid="traj-x"]', String(center.center_x_m));
       await page.fill('[data-testid="traj-y"]', String(center.center_y_m));
+      const answered = page.waitForResponse((r) => r.url().endsWith(`/api/uavs/${b}/trajectory`));
       await page.click('[data-testid="assign"]');
+      const response = await answered;
+      assert.equal(response.status(), 409);
+      const refused = (await response.json()).conflicts[0];
       await poll(10000, 'the conflict on the map', () => visible('map-conflict'));
       assert.match(await text('cmd-error'), /409 separation_conflict/);
       const c = await page.$eval('[data-testid="map-conflict"]', (el) => ({ ...el.dataset }));
+      // The map shows the server's closest approach: a, and the point between them.
+      assert.equal(refused.other_uav_id, a);
       assert.equal(c.uavs, `${b},${a}`);
-      // The closest approach is between b's hover point and a's circle, near a's centre.
-      assert.ok(Math.hypot(Number(c.x) - center.center_x_m, Number(c.y) - center.center_y_m) < 0.6, JSON.stringify(c));
-      assert.ok(Number(c.distance) < 0.9 && Number(c.distance) > 0.3, JSON.stringify(c));
+      assert.equal(Number(c.x), (refused.new_at_m[0] + refused.other_at_m[0]) / 2);
+      assert.equal(Number(c.y), (refused.new_at_m[1] + refused.other_at_m[1]) / 2);
+      assert.equal(Number(c.distance), refused.distance_m);
+      // b's hover point is a's centre, 0.5 m from a's circle.
+      assert.ok(Math.abs(refused.distance_m - 0.5) < 0.01, JSON.stringify(refused));
+      assert.ok(Math.hypot(Number(c.x) - center.center_x_m, Number(c.y) - center.center_y_m) < 0.26, JSON.stringify(c));
       await page.screenshot({ path: path.join(OUT_DIR, 'fleet-conflict.png') });
       await page.click('[data-testid="assign-override"]');
       await poll(10000, 'the override accepted', () => visible('cmd-ok'));
