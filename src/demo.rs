@@ -201,9 +201,11 @@ fn flying(status: &UavStatus) -> bool {
     status.connected && s.state.is_some() && s.clock_offset_secs.is_some() && s.failsafe.is_none()
 }
 
-/// Gives the UAVs that fly their trajectories, a batch per poll, until every UAV has
-/// its own (or an operator assigned it something else first) or `cancel`.
-async fn take_off(state: AppState, mut waiting: Vec<DemoUav>, cancel: CancellationToken) {
+/// Gives the UAVs that fly their trajectories, a batch per poll (a refused batch is
+/// tried again), until every UAV has its own (or an operator assigned it something
+/// else first) or `cancel`.
+async fn take_off(state: AppState, all: Vec<DemoUav>, cancel: CancellationToken) {
+    let mut waiting = all.clone();
     while !waiting.is_empty() {
         tokio::select! {
             () = cancel.cancelled() => return,
@@ -231,7 +233,15 @@ async fn take_off(state: AppState, mut waiting: Vec<DemoUav>, cancel: Cancellati
             .map(|(id, t)| (id.as_str(), t.clone()))
             .collect();
         if let Err(e) = state.assign_trajectories(&batch).await {
-            tracing::warn!(uavs = batch.len(), error = %e, "the demo could not give UAVs their trajectories; they keep hovering");
+            // Refused (e.g. a neighbour's margin grew under load): they keep hovering
+            // and are tried again at the next poll.
+            tracing::warn!(uavs = batch.len(), error = %e, "the demo could not give UAVs their trajectories yet");
+            let refused: Vec<&str> = batch.iter().map(|(id, _)| *id).collect();
+            waiting.extend(
+                all.iter()
+                    .filter(|u| refused.contains(&u.id.as_str()))
+                    .cloned(),
+            );
         }
     }
 }

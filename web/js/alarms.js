@@ -71,7 +71,7 @@ export class AlarmList {
       const k = ALARM_KINDS[a.kind] || { label: a.kind, cls: 'bad' };
       const state = a.clearedAt === null ? 'up' : 'cleared';
       const who = a.uavs.length ? a.uavs.map(escapeHtml).join(' ↔ ') : 'service';
-      return `<li class="alarm alarm-${k.cls} alarm-${state}" data-testid="alarm" data-kind="${a.kind}" data-state="${state}"`
+      return `<li class="alarm alarm-${k.cls} alarm-${state}" data-testid="alarm" data-kind="${a.kind}" data-state="${state}" data-raised="${a.raisedAt.getTime()}"`
         + ` data-uav="${escapeHtml(a.uavs[0] || '')}" data-uavs="${escapeHtml(a.uavs.join(','))}"${a.uavs.length ? ' tabindex="0" role="button"' : ''}>`
         + `<span class="alarm-kind">${escapeHtml(k.label)}</span><span class="alarm-who">${who}</span>`
         + `<span class="alarm-time">${time(a.raisedAt)}${a.count > 1 ? ` · ×${a.count}, last ${time(a.lastAt)}` : ''}`

@@ -657,7 +657,11 @@ async function assignTrajectory(t, override) {
     $('assign-override').hidden = false;
     showConflict();
   });
-  if (ok) { app.previewOn = false; dismissConflict(); }
+  if (!ok) return;
+  app.previewOn = false;
+  // Accepted anyway, the conflict is still ahead: it stays on the map until dismissed.
+  if (override && app.conflict) app.conflict.overridable = false;
+  else dismissConflict();
 }
 
 function onMapClick(ev) {

@@ -45,11 +45,11 @@ export async function poll(ms, what, fn, everyMs = 200) {
  * run from the repository root so it serves web/), or the fake when FAKE=1.
  * Returns {url, token, origin, proc, stop(), output()}.
  */
-export async function startServer({ uavs = 3, durationSecs = 120 } = {}) {
+export async function startServer({ uavs = 3, durationSecs = 120, extraArgs = [] } = {}) {
   const tmp = fs.mkdtempSync(path.join(os.tmpdir(), 'cloudpilot-web-'));
   const token = crypto.randomBytes(16).toString('hex');
   const args = ['demo', '--uavs', String(uavs), '--duration', String(durationSecs),
-    '--addr', '127.0.0.1:0', '--db', path.join(tmp, 't.db'), '--token', token];
+    '--addr', '127.0.0.1:0', '--db', path.join(tmp, 't.db'), '--token', token, ...extraArgs];
   // CLOUDPILOT_WEB=web serves the dashboard from disk instead of the binary's copy
   // (edit the page, rerun the tests, no rebuild).
   if (process.env.CLOUDPILOT_WEB) args.push('--web', process.env.CLOUDPILOT_WEB);
