@@ -617,6 +617,8 @@ function showConflict() {
     + `${c.distanceM.toFixed(2)} m (${c.requiredM.toFixed(2)} m needed) in ${c.closestInSecs.toFixed(1)} s, `
     + `near (${mid[0].toFixed(2)}, ${mid[1].toFixed(2)}) m`;
   el.hidden = false;
+  // In a large fleet the place is a few pixels: zoom the map onto it ("Fit" goes back).
+  if (app.uavs.size > SMALL_FLEET) mapView.focus(mid, Math.max(6, 6 * c.requiredM));
 }
 
 async function runCommand(label, fn, onRefused = null) {

@@ -79,6 +79,12 @@ export class FleetMap {
   /** Back to fitting what is drawn. */
   fit() { this.manual = false; }
 
+  /** Centres the view on `at` (m), `span` metres across, until "Fit". */
+  focus(at, span) {
+    this.manual = true;
+    this.view = { cx: at[0], cy: at[1], span };
+  }
+
   /** Screen px (CSS, relative to the canvas) -> world metres. */
   toWorld(px, py) {
     const tr = this.transform;
