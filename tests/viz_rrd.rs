@@ -54,7 +54,7 @@ fn frame(u: usize, k: usize) -> UavFrame {
             })
             .collect(),
         tau_u_secs: Some(0.05 * (u + 1) as f64),
-        tau_d_secs: (k % 2 == 0).then_some(0.02),
+        tau_d_secs: k.is_multiple_of(2).then_some(0.02),
         tracking_error_m: 0.05 + 0.001 * k as f64,
         failsafe: k + 2 >= FRAMES_PER_UAV,
     }
@@ -241,7 +241,7 @@ fn rrd_written_by_the_demo_holds_every_uavs_entities() {
     let db = rrd_path("viz_rrd_demo.db");
     let _ = std::fs::remove_file(&db);
     binary_support::run_ok(
-        &mut std::process::Command::new(env!("CARGO_BIN_EXE_cloudpilot"))
+        std::process::Command::new(env!("CARGO_BIN_EXE_cloudpilot"))
             .args([
                 "demo",
                 "--uavs",
@@ -285,7 +285,7 @@ fn a_stored_flight_exports_by_rest_and_by_the_cli_with_every_sample() {
     let db = dir.path().join("flights.db");
     let token = "export-test-operator-token";
     binary_support::run_ok(
-        &mut std::process::Command::new(binary_support::BIN)
+        std::process::Command::new(binary_support::BIN)
             .args([
                 "demo",
                 "--uavs",
@@ -346,7 +346,7 @@ fn a_stored_flight_exports_by_rest_and_by_the_cli_with_every_sample() {
 
     let rrd = dir.path().join("flight.rrd");
     binary_support::run_ok(
-        &mut std::process::Command::new(binary_support::BIN)
+        std::process::Command::new(binary_support::BIN)
             .args(["export", "--flight", &flight.id.to_string(), "--db"])
             .arg(&db)
             .arg("--rrd")

@@ -22,9 +22,11 @@ use cloudpilot_core::sim::plant::{
 pub fn closed_loop_xy_rmse(effects: EffectSet, model: Arc<dyn Dynamics>, seed: u64) -> f64 {
     let plant = PlantSettings::with_effects(effects);
     let spec = FlightSpec::thesis(CompensationMode::Exact, plant, seed);
-    let planner = ThesisSettings::default().planner().unwrap();
+    let planner = ThesisSettings::default()
+        .planner()
+        .expect("the thesis's MPC settings are valid");
     fly(&spec, NominalParams::default(), model, planner)
-        .unwrap()
+        .expect("the flight runs")
         .rmse
         .xy_rmse
 }
