@@ -213,11 +213,14 @@ fn no_target_means_no_viz() {
 
 #[test]
 fn connect_to_an_absent_viewer_neither_blocks_logging_nor_hangs_shutdown() {
-    // A port nobody listens on: bind, note it, release it.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free local port")
-        .port();
+    // A port nobody listens on: the discard port, below the ephemeral range, so no test
+    // running beside this one can be handed it by a bind to port 0 (a port taken from
+    // bind(0) and released can be, and then the sink talks to that test's server).
+    let port = 9;
+    assert!(
+        std::net::TcpStream::connect(("127.0.0.1", port)).is_err(),
+        "something listens on 127.0.0.1:{port}"
+    );
     let target: RerunTarget = format!("connect:rerun+http://127.0.0.1:{port}/proxy")
         .parse()
         .expect("a valid target");
@@ -271,7 +274,9 @@ fn rrd_written_by_the_demo_holds_every_uavs_entities() {
         // ~8 s of 20 Hz telemetry, less what reordering drops on the slow link.
         let frames = decoded.rows[&format!("/uav/{id}/tracking_error_m")];
         assert!(frames > 60, "{id}: {frames} frames");
-        assert_eq!(decoded.rows[&format!("/uav/{id}/desired_path")], 1);
+        // The demo's UAV hovers at its start point until its link is up, then gets its
+        // trajectory: two assignments, two desired paths.
+        assert_eq!(decoded.rows[&format!("/uav/{id}/desired_path")], 2);
     }
 }
 
