@@ -107,10 +107,14 @@ fn demo(dir: &Path, rerun_target: &str) {
 #[test]
 fn the_demo_streams_every_uav_to_a_real_rerun_server() {
     let dir = tempfile::tempdir().unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .unwrap()
-        .port();
+    // rerun does not say which port `--port 0` gave it, so the test picks one: below
+    // Linux's ephemeral range (32768–60999), where no test's bind to port 0 beside this
+    // one can be handed it between the check and rerun's own bind.
+    let port = (20_000..32_000)
+        .map(|p| p + (std::process::id() % 1_000) as u16)
+        .step_by(1_000)
+        .find(|p| std::net::TcpListener::bind(("0.0.0.0", *p)).is_ok())
+        .expect("a free port below the ephemeral range");
     let received = dir.path().join("received.rrd");
     let log = std::fs::File::create(dir.path().join("rerun.log")).unwrap();
     let mut server = Guard(
