@@ -217,8 +217,16 @@ async fn uav_connection(state: AppState, id: String, socket: WebSocket) {
                 break;
             }
             out = out_rx.recv() => {
-                // `None`: a newer connection of this UAV replaced this one.
-                let Some(text) = out else { break };
+                // `None`: the session is gone. Either the service is shutting down (the
+                // session task ends on the same token, and this branch can win the race
+                // against `cancelled()`), so the UAV still gets its 1001; or a newer
+                // connection of this UAV replaced this one.
+                let Some(text) = out else {
+                    if cancel.is_cancelled() && sink.send(going_away()).await.is_ok() {
+                        await_close_reply(&mut stream).await;
+                    }
+                    break;
+                };
                 if sink.send(Message::Text(text.into())).await.is_err() {
                     break;
                 }
