@@ -41,8 +41,10 @@ export async function poll(ms, what, fn, everyMs = 200) {
 }
 
 /**
- * Starts the server: `$CLOUDPILOT_BIN demo ...` (default target/release/cloudpilot,
- * run from the repository root so it serves web/), or the fake when FAKE=1.
+ * Starts the server: `$CLOUDPILOT_BIN demo ...` (default target/release/cloudpilot), or
+ * the fake when FAKE=1. The real binary runs in a fresh temporary directory with no
+ * `web/` beside it, so every browser test loads the dashboard built into the binary,
+ * as an installed binary or a service manager would run it.
  * Returns {url, token, origin, proc, stop(), output()}.
  */
 export async function startServer({ uavs = 3, durationSecs = 120, extraArgs = [] } = {}) {
@@ -52,7 +54,7 @@ export async function startServer({ uavs = 3, durationSecs = 120, extraArgs = []
     '--addr', '127.0.0.1:0', '--db', path.join(tmp, 't.db'), '--token', token, ...extraArgs];
   // CLOUDPILOT_WEB=web serves the dashboard from disk instead of the binary's copy
   // (edit the page, rerun the tests, no rebuild).
-  if (process.env.CLOUDPILOT_WEB) args.push('--web', process.env.CLOUDPILOT_WEB);
+  if (process.env.CLOUDPILOT_WEB) args.push('--web', path.resolve(REPO_ROOT, process.env.CLOUDPILOT_WEB));
   let cmd;
   let argv;
   if (process.env.FAKE === '1') {
@@ -65,7 +67,7 @@ export async function startServer({ uavs = 3, durationSecs = 120, extraArgs = []
     }
     argv = args;
   }
-  const proc = spawn(cmd, argv, { cwd: REPO_ROOT, stdio: ['ignore', 'pipe', 'pipe'], env: { ...process.env, RUST_LOG: process.env.RUST_LOG || 'warn' } });
+  const proc = spawn(cmd, argv, { cwd: tmp, stdio: ['ignore', 'pipe', 'pipe'], env: { ...process.env, RUST_LOG: process.env.RUST_LOG || 'warn' } });
   let out = '';
   let err = '';
   proc.stderr.on('data', (d) => { err = (err + d).slice(-20000); });
