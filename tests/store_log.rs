@@ -332,3 +332,81 @@ async fn a_writer_that_cannot_keep_up_raises_the_dropped_rows_alarm() {
     drop(log);
     task.await.unwrap();
 }
+
+#[tokio::test]
+async fn horizons_are_stored_as_f64_blobs_and_rows_from_before_still_read() {
+    use sqlx::Connection;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("log.db");
+    let store = Store::open(&path).await.unwrap();
+    let flight = store.create_flight(&new_flight("a")).await.unwrap();
+    // Values a text round trip or a narrower float would change.
+    let awkward = [0.1, 0.1 + 0.2, -0.0, 1e-300, f64::MAX, f64::MIN_POSITIVE / 3.0];
+    let horizon = Horizon {
+        flight_id: flight,
+        t_secs: 0.3,
+        seq: 4,
+        inputs: awkward.chunks(2).map(|c| [c[0], c[1]]).collect(),
+        predicted: vec![[awkward[0], awkward[1], awkward[2], awkward[3]]; 3],
+    };
+    let (log, task) = LogWriter::spawn(store.clone(), WriterSettings::default());
+    assert!(log.log(LogRecord::Horizon(horizon.clone())));
+    log.flush().await.unwrap();
+    drop(log);
+    task.await.unwrap();
+
+    let bits = |h: &Horizon| {
+        let i: Vec<u64> = h.inputs.iter().flatten().map(|v| v.to_bits()).collect();
+        let p: Vec<u64> = h.predicted.iter().flatten().map(|v| v.to_bits()).collect();
+        (i, p)
+    };
+    let read = store.horizons(flight).await.unwrap();
+    assert_eq!(read.len(), 1);
+    assert_eq!(bits(&read[0]), bits(&horizon), "every bit back, -0.0 included");
+
+    // What SQLite holds, read by SQLite itself: BLOBs of 16 and 32 bytes per step,
+    // little-endian IEEE 754 (0.1 is 0x3FB999999999999A).
+    let mut raw = sqlx::SqliteConnection::connect(&format!("sqlite://{}", path.display()))
+        .await
+        .unwrap();
+    let (kind, inputs_len, predicted_len, encoding, first): (String, i64, i64, i64, String) =
+        sqlx::query_as(
+            "SELECT typeof(inputs), length(inputs), length(predicted), encoding,
+                    hex(substr(inputs, 1, 8)) FROM horizons",
+        )
+        .fetch_one(&mut raw)
+        .await
+        .unwrap();
+    assert_eq!(kind, "blob");
+    assert_eq!((inputs_len, predicted_len), (3 * 16, 3 * 32));
+    assert_eq!(encoding, 1);
+    assert_eq!(first, "9A9999999999B93F");
+
+    // A row as written before migration 0011: JSON text, `encoding` at its default.
+    sqlx::query(
+        "INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted)
+         VALUES (?1, 0.5, 5, '[[0.1,0.2]]', '[[1.0,2.0,3.0,4.0]]')",
+    )
+    .bind(flight)
+    .execute(&mut raw)
+    .await
+    .unwrap();
+    let read = store.horizons(flight).await.unwrap();
+    assert_eq!(read.len(), 2);
+    assert_eq!(read[1].inputs, vec![[0.1, 0.2]]);
+    assert_eq!(read[1].predicted, vec![[1.0, 2.0, 3.0, 4.0]]);
+
+    // A BLOB that is not a whole number of steps is a corrupt row, said so.
+    sqlx::query(
+        "INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted, encoding)
+         VALUES (?1, 0.7, 6, x'00010203040506', x'', 1)",
+    )
+    .bind(flight)
+    .execute(&mut raw)
+    .await
+    .unwrap();
+    let err = store.horizons(flight).await.unwrap_err();
+    assert!(err.to_string().contains("`inputs`"), "{err}");
+    raw.close().await.unwrap();
+    store.close().await;
+}

@@ -24,7 +24,9 @@ use crate::service::ApiError;
 use crate::service::launch::{LaunchError, RunningServer, ServerSettings};
 use crate::service::limits::EdgeLimits;
 use crate::store::writer::WriterStopped;
-use crate::store::{LogRecord, LogWriter, NewFlight, Sample, Store, StoreError, WriterSettings};
+use crate::store::{
+    Horizon, LogRecord, LogWriter, NewFlight, Sample, Store, StoreError, WriterSettings,
+};
 use crate::trajectory::TrajectoryLimits;
 use crate::uav::swarm::{SwarmReport, SwarmUav, fleet_circle, token_file};
 
@@ -145,7 +147,8 @@ pub struct ServiceBench {
     /// The largest fleet in which every session got ≥ 9.9 horizons per second with no
     /// flight-log row dropped.
     pub sessions_at_10hz: usize,
-    /// Samples per second the log writer sustains on its own (batched transactions).
+    /// Rows per second the log writer sustains on its own (batched transactions), in
+    /// the live mix of two samples per horizon.
     pub writer_rows_per_sec: f64,
 }
 
@@ -309,9 +312,12 @@ async fn fleet_row(
     })
 }
 
-/// Writes `rows` samples through a fresh writer, in queue-sized chunks, and returns
-/// rows per second.
+/// Writes `rows` records through a fresh writer, in queue-sized chunks, and returns
+/// rows per second. The records are the live mix: a session logs two samples (20 Hz)
+/// per horizon (10 Hz, H = 20 inputs and predicted states), and a horizon row is
+/// several times a sample's size, so samples alone would flatter the writer.
 async fn writer_capacity(rows: usize) -> Result<f64, ServiceBenchError> {
+    const H: usize = 20;
     let db = temp_db("writer");
     remove_db(&db);
     let store = Store::open(&db).await?;
@@ -331,20 +337,41 @@ async fn writer_capacity(rows: usize) -> Result<f64, ServiceBenchError> {
         let chunk = (rows - k).min(settings.queue_capacity);
         for i in k..k + chunk {
             let t = i as f64 * 0.01;
-            log.log(LogRecord::Sample(Sample {
-                flight_id,
-                t_secs: t,
-                x: t.cos(),
-                y: t.sin(),
-                vx: -t.sin(),
-                vy: t.cos(),
-                ux: 0.1,
-                uy: -0.1,
-                tau_u_secs: Some(0.5),
-                tau_d_secs: Some(0.5),
-                desired_x: t.cos(),
-                desired_y: t.sin(),
-            }));
+            let record = if i % 3 == 2 {
+                LogRecord::Horizon(Horizon {
+                    flight_id,
+                    t_secs: t,
+                    seq: i as i64,
+                    inputs: (0..H)
+                        .map(|j| {
+                            let a = t + j as f64 * 0.1;
+                            [0.6 * a.cos(), 0.6 * a.sin()]
+                        })
+                        .collect(),
+                    predicted: (0..H)
+                        .map(|j| {
+                            let a = t + j as f64 * 0.1;
+                            [a.cos(), a.sin(), -a.sin(), a.cos()]
+                        })
+                        .collect(),
+                })
+            } else {
+                LogRecord::Sample(Sample {
+                    flight_id,
+                    t_secs: t,
+                    x: t.cos(),
+                    y: t.sin(),
+                    vx: -t.sin(),
+                    vy: t.cos(),
+                    ux: 0.1,
+                    uy: -0.1,
+                    tau_u_secs: Some(0.5),
+                    tau_d_secs: Some(0.5),
+                    desired_x: t.cos(),
+                    desired_y: t.sin(),
+                })
+            };
+            log.log(record);
         }
         log.flush().await?;
         k += chunk;

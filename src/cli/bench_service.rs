@@ -47,7 +47,7 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         );
         println!(
-            "flight-log writer alone: {:.0} rows/s",
+            "flight-log writer alone: {:.0} rows/s (two samples per horizon, as flown)",
             report.writer_rows_per_sec
         );
     }

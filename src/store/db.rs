@@ -167,7 +167,7 @@ impl Store {
     /// A flight's horizons, in time order.
     pub async fn horizons(&self, flight_id: i64) -> Result<Vec<Horizon>, StoreError> {
         let rows: Vec<records::HorizonRow> = sqlx::query_as(
-            "SELECT flight_id, t_secs, seq, inputs, predicted FROM horizons
+            "SELECT flight_id, t_secs, seq, inputs, predicted, encoding FROM horizons
              WHERE flight_id = ?1 ORDER BY t_secs, rowid",
         )
         .bind(flight_id)

@@ -161,8 +161,64 @@ pub(crate) struct HorizonRow {
     flight_id: i64,
     t_secs: f64,
     seq: i64,
-    inputs: String,
-    predicted: String,
+    inputs: Vec<u8>,
+    predicted: Vec<u8>,
+    encoding: i64,
+}
+
+/// How a horizon's `inputs` and `predicted` are stored (migration 0011).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum HorizonEncoding {
+    /// JSON text, `[[ux, uy], ...]` (rows written before migration 0011).
+    Json = 0,
+    /// Little-endian f64, the steps one after another.
+    F64Le = 1,
+}
+
+/// `steps` as little-endian f64, one step after another (the BLOB of
+/// [`HorizonEncoding::F64Le`]).
+pub(crate) fn f64_le_blob<const N: usize>(steps: &[[f64; N]]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(steps.len() * N * 8);
+    for v in steps.iter().flatten() {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// The steps of a [`HorizonEncoding::F64Le`] BLOB; `None` unless its length is a
+/// whole number of steps.
+fn steps_of_f64_le<const N: usize>(blob: &[u8]) -> Option<Vec<[f64; N]>> {
+    let step_bytes = N * 8;
+    if blob.len() % step_bytes != 0 {
+        return None;
+    }
+    blob.chunks_exact(step_bytes)
+        .map(|step| {
+            let mut out = [0.0; N];
+            for (o, b) in out.iter_mut().zip(step.chunks_exact(8)) {
+                *o = f64::from_le_bytes(b.try_into().ok()?);
+            }
+            Some(out)
+        })
+        .collect()
+}
+
+/// A horizon column's steps, in either encoding.
+fn horizon_steps<const N: usize>(
+    column: &'static str,
+    encoding: i64,
+    value: &[u8],
+) -> Result<Vec<[f64; N]>, StoreError>
+where
+    Vec<[f64; N]>: serde::de::DeserializeOwned,
+{
+    if encoding == HorizonEncoding::F64Le as i64 {
+        steps_of_f64_le(value).ok_or(StoreError::CorruptBlob { column })
+    } else if encoding == HorizonEncoding::Json as i64 {
+        serde_json::from_slice(value).map_err(|source| StoreError::CorruptJson { column, source })
+    } else {
+        Err(StoreError::CorruptBlob { column: "encoding" })
+    }
 }
 
 impl TryFrom<HorizonRow> for Horizon {
@@ -172,8 +228,8 @@ impl TryFrom<HorizonRow> for Horizon {
             flight_id: r.flight_id,
             t_secs: r.t_secs,
             seq: r.seq,
-            inputs: parse_json("inputs", &r.inputs)?,
-            predicted: parse_json("predicted", &r.predicted)?,
+            inputs: horizon_steps("inputs", r.encoding, &r.inputs)?,
+            predicted: horizon_steps("predicted", r.encoding, &r.predicted)?,
         })
     }
 }

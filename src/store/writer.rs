@@ -24,7 +24,7 @@ use tokio::task::JoinHandle;
 
 use super::db::{Store, insert_flight};
 use super::error::StoreError;
-use super::records::{Event, Horizon, NewFlight, Sample};
+use super::records::{Event, Horizon, HorizonEncoding, NewFlight, Sample, f64_le_blob};
 
 /// One record for the flight log.
 #[derive(Debug, Clone, PartialEq)]
@@ -137,10 +137,31 @@ impl LogWriter {
         )
     }
 
-    /// Starts the writer task on the current tokio runtime.
+    /// Starts the writer on a thread of its own (one of the current runtime's blocking
+    /// threads, running a single-threaded runtime of its own). On the shared runtime a
+    /// batch's dozen awaits on SQLite's worker each waited behind every session's task,
+    /// and under load a batch of 4096 rows took seconds instead of tens of ms, so the
+    /// queue filled and rows were dropped. The handle ends when the writer has written
+    /// everything and every [`LogWriter`] is gone.
     pub fn spawn(store: Store, settings: WriterSettings) -> (LogWriter, JoinHandle<()>) {
         let (writer, queue) = Self::channel(settings);
-        let handle = tokio::spawn(run_writer(store, queue));
+        let counters = writer.counters.clone();
+        let handle = tokio::task::spawn_blocking(move || {
+            match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(runtime) => runtime.block_on(run_writer(store, queue)),
+                Err(e) => {
+                    // Nothing drains the queue: every record is counted as dropped,
+                    // which raises the dropped-rows fault.
+                    tracing::error!(error = %e, "the flight-log writer could not start its runtime");
+                    if let Ok(mut last) = counters.last_error.lock() {
+                        *last = Some(format!("the writer could not start: {e}"));
+                    }
+                }
+            }
+        });
         (writer, handle)
     }
 
@@ -255,7 +276,16 @@ pub async fn run_writer(store: Store, mut queue: WriterQueue) {
         }
         if !batch.is_empty() || !changes.is_empty() {
             let n = batch.len() as u64;
-            if write_with_retry(&store, &queue, &changes, &batch).await {
+            let started = std::time::Instant::now();
+            let ok = write_with_retry(&store, &queue, &changes, &batch).await;
+            tracing::debug!(
+                records = n,
+                flights = changes.len(),
+                ms = started.elapsed().as_secs_f64() * 1e3,
+                queued = queue.rx.len(),
+                "flight-log batch written"
+            );
+            if ok {
                 queue.counters.written.fetch_add(n, Ordering::Relaxed);
             } else {
                 queue.counters.failed.fetch_add(n, Ordering::Relaxed);
@@ -361,20 +391,11 @@ async fn write_batch(
     for record in batch {
         match record {
             LogRecord::Sample(s) => samples.push(s),
-            LogRecord::Horizon(h) => {
-                let inputs =
-                    serde_json::to_string(&h.inputs).map_err(|source| StoreError::CorruptJson {
-                        column: "inputs",
-                        source,
-                    })?;
-                let predicted = serde_json::to_string(&h.predicted).map_err(|source| {
-                    StoreError::CorruptJson {
-                        column: "predicted",
-                        source,
-                    }
-                })?;
-                horizons.push((h, inputs, predicted));
-            }
+            LogRecord::Horizon(h) => horizons.push((
+                h,
+                f64_le_blob(&h.inputs),
+                f64_le_blob(&h.predicted),
+            )),
             LogRecord::Event(e) => events.push(e),
         }
     }
@@ -401,13 +422,14 @@ async fn write_batch(
     }
     for chunk in horizons.chunks(ROWS_PER_STATEMENT) {
         let mut q =
-            QueryBuilder::new("INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted) ");
+            QueryBuilder::new("INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted, encoding) ");
         q.push_values(chunk, |mut row, (h, inputs, predicted)| {
             row.push_bind(h.flight_id)
                 .push_bind(h.t_secs)
                 .push_bind(h.seq)
-                .push_bind(inputs.as_str())
-                .push_bind(predicted.as_str());
+                .push_bind(inputs.as_slice())
+                .push_bind(predicted.as_slice())
+                .push_bind(HorizonEncoding::F64Le as i64);
         });
         q.build().execute(&mut *tx).await?;
     }
