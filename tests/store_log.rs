@@ -341,7 +341,14 @@ async fn horizons_are_stored_as_f64_blobs_and_rows_from_before_still_read() {
     let store = Store::open(&path).await.unwrap();
     let flight = store.create_flight(&new_flight("a")).await.unwrap();
     // Values a text round trip or a narrower float would change.
-    let awkward = [0.1, 0.1 + 0.2, -0.0, 1e-300, f64::MAX, f64::MIN_POSITIVE / 3.0];
+    let awkward = [
+        0.1,
+        0.1 + 0.2,
+        -0.0,
+        1e-300,
+        f64::MAX,
+        f64::MIN_POSITIVE / 3.0,
+    ];
     let horizon = Horizon {
         flight_id: flight,
         t_secs: 0.3,
@@ -362,7 +369,11 @@ async fn horizons_are_stored_as_f64_blobs_and_rows_from_before_still_read() {
     };
     let read = store.horizons(flight).await.unwrap();
     assert_eq!(read.len(), 1);
-    assert_eq!(bits(&read[0]), bits(&horizon), "every bit back, -0.0 included");
+    assert_eq!(
+        bits(&read[0]),
+        bits(&horizon),
+        "every bit back, -0.0 included"
+    );
 
     // What SQLite holds, read by SQLite itself: BLOBs of 16 and 32 bytes per step,
     // little-endian IEEE 754 (0.1 is 0x3FB999999999999A).

@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::demo::DemoGrid;
+use crate::ncs::learning::OnlineSettings;
 use crate::service::ApiError;
 use crate::service::launch::{LaunchError, RunningServer, ServerSettings};
 use crate::service::limits::EdgeLimits;
@@ -45,6 +46,10 @@ pub struct ServiceBenchSettings {
     /// The `cloudpilot` executable that runs the load (`swarm`). Default: this
     /// process's own executable.
     pub swarm_exe: Option<PathBuf>,
+    /// Live GP learning on in every session (the refits on the service's bounded
+    /// pool). The warm-up then lasts at least until a session's window holds enough
+    /// data for its first refit.
+    pub gp_learning: bool,
 }
 
 impl Default for ServiceBenchSettings {
@@ -55,6 +60,7 @@ impl Default for ServiceBenchSettings {
             warmup_secs: 5.0,
             writer_rows: 200_000,
             swarm_exe: None,
+            gp_learning: false,
         }
     }
 }
@@ -127,6 +133,17 @@ pub struct FleetRow {
     /// The server's resident memory above the idle server's, per UAV, KiB; `null`
     /// where it cannot be read.
     pub server_rss_kib_per_uav: Option<f64>,
+    /// Live GP refits that finished during the measurement (adopted or rejected).
+    pub refits: u64,
+    /// Of those, the ones the adoption gate swapped in.
+    pub refits_adopted: u64,
+    /// The refit interval each session achieved, s: the UAV-seconds measured per
+    /// finished refit (`null` without learning, or with no refit finished). The pool
+    /// runs one fit at a time, so with many sessions learning the interval stretches
+    /// past the schedule's and no tick waits.
+    pub refit_interval_secs: Option<f64>,
+    /// Sessions flying a learned GP at the end of the measurement.
+    pub sessions_on_gp: usize,
     /// What the load generator reported (connections, horizons received, failures).
     pub load: SwarmReport,
 }
@@ -190,11 +207,23 @@ fn horizons_by_session(state: &crate::service::AppState, ids: &[String]) -> Vec<
         .collect()
 }
 
+/// Sessions of `ids` whose model is a learned GP.
+fn sessions_on_gp(state: &crate::service::AppState, ids: &[String]) -> usize {
+    ids.iter()
+        .filter(|id| {
+            state
+                .uav_status(id)
+                .is_some_and(|s| s.session.model.ends_with("+gp"))
+        })
+        .count()
+}
+
 async fn fleet_row(
     uavs: usize,
     warmup_secs: f64,
     secs: f64,
     swarm_exe: &std::path::Path,
+    gp_learning: bool,
 ) -> Result<FleetRow, ServiceBenchError> {
     let db = temp_db(&format!("fleet-{uavs}"));
     remove_db(&db);
@@ -211,7 +240,7 @@ async fn fleet_row(
         web_dir: None,
         rerun: None,
         model: None,
-        gp_learning: false,
+        gp_learning,
         register: Vec::new(),
         edge,
         trajectory_limits: TrajectoryLimits {
@@ -261,13 +290,16 @@ async fn fleet_row(
         .map_err(|e| ServiceBenchError::Load(format!("starting {}: {e}", swarm_exe.display())))?;
     tokio::time::sleep(Duration::from_secs_f64(warmup_secs)).await;
     let before = state.metrics();
+    let totals_before = state.metric_totals();
     let horizons_before = horizons_by_session(&state, &ids);
     let cpu_before = process_cpu_us();
     state.clear_latencies();
     let started = Instant::now();
     tokio::time::sleep(Duration::from_secs_f64(secs)).await;
     let after = state.metrics();
+    let totals_after = state.metric_totals();
     let horizons_after = horizons_by_session(&state, &ids);
+    let on_gp = sessions_on_gp(&state, &ids);
     let cpu_after = process_cpu_us();
     let measured_secs = started.elapsed().as_secs_f64();
     let loaded_rss_kib = process_rss_kib();
@@ -293,6 +325,8 @@ async fn fleet_row(
     let worst_hz = rates.iter().copied().fold(f64::INFINITY, f64::min);
     let uav_secs = uavs as f64 * measured_secs;
     let written = after.log_written - before.log_written;
+    let refits_adopted = totals_after.refits_adopted - totals_before.refits_adopted;
+    let refits = refits_adopted + (totals_after.refits_rejected - totals_before.refits_rejected);
     Ok(FleetRow {
         uavs,
         horizons_per_session_hz: mean_hz,
@@ -308,6 +342,10 @@ async fn fleet_row(
         server_rss_kib_per_uav: idle_rss_kib
             .zip(loaded_rss_kib)
             .map(|(idle, loaded)| (loaded - idle).max(0.0) / uavs as f64),
+        refits,
+        refits_adopted,
+        refit_interval_secs: (gp_learning && refits > 0).then(|| uav_secs / refits as f64),
+        sessions_on_gp: on_gp,
         load,
     })
 }
@@ -418,8 +456,19 @@ pub async fn run(
     let mut fleet = Vec::new();
     for &n in &settings.uavs {
         // Connecting a large fleet takes longer than the warm-up of a small one.
-        let warmup_secs = settings.warmup_secs + n.saturating_sub(500) as f64 / 250.0;
-        let row = fleet_row(n, warmup_secs, settings.secs, &swarm_exe).await?;
+        let mut warmup_secs = settings.warmup_secs + n.saturating_sub(500) as f64 / 250.0;
+        if settings.gp_learning {
+            // The first refit waits for `min_secs` of telemetry in the window.
+            warmup_secs = warmup_secs.max(OnlineSettings::default().min_secs + 5.0);
+        }
+        let row = fleet_row(
+            n,
+            warmup_secs,
+            settings.secs,
+            &swarm_exe,
+            settings.gp_learning,
+        )
+        .await?;
         on_row(&row);
         fleet.push(row);
     }

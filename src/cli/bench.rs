@@ -20,6 +20,10 @@ pub struct BenchArgs {
     /// simulated UAVs over loopback, tick-to-horizon latency, DB rows/s.
     #[arg(long)]
     pub service: bool,
+    /// With `--service`: live GP learning on in every session; reports the refits
+    /// finished, the refit interval each session achieved and the sessions flying a GP.
+    #[arg(long, requires = "service")]
+    pub gp: bool,
     /// Fleet sizes to run with `--service`.
     #[arg(long, value_delimiter = ',', default_values_t = [1, 5, 10, 20, 40])]
     pub uavs: Vec<usize>,
@@ -40,7 +44,7 @@ pub struct BenchArgs {
 /// Runs the benchmark and prints the report.
 pub fn run(options: &BenchArgs) -> anyhow::Result<()> {
     if options.service {
-        return super::bench_service::run(&options.uavs, options.secs, options.json);
+        return super::bench_service::run(&options.uavs, options.secs, options.gp, options.json);
     }
     if options.operator_stream {
         return super::bench_operator::run(&options.stream_uavs, options.secs, options.json);

@@ -6,10 +6,11 @@ use anyhow::Context;
 use crate::bench::service::{ServiceBenchSettings, run as run_bench};
 
 /// Measures the fleet sizes `uavs`, `secs` each, and prints the report.
-pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
+pub fn run(uavs: &[usize], secs: f64, gp_learning: bool, json: bool) -> anyhow::Result<()> {
     let settings = ServiceBenchSettings {
         uavs: uavs.to_vec(),
         secs,
+        gp_learning,
         ..ServiceBenchSettings::default()
     };
     let report = super::runtime()?
@@ -17,7 +18,7 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
             if !json {
                 let per_uav = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.0}"));
                 eprintln!(
-                    "{:>5} UAVs: {:.2} horizons/s per session (worst {:.2}), tick→horizon p50 {:.0} µs p99 {:.0} µs max {:.0} µs, {} late, {:.0} DB rows/s, {} dropped, server {} CPU µs per UAV-s, {} KiB RSS per UAV{}",
+                    "{:>5} UAVs: {:.2} horizons/s per session (worst {:.2}), tick→horizon p50 {:.0} µs p99 {:.0} µs max {:.0} µs, {} late, {:.0} DB rows/s, {} dropped, server {} CPU µs per UAV-s, {} KiB RSS per UAV{}{}",
                     row.uavs,
                     row.horizons_per_session_hz,
                     row.worst_session_hz,
@@ -29,6 +30,14 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
                     row.db_rows_dropped,
                     per_uav(row.server_cpu_us_per_uav_sec),
                     per_uav(row.server_rss_kib_per_uav),
+                    match row.refit_interval_secs {
+                        Some(every) if gp_learning => format!(
+                            ", {} refits ({} adopted): one per session every {every:.1} s, {} sessions on a GP",
+                            row.refits, row.refits_adopted, row.sessions_on_gp
+                        ),
+                        _ if gp_learning => format!(", no refit finished, {} sessions on a GP", row.sessions_on_gp),
+                        _ => String::new(),
+                    },
                     if row.load.failed.is_empty() {
                         String::new()
                     } else {

@@ -391,11 +391,9 @@ async fn write_batch(
     for record in batch {
         match record {
             LogRecord::Sample(s) => samples.push(s),
-            LogRecord::Horizon(h) => horizons.push((
-                h,
-                f64_le_blob(&h.inputs),
-                f64_le_blob(&h.predicted),
-            )),
+            LogRecord::Horizon(h) => {
+                horizons.push((h, f64_le_blob(&h.inputs), f64_le_blob(&h.predicted)))
+            }
             LogRecord::Event(e) => events.push(e),
         }
     }
@@ -421,8 +419,9 @@ async fn write_batch(
         q.build().execute(&mut *tx).await?;
     }
     for chunk in horizons.chunks(ROWS_PER_STATEMENT) {
-        let mut q =
-            QueryBuilder::new("INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted, encoding) ");
+        let mut q = QueryBuilder::new(
+            "INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted, encoding) ",
+        );
         q.push_values(chunk, |mut row, (h, inputs, predicted)| {
             row.push_bind(h.flight_id)
                 .push_bind(h.t_secs)
