@@ -189,7 +189,7 @@ pub(crate) fn f64_le_blob<const N: usize>(steps: &[[f64; N]]) -> Vec<u8> {
 /// whole number of steps.
 fn steps_of_f64_le<const N: usize>(blob: &[u8]) -> Option<Vec<[f64; N]>> {
     let step_bytes = N * 8;
-    if blob.len() % step_bytes != 0 {
+    if !blob.len().is_multiple_of(step_bytes) {
         return None;
     }
     blob.chunks_exact(step_bytes)
