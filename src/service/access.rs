@@ -99,6 +99,19 @@ impl FromRequestParts<AppState> for UpgradeOperator {
     }
 }
 
+/// A request's client address, if the server loop set one (an extractor): who the
+/// service knows an operator as, beside the token.
+#[derive(Debug, Clone, Copy)]
+pub struct ClientAddr(pub Option<SocketAddr>);
+
+impl<S: Send + Sync> FromRequestParts<S> for ClientAddr {
+    type Rejection = std::convert::Infallible;
+
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
+        Ok(Self(peer(parts)))
+    }
+}
+
 /// A request's client address and the token of its WebSocket upgrade (an
 /// extractor), for handlers that check the token against their own path.
 #[derive(Debug, Clone)]

@@ -2,7 +2,10 @@
 //! locked or read-only) or dropping records, a session task panicking. Each is logged
 //! at ERROR, kept in a bounded list (`GET /api/metrics`: `faults`, `recent_faults`) and
 //! announced through a callback, which the service points at the operator stream
-//! (a `fault` message the dashboard shows in its header and event list).
+//! (a `fault` message the dashboard shows in its header and event list). With an alarm
+//! book ([`Faults::with_alarms`]) each fault is also an alarm: a log fault clears when a
+//! watch period passes without a new one, a session panic at once (a fresh session took
+//! over), so it stays listed until acknowledged.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -14,6 +17,7 @@ use utoipa::ToSchema;
 
 use crate::store::LogWriter;
 
+use super::alarms::{AlarmKind, Alarms};
 use super::clock::unix_ms;
 
 /// Faults kept for `GET /api/metrics`, newest last.
@@ -52,6 +56,7 @@ type Announce = Arc<dyn Fn(&Fault) + Send + Sync>;
 pub struct Faults {
     log: Arc<Mutex<FaultLog>>,
     announce: Announce,
+    alarms: Option<Alarms>,
 }
 
 #[derive(Debug, Default)]
@@ -72,6 +77,20 @@ impl Faults {
         Self {
             log: Arc::new(Mutex::new(FaultLog::default())),
             announce: Arc::new(announce),
+            alarms: None,
+        }
+    }
+
+    /// These faults, each also raised as an alarm in `alarms`.
+    pub fn with_alarms(mut self, alarms: Alarms) -> Self {
+        self.alarms = Some(alarms);
+        self
+    }
+
+    /// Faults of `kind` stopped (a watch period without a new one): their alarm clears.
+    pub fn settled(&self, kind: FaultKind) {
+        if let Some(alarms) = &self.alarms {
+            alarms.clear(alarm_kind(kind), &[]);
         }
     }
 
@@ -92,6 +111,13 @@ impl Faults {
             log.recent.push_back(fault.clone());
         }
         (self.announce)(&fault);
+        if let Some(alarms) = &self.alarms {
+            let uavs: Vec<&str> = fault.uav_id.as_deref().into_iter().collect();
+            alarms.raise(alarm_kind(kind), &uavs, fault.detail.clone(), None);
+            if kind == FaultKind::SessionPanicked {
+                alarms.clear(alarm_kind(kind), &uavs);
+            }
+        }
     }
 
     /// Faults raised since start, and the most recent ones (oldest first).
@@ -102,8 +128,18 @@ impl Faults {
     }
 }
 
+/// The alarm a fault of `kind` raises.
+fn alarm_kind(kind: FaultKind) -> AlarmKind {
+    match kind {
+        FaultKind::LogWriteFailed => AlarmKind::LogWriteFailed,
+        FaultKind::LogDropped => AlarmKind::LogDropped,
+        FaultKind::SessionPanicked => AlarmKind::SessionPanicked,
+    }
+}
+
 /// Watches the log writer's counters every `period` until `cancel` fires, and raises
-/// a fault whenever more records failed or were dropped than at the last look.
+/// a fault whenever more records failed or were dropped than at the last look, and
+/// settles each kind in a period without new ones.
 pub async fn watch_log_writer(
     log: LogWriter,
     faults: Faults,
@@ -129,6 +165,8 @@ pub async fn watch_log_writer(
                     now_failed - failed
                 ),
             );
+        } else {
+            faults.settled(FaultKind::LogWriteFailed);
         }
         if now_dropped > dropped {
             faults.raise(
@@ -139,6 +177,8 @@ pub async fn watch_log_writer(
                     now_dropped - dropped
                 ),
             );
+        } else {
+            faults.settled(FaultKind::LogDropped);
         }
         (failed, dropped) = (now_failed, now_dropped);
     }

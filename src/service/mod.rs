@@ -18,6 +18,8 @@
 //! - [`limits`]: the edge's limits ([`limits::EdgeLimits`]) and their bookkeeping;
 //!   `http_server`: the accept loop that applies them under the router;
 //!   [`inbound_budget`]: the token bucket each UAV socket's frames draw from.
+//! - [`alarms`]: the alarm list (raised, acknowledged, cleared), fed by the session
+//!   tasks and the faults, announced on the operator stream and in the flight log.
 //! - [`operator`]: the operator stream's messages and fan-out;
 //!   [`operator_subscription`]: what a listener may subscribe to;
 //!   [`operator_summary`]: the compact fleet summary; [`openapi`]: the API document
@@ -34,6 +36,7 @@
 //!   latency histograms).
 
 pub mod access;
+pub mod alarms;
 pub mod auth;
 mod clock;
 pub mod control;
@@ -99,6 +102,8 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}", get(rest::get_uav))
         .route("/api/uavs/{id}/trajectory", put(rest::put_trajectory))
         .route("/api/uavs/{id}/command", post(rest::post_command))
+        .route("/api/alarms", get(rest::list_alarms))
+        .route("/api/alarms/{id}/ack", post(rest::ack_alarm))
         .route("/api/metrics", get(rest::get_metrics))
         .route("/metrics", get(prometheus::get_metrics))
         .route("/api/flights", get(rest::list_flights))
@@ -108,6 +113,7 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/api/flights/{id}", get(rest::get_flight))
         .route("/api/flights/{id}/samples", get(rest::get_samples))
+        .route("/api/flights/{id}/events", get(rest::get_events))
         .route("/api/flights/{id}/export.csv", get(rest::export_csv))
         .route("/api/flights/{id}/export.rrd", get(rest::export_rrd))
         .route(

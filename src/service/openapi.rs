@@ -3,6 +3,9 @@
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
+use super::alarms::{
+    Alarm, AlarmChange, AlarmChangeKind, AlarmCounts, AlarmFilter, AlarmKind, AlarmList, AlarmState,
+};
 use super::control::UavCommand;
 use super::discrepancy::{AnalysedStretch, DiscrepancyRequest};
 use super::error::ErrorBody;
@@ -26,6 +29,8 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
     ),
     paths(
         rest::get_metrics,
+        rest::list_alarms,
+        rest::ack_alarm,
         prometheus::get_metrics,
         rest::list_uavs,
         rest::get_uav,
@@ -35,6 +40,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
         rest::list_flights,
         rest::get_flight,
         rest::get_samples,
+        rest::get_events,
         rest::export_csv,
         rest::export_rrd,
         rest::post_discrepancy,
@@ -42,7 +48,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, SeparationAlarm, SeparationMetrics, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, SeparationAlarm, SeparationMetrics, rest::RegisterUav, rest::RegisteredUav, Alarm, AlarmChange, AlarmChangeKind, AlarmCounts, AlarmFilter, AlarmKind, AlarmList, AlarmState
     )),
     modifiers(&BearerAuth)
 )]

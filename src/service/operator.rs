@@ -14,6 +14,7 @@ use utoipa::ToSchema;
 
 use crate::store::{Event, Horizon, Sample};
 
+use super::alarms::AlarmChange;
 use super::faults::Fault;
 use super::operator_summary::FleetSummary;
 use super::separation_alarm::SeparationAlarm;
@@ -54,6 +55,9 @@ pub enum OperatorMsg {
         /// What failed.
         fault: Fault,
     },
+    /// An alarm of the alarm list changed (live only, to every listener): raised,
+    /// repeated, acknowledged or cleared, with the alarm after the change.
+    Alarm(AlarmChange),
     /// A separation alarm was raised or cleared (live only).
     Separation {
         /// The change, with every UAV alarmed after it.

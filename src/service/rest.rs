@@ -7,11 +7,12 @@ use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
-use crate::store::{Flight, Sample};
+use crate::store::{Event, Flight, Sample};
 use crate::trajectory::Trajectory;
 use crate::viz::VizError;
 
-use super::access::Operator;
+use super::access::{ClientAddr, Operator};
+use super::alarms::{Alarm, AlarmList, AlarmQuery};
 use super::auth::generate_token;
 use super::control::UavCommand;
 use super::discrepancy::{DiscrepancyRequest, StoredFlightReport, analyse_stored_flight};
@@ -35,6 +36,40 @@ fn not_found_uav(id: &str) -> ApiError {
     security(("bearer" = [])))]
 pub async fn get_metrics(_: Operator, State(state): State<AppState>) -> Json<MetricsSnapshot> {
     Json(state.metrics())
+}
+
+/// The alarm list: alarms up and recent ones (cleared, acknowledged or not), newest
+/// first, optionally only those in one `state`; and the counts by state.
+#[utoipa::path(get, path = "/api/alarms", tag = "alarms",
+    params(AlarmQuery),
+    responses((status = 200, body = AlarmList), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn list_alarms(
+    _: Operator,
+    State(state): State<AppState>,
+    ApiQuery(query): ApiQuery<AlarmQuery>,
+) -> Json<AlarmList> {
+    Json(state.alarms().list(query.state))
+}
+
+/// Acknowledges an alarm as the operator (recorded as `operator@ADDRESS`); the alarm
+/// after it. Acknowledging an acknowledged alarm changes nothing.
+#[utoipa::path(post, path = "/api/alarms/{id}/ack", tag = "alarms",
+    params(("id" = u64, Path, description = "Alarm id")),
+    responses((status = 200, body = Alarm), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn ack_alarm(
+    _: Operator,
+    ClientAddr(addr): ClientAddr,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<u64>,
+) -> Result<Json<Alarm>, ApiError> {
+    let by = addr.map_or_else(|| "operator".to_owned(), |a| format!("operator@{}", a.ip()));
+    state
+        .alarms()
+        .acknowledge(id, &by)
+        .map(Json)
+        .map_err(|_| ApiError::NotFound(format!("no alarm {id} (never raised, or pushed out)")))
 }
 
 /// List every UAV's status.
@@ -238,6 +273,20 @@ pub async fn get_samples(
     Ok(Json(
         state.store().samples(id, window.from, window.to).await?,
     ))
+}
+
+/// A flight's events (link, command, trajectory, failsafe, alarm, ...), in time order.
+#[utoipa::path(get, path = "/api/flights/{id}/events", tag = "flights",
+    params(("id" = i64, Path, description = "Flight id")),
+    responses((status = 200, body = [Event]), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn get_events(
+    _: Operator,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<Vec<Event>>, ApiError> {
+    flight_or_404(&state, id).await?;
+    Ok(Json(state.store().events(id).await?))
 }
 
 /// A flight's samples in the flight CSV format (`t,x,y,vx,vy,ux,uy`): one row per

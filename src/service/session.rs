@@ -30,11 +30,13 @@ use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
 use crate::core::Nanos;
+use crate::ncs::messages::FailsafeStatus;
 use crate::ncs::session_events::SessionEvent;
 use crate::separation::tracking::{TrackingErrorSettings, TrackingErrorTracker};
 use crate::store::{NewFlight, Store};
 use crate::trajectory::Trajectory;
 
+use super::alarms::{AlarmKind, Alarms};
 use super::clock::Clock;
 use super::clock::unix_ms;
 use super::control::{ControlSession, PredictedPath, SessionFactory, SessionOutput, UavCommand};
@@ -61,6 +63,11 @@ pub(crate) struct TaskContext {
     pub metrics: Arc<Metrics>,
     /// Where a panicking session is reported.
     pub faults: Faults,
+    /// The alarm list this task raises its UAV's alarms in (failsafe, link, tracking,
+    /// refit, separation).
+    pub alarms: Alarms,
+    /// Tracking RMSE above which the UAV's tracking alarm is raised, m.
+    pub tracking_alarm_m: f64,
     /// Makes the fresh session that replaces a panicked one.
     pub factory: Arc<dyn SessionFactory>,
     /// No connection for this long stops the tick, s.
@@ -188,6 +195,7 @@ pub(crate) fn spawn_session(
         pending: Vec::new(),
         tracker: errors,
         settings: Vec::new(),
+        tracking_alarmed: false,
     };
     tracker.spawn(task.run(session, rx));
     SessionHandle {
@@ -218,7 +226,13 @@ struct Task {
     /// The UAV's tracking errors since its assignment (`None` only with settings the
     /// service refuses to start with).
     tracker: Option<TrackingErrorTracker>,
+    /// Whether this UAV's tracking alarm is up.
+    tracking_alarmed: bool,
 }
+
+/// A tracking alarm clears once the RMSE is below this fraction of the threshold, so
+/// an error hovering at the threshold does not raise and clear it every tick.
+const TRACKING_CLEAR_FRACTION: f64 = 0.9;
 
 /// The control logic panicked.
 struct Panicked;
@@ -433,6 +447,7 @@ impl Task {
                 self.emit(now, out);
                 self.recorder
                     .event(now, "link", serde_json::json!({ "connected": true }));
+                self.ctx.alarms.clear(AlarmKind::LinkLost, &[&self.uav_id]);
             }
             SessionCmd::Detach { conn_id } => {
                 if self.conn.as_ref().is_some_and(|(id, _)| *id == conn_id) {
@@ -442,6 +457,12 @@ impl Task {
                     self.emit(now, out);
                     self.recorder
                         .event(now, "link", serde_json::json!({ "connected": false }));
+                    self.ctx.alarms.raise(
+                        AlarmKind::LinkLost,
+                        &[&self.uav_id],
+                        "the UAV's connection closed".into(),
+                        None,
+                    );
                 }
             }
             SessionCmd::Inbound {
@@ -502,7 +523,12 @@ impl Task {
                 at_nanos,
                 kind,
                 detail,
-            } => self.recorder.event(at_nanos, &kind, detail),
+            } => {
+                if kind == "separation_alarm" {
+                    separation_alarm(&self.ctx.alarms, at_nanos, &detail);
+                }
+                self.recorder.event(at_nanos, &kind, detail);
+            }
             SessionCmd::Command { command, done } => {
                 let result = guarded(|| s.command(now, &command))?.map(|out| {
                     self.emit(now, out);
@@ -588,8 +614,34 @@ impl Task {
                 // A non-finite error (refused by the tracker) leaves the margin as it was.
                 let _ = tracker.push(sample.stamp_server_nanos, error_m);
             }
-            if let SessionEvent::Failsafe { status, .. } = event {
+            if let SessionEvent::Failsafe { status, reason, .. } = event {
                 self.ctx.metrics.record_failsafe(*status);
+                let me = [self.uav_id.as_str()];
+                match status {
+                    FailsafeStatus::Off => self.ctx.alarms.clear(AlarmKind::Failsafe, &me),
+                    on => {
+                        let why = reason.map_or_else(
+                            || "no reason given".to_owned(),
+                            |r| {
+                                serde_json::to_value(r)
+                                    .ok()
+                                    .and_then(|v| v.as_str().map(str::to_owned))
+                                    .unwrap_or_default()
+                            },
+                        );
+                        let status = if *on == FailsafeStatus::Hold {
+                            "hold"
+                        } else {
+                            "landing"
+                        };
+                        self.ctx.alarms.raise(
+                            AlarmKind::Failsafe,
+                            &me,
+                            format!("failsafe {status}: {why}"),
+                            None,
+                        );
+                    }
+                }
             }
             self.recorder.session_event(event);
         }
@@ -599,14 +651,53 @@ impl Task {
                 && let Some(adopted) = detail.get("adopted").and_then(|a| a.as_bool())
             {
                 self.ctx.metrics.record_refit(adopted);
+                let me = [self.uav_id.as_str()];
+                if adopted {
+                    self.ctx.alarms.clear(AlarmKind::RefitRejected, &me);
+                } else {
+                    let reason = detail.get("reason").and_then(|r| r.as_str()).unwrap_or("");
+                    self.ctx.alarms.raise(
+                        AlarmKind::RefitRejected,
+                        &me,
+                        format!("the live GP refit was rejected, the model stays: {reason}"),
+                        None,
+                    );
+                }
             }
             self.recorder.event(now, &kind, detail);
         }
     }
 
-    fn publish(&self, s: &dyn ControlSession) {
+    /// Raises or clears the tracking alarm on the newest tracking RMSE.
+    fn watch_tracking(&mut self, rmse_m: Option<f64>) {
+        let threshold = self.ctx.tracking_alarm_m;
+        let rmse = rmse_m.filter(|e| e.is_finite());
+        let me = [self.uav_id.as_str()];
+        match rmse {
+            Some(e) if e > threshold && !self.tracking_alarmed => {
+                self.tracking_alarmed = true;
+                self.ctx.alarms.raise(
+                    AlarmKind::Tracking,
+                    &me,
+                    format!("tracking RMSE {e:.2} m over {threshold} m"),
+                    None,
+                );
+            }
+            e if self.tracking_alarmed
+                && e.is_none_or(|e| e <= threshold * TRACKING_CLEAR_FRACTION) =>
+            {
+                self.tracking_alarmed = false;
+                self.ctx.alarms.clear(AlarmKind::Tracking, &me);
+            }
+            _ => {}
+        }
+    }
+
+    fn publish(&mut self, s: &dyn ControlSession) {
+        let status = s.status();
+        self.watch_tracking(status.tracking_rmse_m);
         self.published.send_replace(Published {
-            status: s.status(),
+            status,
             connected: self.conn.is_some(),
             last_seen_nanos: self.last_seen_nanos,
             flight_id: self.recorder.flight_id(),
@@ -617,5 +708,32 @@ impl Task {
                 holding: self.held.is_some(),
             },
         });
+    }
+}
+
+/// A separation alarm's change (the live check's `separation_alarm` event, which both
+/// UAVs of the pair record) raises or clears the pair's alarm; the pair's two reports
+/// of one change are one occurrence (the check's time).
+fn separation_alarm(alarms: &Alarms, at_nanos: Nanos, detail: &serde_json::Value) {
+    let text = |k: &str| detail.get(k).and_then(|v| v.as_str());
+    let (Some(state), Some(a), Some(b)) = (text("state"), text("uav_a"), text("uav_b")) else {
+        return;
+    };
+    let pair = [a, b];
+    if state == "raised" {
+        let num = |k: &str| detail.get(k).and_then(serde_json::Value::as_f64);
+        let what = match (
+            num("min_distance_m"),
+            num("required_m"),
+            num("closest_in_secs"),
+        ) {
+            (Some(d), Some(r), Some(t)) => {
+                format!("predicted closest approach {d:.2} m (needs {r:.2} m) in {t:.1} s")
+            }
+            _ => "a loss of separation is predicted".to_owned(),
+        };
+        alarms.raise(AlarmKind::Separation, &pair, what, Some(at_nanos));
+    } else {
+        alarms.clear(AlarmKind::Separation, &pair);
     }
 }

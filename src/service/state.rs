@@ -14,6 +14,7 @@ use crate::store::{LogWriter, Store};
 use crate::trajectory::TrajectoryLimits;
 use crate::viz::{NoViz, VizSink};
 
+use super::alarms::{AlarmChange, Alarms};
 use super::auth::{TokenError, Tokens};
 use super::clock::Clock;
 use super::control::SessionFactory;
@@ -90,7 +91,7 @@ pub(crate) struct Shared {
     /// What each session task gets (the clock, store, outlets, metrics, shutdown).
     pub tasks: TaskContext,
     pub tokens: RwLock<Tokens>,
-    pub fleet: RwLock<BTreeMap<String, SessionHandle>>,
+    pub fleet: Arc<RwLock<BTreeMap<String, SessionHandle>>>,
     pub factory: Arc<dyn SessionFactory>,
     pub tracker: TaskTracker,
     pub next_conn_id: std::sync::atomic::AtomicU64,
@@ -138,6 +139,37 @@ pub(crate) fn token_refusal(e: TokenError) -> ApiError {
     }
 }
 
+/// An alarm's change goes to every operator-stream listener and, as an `alarm` event,
+/// into the current flight of each UAV it concerns (through its session task, which
+/// owns the flight; a full queue loses the event, logged).
+fn announce_alarm(
+    operators: &Operators,
+    fleet: &RwLock<BTreeMap<String, SessionHandle>>,
+    clock: Clock,
+    change: &AlarmChange,
+) {
+    operators.send(&OperatorMsg::Alarm(change.clone()));
+    if change.alarm.uavs.is_empty() {
+        return;
+    }
+    let detail = serde_json::to_value(change).unwrap_or_default();
+    let at_nanos = clock.now_nanos();
+    let Ok(fleet) = fleet.read() else { return };
+    for uav_id in &change.alarm.uavs {
+        let Some(handle) = fleet.get(uav_id) else {
+            continue;
+        };
+        let cmd = SessionCmd::Record {
+            at_nanos,
+            kind: "alarm".into(),
+            detail: detail.clone(),
+        };
+        if handle.tx.try_send(cmd).is_err() {
+            tracing::warn!(uav = %uav_id, alarm = change.alarm.id, "session queue full or closed; an alarm event was not recorded");
+        }
+    }
+}
+
 impl AppState {
     /// The state of a service with this configuration, flight log (store + the
     /// writer feeding it), operator token and session factory.
@@ -162,6 +194,12 @@ impl AppState {
         viz: Arc<dyn VizSink>,
     ) -> Self {
         let operators = Operators::new(config.operator_buffer);
+        let clock = Clock::new();
+        let fleet: Arc<RwLock<BTreeMap<String, SessionHandle>>> = Arc::default();
+        let alarms = {
+            let (operators, fleet) = (operators.clone(), fleet.clone());
+            Alarms::new(move |change| announce_alarm(&operators, &fleet, clock, change))
+        };
         let faults = {
             let operators = operators.clone();
             Faults::new(move |fault| {
@@ -169,9 +207,12 @@ impl AppState {
                     fault: fault.clone(),
                 })
             })
+            .with_alarms(alarms.clone())
         };
         let tasks = TaskContext {
-            clock: Clock::new(),
+            clock,
+            alarms,
+            tracking_alarm_m: config.tracking_alarm_m,
             store,
             outlets: Outlets {
                 log,
@@ -191,7 +232,7 @@ impl AppState {
             shared: Arc::new(Shared {
                 tasks,
                 tokens: RwLock::new(Tokens::new(operator_token)),
-                fleet: RwLock::new(BTreeMap::new()),
+                fleet,
                 factory,
                 tracker: TaskTracker::new(),
                 next_conn_id: std::sync::atomic::AtomicU64::new(1),
@@ -432,6 +473,11 @@ impl AppState {
     /// Forgets the tick latencies kept so far (the counters keep counting).
     pub fn clear_latencies(&self) {
         self.shared.tasks.metrics.clear_latencies();
+    }
+
+    /// The alarm list.
+    pub fn alarms(&self) -> &Alarms {
+        &self.shared.tasks.alarms
     }
 
     /// The service's faults (raised by the log-writer watch and the session tasks).
