@@ -17,6 +17,12 @@
 //                                   model, settings, sample_count, source}]
 //        (source: null for a live UAV's flight; {label, file, stretch, warnings, ...}
 //        for an imported log)
+//   GET  /api/alarms?state=   -> {alarms:[Alarm], counts:{up_unacked, up_acked,
+//                                  cleared_unacked, cleared_acked}}
+//        Alarm = {id, kind, uavs, detail, state:"up_unacked"|"up_acked"|"cleared_unacked"|
+//                 "cleared_acked", raised_at_unix_ms, last_raised_at_unix_ms, count,
+//                 acknowledged_at_unix_ms, acknowledged_by, cleared_at_unix_ms}
+//   POST /api/alarms/{id}/ack -> Alarm | 404
 //   GET  /api/flights/{id}/samples?from=&to= -> [Sample]
 //        Sample = {flight_id, t_secs, x, y, vx, vy, ux, uy, tau_u_secs, tau_d_secs,
 //                  desired_x, desired_y}
@@ -24,7 +30,7 @@
 //        text frames tagged by "type": fleet {uavs}, sample {uav_id, sample},
 //        horizon {uav_id, horizon:{t_secs, seq, inputs, predicted:[[x,y,vx,vy]]}},
 //        event {uav_id, event:{t_secs, kind, detail}}, replay_end {flight_id},
-//        lagged {skipped},
+//        lagged {skipped}, alarm {change:"raised"|"repeated"|"acknowledged"|"cleared", alarm:Alarm},
 //        fault {fault:{kind:"log_write_failed"|"log_dropped"|"session_panicked",
 //                      uav_id|null, detail, at_unix_ms}},
 //        separation {alarm:{state:"raised"|"cleared", uav_a, uav_b, closest_in_secs,
@@ -204,6 +210,8 @@ export function parseMessage(m) {
         alarmedUavs: (a.alarmed_uavs || []).map(String),
       };
     }
+    case 'alarm':
+      return { type: 'alarm', change: String(m.change), alarm: parseAlarm(m.alarm || {}) };
     case 'replay_end':
       return { type: 'replay_end', flightId: m.flight_id };
     case 'lagged':
@@ -216,6 +224,24 @@ export function parseMessage(m) {
     default:
       return null;
   }
+}
+
+/** An alarm of the service's alarm list, in the dashboard's terms. */
+export function parseAlarm(a) {
+  const ms = (v) => (typeof v === 'number' && Number.isFinite(v) ? v : null);
+  return {
+    id: Number(a.id),
+    kind: String(a.kind),
+    uavs: (a.uavs || []).map(String),
+    detail: String(a.detail ?? ''),
+    state: String(a.state),
+    raisedAtMs: ms(a.raised_at_unix_ms),
+    lastRaisedAtMs: ms(a.last_raised_at_unix_ms),
+    count: Number(a.count) || 1,
+    ackedAtMs: ms(a.acknowledged_at_unix_ms),
+    ackedBy: a.acknowledged_by == null ? null : String(a.acknowledged_by),
+    clearedAtMs: ms(a.cleared_at_unix_ms),
+  };
 }
 
 /** The conflicts of a 409 `separation_conflict` answer, in the dashboard's terms. */
@@ -338,6 +364,10 @@ export function createApi(token, base = window.location.origin) {
     /** Delay-compensation mode: `none`, `thesis` or `exact`. */
     setCompensation: (id, mode) =>
       request('POST', `/api/uavs/${encodeURIComponent(id)}/command`, { command: 'compensation', mode }),
+    /** The service's alarm list (up and recent), newest first. */
+    listAlarms: async () => ((await request('GET', '/api/alarms')).alarms || []).map(parseAlarm),
+    /** Acknowledges alarm `id` as this operator: the alarm after it. */
+    ackAlarm: async (id) => parseAlarm(await request('POST', `/api/alarms/${encodeURIComponent(id)}/ack`)),
     listFlights: async () => (await request('GET', '/api/flights')).map(parseFlight),
     flightSamples: async (id) =>
       (await request('GET', `/api/flights/${encodeURIComponent(id)}/samples`)).map(parseSample),

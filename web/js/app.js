@@ -143,6 +143,7 @@ function connectLive() {
       setLink('live');
       app.subscribedKey = null; // a new connection starts with nothing selected
       updateSubscription(true);
+      loadAlarms(api);
     },
     onMessage: onLiveMessage,
     onClose: () => {
@@ -177,42 +178,54 @@ function onStatuses(statuses) {
   }
 }
 
-/** The fleet summary: positions, links, failsafes, alarm flags; their edges are alarms. */
+/** The fleet summary: positions, links, failsafes, alarm flags. */
 function onSummary(m) {
   if (m.geofenceHalfWidthM !== null) app.geofence = m.geofenceHalfWidthM;
   for (const row of m.uavs) {
     const u = uavView(row.id);
-    const was = u.summary;
     u.summary = row;
     if (row.connected) u.everConnected = true;
     if (!sampleFresh(u) && row.position) { u.position = row.position; u.velocity = null; }
-    const edge = (key, up, kind, detail) => {
-      if (up && !alarms.isUp(key)) alarms.raise(key, kind, [row.id], detail());
-      else if (!up && alarms.isUp(key)) alarms.clear(key);
-    };
-    edge(`failsafe:${row.id}`, row.failsafe !== 'off', 'failsafe', () => `the UAV reports failsafe ${row.failsafe}`);
-    // A UAV that never connected is not an alarm (a fleet being brought up), a lost one is.
-    edge(`link:${row.id}`, !row.connected && (u.everConnected || (was && was.connected)), 'link',
-      () => 'no UAV connection attached');
-    edge(`tracking:${row.id}`, row.alarms.tracking, 'tracking',
-      () => `tracking RMSE ${row.trackingRmseM === null ? '?' : row.trackingRmseM.toFixed(2)} m over ${m.trackingAlarmM ?? '?'} m`);
-    edge(`refit:${row.id}`, row.alarms.refitRejected, 'refit', () => 'the last live GP refit was rejected: the model stayed');
   }
 }
 
-/** A separation alarm raised or cleared by the service's live check. */
-function onSeparation(m) {
-  const alarmed = new Set(m.alarmedUavs);
-  for (const u of app.uavs.values()) u.separation = alarmed.has(u.id);
-  for (const id of alarmed) uavView(id).separation = true;
-  const key = `separation:${m.uavA}:${m.uavB}`;
-  if (m.state === 'raised') {
-    const parts = [];
-    if (m.minDistanceM !== null) parts.push(`predicted ${m.minDistanceM.toFixed(2)} m apart`);
-    if (m.requiredM !== null) parts.push(`${m.requiredM.toFixed(2)} m needed`);
-    if (m.closestInSecs !== null) parts.push(`closest in ${m.closestInSecs.toFixed(1)} s`);
-    alarms.raise(key, 'separation', [m.uavA, m.uavB], parts.join(', '));
-  } else alarms.clear(key);
+/** The UAVs of separation alarms up are highlighted (table order, map colour). */
+function markSeparation(ids) {
+  for (const id of ids) uavView(id).separation = alarms.separationUp(id);
+}
+
+/** A change of the service's alarm list. */
+function onAlarm(m) {
+  alarms.apply(m.alarm);
+  if (m.alarm.kind === 'separation') markSeparation(m.alarm.uavs);
+}
+
+/** The service's alarm list, fetched at each (re)connection of the live stream. */
+function loadAlarms(api) {
+  alarms.loading();
+  api.listAlarms().then((list) => {
+    if (app.api !== api) return;
+    alarms.replaceAll(list);
+    for (const u of app.uavs.values()) u.separation = false;
+    markSeparation(new Set(list.filter((a) => a.kind === 'separation').flatMap((a) => a.uavs)));
+  }).catch((e) => {
+    alarms.replaceAll([]);
+    addEvent({ uavId: '—', t: null, kind: 'alarms', detail: `could not load the alarm list: ${e.message}` });
+  });
+}
+
+/** Acknowledges alarms on the server; the stream's change updates the list. */
+async function acknowledge(ids) {
+  const api = app.api;
+  if (!api) return;
+  for (const id of ids) {
+    try {
+      alarms.apply(await api.ackAlarm(id));
+    } catch (e) {
+      addEvent({ uavId: '—', t: null, kind: 'alarms', detail: `acknowledging alarm ${id} failed: ${e.message}` });
+    }
+  }
+  refreshTable();
 }
 
 function pushCapped(list, item, cap) {
@@ -250,8 +263,8 @@ function onLiveMessage(m) {
     case 'event':
       addEvent(m);
       break;
-    case 'separation':
-      onSeparation(m);
+    case 'alarm':
+      onAlarm(m);
       break;
     case 'subscribed':
       break;
@@ -281,7 +294,6 @@ function onFault(f) {
   el.hidden = false;
   el.textContent = `${app.faults} fault${app.faults === 1 ? '' : 's'}`;
   el.title = `${f.kind}: ${f.detail}`;
-  alarms.raise(`fault:${f.kind}:${f.uavId ?? ''}`, 'fault', f.uavId ? [f.uavId] : [], `${f.kind}: ${f.detail}`);
   addEvent({ uavId: f.uavId ?? '—', t: null, kind: `fault ${f.kind}`, detail: f.detail });
 }
 
@@ -381,7 +393,10 @@ const table = new FleetTable($('fleet-scroll'), $('fleet-body'), {
   },
 });
 
-const alarms = new AlarmList($('alarms'), { onSelect: (id) => selectUav(id, { reveal: true }) });
+const alarms = new AlarmList($('alarms'), {
+  onSelect: (id) => selectUav(id, { reveal: true }),
+  onAck: (id) => acknowledge([id]),
+});
 
 function shownRows() {
   return orderFleet(app.uavs.values(), $('fleet-search').value, $('fleet-attention').checked);
@@ -441,11 +456,15 @@ function refreshTable() {
   all.checked = rows.length > 0 && rows.every((u) => app.group.has(u.id));
   all.indeterminate = !all.checked && rows.some((u) => app.group.has(u.id));
   alarms.render();
-  const up = alarms.activeCount();
+  // The header counts what needs an operator: alarms up and not acknowledged.
+  const unacked = alarms.upUnackedCount();
   const pill = $('alarm-status');
-  pill.textContent = `${up} alarm${up === 1 ? '' : 's'}`;
-  pill.className = `pill ${up ? 'pill-bad' : 'pill-muted'}`;
-  $('alarm-count').textContent = up ? `${up} up` : 'none up';
+  pill.textContent = `${unacked} alarm${unacked === 1 ? '' : 's'}`;
+  pill.title = `${unacked} up and unacknowledged, ${alarms.upCount()} up`;
+  pill.className = `pill ${unacked ? 'pill-bad' : 'pill-muted'}`;
+  const up = alarms.upCount();
+  $('alarm-count').textContent = up ? `${up} up · ${unacked} unacknowledged` : 'none up';
+  $('alarm-ack-all').disabled = alarms.unacked().length === 0;
   const sel = app.uavs.get(app.selected);
   if (sel && sel.status && document.activeElement !== $('cmd-gp')) $('cmd-gp').checked = sel.status.gpLearning;
   if (sel && sel.status && sel.status.compensation && document.activeElement !== $('cmd-comp')) {
@@ -666,9 +685,14 @@ async function assignTrajectory(t, override) {
   else dismissConflict();
 }
 
+/** A click on a UAV's dot (within this many px of it) selects it. */
+const HIT_PX = 8;
+
 function onMapClick(ev) {
   if (app.replay || mapView.takePan()) return;
   const rect = ev.currentTarget.getBoundingClientRect();
+  const hit = mapView.hit(ev.clientX - rect.left, ev.clientY - rect.top, HIT_PX);
+  if (hit) { selectUav(hit, { reveal: true }); return; }
   const p = mapView.toWorld(ev.clientX - rect.left, ev.clientY - rect.top);
   if (!p) return;
   const [x, y] = p.map((v) => Math.round(v * 100) / 100);
@@ -1036,6 +1060,24 @@ function wire() {
     $('group-result').hidden = true;
     refreshGroupBar();
     refreshTable();
+  });
+
+  $('alarm-ack-all').addEventListener('click', () => {
+    const ids = alarms.unacked();
+    if (!ids.length) return;
+    app.pendingAck = ids;
+    $('alarm-confirm-text').textContent = `Acknowledge ${ids.length} alarm${ids.length === 1 ? '' : 's'} shown?`;
+    $('alarm-confirm').hidden = false;
+  });
+  $('alarm-confirm-yes').addEventListener('click', () => {
+    const ids = app.pendingAck || [];
+    app.pendingAck = null;
+    $('alarm-confirm').hidden = true;
+    acknowledge(ids);
+  });
+  $('alarm-confirm-no').addEventListener('click', () => {
+    app.pendingAck = null;
+    $('alarm-confirm').hidden = true;
   });
 
   const canvas = $('map');

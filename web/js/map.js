@@ -85,6 +85,18 @@ export class FleetMap {
     this.view = { cx: at[0], cy: at[1], span };
   }
 
+  /** The UAV drawn nearest to (px, py) (CSS px, relative to the canvas) within
+   *  `radius` px, or null. */
+  hit(px, py, radius) {
+    let best = null;
+    let bestD = radius;
+    for (const [id, x, y] of this.drawn || []) {
+      const d = Math.hypot(x - px, y - py);
+      if (d <= bestD) { best = id; bestD = d; }
+    }
+    return best;
+  }
+
   /** Screen px (CSS, relative to the canvas) -> world metres. */
   toWorld(px, py) {
     const tr = this.transform;
@@ -148,8 +160,15 @@ export class FleetMap {
     const ox = w / 2 - this.view.cx * s;
     const oy = h / 2 + this.view.cy * s;
     this.transform = { ox, oy, s, w, h };
+    // What the tests (and tools) need to aim at a drawn UAV: px = ox + x·s, py = oy − y·s.
+    this.canvas.dataset.transform = `${ox.toFixed(2)},${oy.toFixed(2)},${s.toFixed(4)}`;
     const X = (x) => ox + x * s;
     const Y = (y) => oy - y * s;
+    // Where each UAV was drawn, for `hit`.
+    this.drawn = [];
+    for (const d of [...scene.dots, ...scene.uavs]) {
+      if (d.position && d.id !== 'preview') this.drawn.push([d.id, X(d.position[0]), Y(d.position[1])]);
+    }
 
     // grid
     const wx0 = -ox / s; const wx1 = (w - ox) / s;

@@ -5,7 +5,7 @@
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
 
-import { parseConflicts, parseMessage, parseStatus, parseTrajectory, trajectoryBody } from '../js/api.js';
+import { parseAlarm, parseConflicts, parseMessage, parseStatus, parseTrajectory, trajectoryBody } from '../js/api.js';
 
 // The four trajectory forms of `PUT /api/uavs/{id}/trajectory` (the core's serde form).
 const TRAJECTORIES = [
@@ -159,4 +159,36 @@ test('a separation alarm and a 409\'s conflicts are read as src/service/separati
   }]);
   assert.deepEqual(parseConflicts(null), []);
   assert.deepEqual(parseConflicts({ error: 'unprocessable' }), []);
+});
+
+test('an alarm change and the alarm list are read as src/service/alarms.rs writes them; the list keeps newest first', async () => {
+  const { AlarmList, alarmOrder } = await import('../js/alarms.js');
+  const wire = {
+    id: 7, kind: 'failsafe', uavs: ['uav-3'], detail: 'failsafe landing: commanded', state: 'up_acked',
+    raised_at_unix_ms: 1000, last_raised_at_unix_ms: 1500, count: 2,
+    acknowledged_at_unix_ms: 1200, acknowledged_by: 'operator@127.0.0.1', cleared_at_unix_ms: null,
+  };
+  const m = parseMessage({ type: 'alarm', change: 'repeated', alarm: wire });
+  assert.deepEqual(m, {
+    type: 'alarm', change: 'repeated',
+    alarm: {
+      id: 7, kind: 'failsafe', uavs: ['uav-3'], detail: 'failsafe landing: commanded', state: 'up_acked',
+      raisedAtMs: 1000, lastRaisedAtMs: 1500, count: 2, ackedAtMs: 1200, ackedBy: 'operator@127.0.0.1', clearedAtMs: null,
+    },
+  });
+  assert.equal(parseAlarm({ ...wire, acknowledged_by: null }).ackedBy, null);
+  // The list's order (alarms.js needs a DOM only to render): newest occurrence first.
+  {
+    const a = parseAlarm({ ...wire, id: 1, last_raised_at_unix_ms: 10 });
+    const b = parseAlarm({ ...wire, id: 2, last_raised_at_unix_ms: 30 });
+    const c = parseAlarm({ ...wire, id: 3, last_raised_at_unix_ms: 30 });
+    assert.deepEqual([a, b, c].sort(alarmOrder).map((x) => x.id), [3, 2, 1]);
+    const list = new AlarmList({ addEventListener() {} }, { onSelect() {}, onAck() {} });
+    list.loading();
+    list.apply({ ...b, state: 'up_unacked', ackedAtMs: null }); // arrives while the list is fetched
+    list.replaceAll([a, { ...b, state: 'cleared_acked' }]);
+    assert.deepEqual(list.sorted.map((x) => [x.id, x.state]), [[2, 'up_unacked'], [1, 'up_acked']]);
+    assert.equal(list.upUnackedCount(), 1);
+    assert.deepEqual(list.unacked(), [2]);
+  }
 });

@@ -11,12 +11,11 @@ import fs from 'node:fs';
 import path from 'node:path';
 import { after, before, describe, test } from 'node:test';
 
-import { OUT_DIR, launchBrowser, poll, rest, startServer, within } from './harness.mjs';
+import { OUT_DIR, poll, within, withDashboard } from './harness.mjs';
 
 const UAVS = 3;
 
 let server;
-let browser;
 let page;
 let api;
 
@@ -42,31 +41,8 @@ const text = (testid) => page.textContent(`[data-testid="${testid}"]`);
 const visible = (testid) => page.isVisible(`[data-testid="${testid}"]`);
 
 describe('operator dashboard', { timeout: 240000 }, () => {
-  before(async () => {
-    fs.mkdirSync(OUT_DIR, { recursive: true });
-    server = await startServer({ uavs: UAVS, durationSecs: 120 });
-    api = rest(server);
-    try {
-      browser = await launchBrowser();
-      page = browser.context.pages()[0] || (await browser.context.newPage());
-      page.setDefaultTimeout(15000);
-      const errors = [];
-      page.on('pageerror', (e) => errors.push(e));
-      page.errors = errors;
-      await within(30000, 'the dashboard to load', page.goto(server.url));
-    } catch (e) {
-      await server.stop();
-      throw e;
-    }
-  });
-
-  after(async () => {
-    if (page && process.exitCode) {
-      await page.screenshot({ path: path.join(OUT_DIR, 'failure.png'), fullPage: true }).catch(() => {});
-    }
-    if (browser) await browser.close();
-    if (server) await server.stop();
-  });
+  const d = withDashboard({ uavs: UAVS, durationSecs: 120, failureShot: 'failure.png' });
+  before(() => { ({ server, api, page } = d); });
 
   test('takes the token from the URL and keeps it out of the address bar', async () => {
     await page.waitForSelector('[data-testid="fleet-table"]', { state: 'visible' });
@@ -303,7 +279,7 @@ describe('operator dashboard', { timeout: 240000 }, () => {
   });
 
   test('refuses a wrong token at the sign-in form and accepts the right one', async () => {
-    const fresh = await browser.context.newPage(); // a new tab: empty sessionStorage
+    const fresh = await d.browser.context.newPage(); // a new tab: empty sessionStorage
     try {
       await within(30000, 'the dashboard to load', fresh.goto(server.origin + '/'));
       await fresh.waitForSelector('[data-testid="login"]', { state: 'visible', timeout: 15000 });

@@ -2,23 +2,22 @@
 // with FAKE=1). The table is virtualised, search finds a UAV, selecting it subscribes
 // its full-rate stream (checked on the page's own WebSocket frames), a separation
 // alarm is at the top of the alarm list, a group land/resume/hover reaches every UAV of
-// the group (checked on the server's state) and its failsafes head the alarm list, and
-// the page fits a 390 px phone. Frame times, the JS heap, the stream's bytes/s and the
+// the group (checked on the server's state) and its failsafes head the alarm list, a
+// click on a UAV's dot selects it, a forced failsafe heads the alarm list within 2 s
+// and its Acknowledge button acknowledges it on the server (checked by REST), and the
+// page fits a 390 px phone (screenshots at 1440 px and 390 px). Frame times, the JS heap, the stream's bytes/s and the
 // demo's start-up time are reported (`fleet:` lines in the report), not asserted:
 // speed is for benchmarks.
 
 import assert from 'node:assert/strict';
-import fs from 'node:fs';
 import path from 'node:path';
-import { after, before, describe, test } from 'node:test';
+import { before, describe, test } from 'node:test';
 
-import { OUT_DIR, launchBrowser, poll, rest, startServer, within } from './harness.mjs';
+import { OUT_DIR, poll, withDashboard } from './harness.mjs';
 
 const UAVS = 500;
 const FAKE = process.env.FAKE === '1';
 
-let server;
-let browser;
 let page;
 let api;
 const frames = []; // [arrival ms, operator-stream message] as the page received them
@@ -59,40 +58,24 @@ async function speed(id) {
 }
 
 describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
-  before(async () => {
-    fs.mkdirSync(OUT_DIR, { recursive: true });
-    const t0 = Date.now();
-    // GP learning is not under test here, and 500 UAVs' live refits take a large
-    // share of two cores: off, so that the fleet flies its 10 Hz loop on time.
-    server = await startServer({ uavs: UAVS, durationSecs: 300, extraArgs: ['--gp-learning', 'false'] });
-    report(`demo --uavs ${UAVS} printed its dashboard URL after ${((Date.now() - t0) / 1000).toFixed(1)} s`);
-    api = rest(server);
-    try {
-      browser = await launchBrowser({ viewport: { width: 1280, height: 1000 } });
-      page = browser.context.pages()[0] || (await browser.context.newPage());
-      page.setDefaultTimeout(15000);
-      const errors = [];
-      page.on('pageerror', (e) => errors.push(e));
-      page.errors = errors;
-      page.on('websocket', (ws) => {
-        if (!ws.url().includes('/ws/operator')) return;
-        ws.on('framereceived', (f) => {
-          try { frames.push([Date.now(), JSON.parse(f.payload), f.payload.length]); } catch { /* not JSON */ }
-        });
+  // GP learning is not under test here, and 500 UAVs' live refits take a large
+  // share of two cores: off, so that the fleet flies its 10 Hz loop on time.
+  const d = withDashboard({
+    uavs: UAVS,
+    durationSecs: 300,
+    extraArgs: ['--gp-learning', 'false'],
+    viewport: { width: 1440, height: 1000 },
+    failureShot: 'fleet-failure.png',
+    onPage: (p) => p.on('websocket', (ws) => {
+      if (!ws.url().includes('/ws/operator')) return;
+      ws.on('framereceived', (f) => {
+        try { frames.push([Date.now(), JSON.parse(f.payload), f.payload.length]); } catch { /* not JSON */ }
       });
-      await within(30000, 'the dashboard to load', page.goto(server.url));
-    } catch (e) {
-      await server.stop();
-      throw e;
-    }
+    }),
   });
-
-  after(async () => {
-    if (page && process.exitCode) {
-      await page.screenshot({ path: path.join(OUT_DIR, 'fleet-failure.png'), fullPage: true }).catch(() => {});
-    }
-    if (browser) await browser.close();
-    if (server) await server.stop();
+  before(() => {
+    ({ api, page } = d);
+    report(`demo --uavs ${UAVS} printed its dashboard URL after ${d.startSecs.toFixed(1)} s`);
   });
 
   test('lists every UAV in a virtualised table: far fewer rows in the DOM than UAVs', async () => {
@@ -198,7 +181,7 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
       assert.equal(r.status, 204);
     }
     const at = await poll(30000, `the separation alarm of ${a} and ${b} in the alarm list`, async () =>
-      alarmAt((x) => x.kind === 'separation' && x.state === 'up' && x.uavs === `${a},${b}`), 250);
+      alarmAt((x) => x.kind === 'separation' && x.state.startsWith('up') && x.uavs === `${a},${b}`), 250);
     report(`separation alarm listed at position ${at.index + 1} (newest first; ${at.index} newer alarm(s) of other UAVs above it)`);
     assert.match(await text('alarm-status'), /^[1-9]\d* alarms?$/);
     // Alarmed UAVs head the table.
@@ -206,7 +189,7 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     assert.deepEqual(rows.slice(0, 2).sort(), [a, b], `first rows: ${rows.slice(0, 4)}`);
     // A click on the alarm selects its UAV.
     await page.selectOption('[data-testid="cmd-uav"]', 'uav-100');
-    await page.click(`[data-testid="alarms"] li[data-kind="separation"][data-uavs="${a},${b}"][data-state="up"]`);
+    await page.click(`[data-testid="alarms"] li[data-kind="separation"][data-uavs="${a},${b}"][data-state^="up"]`);
     await poll(5000, `${a} selected from the alarm`, async () => (await page.inputValue('[data-testid="cmd-uav"]')) === a);
   });
 
@@ -232,7 +215,7 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     // ... and the dashboard lists the three failsafes first (newest first).
     const listed = await poll(10000, 'the three failsafes in the alarm list', async () => {
       const found = [];
-      for (const id of group) found.push(await alarmAt((x) => x.kind === 'failsafe' && x.state === 'up' && x.uav === id));
+      for (const id of group) found.push(await alarmAt((x) => x.kind === 'failsafe' && x.state.startsWith('up') && x.uav === id));
       return found;
     }, 100);
     report(`group land: the failsafes were listed ${((Date.now() - reported) / 1000).toFixed(2)} s after the server reported them, at positions ${listed.map((f) => f.index + 1).join(', ')} (newest first)`);
@@ -244,7 +227,7 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
       (await Promise.all(group.map(failsafe))).every((f) => f === null), 200);
     await poll(10000, 'the failsafe alarms cleared', async () => {
       const states = await page.$$eval('[data-testid="alarms"] li[data-kind="failsafe"]', (lis) => lis.map((li) => li.dataset.state));
-      return states.length >= 3 && states.every((st) => st === 'cleared');
+      return states.length >= 3 && states.every((st) => st.startsWith('cleared'));
     });
     await poll(20000, 'every grouped UAV to fly again', async () =>
       (await Promise.all(group.map(speed))).every((v) => v > 0.1), 500);
@@ -258,6 +241,70 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     assert.notEqual((await api('GET', `/api/uavs/${control}`)).json.session.trajectory.kind, 'hover');
     await page.click('[data-testid="group-clear"]');
     assert.equal(await visible('group-bar'), false);
+  });
+
+  test('a click on a UAV\'s dot on the map selects it', async () => {
+    // uav-11 hovers (the group hover above): its dot stays where the server says it is.
+    const id = 'uav-11';
+    await page.selectOption('[data-testid="cmd-uav"]', 'uav-100');
+    await page.$eval('[data-testid="map"]', (el) => el.scrollIntoView({ block: 'center' }));
+    await page.waitForTimeout(500);
+    const [x, y] = (await api('GET', `/api/uavs/${id}`)).json.session.state;
+    const at = await page.$eval('[data-testid="map"]', (el) => {
+      const r = el.getBoundingClientRect();
+      const [ox, oy, s] = el.dataset.transform.split(',').map(Number);
+      return { left: r.left, top: r.top, ox, oy, s };
+    });
+    const px = at.left + at.ox + x * at.s;
+    const py = at.top + at.oy - y * at.s;
+    await page.mouse.move(px, py);
+    await page.mouse.click(px, py);
+    await poll(5000, `${id} selected from its dot`, async () => (await page.inputValue('[data-testid="cmd-uav"]')) === id);
+  });
+
+  test('a forced failsafe heads the alarm list within 2 s; Acknowledge acknowledges it on the server', async () => {
+    const id = 'uav-200';
+    const land = await api('POST', `/api/uavs/${id}/command`, { command: 'land' });
+    assert.equal(land.status, 204, land.text);
+    // The server's alarm: the moment it is listed by REST starts the 2 s.
+    const up = await poll(15000, `${id}'s failsafe alarm in GET /api/alarms`, async () =>
+      (await api('GET', '/api/alarms?state=up_unacked')).json.alarms
+        .find((a) => a.kind === 'failsafe' && a.uavs[0] === id), 50);
+    const listedAt = Date.now();
+    const at = await poll(2000, `${id}'s failsafe at the top of the page's alarm list`, async () =>
+      alarmAt((x) => x.id === String(up.id) && x.state === 'up_unacked'), 50);
+    report(`forced failsafe: on the page ${((Date.now() - listedAt) / 1000).toFixed(2)} s after REST listed it, at position ${at.index + 1} (newest first)`);
+    await page.screenshot({ path: path.join(OUT_DIR, 'fleet-alarm.png') });
+    // Acknowledge, on the page: the server records it, the page shows it.
+    await page.click(`[data-testid="alarms"] li[data-id="${up.id}"] [data-testid="alarm-ack"]`);
+    const acked = await poll(5000, 'the acknowledgement on the server', async () =>
+      (await api('GET', '/api/alarms')).json.alarms.find((a) => a.id === up.id && a.state === 'up_acked'));
+    assert.match(acked.acknowledged_by, /^operator@/);
+    await poll(5000, 'the page to show it acknowledged', async () =>
+      (await page.getAttribute(`[data-testid="alarms"] li[data-id="${up.id}"]`, 'data-state')) === 'up_acked');
+    assert.equal(await page.$(`[data-testid="alarms"] li[data-id="${up.id}"] [data-testid="alarm-ack"]`), null);
+    // The header counts alarms up and unacknowledged, as the server does.
+    await poll(5000, 'the header count to match the server\'s', async () => {
+      const shown = Number((await text('alarm-status')).match(/^(\d+)/)[1]);
+      return shown === (await api('GET', '/api/alarms')).json.counts.up_unacked;
+    });
+    // The condition ends: cleared and acknowledged.
+    assert.equal((await api('POST', `/api/uavs/${id}/command`, { command: 'resume' })).status, 204);
+    await poll(15000, 'the alarm cleared on the page', async () =>
+      (await page.getAttribute(`[data-testid="alarms"] li[data-id="${up.id}"]`, 'data-state')) === 'cleared_acked');
+    // Acknowledge all shown, confirmed: every alarm unacknowledged on the page is
+    // acknowledged on the server.
+    const shown = await page.$$eval('[data-testid="alarms"] li[data-state$="_unacked"]', (lis) => lis.map((li) => Number(li.dataset.id)));
+    if (shown.length) {
+      await page.click('[data-testid="alarm-ack-all"]');
+      assert.match(await text('alarm-confirm'), /Acknowledge \d+ alarms? shown\?/);
+      await page.click('[data-testid="alarm-confirm-yes"]');
+      await poll(10000, 'every shown alarm acknowledged on the server', async () => {
+        const listed = (await api('GET', '/api/alarms')).json.alarms;
+        return shown.every((i) => listed.some((a) => a.id === i && a.acknowledged_at_unix_ms !== null));
+      });
+    }
+    report(`acknowledge all shown: ${shown.length} alarm(s)`);
   });
 
   test('stays responsive: frame times and the JS heap over 20 s (reported)', async () => {
@@ -279,10 +326,10 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     assert.ok(m.n > 0);
   });
 
-  test('saves screenshots at 1280 px and 390 px; at 390 px nothing scrolls sideways and the header holds', async () => {
-    await page.setViewportSize({ width: 1280, height: 1000 });
+  test('saves screenshots at 1440 px and 390 px; at 390 px nothing scrolls sideways and the header holds', async () => {
+    await page.setViewportSize({ width: 1440, height: 1000 });
     await page.waitForTimeout(1000);
-    await page.screenshot({ path: path.join(OUT_DIR, 'fleet-1280.png'), fullPage: true });
+    await page.screenshot({ path: path.join(OUT_DIR, 'fleet-1440.png'), fullPage: true });
     await page.setViewportSize({ width: 390, height: 844 });
     await page.waitForTimeout(1000);
     const layout = await page.evaluate(() => {
@@ -306,7 +353,7 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     }
     layout.items.slice(1).forEach((it, i) => assert.ok(layout.items[i].r <= it.l, `header items ${i} and ${i + 1} overlap`));
     await page.screenshot({ path: path.join(OUT_DIR, 'fleet-390.png'), fullPage: false });
-    await page.setViewportSize({ width: 1280, height: 1000 });
+    await page.setViewportSize({ width: 1440, height: 1000 });
   });
 
   test('raised no script errors', () => {

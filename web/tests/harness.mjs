@@ -8,6 +8,7 @@ import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { after, before } from 'node:test';
 import { chromium } from 'playwright-core';
 
 export const REPO_ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..', '..');
@@ -133,4 +134,51 @@ export async function launchBrowser({ viewport = { width: 1440, height: 1000 } }
     fs.rmSync(profile, { recursive: true, force: true });
   };
   return { context, close };
+}
+
+/**
+ * The set-up and teardown every browser test file shares, registered as the calling
+ * `describe`'s `before` and `after` hooks: start the demo (`startServer`'s options),
+ * open the dashboard in Chromium at `viewport`, collect the page's script errors in
+ * `page.errors`, and at the end screenshot a failure to `OUT_DIR/failureShot`, close
+ * the browser and stop the server. `onPage(page)` runs before the page loads (to
+ * watch its sockets). Returns the object the hooks fill in:
+ * {server, api, browser, page, startSecs} (startSecs: how long the demo took to print
+ * its URL).
+ */
+export function withDashboard({
+  uavs = 3, durationSecs = 120, extraArgs = [], viewport = { width: 1440, height: 1000 },
+  failureShot = 'failure.png', onPage = null,
+} = {}) {
+  const d = { server: null, api: null, browser: null, page: null, startSecs: null };
+  before(async () => {
+    fs.mkdirSync(OUT_DIR, { recursive: true });
+    const t0 = Date.now();
+    d.server = await startServer({ uavs, durationSecs, extraArgs });
+    d.startSecs = (Date.now() - t0) / 1000;
+    d.api = rest(d.server);
+    try {
+      d.browser = await launchBrowser({ viewport });
+      const page = d.browser.context.pages()[0] || (await d.browser.context.newPage());
+      page.setDefaultTimeout(15000);
+      page.errors = [];
+      page.on('pageerror', (e) => page.errors.push(e));
+      if (onPage) onPage(page);
+      d.page = page;
+      await within(30000, 'the dashboard to load', page.goto(d.server.url));
+    } catch (e) {
+      if (d.browser) await d.browser.close();
+      d.browser = null;
+      await d.server.stop();
+      throw e;
+    }
+  });
+  after(async () => {
+    if (d.page && process.exitCode) {
+      await d.page.screenshot({ path: path.join(OUT_DIR, failureShot), fullPage: true }).catch(() => {});
+    }
+    if (d.browser) await d.browser.close();
+    if (d.server) await d.server.stop();
+  });
+  return d;
 }
