@@ -218,13 +218,18 @@ function loadAlarms(api) {
 async function acknowledge(ids) {
   const api = app.api;
   if (!api) return;
-  for (const id of ids) {
-    try {
-      alarms.apply(await api.ackAlarm(id));
-    } catch (e) {
-      addEvent({ uavId: '—', t: null, kind: 'alarms', detail: `acknowledging alarm ${id} failed: ${e.message}` });
+  // A few at a time: "acknowledge all" may be hundreds.
+  const queue = [...ids];
+  const worker = async () => {
+    for (let id = queue.shift(); id !== undefined; id = queue.shift()) {
+      try {
+        alarms.apply(await api.ackAlarm(id));
+      } catch (e) {
+        addEvent({ uavId: '—', t: null, kind: 'alarms', detail: `acknowledging alarm ${id} failed: ${e.message}` });
+      }
     }
-  }
+  };
+  await Promise.all(Array.from({ length: Math.min(6, queue.length) }, worker));
   refreshTable();
 }
 
@@ -301,6 +306,12 @@ function onFault(f) {
 function describeDetail(d) {
   if (d === null || d === undefined) return '';
   if (typeof d !== 'object') return String(d);
+  // An alarm's change (docs/alarms.md): what changed, which alarm, why.
+  if (typeof d.change === 'string' && d.alarm && typeof d.alarm === 'object') {
+    const a = d.alarm;
+    const by = d.change === 'acknowledged' && a.acknowledged_by ? ` by ${a.acknowledged_by}` : '';
+    return `${d.change}${by}: #${a.id} ${a.kind}${a.count > 1 ? ` ×${a.count}` : ''} · ${a.detail}`;
+  }
   // A live GP refit: adopted or rejected by the gate, and why.
   if (typeof d.adopted === 'boolean' && typeof d.reason === 'string') {
     return `${d.adopted ? 'adopted' : 'rejected, model kept'}: ${d.reason}`;

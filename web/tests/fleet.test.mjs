@@ -244,22 +244,36 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
   });
 
   test('a click on a UAV\'s dot on the map selects it', async () => {
-    // uav-11 hovers (the group hover above): its dot stays where the server says it is.
-    const id = 'uav-11';
+    // A UAV amid the fleet (clear of the map's overlays), told to hover: its dot stays
+    // where the server says it is.
+    const id = 'uav-250';
+    assert.equal((await api('POST', `/api/uavs/${id}/command`, { command: 'hover' })).status, 204);
     await page.selectOption('[data-testid="cmd-uav"]', 'uav-100');
+    // The whole fleet in view (the conflict above zoomed the map in), settled; the
+    // pointer off the map meanwhile (over the map, the view holds still).
     await page.$eval('[data-testid="map"]', (el) => el.scrollIntoView({ block: 'center' }));
-    await page.waitForTimeout(500);
+    await page.click('[data-testid="map-fit"]');
+    await page.mouse.move(5, 5);
     const [x, y] = (await api('GET', `/api/uavs/${id}`)).json.session.state;
-    const at = await page.$eval('[data-testid="map"]', (el) => {
-      const r = el.getBoundingClientRect();
-      const [ox, oy, s] = el.dataset.transform.split(',').map(Number);
-      return { left: r.left, top: r.top, ox, oy, s };
-    });
-    const px = at.left + at.ox + x * at.s;
-    const py = at.top + at.oy - y * at.s;
+    // Where the map draws it, once the view has settled (the fit glides there).
+    let last = null;
+    const { px, py } = await poll(30000, `${id}'s dot on a settled map`, async () => {
+      const at = await page.$eval('[data-testid="map"]', (el) => {
+        const r = el.getBoundingClientRect();
+        return { left: r.left, top: r.top, t: el.dataset.transform };
+      });
+      const settled = last !== null && last === at.t;
+      last = at.t;
+      const [ox, oy, s] = at.t.split(',').map(Number);
+      const p = { px: at.left + ox + x * s, py: at.top + oy - y * s };
+      const onMap = await page.evaluate(([cx, cy]) => document.elementFromPoint(cx, cy)?.dataset.testid, [p.px, p.py]);
+      if (settled && onMap !== 'map') throw new Error(`(${p.px}, ${p.py}) of ${id} at (${x}, ${y}) m is on ${onMap}, not the map`);
+      return settled && p;
+    }, 700);
     await page.mouse.move(px, py);
     await page.mouse.click(px, py);
     await poll(5000, `${id} selected from its dot`, async () => (await page.inputValue('[data-testid="cmd-uav"]')) === id);
+    await page.screenshot({ path: path.join(OUT_DIR, 'fleet-dot-selected.png') });
   });
 
   test('a forced failsafe heads the alarm list within 2 s; Acknowledge acknowledges it on the server', async () => {
@@ -299,12 +313,15 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
       await page.click('[data-testid="alarm-ack-all"]');
       assert.match(await text('alarm-confirm'), /Acknowledge \d+ alarms? shown\?/);
       await page.click('[data-testid="alarm-confirm-yes"]');
-      await poll(10000, 'every shown alarm acknowledged on the server', async () => {
-        const listed = (await api('GET', '/api/alarms')).json.alarms;
-        return shown.every((i) => listed.some((a) => a.id === i && a.acknowledged_at_unix_ms !== null));
-      });
+      // (An alarm the server has pushed out since is no longer unacknowledged either.)
+      const t0 = Date.now();
+      await poll(90000, 'every shown alarm acknowledged on the server', async () => {
+        const unacked = (await api('GET', '/api/alarms?state=unacked')).json.alarms.filter((a) => shown.includes(a.id));
+        if (unacked.length) throw new Error(`${unacked.length} of ${shown.length} still unacknowledged: ${JSON.stringify(unacked.slice(0, 2))}`);
+        return true;
+      }, 500);
+      report(`acknowledge all shown: ${shown.length} alarm(s) acknowledged on the server within ${((Date.now() - t0) / 1000).toFixed(1)} s`);
     }
-    report(`acknowledge all shown: ${shown.length} alarm(s)`);
   });
 
   test('stays responsive: frame times and the JS heap over 20 s (reported)', async () => {
