@@ -288,6 +288,7 @@ describe('operator dashboard with 500 UAVs', { timeout: 420000 }, () => {
     const at = await poll(2000, `${id}'s failsafe at the top of the page's alarm list`, async () =>
       alarmAt((x) => x.id === String(up.id) && x.state === 'up_unacked'), 50);
     report(`forced failsafe: on the page ${((Date.now() - listedAt) / 1000).toFixed(2)} s after REST listed it, at position ${at.index + 1} (newest first)`);
+    await page.$eval('[data-testid="alarms"]', (el) => { el.scrollTop = 0; el.scrollIntoView({ block: 'center' }); });
     await page.screenshot({ path: path.join(OUT_DIR, 'fleet-alarm.png') });
     // Acknowledge, on the page: the server records it, the page shows it.
     await page.click(`[data-testid="alarms"] li[data-id="${up.id}"] [data-testid="alarm-ack"]`);
