@@ -64,10 +64,30 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
         "POST",
         "/api/uavs",
         Some(OPERATOR),
-        Some(r#"{"id":"r2","token":"token-r2-0123456789"}"#),
+        Some(r#"{"id":"r2","token":"token-r2-0123456789","priority":3}"#),
     )
     .await;
     assert_eq!(reg2.status, 201);
+    // Priorities: set at registration (r2) or later (r1); re-registering without one
+    // keeps it; a bad body is a 422 and an unknown UAV a 404, changing nothing.
+    let prio = |id: &str, body: &'static str| {
+        let path = format!("/api/uavs/{id}/priority");
+        let addr = s.addr;
+        async move { http(addr, "PUT", &path, Some(OPERATOR), Some(body)).await }
+    };
+    assert_eq!(prio("r1", r#"{"priority":-2}"#).await.status, 204);
+    assert_eq!(prio("r1", r#"{"priority":"high"}"#).await.status, 422);
+    assert_eq!(prio("r1", r#"{"priority":1,"x":0}"#).await.status, 422);
+    assert_eq!(prio("nobody", r#"{"priority":1}"#).await.status, 404);
+    let again = http(
+        s.addr,
+        "POST",
+        "/api/uavs",
+        Some(OPERATOR),
+        Some(r#"{"id":"r2","token":"token-r2-0123456789"}"#),
+    )
+    .await;
+    assert_eq!(again.status, 201);
     let put = http(
         s.addr,
         "PUT",
@@ -109,6 +129,10 @@ async fn registrations_assignments_and_tokens_survive_a_restart() {
         .map(|u| u["id"].as_str().unwrap())
         .collect();
     assert_eq!(ids, ["r1", "r2"]);
+    assert_eq!(
+        (uavs[0]["priority"].clone(), uavs[1]["priority"].clone()),
+        (serde_json::json!(-2), serde_json::json!(3))
+    );
     let r1 = &uavs[0];
     assert_eq!(r1["session"]["compensation"], "none");
     assert_eq!(

@@ -288,11 +288,17 @@ fn put(s: &Server, id: &str, body: String) -> impl std::future::Future<Output = 
     async move { http(addr, "PUT", &path, Some(OPERATOR), Some(&body)).await }
 }
 
-/// Registers `a` and `b`, has them hover at their paths' start points until their
-/// links are up (clock sync takes a few seconds with the thesis's delays), then
-/// assigns `paths` (`b`'s with `"override": true`) and flies both for `secs` more with
-/// the MPC and the thesis's delays.
-async fn fly_crossing(resolve: bool, paths: (Trajectory, Trajectory), secs: f64) -> Flown {
+/// Registers `a` and `b` (`priorities`: `a`'s at registration, `b`'s by
+/// `PUT …/priority`), has them hover at their paths' start points until their links
+/// are up (clock sync takes a few seconds with the thesis's delays), then assigns
+/// `paths` (`b`'s with `"override": true`) and flies both for `secs` more with the MPC
+/// and the thesis's delays.
+async fn fly_crossing(
+    resolve: bool,
+    paths: (Trajectory, Trajectory),
+    secs: f64,
+    priorities: [i32; 2],
+) -> Flown {
     let s = Server::start(
         ServiceConfig {
             web_dir: None,
@@ -330,7 +336,24 @@ async fn fly_crossing(resolve: bool, paths: (Trajectory, Trajectory), secs: f64)
     let mut runs = Vec::new();
     for (id, trajectory, seed) in [("a", &path_a, 1), ("b", &path_b, 2)] {
         let token = format!("token-{id}-0123456789");
-        s.state.register_uav(id, &token).await.unwrap();
+        if id == "a" {
+            s.state
+                .register_uav_with(id, &token, Some(priorities[0]))
+                .await
+                .unwrap();
+        } else {
+            s.state.register_uav(id, &token).await.unwrap();
+            let body = json!({ "priority": priorities[1] }).to_string();
+            let set = http(
+                s.addr,
+                "PUT",
+                "/api/uavs/b/priority",
+                Some(OPERATOR),
+                Some(&body),
+            )
+            .await;
+            assert_eq!(set.status, 204, "{set:?}");
+        }
         let start = trajectory.sample(0.0);
         let hover = Trajectory::Hover {
             x_m: start[0],
@@ -449,7 +472,7 @@ impl Flown {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_overridden_conflict_raises_the_live_alarm_ahead_of_the_closest_approach() {
-    let flown = fly_crossing(false, crossing(), 9.0).await;
+    let flown = fly_crossing(false, crossing(), 9.0, [0, 0]).await;
     // They really come close: the conflict was real.
     let (t_closest, d_closest) = flown.closest();
     assert!(d_closest < D_MIN_M, "closest {d_closest:.3} m");
@@ -486,7 +509,27 @@ async fn an_overridden_conflict_raises_the_live_alarm_ahead_of_the_closest_appro
         .unwrap_or_else(|| panic!("no separation message: {:?}", flown.stream));
     assert_eq!(msg["alarm"]["uav_a"], "a");
     assert_eq!(msg["alarm"]["uav_b"], "b");
-    assert_eq!(msg["alarm"]["alarmed_uavs"], json!(["a", "b"]));
+    // About its pair only: nothing in it grows with the fleet.
+    let fields: Vec<&str> = msg["alarm"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    assert_eq!(
+        fields,
+        [
+            "a_at_m",
+            "b_at_m",
+            "closest_in_secs",
+            "first_loss_in_secs",
+            "min_distance_m",
+            "required_m",
+            "state",
+            "uav_a",
+            "uav_b"
+        ]
+    );
     assert!(msg["alarm"]["closest_in_secs"].as_f64().unwrap() > 0.0);
     let m = &flown.metrics["separation"];
     assert!(m["alarms_raised"].as_u64().unwrap() >= 1, "{m}");
@@ -498,7 +541,7 @@ async fn an_overridden_conflict_raises_the_live_alarm_ahead_of_the_closest_appro
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn with_resolution_the_yielding_uav_holds_and_the_pair_stays_apart() {
-    let flown = fly_crossing(true, crossing_lines(), 15.0).await;
+    let flown = fly_crossing(true, crossing_lines(), 15.0, [0, 0]).await;
     let (t_closest, d_closest) = flown.closest();
     let t0 = flown.start_secs[0];
     let seen: Vec<_> = flown.events[1]
@@ -524,4 +567,167 @@ async fn with_resolution_the_yielding_uav_holds_and_the_pair_stays_apart() {
         releases[0].1["held_secs"].as_f64().unwrap()
     );
     assert!(flown.metrics["separation"]["holds"].as_u64().unwrap() >= 1);
+}
+
+/// Who held (by index) in a resolved crossing, after checking the pair stayed apart.
+fn holders(flown: &Flown) -> Vec<usize> {
+    let (_, d_closest) = flown.closest();
+    assert!(
+        d_closest >= D_MIN_M,
+        "measured minimum distance {d_closest:.3} m"
+    );
+    (0..2)
+        .filter(|&k| !flown.events_of(k, "separation_hold").is_empty())
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_resolution_the_lower_priority_uav_holds_whatever_the_ids() {
+    // `b` higher: `a` (whose id would win a tie) holds, `b` never does.
+    let flown = fly_crossing(true, crossing_lines(), 15.0, [0, 1]).await;
+    assert_eq!(holders(&flown), [0], "a's events {:?}", flown.events[0]);
+    assert!(!flown.events_of(0, "separation_release").is_empty());
+    // Swapped: `b` holds, `a` never does.
+    let flown = fly_crossing(true, crossing_lines(), 15.0, [5, -1]).await;
+    assert_eq!(holders(&flown), [1], "b's events {:?}", flown.events[1]);
+}
+
+/// Connects the stub UAV `id` and reports it at `at` (the stub session takes it as its
+/// state); returns the socket, to keep it open.
+async fn stub_uav_at(s: &Server, id: &str, at: [f64; 2]) -> Ws {
+    let mut ws = ws_connect(
+        &s.ws_url(&format!("/ws/uav/{id}")),
+        Some(&format!("token-{id}-0123456789")),
+    )
+    .await
+    .unwrap();
+    send_text(
+        &mut ws,
+        &json!({ "type": "state", "state": [at[0], at[1], 0.0, 0.0] }).to_string(),
+    )
+    .await;
+    next_of_type(&mut ws, "ack").await;
+    ws
+}
+
+async fn command(s: &Server, id: &str, body: Value) -> Answer {
+    let path = format!("/api/uavs/{id}/command");
+    http(
+        s.addr,
+        "POST",
+        &path,
+        Some(OPERATOR),
+        Some(&body.to_string()),
+    )
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hover_is_checked_as_an_assignment_both_ways() {
+    let s = Server::start(
+        ServiceConfig {
+            web_dir: None,
+            ..ServiceConfig::default()
+        },
+        std::sync::Arc::new(StubFactory),
+    )
+    .await;
+    for id in ["a", "b", "c"] {
+        s.state
+            .register_uav(id, &format!("token-{id}-0123456789"))
+            .await
+            .unwrap();
+    }
+    // `a` flies a circle through (1, 0).
+    let circle = Trajectory::Circle {
+        center_x_m: 0.0,
+        center_y_m: 0.0,
+        radius_m: 1.0,
+        period_secs: PERIOD_SECS,
+        phase_rad: PI / 2.0,
+    };
+    let before = s.state.clock().now_nanos();
+    let answer = put(&s, "a", put_body(&circle, None)).await;
+    let after = s.state.clock().now_nanos();
+    assert_eq!(answer.status, 204, "{answer:?}");
+
+    // A hover of `b` on that circle is refused, naming `a` and where they meet.
+    let _b = stub_uav_at(&s, "b", [1.0, 0.0]).await;
+    let refused = command(&s, "b", json!({ "command": "hover" })).await;
+    assert_eq!(refused.status, 409, "{refused:?}");
+    let body = refused.json();
+    assert_eq!(body["error"], "separation_conflict", "{body}");
+    assert!(
+        body["message"].as_str().unwrap().contains("override"),
+        "{body}"
+    );
+    let c = &body["conflicts"][0];
+    assert_eq!(c["other_uav_id"], "a", "{body}");
+    let p = |key: &str| [c[key][0].as_f64().unwrap(), c[key][1].as_f64().unwrap()];
+    assert!(dist(p("new_at_m"), [1.0, 0.0]) < 1e-9, "{c}");
+    assert!(dist(p("other_at_m"), [1.0, 0.0]) < 0.02, "{c}");
+    // `a` starts at (0, 1) (phase π/2) and, counter-clockwise, reaches (1, 0) three
+    // quarters of a lap after its start (between `before` and `after`).
+    let closest = c["closest_server_nanos"].as_i64().unwrap();
+    let expected = |t: i64| t as f64 * 1e-9 + 0.75 * PERIOD_SECS;
+    let closest_secs = closest as f64 * 1e-9;
+    assert!(
+        closest_secs > expected(before) - 1e-3 && closest_secs < expected(after) + 1e-3,
+        "{c}; a assigned within {:.3} s",
+        (after - before) as f64 * 1e-9
+    );
+    let status = http(s.addr, "GET", "/api/uavs/b", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(status["session"]["trajectory"], Value::Null, "{status}");
+
+    // Overridden, it is taken and recorded.
+    let taken = command(&s, "b", json!({ "command": "hover", "override": true })).await;
+    assert_eq!(taken.status, 204, "{taken:?}");
+    let status = http(s.addr, "GET", "/api/uavs/b", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(status["session"]["trajectory"]["kind"], "hover", "{status}");
+    let metrics = http(s.addr, "GET", "/api/metrics", Some(OPERATOR), None)
+        .await
+        .json();
+    assert_eq!(metrics["separation"]["assignments_refused"], 1, "{metrics}");
+    assert_eq!(
+        metrics["separation"]["assignments_overridden"], 1,
+        "{metrics}"
+    );
+
+    // `c` hovers clear of everyone; then a new circle for `a` through both hovers is
+    // refused, naming both (`c` was never assigned a trajectory: only its hover counts).
+    let _c = stub_uav_at(&s, "c", [3.0, 0.0]).await;
+    let clear = command(&s, "c", json!({ "command": "hover" })).await;
+    assert_eq!(clear.status, 204, "{clear:?}");
+    let through = Trajectory::Circle {
+        center_x_m: 2.0,
+        center_y_m: 0.0,
+        radius_m: 1.0,
+        period_secs: PERIOD_SECS,
+        phase_rad: PI / 2.0,
+    };
+    let refused = put(&s, "a", put_body(&through, None)).await;
+    assert_eq!(refused.status, 409, "{refused:?}");
+    let mut named: Vec<String> = refused.json()["conflicts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["other_uav_id"].as_str().unwrap().to_owned())
+        .collect();
+    named.sort();
+    assert_eq!(named, ["b", "c"]);
+    s.state.log().flush().await.unwrap();
+    let (store, _dir, _path) = s.stop().await;
+    let flights = store.list_flights().await.unwrap();
+    let b_flight = flights.iter().find(|f| f.uav_id == "b").unwrap();
+    let events = store.events(b_flight.id).await.unwrap();
+    let overrides: Vec<&Event> = events
+        .iter()
+        .filter(|e| e.kind == "separation_override")
+        .collect();
+    assert_eq!(overrides.len(), 1, "{events:?}");
+    assert_eq!(overrides[0].detail["conflicts"][0]["other_uav_id"], "a");
 }

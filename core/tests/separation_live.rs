@@ -196,7 +196,12 @@ fn random_fleet(rng: &mut ChaCha8Rng, n: usize, area_per_uav_m2: f64) -> Vec<Hor
 #[test]
 fn the_grid_finds_the_same_pairs_as_comparing_all_pairs() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
-    let settings = SeparationSettings::default();
+    // Every neighbouring pair examined in one check (the bound is tested on its own:
+    // these fleets, one fast UAV widening every cell, reach the default).
+    let settings = SeparationSettings {
+        max_pairs_per_check: usize::MAX,
+        ..SeparationSettings::default()
+    };
     let mut checker = LiveChecker::new(settings).unwrap();
     for (n, area) in [(400, 4.0), (300, 1.0), (500, 25.0), (2, 1.0), (1, 1.0)] {
         let mut fleet = random_fleet(&mut rng, n, area);
@@ -214,6 +219,7 @@ fn the_grid_finds_the_same_pairs_as_comparing_all_pairs() {
             .map(|p| ((p.a, p.b), p.approach))
             .collect();
         assert_eq!(got.len(), report.pairs.len(), "a pair was reported twice");
+        assert_eq!(report.window, None);
         assert_eq!(got, reference, "fleet of {n} at {area} m² per UAV");
         if n > 10 {
             let skipped: Vec<usize> = report.skipped.iter().map(|s| s.0).collect();
@@ -417,4 +423,97 @@ fn who_yields() {
     // A hovering UAV cannot yield by holding: the moving one does, whatever the priority.
     let hovering = flying("h", [0.5, 0.0], [0.0, 0.0], t0, 0);
     assert_eq!(yielder(&hovering.view(), &high.view()), "y");
+}
+
+/// `n` UAVs hovering within a centimetre of the origin (every pair in conflict), or,
+/// `spread`, 10 m apart on a line, stamped at `t0`.
+fn pile(n: usize, t0: Nanos, spread: bool) -> Vec<Horizon> {
+    (0..n)
+        .map(|i| {
+            let p = if spread {
+                [10.0 * i as f64, 0.0]
+            } else {
+                [0.01 * (i % 7) as f64, 0.01 * (i % 5) as f64]
+            };
+            Horizon {
+                id: format!("uav-{i:04}"),
+                t0,
+                dt_secs: 0.1,
+                positions: vec![p; 21],
+                margin_m: 0.0,
+                priority: 0,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn a_dense_fleet_is_checked_within_the_bound_and_every_pair_alarmed_within_the_stated_checks() {
+    let (n, bound): (usize, usize) = (120, 500);
+    let settings = SeparationSettings {
+        max_pairs_per_check: bound,
+        // Shorter than the round-robin's round: an alarm must not clear only because
+        // its pair was not examined for a while.
+        clear_after_secs: 0.5,
+        ..SeparationSettings::default()
+    };
+    let pairs = n * (n - 1) / 2;
+    let round = pairs.div_ceil(bound);
+    let mut checker = LiveChecker::new(settings).unwrap();
+    let mut alarms = AlarmBook::new(&settings).unwrap();
+    let at = |k: usize| NOW + secs_to_nanos(0.1 * k as f64);
+    let mut raised = std::collections::BTreeSet::new();
+    for k in 0..3 * round {
+        let fleet = pile(n, at(k), false);
+        let v = views(&fleet);
+        let report = checker.check(at(k), &v);
+        assert_eq!(report.near_pairs, pairs);
+        assert_eq!(report.examined, bound, "check {k}");
+        assert!(report.compared <= bound && report.pairs.len() <= bound);
+        assert_eq!(report.deferred(), pairs - bound);
+        for event in alarms.update(at(k), &v, &report) {
+            match event {
+                AlarmEvent::Raised { pair, .. } => assert!(raised.insert(pair), "raised twice"),
+                AlarmEvent::Cleared { pair, .. } => panic!("check {k}: {pair:?} cleared"),
+            }
+        }
+        if k == 0 {
+            // The round-robin starts with the first UAV's pairs: every UAV is in an
+            // alarmed pair after one check.
+            assert!(fleet.iter().all(|h| alarms.is_alarmed(&h.id)));
+        }
+        if k + 1 == round {
+            assert_eq!(
+                raised.len(),
+                pairs,
+                "every pair alarmed within {round} checks"
+            );
+        }
+    }
+    assert_eq!(alarms.active().count(), pairs);
+    eprintln!(
+        "dense fleet: {n} UAVs, {pairs} pairs, {bound} per check: all alarmed in {round} checks"
+    );
+
+    // Spread out: a check sees every pair again, and the alarms clear.
+    let mut cleared = 0;
+    for k in 3 * round..3 * round + 10 {
+        let fleet = pile(n, at(k), true);
+        let v = views(&fleet);
+        let report = checker.check(at(k), &v);
+        assert_eq!(report.window, None);
+        cleared += alarms
+            .update(at(k), &v, &report)
+            .iter()
+            .filter(|e| matches!(e, AlarmEvent::Cleared { .. }))
+            .count();
+    }
+    assert_eq!(cleared, pairs);
+
+    // Under the default bound (4,096), 80 UAVs on one point are examined in one check.
+    let mut unbounded = LiveChecker::new(SeparationSettings::default()).unwrap();
+    let fleet = pile(80, NOW, false);
+    let report = unbounded.check(NOW, &views(&fleet));
+    assert_eq!((report.examined, report.window), (80 * 79 / 2, None));
+    assert_eq!(report.losses().count(), 80 * 79 / 2);
 }

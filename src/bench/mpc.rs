@@ -9,7 +9,9 @@
 //! start-up, not timed, on a [`GP_FLIGHT_SECS`] s simulated flight of the truth plant
 //! with `quadratic_drag` hidden. The flight is repeated to collect enough samples; the
 //! first flight is a warm-up and not timed. Times are wall-clock per solve (`Instant`:
-//! this crate is the layer that owns clocks).
+//! this crate is the layer that owns clocks). The live separation check's cost per tick
+//! at 2,000 UAVs ([`super::separation`]) is measured in the same run, to be read next
+//! to the MPC's.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -33,6 +35,8 @@ use crate::physics::{EffectName, EffectSet};
 use crate::sim::plant::{PlantError, PlantSettings, record_excitation_flight};
 use crate::trajectory::Trajectory;
 
+use super::separation::{LiveCheckTiming, measure_live_check};
+
 /// Why the benchmark could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
@@ -51,6 +55,9 @@ pub enum BenchError {
     /// The reference QP solver failed.
     #[error("clarabel: {0}")]
     Reference(String),
+    /// The live separation check refused its settings.
+    #[error("separation: {0}")]
+    Separation(#[from] crate::separation::SeparationError),
 }
 
 /// Median and 99th percentile of a set of solve times.
@@ -99,7 +106,15 @@ pub struct BenchReport {
     /// `0.1 s / median GP solve time` (`null` while the GP entry is missing): how many
     /// 10 Hz sessions one core could serve if the solve were all the work.
     pub sessions_per_core_10hz: Option<f64>,
+    /// The live separation check's cost per tick at [`LIVE_CHECK_UAVS`] UAVs, next to
+    /// the MPC's: the demo's grid and a dense fleet (every UAV on one point).
+    pub live_check: Vec<LiveCheckTiming>,
 }
+
+/// The fleet size of the live check's benchmark.
+pub const LIVE_CHECK_UAVS: usize = 2_000;
+/// Timed ticks of the live check per layout.
+const LIVE_CHECK_TICKS: usize = 200;
 
 /// What the human-readable table adds to the JSON report.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -352,6 +367,10 @@ pub fn measure(flights: usize) -> Result<(BenchReport, BenchDetails), BenchError
             objective_rel_diff: worst_rel,
         },
         sessions_per_core_10hz: sessions,
+        live_check: vec![
+            measure_live_check("grid", LIVE_CHECK_UAVS, LIVE_CHECK_TICKS)?,
+            measure_live_check("dense", LIVE_CHECK_UAVS, LIVE_CHECK_TICKS)?,
+        ],
     };
     let details = BenchDetails {
         nominal_iterations_mean: nominal_runs.mean_iterations(),

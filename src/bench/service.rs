@@ -9,7 +9,9 @@
 //! per session per second (the mean and the worst session), the tick-to-horizon
 //! latency (tick fired → horizon queued for the socket; solve plus scheduling)
 //! p50/p99/max, late ticks, the flight-log rows written and dropped, and the server's
-//! CPU time per UAV-second and resident memory per UAV. The load generator shares the
+//! CPU time per UAV-second and resident memory per UAV, and the live separation
+//! monitor's median and largest cost per check (its window of recent checks, the
+//! warm-up's included; what `/api/metrics` shows). The load generator shares the
 //! machine's cores, so the capacity reported is a lower bound for the server alone.
 //! Separately, the log writer's own capacity is measured by writing samples as fast as
 //! it takes them.
@@ -125,6 +127,11 @@ pub struct FleetRow {
     /// The server's resident memory above the idle server's, per UAV, KiB; `null`
     /// where it cannot be read.
     pub server_rss_kib_per_uav: Option<f64>,
+    /// The live separation monitor's median cost per check (check + alarms +
+    /// resolution), µs, over its recent checks (`GET /api/metrics` → `separation`).
+    pub separation_check_p50_us: f64,
+    /// Its largest recent cost, µs.
+    pub separation_check_max_us: f64,
     /// What the load generator reported (connections, horizons received, failures).
     pub load: SwarmReport,
 }
@@ -305,6 +312,8 @@ async fn fleet_row(
         server_rss_kib_per_uav: idle_rss_kib
             .zip(loaded_rss_kib)
             .map(|(idle, loaded)| (loaded - idle).max(0.0) / uavs as f64),
+        separation_check_p50_us: after.separation.check_p50_us,
+        separation_check_max_us: after.separation.check_max_us,
         load,
     })
 }

@@ -4,7 +4,7 @@
 //! ([`super::bench_operator`]); prints a table or JSON.
 
 use crate::bench::mpc::{
-    BenchDetails, BenchReport, GP_FLIGHT_SECS, GP_INDUCING, measure, scenario,
+    BenchDetails, BenchReport, GP_FLIGHT_SECS, GP_INDUCING, LIVE_CHECK_UAVS, measure, scenario,
 };
 
 /// Options of `cloudpilot bench`.
@@ -88,6 +88,25 @@ fn print_table(report: &BenchReport, extras: &BenchDetails) {
         extras.reference_median_over_nominal,
         report.reference.objective_rel_diff
     );
+    println!();
+    let mpc_fleet_us = report.nominal.median_us * LIVE_CHECK_UAVS as f64;
+    println!(
+        "live separation check at {LIVE_CHECK_UAVS} UAVs, per 0.1 s tick (check + alarms, one core), next to {:.0} us of nominal MPC solves for the same fleet ({LIVE_CHECK_UAVS} x median):",
+        mpc_fleet_us
+    );
+    for t in &report.live_check {
+        println!(
+            "  {:5}  median {:9.1} us   p99 {:9.1} us   ({:.1}% of the fleet's MPC; {} near pairs, {} examined, {} compared, {} alarms up)",
+            t.layout,
+            t.median_us,
+            t.p99_us,
+            100.0 * t.median_us / mpc_fleet_us,
+            t.near_pairs,
+            t.examined,
+            t.compared,
+            t.alarms_active
+        );
+    }
     match report.sessions_per_core_10hz {
         Some(s) => println!(
             "capacity: {s:.0} UAV sessions per core at 10 Hz (0.1 s / median GP solve; assumes the solve is all the per-session work)"

@@ -17,7 +17,7 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
             if !json {
                 let per_uav = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.0}"));
                 eprintln!(
-                    "{:>5} UAVs: {:.2} horizons/s per session (worst {:.2}), tick→horizon p50 {:.0} µs p99 {:.0} µs max {:.0} µs, {} late, {:.0} DB rows/s, {} dropped, server {} CPU µs per UAV-s, {} KiB RSS per UAV{}",
+                    "{:>5} UAVs: {:.2} horizons/s per session (worst {:.2}), tick→horizon p50 {:.0} µs p99 {:.0} µs max {:.0} µs, {} late, {:.0} DB rows/s, {} dropped, server {} CPU µs per UAV-s, {} KiB RSS per UAV, separation monitor p50 {:.0} µs max {:.0} µs per check{}",
                     row.uavs,
                     row.horizons_per_session_hz,
                     row.worst_session_hz,
@@ -29,6 +29,8 @@ pub fn run(uavs: &[usize], secs: f64, json: bool) -> anyhow::Result<()> {
                     row.db_rows_dropped,
                     per_uav(row.server_cpu_us_per_uav_sec),
                     per_uav(row.server_rss_kib_per_uav),
+                    row.separation_check_p50_us,
+                    row.separation_check_max_us,
                     if row.load.failed.is_empty() {
                         String::new()
                     } else {

@@ -19,8 +19,16 @@ use super::status::SessionStatus;
 pub enum UavCommand {
     // The commands without parameters are empty struct variants, not unit ones: serde
     // refuses unknown fields only for these (`{"command":"hover","now":true}` is a 422).
-    /// Stop following the trajectory and hold the current position.
-    Hover {},
+    /// Stop following the trajectory and hold the current position. The hover is an
+    /// assignment like any other for the separation check (a stationary path at the
+    /// UAV's current position): one that conflicts with another UAV's trajectory is
+    /// refused with 409 (`separation_conflict`) unless `"override": true`.
+    Hover {
+        /// Accept the hover although it loses separation with other UAVs (recorded as a
+        /// `separation_override` event).
+        #[serde(default, rename = "override")]
+        override_conflicts: bool,
+    },
     /// Land now: forwarded to the UAV, which holds its position and reports `landing`
     /// until `resume` (the plane model has no altitude; docs/protocol.md §4.7).
     Land {},

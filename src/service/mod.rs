@@ -99,6 +99,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}", get(rest::get_uav))
         .route("/api/uavs/{id}/trajectory", put(rest::put_trajectory))
         .route("/api/uavs/{id}/command", post(rest::post_command))
+        .route("/api/uavs/{id}/priority", put(rest::put_priority))
         .route("/api/metrics", get(rest::get_metrics))
         .route("/metrics", get(prometheus::get_metrics))
         .route("/api/flights", get(rest::list_flights))

@@ -266,7 +266,7 @@ impl ControlSession for NcsSession {
     fn command(&mut self, now_nanos: Nanos, command: &UavCommand) -> Result<SessionOutput, String> {
         let mut out = SessionOutput::default();
         match command {
-            UavCommand::Hover {} => {
+            UavCommand::Hover { .. } => {
                 let at = self
                     .session
                     .stats()

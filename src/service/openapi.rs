@@ -32,6 +32,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
         rest::register_uav,
         rest::put_trajectory,
         rest::post_command,
+        rest::put_priority,
         rest::list_flights,
         rest::get_flight,
         rest::get_samples,
@@ -42,7 +43,7 @@ use crate::store::{Event, Flight, FlightSource, Horizon, Sample};
     ),
     components(schemas(
         UavStatus, SessionStatus, UavCommand, Flight, Sample, Horizon, Event,
-        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, SeparationAlarm, SeparationMetrics, rest::RegisterUav, rest::RegisteredUav
+        ErrorBody, OperatorMsg, MetricsSnapshot, Fault, FaultKind, LatencySummary, DiscrepancyRequest, AnalysedStretch, ImportAnswer, StoredImport, FlightSource, SeparationAlarm, SeparationMetrics, rest::RegisterUav, rest::RegisteredUav, rest::SetPriority
     )),
     modifiers(&BearerAuth)
 )]

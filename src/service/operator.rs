@@ -56,7 +56,7 @@ pub enum OperatorMsg {
     },
     /// A separation alarm was raised or cleared (live only).
     Separation {
-        /// The change, with every UAV alarmed after it.
+        /// The change, about its pair only.
         alarm: SeparationAlarm,
     },
     /// Replay only: the stored flight has been sent completely.

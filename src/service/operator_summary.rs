@@ -17,6 +17,8 @@ pub const ALARM_LINK_DOWN: u32 = 2;
 pub const ALARM_TRACKING: u32 = 4;
 /// Alarm flag: the last live GP refit was rejected.
 pub const ALARM_REFIT_REJECTED: u32 = 8;
+/// Alarm flag: the UAV is in a pair with a separation alarm up (the live check).
+pub const ALARM_SEPARATION: u32 = 16;
 
 /// The names of a [`SummaryRow`]'s entries, in order.
 pub const COLUMNS: [&str; 7] = [
@@ -84,6 +86,9 @@ impl SummaryRow {
         if session.last_refit.as_ref().is_some_and(|r| !r.adopted) {
             alarms |= ALARM_REFIT_REJECTED;
         }
+        if status.separation_alarmed {
+            alarms |= ALARM_SEPARATION;
+        }
         let state = session
             .state
             .filter(|s| s[0].is_finite() && s[1].is_finite());
@@ -140,6 +145,8 @@ mod tests {
             connected: true,
             last_seen_secs_ago: Some(0.1),
             flight_id: Some(1),
+            priority: 0,
+            separation_alarmed: false,
             session: SessionStatus {
                 state: Some([1.234_56, -0.5, 0.1, 0.0]),
                 tracking_rmse_m: Some(0.031_49),
@@ -184,6 +191,9 @@ mod tests {
             refits_rejected: 1,
         });
         assert_eq!(SummaryRow::of(&s, 0.5).alarms(), ALARM_REFIT_REJECTED);
+        s.session.last_refit = None;
+        s.separation_alarmed = true;
+        assert_eq!(SummaryRow::of(&s, 0.5).alarms(), ALARM_SEPARATION);
     }
 
     #[test]

@@ -278,6 +278,8 @@ mod tests {
             connected,
             last_seen_secs_ago: None,
             flight_id: None,
+            priority: 0,
+            separation_alarmed: false,
             session: SessionStatus {
                 tau_u_secs,
                 tau_d_secs: tau_u_secs.map(|t| t / 2.0),

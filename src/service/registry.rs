@@ -1,6 +1,6 @@
 //! The fleet registry's lifecycle: registering a UAV (recorded in the database, then
-//! its session task started), operator commands that change what a UAV flies (recorded
-//! too), and restoring the whole registry when a server starts on an existing
+//! its session task started), operator commands that change what a UAV flies and its
+//! separation priority (recorded too), and restoring the whole registry when a server starts on an existing
 //! database, so `GET /api/uavs` lists the fleet after a restart and a UAV that
 //! reconnects flies its trajectory with its compensation mode and GP setting.
 //!
@@ -18,7 +18,8 @@ use super::clock::unix_ms;
 use super::control::{Refusal, UavCommand};
 use super::error::ApiError;
 use super::session::{SessionCmd, SessionHandle, spawn_session};
-use super::state::{AppState, token_refusal, valid_uav_id};
+use super::state::{AppState, refusal, token_refusal, valid_uav_id};
+use crate::trajectory::Trajectory;
 
 impl AppState {
     /// Registers a UAV with its token (or replaces the token of a registered one) and
@@ -30,7 +31,18 @@ impl AppState {
     /// with the same token for different UAVs can both pass the check; each token
     /// still opens only the UAV it identifies first.
     pub async fn register_uav(&self, uav_id: &str, token: &str) -> Result<(), ApiError> {
-        self.register_uavs(&[(uav_id, token)]).await
+        self.register_uav_with(uav_id, token, None).await
+    }
+
+    /// [`Self::register_uav`] with a separation priority: `None` keeps a registered
+    /// UAV's (0 for a new one).
+    pub async fn register_uav_with(
+        &self,
+        uav_id: &str,
+        token: &str,
+        priority: Option<i32>,
+    ) -> Result<(), ApiError> {
+        self.register_batch(&[(uav_id, token)], priority).await
     }
 
     /// Registers many UAVs (`(id, token)` each) as [`Self::register_uav`] does one, in
@@ -38,6 +50,14 @@ impl AppState {
     /// the database refuses the batch, none is registered. A fleet brought up at once
     /// (the demo) waits for SQLite's write lock once, not once per UAV.
     pub async fn register_uavs(&self, uavs: &[(&str, &str)]) -> Result<(), ApiError> {
+        self.register_batch(uavs, None).await
+    }
+
+    async fn register_batch(
+        &self,
+        uavs: &[(&str, &str)],
+        priority: Option<i32>,
+    ) -> Result<(), ApiError> {
         for (uav_id, _) in uavs {
             if !valid_uav_id(uav_id) {
                 return Err(ApiError::BadRequest(format!(
@@ -63,16 +83,34 @@ impl AppState {
             }
         }
         let stored: Vec<StoredToken> = uavs.iter().map(|(_, t)| StoredToken::new(t)).collect();
-        let rows: Vec<(&str, &[u8; 16], &[u8; 32])> = uavs
+        let rows: Vec<(&str, &[u8; 16], &[u8; 32], Option<i32>)> = uavs
             .iter()
             .zip(&stored)
-            .map(|((id, _), s)| (*id, &s.salt, &s.hash))
+            .map(|((id, _), s)| (*id, &s.salt, &s.hash, priority))
             .collect();
         self.store().register_uavs(&rows, unix_ms()).await?;
         for ((uav_id, _), stored) in uavs.iter().zip(stored) {
             self.start_session(uav_id)?;
             self.set_token(uav_id, stored)?;
+            if let (Some(p), Ok(separation)) = (priority, self.separation()) {
+                separation.set_priority(uav_id, p);
+            }
         }
+        Ok(())
+    }
+
+    /// Sets a registered UAV's separation priority (recorded first: a change the
+    /// database refused is not made). 404 if no such UAV is registered.
+    pub async fn set_priority(&self, uav_id: &str, priority: i32) -> Result<(), ApiError> {
+        let not_found = || ApiError::NotFound(format!("no UAV `{uav_id}` is registered"));
+        self.handle(uav_id).ok_or_else(not_found)?;
+        if !self.store().set_uav_priority(uav_id, priority).await? {
+            return Err(not_found());
+        }
+        let separation = self
+            .separation()
+            .map_err(|e| ApiError::Internal(e.to_string()))?;
+        separation.set_priority(uav_id, priority);
         Ok(())
     }
 
@@ -96,6 +134,9 @@ impl AppState {
                 hash: record.token_hash,
             },
         )?;
+        if let Ok(separation) = self.separation() {
+            separation.set_priority(&record.id, record.priority);
+        }
         if let Some(trajectory) = record.trajectory.clone() {
             self.hand_trajectory(&handle, trajectory, None).await?;
         }
@@ -126,6 +167,11 @@ impl AppState {
         let handle = self
             .handle(uav_id)
             .ok_or_else(|| ApiError::NotFound(format!("no UAV `{uav_id}` is registered")))?;
+        if let UavCommand::Hover { override_conflicts } = command {
+            return self
+                .hover(uav_id, &handle, command, override_conflicts)
+                .await;
+        }
         self.hand_command(&handle, command.clone()).await?;
         let recorded: Result<(), StoreError> = match command {
             UavCommand::GpLearning { enabled } => {
@@ -134,9 +180,65 @@ impl AppState {
             UavCommand::Compensation { mode } => {
                 self.store().set_uav_compensation(uav_id, mode).await
             }
-            UavCommand::Hover {} | UavCommand::Land {} | UavCommand::Resume {} => Ok(()),
+            UavCommand::Hover { .. } | UavCommand::Land {} | UavCommand::Resume {} => Ok(()),
         };
         Ok(recorded?)
+    }
+
+    /// The hover command, checked as an assignment: a stationary path at the UAV's
+    /// state now against every other UAV's trajectory, one at a time with the other
+    /// assignments (the session publishes the hover before this returns). A UAV with
+    /// no state yet is not checked: its session cannot hover (422) or, for sessions
+    /// that can, stays where it is.
+    async fn hover(
+        &self,
+        uav_id: &str,
+        handle: &SessionHandle,
+        command: UavCommand,
+        override_conflicts: bool,
+    ) -> Result<(), ApiError> {
+        let separation = self
+            .separation()
+            .map_err(|e| ApiError::Internal(e.to_string()))?;
+        let _one_at_a_time = self.shared.assigning.lock().await;
+        let state = handle.published.borrow().status.state;
+        let mut conflicts = Vec::new();
+        if let Some(s) = state {
+            let hover = Trajectory::Hover {
+                x_m: s[0],
+                y_m: s[1],
+            };
+            let now = self.clock().now_nanos();
+            conflicts = separation
+                .check_assignment(
+                    uav_id,
+                    &hover,
+                    &self.fleet_handles(),
+                    now,
+                    override_conflicts,
+                )
+                .map_err(|e| {
+                    refusal(
+                        e,
+                        "; send {\"command\": \"hover\", \"override\": true} to accept it",
+                    )
+                })?;
+        }
+        self.hand_command(handle, command).await?;
+        separation.forget_hold(uav_id);
+        if !conflicts.is_empty() {
+            let record = SessionCmd::Record {
+                at_nanos: self.clock().now_nanos(),
+                kind: "separation_override".into(),
+                detail: serde_json::json!({ "conflicts": conflicts }),
+            };
+            handle
+                .tx
+                .send(record)
+                .await
+                .map_err(|_| ApiError::Unavailable("the UAV's session has stopped".into()))?;
+        }
+        Ok(())
     }
 
     async fn hand_command(

@@ -73,6 +73,11 @@ pub struct RegisterUav {
     /// Its token: 16-256 printable ASCII characters without spaces, unique (not the
     /// operator's, not another UAV's); generated (48 hex characters) if absent.
     pub token: Option<String>,
+    /// Its separation priority: of a conflicting pair the lower one yields (with
+    /// resolution on; equal priorities: the id that sorts last). Absent: 0 for a new
+    /// UAV, unchanged for a registered one.
+    #[serde(default)]
+    pub priority: Option<i32>,
 }
 
 /// Answer of `POST /api/uavs`.
@@ -94,7 +99,9 @@ pub async fn register_uav(
     ApiJson(body): ApiJson<RegisterUav>,
 ) -> Result<impl IntoResponse, ApiError> {
     let token = body.token.unwrap_or_else(generate_token);
-    state.register_uav(&body.id, &token).await?;
+    state
+        .register_uav_with(&body.id, &token, body.priority)
+        .await?;
     Ok((
         axum::http::StatusCode::CREATED,
         Json(RegisteredUav { id: body.id, token }),
@@ -174,6 +181,31 @@ pub async fn post_command(
     ApiJson(command): ApiJson<UavCommand>,
 ) -> Result<axum::http::StatusCode, ApiError> {
     state.command_uav(&id, command).await?;
+    Ok(axum::http::StatusCode::NO_CONTENT)
+}
+
+/// Body of `PUT /api/uavs/{id}/priority`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SetPriority {
+    /// The UAV's separation priority: of a conflicting pair the lower one yields
+    /// (resolution); equal priorities: the id that sorts last. Default 0.
+    pub priority: i32,
+}
+
+/// Set a UAV's separation priority (kept in the registry across restarts).
+#[utoipa::path(put, path = "/api/uavs/{id}/priority", tag = "uavs",
+    params(("id" = String, Path, description = "UAV id")),
+    request_body = SetPriority,
+    responses((status = 204), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody), (status = 401, body = ErrorBody)),
+    security(("bearer" = [])))]
+pub async fn put_priority(
+    _: Operator,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<String>,
+    ApiJson(body): ApiJson<SetPriority>,
+) -> Result<axum::http::StatusCode, ApiError> {
+    state.set_priority(&id, body.priority).await?;
     Ok(axum::http::StatusCode::NO_CONTENT)
 }
 

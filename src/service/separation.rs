@@ -8,9 +8,9 @@
 //! gathers what they need from the sessions' published views and the server clock;
 //! `separation_live` runs the live monitor.
 
-use std::collections::{BTreeSet, VecDeque};
-use std::sync::Mutex;
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, RwLock};
 
 use crate::core::Nanos;
 use crate::separation::alarm::AlarmBook;
@@ -55,18 +55,27 @@ pub(crate) struct Monitor {
     pub(crate) seen: BTreeSet<String>,
     pub(crate) costs_us: VecDeque<u32>,
     pub(crate) pairs_compared: usize,
+    pub(crate) pairs_examined: usize,
+    pub(crate) pairs_deferred: usize,
 }
 
-/// The service's separation state: settings, the live monitor, counters.
+/// The service's separation state: settings, the UAVs' priorities, the live monitor,
+/// counters.
 pub(crate) struct Separation {
     pub(crate) config: SeparationConfig,
     pub(crate) monitor: Mutex<Monitor>,
+    /// Priorities other than the default 0 (the registry's `priority`), by UAV.
+    priorities: RwLock<BTreeMap<String, i32>>,
+    /// The UAVs in an alarmed pair, as the newest check left them (read by the status
+    /// and the summary without waiting for a check).
+    alarmed: RwLock<BTreeSet<String>>,
     pub(crate) raised: AtomicU64,
     pub(crate) cleared: AtomicU64,
     pub(crate) holds: AtomicU64,
     pub(crate) refused: AtomicU64,
     pub(crate) overridden: AtomicU64,
     pub(crate) checks: AtomicU64,
+    pub(crate) checks_over_bound: AtomicU64,
 }
 
 impl Separation {
@@ -81,26 +90,32 @@ impl Separation {
                 seen: BTreeSet::new(),
                 costs_us: VecDeque::new(),
                 pairs_compared: 0,
+                pairs_examined: 0,
+                pairs_deferred: 0,
             }),
             config,
+            priorities: RwLock::new(BTreeMap::new()),
+            alarmed: RwLock::new(BTreeSet::new()),
             raised: AtomicU64::new(0),
             cleared: AtomicU64::new(0),
             holds: AtomicU64::new(0),
             refused: AtomicU64::new(0),
             overridden: AtomicU64::new(0),
             checks: AtomicU64::new(0),
+            checks_over_bound: AtomicU64::new(0),
         })
     }
 
     /// The counters.
     pub fn metrics(&self) -> SeparationMetrics {
-        let (active, mut costs, pairs) = self.monitor.lock().map_or((0, Vec::new(), 0), |m| {
-            (
-                m.alarms.active().count(),
-                m.costs_us.iter().copied().collect::<Vec<_>>(),
-                m.pairs_compared,
-            )
-        });
+        let (active, mut costs, pairs) =
+            self.monitor.lock().map_or((0, Vec::new(), (0, 0, 0)), |m| {
+                (
+                    m.alarms.active().count(),
+                    m.costs_us.iter().copied().collect::<Vec<_>>(),
+                    (m.pairs_compared, m.pairs_examined, m.pairs_deferred),
+                )
+            });
         costs.sort_unstable();
         let p50 = costs.get(costs.len().saturating_sub(1) / 2).copied();
         SeparationMetrics {
@@ -111,7 +126,10 @@ impl Separation {
             assignments_refused: self.refused.load(Ordering::Relaxed),
             assignments_overridden: self.overridden.load(Ordering::Relaxed),
             checks: self.checks.load(Ordering::Relaxed),
-            pairs_compared: pairs,
+            pairs_compared: pairs.0,
+            pairs_examined: pairs.1,
+            pairs_deferred: pairs.2,
+            checks_over_bound: self.checks_over_bound.load(Ordering::Relaxed),
             check_p50_us: p50.map_or(0.0, f64::from),
             check_max_us: costs.last().copied().map_or(0.0, f64::from),
         }
@@ -119,9 +137,41 @@ impl Separation {
 
     /// Whether `uav_id` is in an alarmed pair.
     pub fn is_alarmed(&self, uav_id: &str) -> bool {
-        self.monitor
-            .lock()
-            .is_ok_and(|m| m.alarms.is_alarmed(uav_id))
+        self.alarmed.read().is_ok_and(|a| a.contains(uav_id))
+    }
+
+    /// Publishes the UAVs in an alarmed pair after a check that changed the alarms.
+    pub(crate) fn set_alarmed(&self, alarmed: BTreeSet<String>) {
+        if let Ok(mut a) = self.alarmed.write() {
+            *a = alarmed;
+        }
+    }
+
+    /// The priority of `uav_id` (0 unless set).
+    pub fn priority_of(&self, uav_id: &str) -> i32 {
+        self.priorities
+            .read()
+            .ok()
+            .and_then(|p| p.get(uav_id).copied())
+            .unwrap_or(0)
+    }
+
+    /// Sets the priority of `uav_id` (from the registry or the operator API).
+    pub fn set_priority(&self, uav_id: &str, priority: i32) {
+        if let Ok(mut p) = self.priorities.write() {
+            if priority == 0 {
+                p.remove(uav_id);
+            } else {
+                p.insert(uav_id.to_owned(), priority);
+            }
+        }
+    }
+
+    /// Every priority other than 0, for one check.
+    pub(crate) fn priorities(&self) -> BTreeMap<String, i32> {
+        self.priorities
+            .read()
+            .map_or_else(|_| BTreeMap::new(), |p| p.clone())
     }
 
     /// Checks `trajectory` for `uav_id` (starting at `now`) against every other UAV's

@@ -7,7 +7,10 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 /// One change of the separation alarms, as the operator stream sends it
-/// (`"type": "separation"`) and the flight log records it (`separation_alarm`).
+/// (`"type": "separation"`) and the flight log records it (`separation_alarm`). It is
+/// about its pair only, so its size does not grow with the fleet; which UAVs are
+/// alarmed is each summary row's `ALARM_SEPARATION` flag and `UavStatus`'s
+/// `separation_alarmed`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SeparationAlarm {
     /// `raised` (a loss of separation is predicted) or `cleared`.
@@ -28,8 +31,6 @@ pub struct SeparationAlarm {
     pub a_at_m: Option<[f64; 2]>,
     /// Where `uav_b` is predicted then (raised only).
     pub b_at_m: Option<[f64; 2]>,
-    /// Every UAV in an alarmed pair after this change, sorted.
-    pub alarmed_uavs: Vec<String>,
 }
 
 /// The separation checks' counters (`GET /api/metrics`).
@@ -51,6 +52,14 @@ pub struct SeparationMetrics {
     pub checks: u64,
     /// Pairs the newest live check compared.
     pub pairs_compared: usize,
+    /// Neighbouring pairs the newest live check examined (at most the bound,
+    /// `max_pairs_per_check`).
+    pub pairs_examined: usize,
+    /// Neighbouring pairs the newest live check left to the next checks (over the
+    /// bound; 0 when it examined all).
+    pub pairs_deferred: usize,
+    /// Live checks since start that had more neighbouring pairs than the bound.
+    pub checks_over_bound: u64,
     /// Median cost of the recent live checks (alarms and resolution included), µs.
     pub check_p50_us: f64,
     /// Largest recent cost, µs.

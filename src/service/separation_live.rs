@@ -59,7 +59,7 @@ fn entries(fleet: Vec<(String, SessionHandle)>, now_nanos: Nanos) -> Vec<Entry> 
         .collect()
 }
 
-fn alarm_message(event: &AlarmEvent, now_nanos: Nanos, alarmed: &[String]) -> SeparationAlarm {
+fn alarm_message(event: &AlarmEvent, now_nanos: Nanos) -> SeparationAlarm {
     let in_secs = |t: Nanos| nanos_to_secs(t - now_nanos);
     match event {
         AlarmEvent::Raised { pair, approach } => SeparationAlarm {
@@ -72,7 +72,6 @@ fn alarm_message(event: &AlarmEvent, now_nanos: Nanos, alarmed: &[String]) -> Se
             required_m: Some(approach.required_m),
             a_at_m: Some(approach.a_at_m),
             b_at_m: Some(approach.b_at_m),
-            alarmed_uavs: alarmed.to_vec(),
         },
         AlarmEvent::Cleared { pair, .. } => SeparationAlarm {
             state: "cleared".into(),
@@ -84,7 +83,6 @@ fn alarm_message(event: &AlarmEvent, now_nanos: Nanos, alarmed: &[String]) -> Se
             required_m: None,
             a_at_m: None,
             b_at_m: None,
-            alarmed_uavs: alarmed.to_vec(),
         },
     }
 }
@@ -107,6 +105,7 @@ impl AppState {
         };
         let started = std::time::Instant::now();
         let entries = entries(self.fleet_handles(), now_nanos);
+        let priorities = separation.priorities();
         let views: Vec<HorizonView<'_>> = entries
             .iter()
             .map(|e| HorizonView {
@@ -115,7 +114,7 @@ impl AppState {
                 dt_secs: e.dt_secs,
                 positions_m: &e.positions_m,
                 margin_m: e.margin_m,
-                priority: 0,
+                priority: priorities.get(&e.uav_id).copied().unwrap_or(0),
             })
             .collect();
         let Ok(mut m) = separation.monitor.lock() else {
@@ -135,16 +134,17 @@ impl AppState {
         } else {
             Vec::new()
         };
-        let mut alarmed: Vec<String> = m
-            .alarms
-            .active()
-            .flat_map(|(k, _)| [k.a.clone(), k.b.clone()])
-            .collect();
-        alarmed.sort();
-        alarmed.dedup();
+        if !events.is_empty() {
+            separation.set_alarmed(
+                m.alarms
+                    .active()
+                    .flat_map(|(k, _)| [k.a.clone(), k.b.clone()])
+                    .collect(),
+            );
+        }
         let handle_of = |id: &str| entries.iter().find(|e| e.uav_id == id);
         for event in &events {
-            let msg = alarm_message(event, now_nanos, &alarmed);
+            let msg = alarm_message(event, now_nanos);
             match event {
                 AlarmEvent::Raised { .. } => separation.raised.fetch_add(1, Ordering::Relaxed),
                 AlarmEvent::Cleared { .. } => separation.cleared.fetch_add(1, Ordering::Relaxed),
@@ -185,6 +185,11 @@ impl AppState {
             }
         }
         m.pairs_compared = report.compared;
+        m.pairs_examined = report.examined;
+        m.pairs_deferred = report.deferred();
+        if report.window.is_some() {
+            separation.checks_over_bound.fetch_add(1, Ordering::Relaxed);
+        }
         let us = u32::try_from(started.elapsed().as_micros()).unwrap_or(u32::MAX);
         if m.costs_us.len() == COST_WINDOW {
             m.costs_us.pop_front();

@@ -510,8 +510,14 @@ impl Task {
                     self.recorder.event(now, "command", detail);
                 });
                 if result.is_ok() {
+                    if matches!(command, UavCommand::Hover { .. }) {
+                        self.took_hover(s, now);
+                    }
                     self.remember_setting(command);
                 }
+                // Published before the caller hears back, so the next assignment's
+                // separation check sees a hover.
+                self.publish(s);
                 let _ = done.send(result);
             }
         }
@@ -538,6 +544,16 @@ impl Task {
         self.emit(now, out);
         self.recorder.event(now, "trajectory", detail);
         Ok(())
+    }
+
+    /// The session took a hover command: the hover (stationary at the position it
+    /// flew to) is its trajectory from now on, for the separation checks and a
+    /// replacement session; a separation hold it was in is over.
+    fn took_hover(&mut self, s: &dyn ControlSession, now: Nanos) {
+        if let Some(hover @ Trajectory::Hover { .. }) = s.status().trajectory {
+            self.held = None;
+            self.trajectory = Some((hover, now));
+        }
     }
 
     /// Keeps the last compensation and GP-learning command (a replacement session

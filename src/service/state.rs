@@ -234,6 +234,8 @@ impl AppState {
                 .last_seen_nanos
                 .map(|t| crate::core::nanos_to_secs(now - t)),
             flight_id: p.flight_id,
+            priority: self.separation().map_or(0, |s| s.priority_of(uav_id)),
+            separation_alarmed: self.separation_alarmed(uav_id),
             session: p.status,
         })
     }
@@ -288,14 +290,11 @@ impl AppState {
                 now,
                 override_conflicts,
             )
-            .map_err(|e| match e {
-                AssignmentError::Conflicts(ref conflicts) => ApiError::SeparationConflict {
-                    message: format!(
-                        "{e}; send {{\"trajectory\": ..., \"override\": true}} to accept it"
-                    ),
-                    conflicts: conflicts.clone(),
-                },
-                AssignmentError::Invalid(e) => ApiError::BadRequest(e.to_string()),
+            .map_err(|e| {
+                refusal(
+                    e,
+                    "; send {\"trajectory\": ..., \"override\": true} to accept it",
+                )
             })?;
         // Kept first: an assignment the registry could not record is not made.
         self.store().set_uav_trajectory(uav_id, &trajectory).await?;
@@ -341,13 +340,7 @@ impl AppState {
         for (uav_id, trajectory) in batch {
             separation
                 .check_assignment(uav_id, trajectory, &fleet, now, false)
-                .map_err(|e| match e {
-                    AssignmentError::Conflicts(ref conflicts) => ApiError::SeparationConflict {
-                        message: format!("`{uav_id}`: {e}"),
-                        conflicts: conflicts.clone(),
-                    },
-                    AssignmentError::Invalid(e) => ApiError::BadRequest(e.to_string()),
-                })?;
+                .map_err(|e| refusal(e, &format!(" (`{uav_id}`)")))?;
         }
         let records: Vec<(&str, &crate::trajectory::Trajectory)> =
             batch.iter().map(|(id, t)| (*id, t)).collect();
@@ -469,5 +462,17 @@ impl AppState {
     /// cancels it when its own shutdown token fires.
     pub fn shutdown_token(&self) -> CancellationToken {
         self.shared.tasks.cancel.clone()
+    }
+}
+
+/// The answer to an assignment the separation check refused: 409 with the conflicts
+/// (`hint` appended to the message), or 400 for invalid input.
+pub(crate) fn refusal(e: AssignmentError, hint: &str) -> ApiError {
+    match e {
+        AssignmentError::Conflicts(ref conflicts) => ApiError::SeparationConflict {
+            message: format!("{e}{hint}"),
+            conflicts: conflicts.clone(),
+        },
+        AssignmentError::Invalid(e) => ApiError::BadRequest(e.to_string()),
     }
 }

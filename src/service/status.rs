@@ -102,6 +102,13 @@ pub struct UavStatus {
     pub last_seen_secs_ago: Option<f64>,
     /// The flight being recorded, if the UAV has connected.
     pub flight_id: Option<i64>,
+    /// Its separation priority: of a conflicting pair the lower one yields (resolution;
+    /// equal priorities: the id that sorts last). Default 0.
+    #[serde(default)]
+    pub priority: i32,
+    /// Whether it is in a pair with a separation alarm up.
+    #[serde(default)]
+    pub separation_alarmed: bool,
     /// What the control session reports.
     pub session: SessionStatus,
 }

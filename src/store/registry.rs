@@ -1,9 +1,9 @@
 //! The UAV registry's rows: who is registered (with the salted hash of the token),
-//! what each UAV was assigned (trajectory, compensation mode, GP learning) and its
-//! newest flight, so a restarted server knows its fleet. The service writes here on
-//! registration, on assignments and commands (the log writer names a UAV's newest flight
-//! when it writes the flight's row); it reads
-//! everything once at start.
+//! what each UAV was assigned (trajectory, compensation mode, GP learning), its
+//! separation priority and its newest flight, so a restarted server knows its fleet.
+//! The service writes here on registration, on assignments, commands and priority
+//! changes (the log writer names a UAV's newest flight when it writes the flight's
+//! row); it reads everything once at start.
 
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +34,9 @@ pub struct UavRecord {
     pub model: Option<String>,
     /// Its newest flight.
     pub last_flight_id: Option<i64>,
+    /// Its separation priority (the lower one of a conflicting pair yields); 0 unless
+    /// set.
+    pub priority: i32,
 }
 
 #[derive(Debug, sqlx::FromRow)]
@@ -47,6 +50,7 @@ struct UavRow {
     gp_learning: Option<bool>,
     model: Option<String>,
     last_flight_id: Option<i64>,
+    priority: i32,
 }
 
 fn json_column<T: serde::de::DeserializeOwned>(
@@ -85,13 +89,14 @@ impl TryFrom<UavRow> for UavRecord {
             gp_learning: r.gp_learning,
             model: r.model,
             last_flight_id: r.last_flight_id,
+            priority: r.priority,
         })
     }
 }
 
 impl Store {
-    /// Registers a UAV, or replaces the token of a registered one (its assignments
-    /// and flights stay).
+    /// Registers a UAV, or replaces the token of a registered one (its assignments,
+    /// priority and flights stay).
     pub async fn register_uav(
         &self,
         id: &str,
@@ -99,30 +104,33 @@ impl Store {
         token_hash: &[u8; 32],
         registered_at_unix_ms: i64,
     ) -> Result<(), StoreError> {
-        self.register_uavs(&[(id, token_salt, token_hash)], registered_at_unix_ms)
+        self.register_uavs(&[(id, token_salt, token_hash, None)], registered_at_unix_ms)
             .await
     }
 
-    /// Registers many UAVs (`(id, token salt, token hash)` each) in one transaction:
-    /// all or none, and one wait for SQLite's write lock instead of one per UAV (a
-    /// fleet registered one statement at a time queues each statement behind the
-    /// flight log's writer).
+    /// Registers many UAVs (`(id, token salt, token hash, priority)` each) in one
+    /// transaction: all or none, and one wait for SQLite's write lock instead of one
+    /// per UAV (a fleet registered one statement at a time queues each statement
+    /// behind the flight log's writer). A priority of `None` keeps a registered UAV's
+    /// (0 for a new one).
     pub async fn register_uavs(
         &self,
-        uavs: &[(&str, &[u8; 16], &[u8; 32])],
+        uavs: &[(&str, &[u8; 16], &[u8; 32], Option<i32>)],
         registered_at_unix_ms: i64,
     ) -> Result<(), StoreError> {
         let mut tx = self.pool().begin().await?;
-        for (id, token_salt, token_hash) in uavs {
+        for (id, token_salt, token_hash, priority) in uavs {
             sqlx::query(
-                "INSERT INTO uavs (id, token_salt, token_hash, registered_at_unix_ms)
-                 VALUES (?1, ?2, ?3, ?4)
-                 ON CONFLICT (id) DO UPDATE SET token_salt = ?2, token_hash = ?3",
+                "INSERT INTO uavs (id, token_salt, token_hash, registered_at_unix_ms, priority)
+                 VALUES (?1, ?2, ?3, ?4, COALESCE(?5, 0))
+                 ON CONFLICT (id) DO UPDATE SET token_salt = ?2, token_hash = ?3,
+                     priority = COALESCE(?5, priority)",
             )
             .bind(id)
             .bind(token_salt.as_slice())
             .bind(token_hash.as_slice())
             .bind(registered_at_unix_ms)
+            .bind(priority)
             .execute(&mut *tx)
             .await?;
         }
@@ -130,11 +138,21 @@ impl Store {
         Ok(())
     }
 
+    /// Records a UAV's separation priority; `false` if no such UAV is registered.
+    pub async fn set_uav_priority(&self, id: &str, priority: i32) -> Result<bool, StoreError> {
+        let done = sqlx::query("UPDATE uavs SET priority = ?1 WHERE id = ?2")
+            .bind(priority)
+            .bind(id)
+            .execute(self.pool())
+            .await?;
+        Ok(done.rows_affected() > 0)
+    }
+
     /// Every registered UAV, by id.
     pub async fn registered_uavs(&self) -> Result<Vec<UavRecord>, StoreError> {
         let rows: Vec<UavRow> = sqlx::query_as(
             "SELECT id, token_salt, token_hash, registered_at_unix_ms, trajectory,
-                    compensation, gp_learning, model, last_flight_id
+                    compensation, gp_learning, model, last_flight_id, priority
              FROM uavs ORDER BY id",
         )
         .fetch_all(self.pool())

@@ -174,7 +174,7 @@ impl ControlSession for StubSession {
         command: &UavCommand,
     ) -> Result<SessionOutput, String> {
         match command {
-            UavCommand::Hover {} | UavCommand::Land {} | UavCommand::Resume {} => {
+            UavCommand::Hover { .. } | UavCommand::Land {} | UavCommand::Resume {} => {
                 if let Some(s) = self.state {
                     self.trajectory = Some((
                         Trajectory::Hover {

@@ -28,8 +28,7 @@
 //        fault {fault:{kind:"log_write_failed"|"log_dropped"|"session_panicked",
 //                      uav_id|null, detail, at_unix_ms}},
 //        separation {alarm:{state:"raised"|"cleared", uav_a, uav_b, closest_in_secs,
-//                    first_loss_in_secs, min_distance_m, required_m, a_at_m, b_at_m,
-//                    alarmed_uavs}},
+//                    first_loss_in_secs, min_distance_m, required_m, a_at_m, b_at_m}},
 //        subscribed: summary {t_unix_ms, geofence_half_width_m, tracking_alarm_m, columns, rows},
 //        status {uavs}, subscribed {uavs, summary_period_secs}, degraded {skipped},
 //        error {code, message}   (docs/operator-stream.md)
@@ -137,7 +136,7 @@ function parseSample(s) {
 }
 
 /** Alarm flags of a summary row (docs/operator-stream.md). */
-export const ALARM = { failsafe: 1, linkDown: 2, tracking: 4, refitRejected: 8 };
+export const ALARM = { failsafe: 1, linkDown: 2, tracking: 4, refitRejected: 8, separation: 16 };
 
 /** One row of a `summary`, read by its `columns` (so added columns do not break it). */
 function parseSummaryRow(columns, row) {
@@ -156,6 +155,7 @@ function parseSummaryRow(columns, row) {
       linkDown: (alarms & ALARM.linkDown) !== 0,
       tracking: (alarms & ALARM.tracking) !== 0,
       refitRejected: (alarms & ALARM.refitRejected) !== 0,
+      separation: (alarms & ALARM.separation) !== 0,
     },
   };
 }
@@ -201,7 +201,6 @@ export function parseMessage(m) {
         closestInSecs: num(a.closest_in_secs), firstLossInSecs: num(a.first_loss_in_secs),
         minDistanceM: num(a.min_distance_m), requiredM: num(a.required_m),
         aAtM: at(a.a_at_m), bAtM: at(a.b_at_m),
-        alarmedUavs: (a.alarmed_uavs || []).map(String),
       };
     }
     case 'replay_end':

@@ -184,6 +184,7 @@ function onSummary(m) {
     const u = uavView(row.id);
     const was = u.summary;
     u.summary = row;
+    u.separation = row.alarms.separation;
     if (row.connected) u.everConnected = true;
     if (!sampleFresh(u) && row.position) { u.position = row.position; u.velocity = null; }
     const edge = (key, up, kind, detail) => {
@@ -200,12 +201,27 @@ function onSummary(m) {
   }
 }
 
-/** A separation alarm raised or cleared by the service's live check. */
+/** The alarmed separation pairs (`separation:a:b` keys) and how many each UAV is in,
+ * kept from the `raised`/`cleared` changes. */
+const separationPairs = new Set();
+const separationCounts = new Map();
+
+/** A separation alarm raised or cleared by the service's live check: about its pair only.
+ * A UAV is alarmed while one of its pairs is; the summary's separation flag corrects a
+ * page that connected while alarms were up. */
 function onSeparation(m) {
-  const alarmed = new Set(m.alarmedUavs);
-  for (const u of app.uavs.values()) u.separation = alarmed.has(u.id);
-  for (const id of alarmed) uavView(id).separation = true;
   const key = `separation:${m.uavA}:${m.uavB}`;
+  const up = m.state === 'raised';
+  if (up !== separationPairs.has(key)) {
+    if (up) separationPairs.add(key);
+    else separationPairs.delete(key);
+    for (const id of [m.uavA, m.uavB]) {
+      const n = (separationCounts.get(id) || 0) + (up ? 1 : -1);
+      if (n > 0) separationCounts.set(id, n);
+      else separationCounts.delete(id);
+      uavView(id).separation = n > 0;
+    }
+  }
   if (m.state === 'raised') {
     const parts = [];
     if (m.minDistanceM !== null) parts.push(`predicted ${m.minDistanceM.toFixed(2)} m apart`);

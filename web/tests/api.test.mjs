@@ -99,16 +99,16 @@ test('the subscribed stream\'s messages are read as src/service/operator_summary
   const summary = parseMessage({
     type: 'summary', t_unix_ms: 10, geofence_half_width_m: 30, tracking_alarm_m: 0.5,
     columns: ['id', 'x_m', 'y_m', 'connected', 'failsafe', 'tracking_rmse_m', 'alarms'],
-    rows: [['uav-1', 1.5, -2, true, 0, 0.03, 0], ['uav-2', null, null, false, 1, null, 1 | 2 | 8]],
+    rows: [['uav-1', 1.5, -2, true, 0, 0.03, 0], ['uav-2', null, null, false, 1, null, 1 | 2 | 8 | 16]],
   });
   assert.equal(summary.geofenceHalfWidthM, 30);
   assert.deepEqual(summary.uavs[0], {
     id: 'uav-1', position: [1.5, -2], connected: true, failsafe: 'off', trackingRmseM: 0.03,
-    alarms: { failsafe: false, linkDown: false, tracking: false, refitRejected: false },
+    alarms: { failsafe: false, linkDown: false, tracking: false, refitRejected: false, separation: false },
   });
   assert.deepEqual(summary.uavs[1], {
     id: 'uav-2', position: null, connected: false, failsafe: 'hold', trackingRmseM: null,
-    alarms: { failsafe: true, linkDown: true, tracking: false, refitRejected: true },
+    alarms: { failsafe: true, linkDown: true, tracking: false, refitRejected: true, separation: true },
   });
   // Columns are read by name: a reordered summary reads the same.
   const reordered = parseMessage({
@@ -129,24 +129,24 @@ test('a separation alarm and a 409\'s conflicts are read as src/service/separati
     type: 'separation',
     alarm: {
       state: 'raised', uav_a: 'uav-1', uav_b: 'uav-2', closest_in_secs: 1.9, first_loss_in_secs: 1.2,
-      min_distance_m: 0.31, required_m: 0.9, a_at_m: [1, 2], b_at_m: [1.2, 2.1], alarmed_uavs: ['uav-1', 'uav-2'],
+      min_distance_m: 0.31, required_m: 0.9, a_at_m: [1, 2], b_at_m: [1.2, 2.1],
     },
   });
   assert.deepEqual(raised, {
     type: 'separation', state: 'raised', uavA: 'uav-1', uavB: 'uav-2', closestInSecs: 1.9, firstLossInSecs: 1.2,
-    minDistanceM: 0.31, requiredM: 0.9, aAtM: [1, 2], bAtM: [1.2, 2.1], alarmedUavs: ['uav-1', 'uav-2'],
+    minDistanceM: 0.31, requiredM: 0.9, aAtM: [1, 2], bAtM: [1.2, 2.1],
   });
   const cleared = parseMessage({
     type: 'separation',
     alarm: {
       state: 'cleared', uav_a: 'uav-1', uav_b: 'uav-2', closest_in_secs: null, first_loss_in_secs: null,
-      min_distance_m: null, required_m: null, a_at_m: null, b_at_m: null, alarmed_uavs: [],
+      min_distance_m: null, required_m: null, a_at_m: null, b_at_m: null,
     },
   });
   assert.equal(cleared.state, 'cleared');
   assert.equal(cleared.minDistanceM, null);
   assert.equal(cleared.aAtM, null);
-  assert.deepEqual(cleared.alarmedUavs, []);
+  assert.equal('alarmedUavs' in cleared, false);
   const conflicts = parseConflicts({
     error: 'separation_conflict', message: 'm',
     conflicts: [{

@@ -195,7 +195,10 @@ function broadcast(msg, fullRateOf = null) {
   }
 }
 
-const ALARM_FAILSAFE = 1; const ALARM_LINK_DOWN = 2; const ALARM_TRACKING = 4;
+const ALARM_FAILSAFE = 1; const ALARM_LINK_DOWN = 2; const ALARM_TRACKING = 4; const ALARM_SEPARATION = 16;
+/** The pairs with a separation alarm up (`a:b`), as the test hook raised them. */
+const separationPairs = new Set();
+const separationAlarmed = (id) => [...separationPairs].some((k) => k.split(':').includes(id));
 function summary() {
   return {
     type: 'summary', t_unix_ms: Date.now(), geofence_half_width_m: GEOFENCE, tracking_alarm_m: 0.5,
@@ -203,7 +206,8 @@ function summary() {
     rows: uavs.map((u) => {
       const rmse = u.n ? Math.sqrt(u.errSq / u.n) : null;
       const fs = u.failsafe === 'hold' ? 1 : u.failsafe === 'landing' ? 2 : 0;
-      const alarms = (fs ? ALARM_FAILSAFE : 0) | (u.connected === false ? ALARM_LINK_DOWN : 0) | (rmse > 0.5 ? ALARM_TRACKING : 0);
+      const alarms = (fs ? ALARM_FAILSAFE : 0) | (u.connected === false ? ALARM_LINK_DOWN : 0) | (rmse > 0.5 ? ALARM_TRACKING : 0)
+        | (separationAlarmed(u.id) ? ALARM_SEPARATION : 0);
       return [u.id, Math.round(u.x[0] * 1000) / 1000, Math.round(u.x[1] * 1000) / 1000, u.connected !== false, fs, rmse, alarms];
     }),
   };
@@ -352,6 +356,8 @@ const server = http.createServer(async (req, res) => {
       const body = await readJson(req);
       const [a, b] = [body.uav_a, body.uav_b].sort();
       const raised = body.state !== 'cleared';
+      if (raised) separationPairs.add(`${a}:${b}`);
+      else separationPairs.delete(`${a}:${b}`);
       broadcast({
         type: 'separation',
         alarm: {
@@ -359,7 +365,6 @@ const server = http.createServer(async (req, res) => {
           closest_in_secs: raised ? 2.5 : null, first_loss_in_secs: raised ? 1.5 : null,
           min_distance_m: raised ? 0.12 : null, required_m: raised ? 0.9 : null,
           a_at_m: raised ? [0, 0] : null, b_at_m: raised ? [0.12, 0] : null,
-          alarmed_uavs: raised ? [a, b] : [],
         },
       });
       return send(res, 204);

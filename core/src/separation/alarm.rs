@@ -5,9 +5,10 @@
 //! for it. It stays up while the pair is predicted closer than `required + near_band`
 //! and clears only after the pair has been predicted beyond that (or not been near at
 //! all) for `clear_after_secs` without interruption, so a pair flying near the limit
-//! does not flap.
+//! does not flap. A pair the check did not examine this tick (its round-robin over a
+//! fleet denser than its bound) keeps its alarm as it is.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use serde::{Deserialize, Serialize};
 
@@ -149,8 +150,24 @@ impl AlarmBook {
             }
         }
         let (tick, clear_after) = (self.tick, self.clear_after_nanos);
+        // A check that examined only part of the near pairs (a fleet denser than its
+        // bound) says nothing of the others: their alarms stay as they are.
+        let index: HashMap<&str, usize> = if report.window.is_some() {
+            views
+                .iter()
+                .enumerate()
+                .map(|(i, v)| (v.uav_id, i))
+                .collect()
+        } else {
+            HashMap::new()
+        };
+        let unexamined =
+            |pair: &PairKey| match (index.get(pair.a.as_str()), index.get(pair.b.as_str())) {
+                (Some(&a), Some(&b)) => !report.examined_pair(a, b),
+                _ => false,
+            };
         self.active.retain(|pair, alarm| {
-            if alarm.seen_tick == tick {
+            if alarm.seen_tick == tick || unexamined(pair) {
                 return true;
             }
             let since = *alarm

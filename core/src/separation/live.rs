@@ -157,9 +157,38 @@ pub struct LiveReport {
     pub skipped: Vec<(usize, SeparationError)>,
     /// Pairs whose horizons were compared (after the grid and their bounding boxes).
     pub compared: usize,
+    /// Neighbouring pairs (same or adjacent grid cells) examined: at most
+    /// `max_pairs_per_check`.
+    pub examined: usize,
+    /// Every neighbouring pair this check could have examined.
+    pub near_pairs: usize,
+    /// `None` if every neighbouring pair was examined; else the pairs examined, as the
+    /// cyclic interval `[from, to)` of view-index pairs `(a, b)`, `a < b`, in
+    /// lexicographic order (the round-robin of a fleet denser than the bound).
+    pub window: Option<((usize, usize), (usize, usize))>,
 }
 
 impl LiveReport {
+    /// Whether this check examined the pair of views `a` and `b` (in either order), so
+    /// that its absence from `pairs` means it is clear. A pair outside the window was
+    /// not looked at: nothing is known of it this tick.
+    pub fn examined_pair(&self, a: usize, b: usize) -> bool {
+        let Some((from, to)) = self.window else {
+            return true;
+        };
+        let p = (a.min(b), a.max(b));
+        if from < to {
+            from <= p && p < to
+        } else {
+            p >= from || p < to
+        }
+    }
+
+    /// Neighbouring pairs this check left for the next ones.
+    pub fn deferred(&self) -> usize {
+        self.near_pairs.saturating_sub(self.examined)
+    }
+
     /// The predicted losses of separation.
     pub fn losses(&self) -> impl Iterator<Item = &PairPrediction> {
         self.pairs.iter().filter(|p| p.approach.is_loss())
@@ -319,6 +348,8 @@ pub struct LiveChecker {
     grid: UniformGrid,
     valid: Vec<usize>,
     boxes: Vec<[[f64; 2]; 2]>,
+    /// Where the next check's round-robin starts: a pair of view indices.
+    cursor: (usize, usize),
 }
 
 impl LiveChecker {
@@ -330,6 +361,7 @@ impl LiveChecker {
             grid: UniformGrid::new(),
             valid: Vec::new(),
             boxes: Vec::new(),
+            cursor: (0, 0),
         })
     }
 
@@ -339,7 +371,10 @@ impl LiveChecker {
     }
 
     /// Checks every pair of `views` that could come within `required + near_band` from
-    /// `now_server_nanos` on. Unusable views are skipped and named in the report.
+    /// `now_server_nanos` on, at most `max_pairs_per_check` of them: when there are
+    /// more, the check goes on where the previous one stopped (pairs in lexicographic
+    /// order of their view indices, so pass the views in a stable order, e.g. by id).
+    /// Unusable views are skipped and named in the report.
     pub fn check(&mut self, now_server_nanos: Nanos, views: &[HorizonView<'_>]) -> LiveReport {
         let mut report = LiveReport::default();
         self.valid.clear();
@@ -362,23 +397,36 @@ impl LiveChecker {
         self.grid
             .rebuild(self.valid.iter().map(|&i| views[i].positions_m[0]), cell_m);
         let (valid, boxes) = (&self.valid, &self.boxes);
-        self.grid.for_each_near_pair(|p, q| {
-            let (p, q) = (p.min(q), p.max(q));
-            let (va, vb) = (&views[valid[p]], &views[valid[q]]);
-            // Every position of a horizon, interpolated or not, is inside its box.
-            let within = s.required_m(va.margin_m, vb.margin_m) + s.near_band_m;
-            if box_gap_m2(&boxes[p], &boxes[q]) >= within * within {
-                return;
-            }
-            report.compared += 1;
-            if let Some(approach) = predict_pair(va, vb, now_server_nanos, s) {
-                report.pairs.push(PairPrediction {
-                    a: valid[p],
-                    b: valid[q],
-                    approach,
-                });
-            }
-        });
+        // The cursor in view indices, mapped onto this check's valid views.
+        let position = |view: usize| valid.partition_point(|&v| v < view);
+        let from = (position(self.cursor.0), position(self.cursor.1));
+        report.near_pairs = self.grid.near_pair_count();
+        let visit = self
+            .grid
+            .visit_pairs_from(from, s.max_pairs_per_check, |p, q| {
+                let (va, vb) = (&views[valid[p]], &views[valid[q]]);
+                // Every position of a horizon, interpolated or not, is inside its box.
+                let within = s.required_m(va.margin_m, vb.margin_m) + s.near_band_m;
+                if box_gap_m2(&boxes[p], &boxes[q]) >= within * within {
+                    return;
+                }
+                report.compared += 1;
+                if let Some(approach) = predict_pair(va, vb, now_server_nanos, s) {
+                    report.pairs.push(PairPrediction {
+                        a: valid[p],
+                        b: valid[q],
+                        approach,
+                    });
+                }
+            });
+        report.examined = visit.visited;
+        let view_of = |p: usize| valid.get(p).copied().unwrap_or(views.len());
+        let to = (view_of(visit.next.0), view_of(visit.next.1));
+        if !visit.complete {
+            let from = (view_of(from.0), view_of(from.1));
+            report.window = Some((from, to));
+        }
+        self.cursor = to;
         report.pairs.sort_by_key(|p| (p.a, p.b));
         report
     }

@@ -56,6 +56,18 @@ pub struct SeparationSettings {
     /// An alarm clears after its pair has been predicted clear (beyond the band) for this
     /// long, s. Default 2 (one MPC horizon).
     pub clear_after_secs: f64,
+    /// The most neighbouring pairs one live check examines, ≥ 1. Default 4,096 (about
+    /// 15 ms of pair comparisons on the development machine; a fleet at the demo's
+    /// density has well under one neighbouring pair per UAV). A denser fleet is
+    /// examined round-robin: each check goes on where the previous one stopped, so a
+    /// pair that stays near is examined at least once every `⌈near pairs / this⌉`
+    /// checks (docs/separation.md, "The monitor's bound").
+    #[serde(default = "default_max_pairs_per_check")]
+    pub max_pairs_per_check: usize,
+}
+
+fn default_max_pairs_per_check() -> usize {
+    4_096
 }
 
 impl Default for SeparationSettings {
@@ -66,6 +78,7 @@ impl Default for SeparationSettings {
             sample_step_secs: 0.02,
             near_band_m: 0.1,
             clear_after_secs: 2.0,
+            max_pairs_per_check: default_max_pairs_per_check(),
         }
     }
 }
@@ -108,6 +121,12 @@ impl SeparationSettings {
             self.clear_after_secs,
             self.clear_after_secs >= 0.0,
             "must be ≥ 0",
+        )?;
+        check(
+            "max_pairs_per_check",
+            self.max_pairs_per_check as f64,
+            self.max_pairs_per_check >= 1,
+            "must be ≥ 1",
         )
     }
 
