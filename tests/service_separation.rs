@@ -592,6 +592,9 @@ async fn with_resolution_the_lower_priority_uav_holds_whatever_the_ids() {
     assert_eq!(holders(&flown), [1], "b's events {:?}", flown.events[1]);
 }
 
+/// The hover test's circles: radius 1 m at 0.52 m/s, under the 0.6 m/s limit.
+const HOVER_TEST_PERIOD_SECS: f64 = 12.0;
+
 /// Connects the stub UAV `id` and reports it at `at` (the stub session takes it as its
 /// state); returns the socket, to keep it open.
 async fn stub_uav_at(s: &Server, id: &str, at: [f64; 2]) -> Ws {
@@ -643,7 +646,7 @@ async fn a_hover_is_checked_as_an_assignment_both_ways() {
         center_x_m: 0.0,
         center_y_m: 0.0,
         radius_m: 1.0,
-        period_secs: PERIOD_SECS,
+        period_secs: HOVER_TEST_PERIOD_SECS,
         phase_rad: PI / 2.0,
     };
     let before = s.state.clock().now_nanos();
@@ -669,7 +672,7 @@ async fn a_hover_is_checked_as_an_assignment_both_ways() {
     // `a` starts at (0, 1) (phase π/2) and, counter-clockwise, reaches (1, 0) three
     // quarters of a lap after its start (between `before` and `after`).
     let closest = c["closest_server_nanos"].as_i64().unwrap();
-    let expected = |t: i64| t as f64 * 1e-9 + 0.75 * PERIOD_SECS;
+    let expected = |t: i64| t as f64 * 1e-9 + 0.75 * HOVER_TEST_PERIOD_SECS;
     let closest_secs = closest as f64 * 1e-9;
     assert!(
         closest_secs > expected(before) - 1e-3 && closest_secs < expected(after) + 1e-3,
@@ -706,7 +709,7 @@ async fn a_hover_is_checked_as_an_assignment_both_ways() {
         center_x_m: 2.0,
         center_y_m: 0.0,
         radius_m: 1.0,
-        period_secs: PERIOD_SECS,
+        period_secs: HOVER_TEST_PERIOD_SECS,
         phase_rad: PI / 2.0,
     };
     let refused = put(&s, "a", put_body(&through, None)).await;

@@ -468,8 +468,13 @@ fn a_dense_fleet_is_checked_within_the_bound_and_every_pair_alarmed_within_the_s
         let v = views(&fleet);
         let report = checker.check(at(k), &v);
         assert_eq!(report.near_pairs, pairs);
-        assert_eq!(report.examined, bound, "check {k}");
-        assert!(report.compared <= bound && report.pairs.len() <= bound);
+        // Every neighbouring pair here is compared: the bound is what stops a check.
+        assert_eq!(
+            (report.examined, report.compared),
+            (bound, bound),
+            "check {k}"
+        );
+        assert!(report.pairs.len() <= bound);
         assert_eq!(report.deferred(), pairs - bound);
         for event in alarms.update(at(k), &v, &report) {
             match event {

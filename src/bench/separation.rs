@@ -44,6 +44,8 @@ pub struct LiveCheckTiming {
     pub median_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
+    /// Median cost of the check alone (without the alarms), µs.
+    pub check_median_us: f64,
     /// Neighbouring pairs per tick (same or adjacent grid cells).
     pub near_pairs: usize,
     /// Pairs examined per tick (at most the bound).
@@ -107,6 +109,7 @@ pub fn measure_live_check(
     let mut checker = LiveChecker::new(settings)?;
     let mut alarms = AlarmBook::new(&settings)?;
     let mut times = Vec::with_capacity(ticks);
+    let mut check_times = Vec::with_capacity(ticks);
     let mut last = (0, 0, 0);
     let start: Nanos = 1_000_000_000_000;
     for tick in 0..WARMUP_TICKS + ticks {
@@ -126,21 +129,25 @@ pub fn measure_live_check(
             .collect();
         let started = Instant::now();
         let report = checker.check(now, &views);
+        let checked = started.elapsed();
         let events = alarms.update(now, &views, &report);
         let took = started.elapsed();
         std::hint::black_box(events);
         if tick >= WARMUP_TICKS {
             times.push(took);
+            check_times.push(checked);
         }
         last = (report.near_pairs, report.examined, report.compared);
     }
     times.sort_unstable();
+    check_times.sort_unstable();
     Ok(LiveCheckTiming {
         layout: layout.to_owned(),
         uavs,
         ticks,
         median_us: percentile_us(&times, 0.5),
         p99_us: percentile_us(&times, 0.99),
+        check_median_us: percentile_us(&check_times, 0.5),
         near_pairs: last.0,
         examined: last.1,
         compared: last.2,
@@ -161,7 +168,7 @@ mod tests {
         let dense = measure_live_check("dense", 200, 3).unwrap();
         let bound = SeparationSettings::default().max_pairs_per_check;
         assert_eq!(dense.near_pairs, 200 * 199 / 2);
-        assert_eq!(dense.examined, bound);
+        assert_eq!((dense.examined, dense.compared), (bound, bound));
         assert!(dense.alarms_active >= bound, "{dense:?}");
     }
 }

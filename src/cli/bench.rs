@@ -96,10 +96,11 @@ fn print_table(report: &BenchReport, extras: &BenchDetails) {
     );
     for t in &report.live_check {
         println!(
-            "  {:5}  median {:9.1} us   p99 {:9.1} us   ({:.1}% of the fleet's MPC; {} near pairs, {} examined, {} compared, {} alarms up)",
+            "  {:5}  median {:9.1} us   p99 {:9.1} us   (check alone {:.1} us; {:.1}% of the fleet's MPC; {} near pairs, {} examined, {} compared, {} alarms up)",
             t.layout,
             t.median_us,
             t.p99_us,
+            t.check_median_us,
             100.0 * t.median_us / mpc_fleet_us,
             t.near_pairs,
             t.examined,

@@ -111,18 +111,21 @@ impl UniformGrid {
         count
     }
 
-    /// Calls `f(i, j)` for at most `budget` pairs `i < j` of points in the same or
-    /// adjacent cells, in lexicographic order of `(i, j)`, starting at the first pair
-    /// at or after `from` and wrapping around to `(0, 0)`, until every pair was
-    /// visited once. A pair that stays near is thus visited at least once every
-    /// `⌈near pairs / budget⌉` calls that continue from the previous one's `next`. The
-    /// cost is `O(n log n)` for finding the points plus the pairs visited (and sorting
-    /// the partners of the points visited).
+    /// Calls `f(i, j)` for pairs `i < j` of points in the same or adjacent cells, in
+    /// lexicographic order of `(i, j)`, starting at the first pair at or after `from`
+    /// and wrapping around to `(0, 0)`, until every pair was visited once, `budget`
+    /// calls returned `true` (the pairs that cost something) or `max_visits` pairs were
+    /// visited. Each visit that stops early visits at least `budget` pairs, so a pair
+    /// that stays near is visited at least once every `⌈near pairs / budget⌉` calls
+    /// that continue from the previous one's `next`. The cost is `O(n log n)` for
+    /// finding the points plus the pairs visited (and sorting the partners of the
+    /// points visited).
     pub fn visit_pairs_from(
         &mut self,
         from: PairCursor,
         budget: usize,
-        mut f: impl FnMut(usize, usize),
+        max_visits: usize,
+        mut f: impl FnMut(usize, usize) -> bool,
     ) -> Visit {
         let n = self.cell_of_point.len();
         let mut visit = Visit {
@@ -131,6 +134,7 @@ impl UniformGrid {
             complete: true,
         };
         let from = if from.0 < n { from } else { (0, 0) };
+        let mut spent = 0;
         let mut partners = std::mem::take(&mut self.partners);
         // The pairs at or after `from`, then those before it.
         'visit: for wrapped in [false, true] {
@@ -154,12 +158,12 @@ impl UniformGrid {
                 });
                 partners.sort_unstable();
                 for &j in &partners {
-                    if visit.visited == budget {
+                    if spent == budget || visit.visited == max_visits {
                         visit.next = (i, j);
                         visit.complete = false;
                         break 'visit;
                     }
-                    f(i, j);
+                    spent += usize::from(f(i, j));
                     visit.visited += 1;
                 }
             }
@@ -308,8 +312,9 @@ mod tests {
                 let mut seen = Vec::new();
                 for k in 0..visits_per_round {
                     let mut this = BTreeSet::new();
-                    let visit = grid.visit_pairs_from(cursor, budget, |i, j| {
+                    let visit = grid.visit_pairs_from(cursor, budget, usize::MAX, |i, j| {
                         assert!(this.insert((i, j)), "({i}, {j}) twice in one visit");
+                        true
                     });
                     assert_eq!(visit.visited, this.len());
                     assert_eq!(visit.visited, budget.min(reference.len()), "visit {k}");

@@ -158,7 +158,8 @@ pub struct LiveReport {
     /// Pairs whose horizons were compared (after the grid and their bounding boxes).
     pub compared: usize,
     /// Neighbouring pairs (same or adjacent grid cells) examined: at most
-    /// `max_pairs_per_check`.
+    /// [`BOX_TESTS_PER_COMPARED`] × `max_pairs_per_check`, of which at most
+    /// `max_pairs_per_check` compared.
     pub examined: usize,
     /// Every neighbouring pair this check could have examined.
     pub near_pairs: usize,
@@ -341,6 +342,10 @@ pub fn predict_pair(
     })
 }
 
+/// Neighbouring pairs a check may visit per pair it may compare: a box test costs a
+/// few ns, a comparison a few µs.
+pub const BOX_TESTS_PER_COMPARED: usize = 16;
+
 /// The live check. Keeps its buffers between ticks, so a tick allocates only its report.
 #[derive(Debug, Clone)]
 pub struct LiveChecker {
@@ -401,14 +406,17 @@ impl LiveChecker {
         let position = |view: usize| valid.partition_point(|&v| v < view);
         let from = (position(self.cursor.0), position(self.cursor.1));
         report.near_pairs = self.grid.near_pair_count();
+        // The bound counts the pairs compared; pairs pruned by their boxes cost little,
+        // and at most `BOX_TESTS_PER_COMPARED` times the bound are visited.
+        let max_visits = s.max_pairs_per_check.saturating_mul(BOX_TESTS_PER_COMPARED);
         let visit = self
             .grid
-            .visit_pairs_from(from, s.max_pairs_per_check, |p, q| {
+            .visit_pairs_from(from, s.max_pairs_per_check, max_visits, |p, q| {
                 let (va, vb) = (&views[valid[p]], &views[valid[q]]);
                 // Every position of a horizon, interpolated or not, is inside its box.
                 let within = s.required_m(va.margin_m, vb.margin_m) + s.near_band_m;
                 if box_gap_m2(&boxes[p], &boxes[q]) >= within * within {
-                    return;
+                    return false;
                 }
                 report.compared += 1;
                 if let Some(approach) = predict_pair(va, vb, now_server_nanos, s) {
@@ -418,6 +426,7 @@ impl LiveChecker {
                         approach,
                     });
                 }
+                true
             });
         report.examined = visit.visited;
         let view_of = |p: usize| valid.get(p).copied().unwrap_or(views.len());

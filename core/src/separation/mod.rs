@@ -56,12 +56,13 @@ pub struct SeparationSettings {
     /// An alarm clears after its pair has been predicted clear (beyond the band) for this
     /// long, s. Default 2 (one MPC horizon).
     pub clear_after_secs: f64,
-    /// The most neighbouring pairs one live check examines, ≥ 1. Default 4,096 (about
-    /// 15 ms of pair comparisons on the development machine; a fleet at the demo's
-    /// density has well under one neighbouring pair per UAV). A denser fleet is
-    /// examined round-robin: each check goes on where the previous one stopped, so a
-    /// pair that stays near is examined at least once every `⌈near pairs / this⌉`
-    /// checks (docs/separation.md, "The monitor's bound").
+    /// The most pairs of horizons one live check compares, ≥ 1 (and it visits at most
+    /// 16 times as many neighbouring pairs, most pruned by their bounding boxes).
+    /// Default 4,096 (about 15 ms of comparisons on the development machine; the
+    /// demo's layout at 2,000 UAVs has about 4,700 neighbouring pairs and compares
+    /// none). A denser fleet is examined round-robin: each check goes on where the
+    /// previous one stopped, so a pair that stays near is examined at least once every
+    /// `⌈near pairs / this⌉` checks (docs/separation.md, "The monitor's bound").
     #[serde(default = "default_max_pairs_per_check")]
     pub max_pairs_per_check: usize,
 }
