@@ -11,7 +11,7 @@
 
 use tokio::sync::oneshot;
 
-use crate::store::{StoreError, UavRecord};
+use crate::store::{StoreError, UavRecord, UavRegistration};
 
 use super::auth::StoredToken;
 use super::clock::unix_ms;
@@ -83,7 +83,7 @@ impl AppState {
             }
         }
         let stored: Vec<StoredToken> = uavs.iter().map(|(_, t)| StoredToken::new(t)).collect();
-        let rows: Vec<(&str, &[u8; 16], &[u8; 32], Option<i32>)> = uavs
+        let rows: Vec<UavRegistration<'_>> = uavs
             .iter()
             .zip(&stored)
             .map(|((id, _), s)| (*id, &s.salt, &s.hash, priority))

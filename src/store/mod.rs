@@ -28,5 +28,5 @@ pub use db::Store;
 pub use error::StoreError;
 pub use import::ImportedFlight;
 pub use records::{Event, Flight, FlightSource, Horizon, NewFlight, Sample};
-pub use registry::UavRecord;
+pub use registry::{UavRecord, UavRegistration};
 pub use writer::{LogRecord, LogWriter, WriterSettings};

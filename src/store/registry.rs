@@ -39,6 +39,10 @@ pub struct UavRecord {
     pub priority: i32,
 }
 
+/// One UAV to register: id, token salt, token hash, priority (`None`: keep a
+/// registered UAV's, 0 for a new one).
+pub type UavRegistration<'a> = (&'a str, &'a [u8; 16], &'a [u8; 32], Option<i32>);
+
 #[derive(Debug, sqlx::FromRow)]
 struct UavRow {
     id: String,
@@ -115,7 +119,7 @@ impl Store {
     /// (0 for a new one).
     pub async fn register_uavs(
         &self,
-        uavs: &[(&str, &[u8; 16], &[u8; 32], Option<i32>)],
+        uavs: &[UavRegistration<'_>],
         registered_at_unix_ms: i64,
     ) -> Result<(), StoreError> {
         let mut tx = self.pool().begin().await?;
