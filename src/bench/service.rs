@@ -9,7 +9,9 @@
 //! per session per second (the mean and the worst session), the tick-to-horizon
 //! latency (tick fired → horizon queued for the socket; solve plus scheduling)
 //! p50/p99/max, late ticks, the flight-log rows written and dropped, and the server's
-//! CPU time per UAV-second and resident memory per UAV. The load generator shares the
+//! CPU time per UAV-second and resident memory per UAV, and the live separation
+//! monitor's median and largest cost per check (its window of recent checks, the
+//! warm-up's included; what `/api/metrics` shows). The load generator shares the
 //! machine's cores, so the capacity reported is a lower bound for the server alone.
 //! Separately, the log writer's own capacity is measured by writing samples as fast as
 //! it takes them.
@@ -144,6 +146,11 @@ pub struct FleetRow {
     pub refit_interval_secs: Option<f64>,
     /// Sessions flying a learned GP at the end of the measurement.
     pub sessions_on_gp: usize,
+    /// The live separation monitor's median cost per check (check + alarms +
+    /// resolution), µs, over its recent checks (`GET /api/metrics` → `separation`).
+    pub separation_check_p50_us: f64,
+    /// Its largest recent cost, µs.
+    pub separation_check_max_us: f64,
     /// What the load generator reported (connections, horizons received, failures).
     pub load: SwarmReport,
 }
@@ -346,6 +353,8 @@ async fn fleet_row(
         refits_adopted,
         refit_interval_secs: (gp_learning && refits > 0).then(|| uav_secs / refits as f64),
         sessions_on_gp: on_gp,
+        separation_check_p50_us: after.separation.check_p50_us,
+        separation_check_max_us: after.separation.check_max_us,
         load,
     })
 }

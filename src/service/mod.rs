@@ -104,6 +104,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/uavs/{id}/command", post(rest::post_command))
         .route("/api/alarms", get(rest::list_alarms))
         .route("/api/alarms/{id}/ack", post(rest::ack_alarm))
+        .route("/api/uavs/{id}/priority", put(rest::put_priority))
         .route("/api/metrics", get(rest::get_metrics))
         .route("/metrics", get(prometheus::get_metrics))
         .route("/api/flights", get(rest::list_flights))

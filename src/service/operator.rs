@@ -60,7 +60,7 @@ pub enum OperatorMsg {
     Alarm(AlarmChange),
     /// A separation alarm was raised or cleared (live only).
     Separation {
-        /// The change, with every UAV alarmed after it.
+        /// The change, about its pair only.
         alarm: SeparationAlarm,
     },
     /// Replay only: the stored flight has been sent completely.

@@ -184,6 +184,7 @@ function onSummary(m) {
   for (const row of m.uavs) {
     const u = uavView(row.id);
     u.summary = row;
+    u.separation = row.alarms.separation;
     if (row.connected) u.everConnected = true;
     if (!sampleFresh(u) && row.position) { u.position = row.position; u.velocity = null; }
   }
