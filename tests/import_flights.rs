@@ -206,14 +206,7 @@ async fn a_px4_log_is_imported_analysed_and_replayed() {
         (DURATION_US - PERIOD_US - HOLE_US.1) as f64 * 1e-6,
     ];
 
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        mpc_factory(None),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), mpc_factory(None)).await;
     let a = upload(
         &s,
         "/api/flights/import?name=plant.ulg",

@@ -64,14 +64,7 @@ async fn alarm_change(ws: &mut Ws, id: u64, change: &str, state: &str) -> Value 
 
 #[tokio::test]
 async fn a_failsafe_is_raised_acknowledged_cleared_streamed_and_logged() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        feedback_factory(),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), feedback_factory()).await;
     s.state.register_uav("a", UAV_TOKEN).await.unwrap();
     // Two operators: one subscribed (summaries, events and alarms only), one firehose.
     let mut first = ws_connect(&s.ws_url("/ws/operator?stream=summary"), Some(OPERATOR))

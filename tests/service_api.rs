@@ -29,11 +29,7 @@ async fn server_with(config: ServiceConfig) -> Server {
 }
 
 async fn server() -> Server {
-    server_with(ServiceConfig {
-        web_dir: None,
-        ..ServiceConfig::default()
-    })
-    .await
+    server_with(ServiceConfig::default()).await
 }
 
 #[tokio::test]

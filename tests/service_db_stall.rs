@@ -18,14 +18,7 @@ use tokio_util::sync::CancellationToken;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_locked_database_at_first_connect_delays_the_flight_log_but_loses_nothing() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        feedback_factory(),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), feedback_factory()).await;
     s.state
         .register_uav("s", "token-s-0123456789")
         .await

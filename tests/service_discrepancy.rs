@@ -33,14 +33,7 @@ fn effect_names(report: &serde_json::Value) -> Vec<String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stored_flight_names_its_hidden_effect_over_rest_and_the_cli() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        mpc_factory(None),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), mpc_factory(None)).await;
     s.state
         .register_uav("windy", "token-windy-0123456789")
         .await

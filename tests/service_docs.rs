@@ -80,14 +80,7 @@ fn router_paths() -> Vec<String> {
 
 #[tokio::test]
 async fn every_route_is_in_the_openapi_document() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        Arc::new(StubFactory),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), Arc::new(StubFactory)).await;
     let doc = http(s.addr, "GET", "/api/openapi.json", None, None)
         .await
         .json();
@@ -209,14 +202,7 @@ fn assert_valid(doc: &Value, schema: &Value, v: &Value, what: &str) {
 /// `failsafe` and `clock_offset_secs` descriptions said what the service did not do.
 #[tokio::test]
 async fn real_answers_validate_against_the_openapi_schemas() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        Arc::new(StubFactory),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), Arc::new(StubFactory)).await;
     let doc = http(s.addr, "GET", "/api/openapi.json", None, None)
         .await
         .json();

@@ -24,11 +24,7 @@ async fn server_with(config: ServiceConfig) -> Server {
 }
 
 async fn server() -> Server {
-    server_with(ServiceConfig {
-        web_dir: None,
-        ..ServiceConfig::default()
-    })
-    .await
+    server_with(ServiceConfig::default()).await
 }
 
 /// A raw HTTP/1.1 request (`Connection: close`) with these extra header lines.

@@ -18,10 +18,7 @@ use service_support::*;
 use sqlx::Connection;
 
 fn config() -> ServiceConfig {
-    ServiceConfig {
-        web_dir: None,
-        ..ServiceConfig::default()
-    }
+    ServiceConfig::default()
 }
 
 const STATE: &str = r#"{"type":"state","state":[0.5,0.0,0.0,0.0]}"#;

@@ -20,15 +20,7 @@ use tokio_util::sync::CancellationToken;
 async fn several_uavs_fly_circles_over_websockets_and_one_reconnects() {
     // Everything the session tasks hand to the visualisation sink (rerun's feed).
     let viz = Arc::new(MemoryViz::new());
-    let s = Server::start_with_viz(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        feedback_factory(),
-        viz.clone(),
-    )
-    .await;
+    let s = Server::start_with_viz(ServiceConfig::default(), feedback_factory(), viz.clone()).await;
     let cancel = CancellationToken::new();
     let cases = [
         ("near", LinkSettings::constant(0.02), vec![]),

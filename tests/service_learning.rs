@@ -47,10 +47,7 @@ async fn status(s: &Server, uav: &str) -> serde_json::Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_gp_learning_tracks_like_experiment_1_case_c() {
     let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
+        ServiceConfig::default(),
         mpc_factory(Some(LearningConfig {
             settings: OnlineSettings::default(),
             pool: RefitPool::new(1, 8).unwrap(),

@@ -37,14 +37,7 @@ async fn a_500_answer_carries_the_request_id_of_its_error_log_line() {
         move || writer.clone(),
     ))
     .unwrap();
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        Arc::new(StubFactory),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), Arc::new(StubFactory)).await;
     // The database goes away under the running server: its queries fail inside.
     s.state.store().close().await;
     let answer = http(s.addr, "GET", "/api/flights", Some(OPERATOR), None).await;

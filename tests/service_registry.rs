@@ -15,10 +15,7 @@ use service_support::*;
 use tokio_util::sync::CancellationToken;
 
 fn config() -> ServiceConfig {
-    ServiceConfig {
-        web_dir: None,
-        ..ServiceConfig::default()
-    }
+    ServiceConfig::default()
 }
 
 const CIRCLE: Trajectory = Trajectory::Circle {

@@ -89,14 +89,7 @@ fn put_body(trajectory: &Trajectory, override_conflicts: Option<bool>) -> String
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_crossing_circle_is_refused_with_the_closest_approach_and_accepted_by_override() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        std::sync::Arc::new(StubFactory),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), std::sync::Arc::new(StubFactory)).await;
     for id in ["a", "b"] {
         s.state
             .register_uav(id, &format!("token-{id}-0123456789"))
@@ -627,14 +620,7 @@ async fn command(s: &Server, id: &str, body: Value) -> Answer {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_hover_is_checked_as_an_assignment_both_ways() {
-    let s = Server::start(
-        ServiceConfig {
-            web_dir: None,
-            ..ServiceConfig::default()
-        },
-        std::sync::Arc::new(StubFactory),
-    )
-    .await;
+    let s = Server::start(ServiceConfig::default(), std::sync::Arc::new(StubFactory)).await;
     for id in ["a", "b", "c"] {
         s.state
             .register_uav(id, &format!("token-{id}-0123456789"))
