@@ -19,20 +19,11 @@ const UAVS: usize = 30;
 async fn the_fleet_is_registered_and_assigned_before_any_uav_flies() {
     let dir = tempfile::tempdir().unwrap();
     let settings = ServerSettings {
-        addr: ([127, 0, 0, 1], 0).into(),
-        db: dir.path().join("demo.db"),
-        token: Some("demo-setup-operator-token".into()),
-        web_dir: None,
-        rerun: None,
-        model: None,
-        gp_learning: false,
-        register: Vec::new(),
-        edge: Default::default(),
         trajectory_limits: TrajectoryLimits {
             geofence_half_width_m: DemoGrid::for_fleet(UAVS).geofence_half_width_m(),
             ..TrajectoryLimits::default()
         },
-        separation: Default::default(),
+        ..ServerSettings::loopback(dir.path().join("demo.db"), "demo-setup-operator-token")
     };
     let demo = Demo::start(&settings, UAVS).await.unwrap();
     let store = demo.server().state().store().clone();

@@ -268,19 +268,10 @@ async fn fleet_row(uavs: usize, secs: f64) -> Result<FleetRow, OperatorBenchErro
     ));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).map_err(|e| OperatorBenchError::Settings(e.to_string()))?;
-    let server = RunningServer::start(&ServerSettings {
-        addr: ([127, 0, 0, 1], 0).into(),
-        db: dir.join("bench.db"),
-        token: Some("bench-operator-token".into()),
-        web_dir: None,
-        rerun: None,
-        model: None,
-        gp_learning: false,
-        register: Vec::new(),
-        edge: Default::default(),
-        trajectory_limits: Default::default(),
-        separation: Default::default(),
-    })
+    let server = RunningServer::start(&ServerSettings::loopback(
+        dir.join("bench.db"),
+        "bench-operator-token",
+    ))
     .await?;
     let state = server.state().clone();
     let ids: Vec<String> = (0..uavs).map(|n| format!("uav-{}", n + 1)).collect();

@@ -13,8 +13,8 @@
 //! monitor's median and largest cost per check (its window of recent checks, the
 //! warm-up's included; what `/api/metrics` shows). The load generator shares the
 //! machine's cores, so the capacity reported is a lower bound for the server alone.
-//! Separately, the log writer's own capacity is measured by writing samples as fast as
-//! it takes them.
+//! Separately, the log writer's own capacity is measured by writing the live mix (two
+//! samples per horizon) as fast as it takes them.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -241,20 +241,13 @@ async fn fleet_row(
         ..EdgeLimits::default()
     };
     let server = RunningServer::start(&ServerSettings {
-        addr: ([127, 0, 0, 1], 0).into(),
-        db: db.clone(),
-        token: Some("bench-operator-token".into()),
-        web_dir: None,
-        rerun: None,
-        model: None,
         gp_learning,
-        register: Vec::new(),
         edge,
         trajectory_limits: TrajectoryLimits {
             geofence_half_width_m: DemoGrid::for_fleet(uavs).geofence_half_width_m(),
             ..TrajectoryLimits::default()
         },
-        separation: Default::default(),
+        ..ServerSettings::loopback(db.clone(), "bench-operator-token")
     })
     .await?;
     let state = server.state().clone();

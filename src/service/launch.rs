@@ -55,6 +55,27 @@ pub struct ServerSettings {
     pub separation: SeparationConfig,
 }
 
+impl ServerSettings {
+    /// A server on a free loopback port with flight log `db` and operator token
+    /// `token`, the rest at its defaults: the built-in dashboard, no rerun, the nominal
+    /// model, learning off, nobody pre-registered, the default limits and separation.
+    pub fn loopback(db: PathBuf, token: &str) -> Self {
+        Self {
+            addr: ([127, 0, 0, 1], 0).into(),
+            db,
+            token: Some(token.to_owned()),
+            web_dir: None,
+            rerun: None,
+            model: None,
+            gp_learning: false,
+            register: Vec::new(),
+            edge: EdgeLimits::default(),
+            trajectory_limits: TrajectoryLimits::default(),
+            separation: SeparationConfig::default(),
+        }
+    }
+}
+
 /// Why a server could not start or stop cleanly.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
