@@ -16,7 +16,7 @@
 //!
 //! [`AlarmBook`] is the bookkeeping (times come in as arguments); [`Alarms`] is the
 //! service's shared book, fed where the conditions happen (the session tasks, the
-//! faults) and read by `GET /api/alarms`; each change is announced through a callback
+//! faults, the live separation monitor) and read by `GET /api/alarms`; each change is announced through a callback
 //! the service points at the operator stream (`alarm` messages) and the flight log (an
 //! `alarm` event in each concerned UAV's current flight).
 
@@ -219,8 +219,8 @@ struct Entry {
     alarm: Alarm,
     /// Orders the list: increases each time the condition occurs.
     order: u64,
-    /// The occurrence the newest raise reported (a change reported by several
-    /// sources, such as both UAVs of a pair, counts once).
+    /// The occurrence the newest raise reported (one occurrence reported more than
+    /// once counts once).
     occurrence: Option<i64>,
 }
 

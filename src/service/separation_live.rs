@@ -14,6 +14,7 @@ use crate::separation::alarm::AlarmEvent;
 use crate::separation::live::HorizonView;
 use crate::separation::resolution::Resolution;
 
+use super::alarms::{AlarmKind, Alarms};
 use super::operator::OperatorMsg;
 use super::separation::COST_WINDOW;
 use super::separation_alarm::SeparationAlarm;
@@ -87,6 +88,28 @@ fn alarm_message(event: &AlarmEvent, now_nanos: Nanos) -> SeparationAlarm {
     }
 }
 
+/// A separation alarm's change in the service's alarm list: the pair's alarm raised
+/// (the check's time is the occurrence) or cleared.
+fn raise_or_clear(alarms: &Alarms, event: &AlarmEvent, now_nanos: Nanos) {
+    match event {
+        AlarmEvent::Raised { pair, approach } => {
+            let closest_in_secs = nanos_to_secs(approach.closest_server_nanos - now_nanos);
+            alarms.raise(
+                AlarmKind::Separation,
+                &[&pair.a, &pair.b],
+                format!(
+                    "predicted closest approach {:.2} m (needs {:.2} m) in {closest_in_secs:.1} s",
+                    approach.min_distance_m, approach.required_m
+                ),
+                Some(now_nanos),
+            );
+        }
+        AlarmEvent::Cleared { pair, .. } => {
+            alarms.clear(AlarmKind::Separation, &[&pair.a, &pair.b]);
+        }
+    }
+}
+
 /// Hands a session task a command without waiting (a full queue loses it, logged).
 fn tell(handle: &SessionHandle, uav_id: &str, cmd: SessionCmd) {
     if handle.tx.try_send(cmd).is_err() {
@@ -149,6 +172,7 @@ impl AppState {
                 AlarmEvent::Raised { .. } => separation.raised.fetch_add(1, Ordering::Relaxed),
                 AlarmEvent::Cleared { .. } => separation.cleared.fetch_add(1, Ordering::Relaxed),
             };
+            raise_or_clear(self.alarms(), event, now_nanos);
             let detail = serde_json::to_value(&msg).unwrap_or_default();
             for id in [&msg.uav_a, &msg.uav_b] {
                 if let Some(e) = handle_of(id) {

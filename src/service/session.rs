@@ -64,7 +64,7 @@ pub(crate) struct TaskContext {
     /// Where a panicking session is reported.
     pub faults: Faults,
     /// The alarm list this task raises its UAV's alarms in (failsafe, link, tracking,
-    /// refit, separation).
+    /// refit; separation alarms are raised by the live monitor).
     pub alarms: Alarms,
     /// Tracking RMSE above which the UAV's tracking alarm is raised, m.
     pub tracking_alarm_m: f64,
@@ -523,12 +523,7 @@ impl Task {
                 at_nanos,
                 kind,
                 detail,
-            } => {
-                if kind == "separation_alarm" {
-                    separation_alarm(&self.ctx.alarms, at_nanos, &detail);
-                }
-                self.recorder.event(at_nanos, &kind, detail);
-            }
+            } => self.recorder.event(at_nanos, &kind, detail),
             SessionCmd::Command { command, done } => {
                 let result = guarded(|| s.command(now, &command))?.map(|out| {
                     self.emit(now, out);
@@ -724,32 +719,5 @@ impl Task {
                 holding: self.held.is_some(),
             },
         });
-    }
-}
-
-/// A separation alarm's change (the live check's `separation_alarm` event, which both
-/// UAVs of the pair record) raises or clears the pair's alarm; the pair's two reports
-/// of one change are one occurrence (the check's time).
-fn separation_alarm(alarms: &Alarms, at_nanos: Nanos, detail: &serde_json::Value) {
-    let text = |k: &str| detail.get(k).and_then(|v| v.as_str());
-    let (Some(state), Some(a), Some(b)) = (text("state"), text("uav_a"), text("uav_b")) else {
-        return;
-    };
-    let pair = [a, b];
-    if state == "raised" {
-        let num = |k: &str| detail.get(k).and_then(serde_json::Value::as_f64);
-        let what = match (
-            num("min_distance_m"),
-            num("required_m"),
-            num("closest_in_secs"),
-        ) {
-            (Some(d), Some(r), Some(t)) => {
-                format!("predicted closest approach {d:.2} m (needs {r:.2} m) in {t:.1} s")
-            }
-            _ => "a loss of separation is predicted".to_owned(),
-        };
-        alarms.raise(AlarmKind::Separation, &pair, what, Some(at_nanos));
-    } else {
-        alarms.clear(AlarmKind::Separation, &pair);
     }
 }
