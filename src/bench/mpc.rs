@@ -255,16 +255,18 @@ pub fn scenario() -> String {
     )
 }
 
-fn percentile_us(times: &mut [Duration], q: f64) -> f64 {
-    times.sort_unstable();
-    if times.is_empty() {
+/// The nearest-rank `q` quantile of `sorted` (ascending), µs; NaN when empty. The
+/// benches' one percentile of timings.
+pub(crate) fn percentile_us(sorted: &[Duration], q: f64) -> f64 {
+    if sorted.is_empty() {
         return f64::NAN;
     }
-    let idx = ((q * times.len() as f64).ceil() as usize).clamp(1, times.len()) - 1;
-    times[idx].as_secs_f64() * 1e6
+    let idx = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[idx].as_secs_f64() * 1e6
 }
 
 fn timing(times: &mut [Duration]) -> Timing {
+    times.sort_unstable();
     Timing {
         median_us: percentile_us(times, 0.5),
         p99_us: percentile_us(times, 0.99),

@@ -13,7 +13,7 @@
 //!
 //! Times are wall-clock per tick (`Instant`: this crate is the layer that owns clocks).
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use serde::Serialize;
 
@@ -23,6 +23,8 @@ use crate::separation::SeparationSettings;
 use crate::separation::alarm::AlarmBook;
 use crate::separation::live::{HorizonView, LiveChecker};
 use crate::uav::swarm::fleet_circle;
+
+use super::mpc::percentile_us;
 
 /// Steps of a predicted horizon (the thesis's H).
 const HORIZON_STEPS: usize = 20;
@@ -88,14 +90,6 @@ fn horizons(layout: &str, uavs: usize, now: Nanos) -> Vec<Horizon> {
             }
         })
         .collect()
-}
-
-fn percentile_us(sorted: &[Duration], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let idx = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[idx].as_secs_f64() * 1e6
 }
 
 /// Runs `ticks` timed ticks (after a warm-up) of the live check over `uavs` UAVs laid
