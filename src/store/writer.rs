@@ -138,11 +138,11 @@ impl LogWriter {
     }
 
     /// Starts the writer on a thread of its own (one of the current runtime's blocking
-    /// threads, running a single-threaded runtime of its own). On the shared runtime a
-    /// batch's dozen awaits on SQLite's worker each waited behind every session's task,
-    /// and under load a batch of 4096 rows took seconds instead of tens of ms, so the
-    /// queue filled and rows were dropped. The handle ends when the writer has written
-    /// everything and every [`LogWriter`] is gone.
+    /// threads, running a single-threaded runtime of its own), so that a busy service
+    /// cannot delay its batches: on the shared runtime each of a batch's dozen awaits on
+    /// SQLite's worker would queue behind every session's task, and under load a batch
+    /// of 4096 rows would take seconds instead of tens of ms. The handle ends when the
+    /// writer has written everything and every [`LogWriter`] is gone.
     pub fn spawn(store: Store, settings: WriterSettings) -> (LogWriter, JoinHandle<()>) {
         let (writer, queue) = Self::channel(settings);
         let counters = writer.counters.clone();
@@ -391,9 +391,7 @@ async fn write_batch(
     for record in batch {
         match record {
             LogRecord::Sample(s) => samples.push(s),
-            LogRecord::Horizon(h) => {
-                horizons.push((h, f64_le_blob(&h.inputs), f64_le_blob(&h.predicted)))
-            }
+            LogRecord::Horizon(h) => horizons.push(h),
             LogRecord::Event(e) => events.push(e),
         }
     }
@@ -422,12 +420,13 @@ async fn write_batch(
         let mut q = QueryBuilder::new(
             "INSERT INTO horizons (flight_id, t_secs, seq, inputs, predicted, encoding) ",
         );
-        q.push_values(chunk, |mut row, (h, inputs, predicted)| {
+        // Each BLOB is encoded straight into its bound value (a `Vec` moves in).
+        q.push_values(chunk, |mut row, h| {
             row.push_bind(h.flight_id)
                 .push_bind(h.t_secs)
                 .push_bind(h.seq)
-                .push_bind(inputs.as_slice())
-                .push_bind(predicted.as_slice())
+                .push_bind(f64_le_blob(&h.inputs))
+                .push_bind(f64_le_blob(&h.predicted))
                 .push_bind(HorizonEncoding::F64Le as i64);
         });
         q.build().execute(&mut *tx).await?;
