@@ -7,3 +7,4 @@ pub mod mpc;
 pub mod operator_stream;
 pub mod separation;
 pub mod service;
+mod timing;

@@ -36,6 +36,7 @@ use crate::sim::plant::{PlantError, PlantSettings, record_excitation_flight};
 use crate::trajectory::Trajectory;
 
 use super::separation::{LiveCheckTiming, measure_live_check};
+use super::timing::percentile_us;
 
 /// Why the benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -253,16 +254,6 @@ pub fn scenario() -> String {
         s.dt_secs,
         s.u_max_mps[0]
     )
-}
-
-/// The nearest-rank `q` quantile of `sorted` (ascending), µs; NaN when empty. The
-/// benches' one percentile of timings.
-pub(crate) fn percentile_us(sorted: &[Duration], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let idx = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[idx].as_secs_f64() * 1e6
 }
 
 fn timing(times: &mut [Duration]) -> Timing {

@@ -24,7 +24,7 @@ use crate::separation::alarm::AlarmBook;
 use crate::separation::live::{HorizonView, LiveChecker};
 use crate::uav::swarm::fleet_circle;
 
-use super::mpc::percentile_us;
+use super::timing::percentile_us;
 
 /// Steps of a predicted horizon (the thesis's H).
 const HORIZON_STEPS: usize = 20;
